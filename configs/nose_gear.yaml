@@ -1,0 +1,16 @@
+# The same model as nose_gear.toml (Gordon & Merchant's example), in YAML.
+# Units: inches, pounds (force), seconds, radians. Velocities are in in/s.
+name: gordon-merchant-nose-gear
+model:
+  kind: nose-gear               # Eq. (35)-(41)
+  inertia: 189.0                # I, lb s^2 in
+  pivot_damping: 2268.0         # C_t, lb s in / rad
+  pivot_stiffness: 2.4741e6     # k_t, lb in / rad
+  tire_lateral_stiffness: 6861.4  # k_y, lb / in
+  relaxation_length: 10.24      # lambda, in
+  mechanical_trail: 3.0         # L_m, in
+  pneumatic_trail: 5.75         # L_n, in
+  contact_half_length: 6.72     # h, in
+  damper_coefficient: 2268.0    # C_d, lb s^2 in / rad^2
+critical_speed:
+  velocity_range: [1.0, 10000.0]  # in/s

@@ -1,0 +1,5 @@
+"""``python -m shimmy_cli`` runs the command-line interface."""
+
+from shimmy_cli.cli import main
+
+main()
