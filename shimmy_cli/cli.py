@@ -144,7 +144,9 @@ def _print_crossings(report: dict[str, Any]) -> None:
         rows.append(
             (
                 f"d|{state}|/d|V-V0|",
-                lambda c, s=state: "-" if c["amplitude_slope"] is None else num(c["amplitude_slope"][s]),
+                lambda c, s=state: (
+                    "-" if c["amplitude_slope"] is None else num(c["amplitude_slope"][s])
+                ),
             )
         )
     for label, cell in rows:

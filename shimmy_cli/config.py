@@ -86,7 +86,9 @@ class StateSpaceParameters(_Strict):
         n = len(info.data.get("states") or [])
         if n and (len(value) != n or any(len(row) != n for row in value)):
             shape = f"{len(value)} x {'/'.join(sorted({str(len(r)) for r in value})) or 0}"
-            raise ValueError(f"expected a {n} x {n} matrix (one row and column per state), got {shape}")
+            raise ValueError(
+                f"expected a {n} x {n} matrix (one row and column per state), got {shape}"
+            )
         return value
 
     @field_validator("damper_vector")
@@ -102,7 +104,9 @@ class StateSpaceParameters(_Strict):
     def _known_state(cls, value: str | None, info: Any) -> str | None:
         states = info.data.get("states") or []
         if value is not None and states and value not in states:
-            raise ValueError(f"{value!r} is not one of the states {states}{_did_you_mean(value, states)}")
+            raise ValueError(
+                f"{value!r} is not one of the states {states}{_did_you_mean(value, states)}"
+            )
         return value
 
 
@@ -126,7 +130,9 @@ class CriticalSpeedSettings(_Strict):
         if lo < 0:
             raise ValueError(f"the low end must be >= 0, got {lo}")
         if not hi > lo:
-            raise ValueError(f"expected [low, high] with low < high, got [{lo}, {hi}] (empty or reversed)")
+            raise ValueError(
+                f"expected [low, high] with low < high, got [{lo}, {hi}] (empty or reversed)"
+            )
         return value
 
 
@@ -208,7 +214,7 @@ def _parse_text(text: str, fmt: str, source: str) -> dict[str, Any]:
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{source}: TOML syntax error: {exc}") from None
     try:
-        data = yaml.load(text, Loader=_YamlLoader)  # noqa: S506 - a SafeLoader subclass
+        data = yaml.load(text, Loader=_YamlLoader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (at line {mark.line + 1}, column {mark.column + 1})" if mark else ""
@@ -260,7 +266,10 @@ def _resolve(loc: tuple[Any, ...]) -> tuple[type[BaseModel] | None, list[str]]:
             cls = models[0]
         elif len(models) > 1 and items:
             tag = items.pop(0)  # discriminated union: the tag is in the location, not the file
-            cls = next((m for m in models if tag in typing.get_args(m.model_fields["kind"].annotation)), None)
+            cls = next(
+                (m for m in models if tag in typing.get_args(m.model_fields["kind"].annotation)),
+                None,
+            )
         else:
             cls = None
             shown.extend(str(k) for k in items)

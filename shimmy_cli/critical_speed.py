@@ -9,7 +9,7 @@ from shimmy_cli.linear import Crossing, critical_speeds
 from shimmy_cli.model import ShimmyModel
 from shimmy_cli.perturbation import multiple_scales
 
-__all__ = ["crossing_record", "critical_speed_report"]
+__all__ = ["critical_speed_report", "crossing_record"]
 
 
 def _pair(z: complex) -> list[float]:

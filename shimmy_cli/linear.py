@@ -91,7 +91,9 @@ def critical_speeds(
     crossings = []
     for i in np.flatnonzero(unstable[:-1] != unstable[1:]):
         a, b = grid[i], grid[i + 1]
-        v0 = brentq(lambda v: float(stability_margin(model, v)), a, b, xtol=1e-13 * max(b, 1.0), rtol=1e-15)
+        v0 = brentq(
+            lambda v: float(stability_margin(model, v)), a, b, xtol=1e-13 * max(b, 1.0), rtol=1e-15
+        )
         s = eigenvalues(model, v0)
         scale = max(np.abs(s).max(), 1.0)
         # At V0 the crossing eigenvalue (or pair) has the largest real part.

@@ -88,7 +88,9 @@ class ShimmyModel:
         if not (np.isfinite(self.damper_coefficient) and self.damper_coefficient > 0):
             raise ModelError("C_d must be a finite number > 0", key="damper_coefficient")
         if not np.any(d):
-            raise ModelError("the damper vector is all zeros: the damper acts nowhere", key="damper_vector")
+            raise ModelError(
+                "the damper vector is all zeros: the damper acts nowhere", key="damper_vector"
+            )
         cond = np.linalg.cond(arrays["mass"])
         if not np.isfinite(cond) or cond > _MAX_CONDITION:
             raise ModelError(
