@@ -153,10 +153,25 @@ class ShimmyConfig(_Strict):
 class _YamlLoader(yaml.SafeLoader):
     """SafeLoader that reads ``1e6`` and ``2.5e-3`` as floats, as TOML and YAML 1.2 do."""
 
+    def construct_object(self, node: yaml.Node, deep: bool = False) -> Any:
+        # PyYAML's constructors raise bare ValueError & co. on values such as 2001-13-45,
+        # 0x_ or `!!int ''`: report them as YAML errors at the node, with line and column.
+        try:
+            return super().construct_object(node, deep=deep)
+        except yaml.YAMLError:
+            raise
+        except (ArithmeticError, AttributeError, LookupError, TypeError, ValueError) as exc:
+            kind = str(node.tag).rsplit(":", 1)[-1]
+            raise yaml.constructor.ConstructorError(
+                None, None, f"invalid {kind} {_short(node.value)}: {exc}", node.start_mark
+            ) from None
+
 
 _YamlLoader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:\d[\d_]*)?(?:\.\d*)?[eE][-+]?\d+$|^[-+]?\d[\d_]*\.\d*$|^[-+]?\.\d+$"),
+    re.compile(
+        r"^[-+]?(?:\d[\d_]*(?:\.\d*)?|\.\d+)[eE][-+]?\d+$|^[-+]?\d[\d_]*\.\d*$|^[-+]?\.\d+$"
+    ),
     list("-+0123456789."),
 )
 
@@ -208,6 +223,13 @@ def parse_config(text: str, fmt: str = "TOML", source: str = "<config>") -> Shim
 
 
 def _parse_text(text: str, fmt: str, source: str) -> dict[str, Any]:
+    try:
+        return _parse_text_unguarded(text, fmt, source)
+    except RecursionError:
+        raise ConfigError(f"{source}: {fmt} syntax error: values are nested too deeply") from None
+
+
+def _parse_text_unguarded(text: str, fmt: str, source: str) -> dict[str, Any]:
     if fmt == "TOML":
         try:
             return tomllib.loads(text)
@@ -236,7 +258,20 @@ def _check_model_builds(config: ShimmyConfig, source: str) -> None:
         build_model(config.model)
     except ModelError as exc:
         key = f"model.{exc.key}" if getattr(exc, "key", None) else "model"
-        raise ConfigError(f"{source}: invalid configuration:\n  - {key}: {exc}") from None
+        message = str(exc)
+        derived = _NOSE_GEAR_INPUTS.get(exc.key or "")
+        if config.model.kind == "nose-gear" and derived:
+            # a nose gear has no matrix keys: name the parameters the bad matrix is built from
+            key, message = "model", f"{exc} (the {exc.key} matrix is built from {derived})"
+        raise ConfigError(f"{source}: invalid configuration:\n  - {key}: {message}") from None
+
+
+_NOSE_GEAR_INPUTS = {
+    "mass": "inertia, pivot_damping, relaxation_length",
+    "stiffness": "pivot_stiffness, tire_lateral_stiffness, relaxation_length, "
+    "mechanical_trail, pneumatic_trail, contact_half_length",
+    "stiffness_velocity": "mechanical_trail, relaxation_length, contact_half_length",
+}
 
 
 # --------------------------------------------------------------------------- messages

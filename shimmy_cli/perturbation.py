@@ -28,6 +28,7 @@ __all__ = [
     "limit_cycle_amplitude",
     "limit_cycle_frequency",
     "multiple_scales",
+    "multiple_scales_coefficients",
 ]
 
 # Eq. (16) in closed form: the first Fourier coefficient of sgn(q) q^2 for q = 2|u| cos(psi + arg u)
@@ -53,8 +54,9 @@ def first_harmonic_coefficient(u_m: complex) -> complex:
 class MultipleScalesResult:
     """Multiple-scales coefficients at one Hopf point (Eq. 21-23), for the model's C_d.
 
-    ``u`` is scaled so that its ``u_scaled_by`` component is 1 (the output state unless that
-    component vanishes) and ``v`` so that its ``v_scaled_by`` component is 1 (the first).
+    From :func:`multiple_scales`, ``u`` is scaled so that its ``u_scaled_by`` component is 1
+    (the output state unless that component vanishes) and ``v`` so that its ``v_scaled_by``
+    component is 1 (the first); None where the caller gave its own scaling.
     ``alpha`` and ``gamma`` depend on that scaling; ``beta_per_velocity``, the criticality and
     every amplitude do not.
     """
@@ -68,8 +70,8 @@ class MultipleScalesResult:
     gamma: complex
     damper_coefficient: float
     states: tuple[str, ...]
-    u_scaled_by: str
-    v_scaled_by: str
+    u_scaled_by: str | None
+    v_scaled_by: str | None
 
     @property
     def growth_rate_slope(self) -> float:
@@ -126,18 +128,34 @@ def multiple_scales(model: ShimmyModel, crossing: Crossing) -> MultipleScalesRes
             f"i Omega0 M + K(V0) is not singular at V0 = {v0:g} (sigma_min/sigma_max = "
             f"{sigma[-1] / sigma[0]:.2g}); the crossing was not resolved"
         )
-    u = right_h[-1].conj()
-    v = left[:, -1].conj()
-    u, u_by = _scale(u, model.output_state)
-    v, v_by = _scale(v, 0)
+    u, u_by = _scale(right_h[-1].conj(), model.output_state)
+    v, v_by = _scale(left[:, -1].conj(), 0)
+    return multiple_scales_coefficients(model, v0, omega0, u, v, u_by, v_by)
+
+
+def multiple_scales_coefficients(
+    model: ShimmyModel,
+    V0: float,
+    omega0: float,
+    u: np.ndarray,
+    v: np.ndarray,
+    u_scaled_by: int | None = None,
+    v_scaled_by: int | None = None,
+) -> MultipleScalesResult:
+    """alpha, beta / V1 and gamma (Eq. 21-23) from given right and left eigenvectors u, v.
+
+    Any scaling of u and v is allowed; the amplitudes and criticality do not depend on it.
+    """
+    u = np.asarray(u, dtype=complex)
+    v = np.asarray(v, dtype=complex)
     alpha = complex(v @ model.mass @ u)  # Eq. (23)
     b = complex(v @ model.stiffness_velocity @ u) / alpha  # Eq. (21), beta / V1
     f1 = first_harmonic_coefficient(u[model.damper_state]) * model.damper_force_vector  # Eq. (16)
     gamma = complex(v @ f1) / alpha  # Eq. (22)
     if gamma.real == 0.0 or b.real == 0.0:
-        raise SolverError(f"degenerate Hopf point at V0 = {v0:g}: gamma_R or beta_R vanishes")
+        raise SolverError(f"degenerate Hopf point at V0 = {V0:g}: gamma_R or beta_R vanishes")
     return MultipleScalesResult(
-        V0=v0,
+        V0=V0,
         omega0=omega0,
         u=u,
         v=v,
@@ -146,8 +164,8 @@ def multiple_scales(model: ShimmyModel, crossing: Crossing) -> MultipleScalesRes
         gamma=gamma,
         damper_coefficient=model.damper_coefficient,
         states=model.states,
-        u_scaled_by=model.states[u_by],
-        v_scaled_by=model.states[v_by],
+        u_scaled_by=None if u_scaled_by is None else model.states[u_scaled_by],
+        v_scaled_by=None if v_scaled_by is None else model.states[v_scaled_by],
     )
 
 

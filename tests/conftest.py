@@ -1,0 +1,91 @@
+"""Shared fixtures: the paper's example, built here from Eq. (35)-(41) independently of shimmy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shimmy_cli.model import ShimmyModel, nose_gear_model
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+# Gordon & Merchant's numerical example (inches, pounds, seconds).
+PAPER = dict(
+    inertia=189.0,
+    pivot_damping=2268.0,
+    pivot_stiffness=2.4741e6,
+    tire_lateral_stiffness=6861.4,
+    relaxation_length=10.24,
+    mechanical_trail=3.0,
+    pneumatic_trail=5.75,
+    contact_half_length=6.72,
+    damper_coefficient=2268.0,
+)
+
+
+def paper_constants(p: dict[str, float] = PAPER) -> dict[str, float]:
+    """k_1..k_4 of Eq. (37)-(41), with Eq. (37) read as k_1 = k_t + k_2."""
+    lam, h, lm = p["relaxation_length"], p["contact_half_length"], p["mechanical_trail"]
+    l_bar = lm + p["pneumatic_trail"]
+    k2 = p["tire_lateral_stiffness"] * l_bar * (1 + h / lam) * (lm - h)
+    k3 = -p["tire_lateral_stiffness"] * l_bar * (1 + h / lam)
+    return dict(k1=p["pivot_stiffness"] + k2, k2=k2, k3=k3, k4=-lm + lam + h)
+
+
+def paper_matrices(p: dict[str, float] = PAPER) -> tuple[np.ndarray, ...]:
+    """M, K0, K1 and d (with C_d) of Eq. (35)."""
+    k = paper_constants(p)
+    mass = np.array([[p["inertia"], p["pivot_damping"], 0], [0, 0, p["relaxation_length"]], [0, 1, 0]])
+    k0 = np.array([[0, k["k1"], k["k3"]], [0, 0, 0], [-1, 0, 0]], dtype=float)
+    k1 = np.array([[0, 0, 0], [0, k["k4"], 1], [0, 0, 0]], dtype=float)
+    d = np.array([p["damper_coefficient"], 0, 0])
+    return mass, k0, k1, d
+
+
+@pytest.fixture(scope="session")
+def paper_model() -> ShimmyModel:
+    return nose_gear_model(**PAPER)
+
+
+def reference_amplitude(
+    mass: np.ndarray,
+    k0: np.ndarray,
+    k1: np.ndarray,
+    d: np.ndarray,
+    velocity: float,
+    x0: np.ndarray,
+    t_settle: float,
+    t_window: float = 2.0,
+    m: int = 0,
+) -> tuple[np.ndarray, float]:
+    """Settled cycle amplitude (half peak-to-peak per state) and frequency from a tight
+    DOP853 run (rtol 1e-10) of the full nonlinear equations, Eq. (2)."""
+    from scipy.integrate import solve_ivp
+
+    minv = np.linalg.inv(mass)
+    a = -minv @ (k0 + velocity * k1)
+    b = -minv @ d
+
+    def rhs(_t: float, x: np.ndarray) -> np.ndarray:
+        return a @ x + b * (np.sign(x[m]) * x[m] ** 2)
+
+    t_end = t_settle + 2 * t_window
+    sol = solve_ivp(rhs, (0, t_end), x0, method="DOP853", rtol=1e-10, atol=1e-14, dense_output=True)
+    assert sol.success
+
+    def window(t0: float) -> np.ndarray:
+        x = sol.sol(np.linspace(t0, t0 + t_window, 40001))
+        return (x.max(axis=1) - x.min(axis=1)) / 2
+
+    first, last = window(t_settle), window(t_settle + t_window)
+    # the run must have settled: the two windows agree to far better than the tested tolerance
+    np.testing.assert_allclose(first, last, rtol=2e-5)
+    # frequency from upward zero crossings of the damper state in the last window
+    t = np.linspace(t_settle + t_window, t_end, 200001)
+    xm = sol.sol(t)[m]
+    up = np.flatnonzero((xm[:-1] < 0) & (xm[1:] >= 0))
+    tc = t[up] - xm[up] * (t[up + 1] - t[up]) / (xm[up + 1] - xm[up])
+    omega = 2 * np.pi * (len(tc) - 1) / (tc[-1] - tc[0])
+    return last, omega

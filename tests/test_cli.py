@@ -1,0 +1,98 @@
+"""The command line end to end: critical-speed output, JSON, version, entry points."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from shimmy_cli import __version__
+from shimmy_cli.cli import app
+from tests.conftest import CONFIGS
+
+runner = CliRunner()
+
+
+def run_json(path) -> dict:
+    result = runner.invoke(app, ["critical-speed", str(path), "--json"])
+    assert result.exit_code == 0, result.stderr
+    assert result.stderr == ""
+    return json.loads(result.stdout)  # exactly one JSON object
+
+
+def test_version():
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0
+    assert result.stdout.strip() == f"shimmy {__version__}"
+
+
+def test_json_report_fields():
+    report = run_json(CONFIGS / "nose_gear.toml")
+    assert report["model"] == "nose-gear"
+    assert report["velocity_range"] == [1.0, 10000.0]
+    first, second = report["crossings"]
+    assert first["kind"] == "hopf" and first["direction"] == "destabilizing"
+    assert second["direction"] == "restabilizing"
+    assert first["criticality"] == "supercritical" and first["cycle_side"] == "above"
+    assert first["frequency_hz"] == pytest.approx(first["omega0"] / (2 * np.pi))
+    assert set(first["amplitude_slope"]) == {"theta_dot", "theta", "y"}
+    for key in ("alpha", "beta_per_velocity", "gamma"):
+        assert len(first[key]) == 2
+
+
+def numbers(report: dict) -> list[float]:
+    out = []
+    for c in report["crossings"]:
+        out += [c["V0"], c["omega0"], c["frequency_slope"], *c["alpha"], *c["beta_per_velocity"]]
+        out += [*c["gamma"], *c["amplitude_slope"].values()]
+    return out
+
+
+def test_toml_yaml_and_state_space_twin_agree():
+    toml = run_json(CONFIGS / "nose_gear.toml")
+    yaml = run_json(CONFIGS / "nose_gear.yaml")
+    twin = run_json(CONFIGS / "nose_gear_state_space.toml")
+    assert yaml["crossings"] == toml["crossings"]
+    np.testing.assert_allclose(numbers(twin), numbers(toml), rtol=1e-12)
+    assert [c["criticality"] for c in twin["crossings"]] == [c["criticality"] for c in toml["crossings"]]
+
+
+def test_human_table():
+    result = runner.invoke(app, ["critical-speed", str(CONFIGS / "nose_gear.toml")])
+    assert result.exit_code == 0
+    report = run_json(CONFIGS / "nose_gear.toml")
+    assert f"{report['crossings'][0]['V0']:.8g}" in result.stdout
+    for word in ("destabilizing", "restabilizing", "supercritical", "gamma"):
+        assert word in result.stdout
+
+
+def test_module_entry_point_and_console_script():
+    for cmd in ([sys.executable, "-m", "shimmy_cli", "--version"],):
+        out = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        assert out.stdout.strip() == f"shimmy {__version__}"
+
+
+def test_divergence_crossing_has_null_cycle_fields(tmp_path):
+    path = tmp_path / "div.toml"
+    path.write_text(
+        """
+[model]
+kind = "state-space"
+states = ["x", "y"]
+mass = [[1.0, 0.0], [0.0, 1.0]]
+stiffness = [[1.0, 0.0], [0.0, 2.0]]
+stiffness_velocity = [[-0.01, 0.0], [0.0, 0.0]]
+damper_state = "x"
+damper_vector = [1.0, 0.0]
+damper_coefficient = 1.0
+[critical_speed]
+velocity_range = [1.0, 1000.0]
+"""
+    )
+    (c,) = run_json(path)["crossings"]
+    assert c["kind"] == "divergence" and c["V0"] == pytest.approx(100.0)
+    assert c["criticality"] is None and c["gamma"] is None and c["amplitude_slope"] is None

@@ -1,0 +1,76 @@
+"""Linear stability: batched eigenvalues and crossings of the stability boundary."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.linalg import eigvals
+
+from shimmy_cli.linear import critical_speeds, eigenvalues, stability_margin
+from shimmy_cli.model import ShimmyModel
+from tests.conftest import paper_matrices
+
+
+def test_batched_eigenvalues_match_generalized_problem(paper_model):
+    mass, k0, k1, _ = paper_matrices()
+    velocities = np.array([0.0, 150.0, 196.0, 600.0, 6000.0])
+    batched = eigenvalues(paper_model, velocities)
+    for v, s in zip(velocities, batched, strict=True):
+        # Eq. (14) as the generalized problem -K u = s M u, solved by QZ, no inverse of M
+        ref = eigvals(-(k0 + v * k1), mass)
+        ref = ref[np.argsort(-ref.real, kind="stable")]
+        np.testing.assert_allclose(np.sort_complex(s), np.sort_complex(ref), rtol=1e-9)
+    assert np.all(np.diff(batched.real, axis=-1) <= 0)
+
+
+def test_margin_vanishes_at_v0_and_changes_sign(paper_model):
+    for c in critical_speeds(paper_model, (1.0, 1e4)):
+        s = eigenvalues(paper_model, c.V0)
+        assert abs(s[0].real) < 1e-9 * abs(s[0])
+        assert abs(abs(s[0].imag) - c.omega0) < 1e-9 * c.omega0
+        below, above = stability_margin(paper_model, [c.V0 * (1 - 1e-6), c.V0 * (1 + 1e-6)])
+        if c.direction == "destabilizing":
+            assert below < 0 < above
+        else:
+            assert above < 0 < below
+
+
+def test_no_crossing_in_range(paper_model):
+    assert critical_speeds(paper_model, (1.0, 150.0)) == []
+    assert critical_speeds(paper_model, (300.0, 5000.0)) == []
+
+
+def test_range_from_zero_and_narrow_brackets(paper_model):
+    wide = critical_speeds(paper_model, (0.0, 1e4))
+    narrow = critical_speeds(paper_model, (196.0, 196.5), grid_points=10)
+    assert len(wide) == 2
+    assert narrow[0].V0 == pytest.approx(wide[0].V0, rel=1e-12)
+
+
+def divergence_model() -> ShimmyModel:
+    """x' = -(1 - V / 100) x, y' = -2 y: a real eigenvalue crosses zero at V = 100."""
+    return ShimmyModel(
+        np.eye(2),
+        np.diag([1.0, 2.0]),
+        np.diag([-0.01, 0.0]),
+        np.array([1.0, 0.0]),
+        damper_state=0,
+        damper_coefficient=1.0,
+        states=("x", "y"),
+        output_state=0,
+    )
+
+
+def test_divergence_is_told_from_hopf():
+    (c,) = critical_speeds(divergence_model(), (1.0, 1000.0))
+    assert c.kind == "divergence"
+    assert c.V0 == pytest.approx(100.0, rel=1e-12)
+    assert c.omega0 == 0.0
+    assert c.direction == "destabilizing"
+
+
+def test_bad_range_is_refused(paper_model):
+    with pytest.raises(ValueError):
+        critical_speeds(paper_model, (10.0, 10.0))
+    with pytest.raises(ValueError):
+        critical_speeds(paper_model, (-1.0, 10.0))
