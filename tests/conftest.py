@@ -37,7 +37,9 @@ def paper_constants(p: dict[str, float] = PAPER) -> dict[str, float]:
 def paper_matrices(p: dict[str, float] = PAPER) -> tuple[np.ndarray, ...]:
     """M, K0, K1 and d (with C_d) of Eq. (35)."""
     k = paper_constants(p)
-    mass = np.array([[p["inertia"], p["pivot_damping"], 0], [0, 0, p["relaxation_length"]], [0, 1, 0]])
+    mass = np.array(
+        [[p["inertia"], p["pivot_damping"], 0], [0, 0, p["relaxation_length"]], [0, 1, 0]]
+    )
     k0 = np.array([[0, k["k1"], k["k3"]], [0, 0, 0], [-1, 0, 0]], dtype=float)
     k1 = np.array([[0, 0, 0], [0, k["k4"], 1], [0, 0, 0]], dtype=float)
     d = np.array([p["damper_coefficient"], 0, 0])

@@ -58,7 +58,9 @@ def test_toml_yaml_and_state_space_twin_agree():
     twin = run_json(CONFIGS / "nose_gear_state_space.toml")
     assert yaml["crossings"] == toml["crossings"]
     np.testing.assert_allclose(numbers(twin), numbers(toml), rtol=1e-12)
-    assert [c["criticality"] for c in twin["crossings"]] == [c["criticality"] for c in toml["crossings"]]
+    assert [c["criticality"] for c in twin["crossings"]] == [
+        c["criticality"] for c in toml["crossings"]
+    ]
 
 
 def test_human_table():

@@ -16,7 +16,9 @@ from tests.conftest import paper_matrices, reference_amplitude
 )
 def test_far_from_v0_against_solve_ivp(paper_model, velocity, t_settle):
     mass, k0, k1, d = paper_matrices()
-    ref, omega_ref = reference_amplitude(mass, k0, k1, d, velocity, np.array([0.0, 1e-3, 0.0]), t_settle)
+    ref, omega_ref = reference_amplitude(
+        mass, k0, k1, d, velocity, np.array([0.0, 1e-3, 0.0]), t_settle
+    )
     hb = harmonic_balance(paper_model, velocity)
     assert hb.velocity.tolist() == [velocity]
     np.testing.assert_allclose(hb.amplitude[0], ref, rtol=0.01)
@@ -35,7 +37,9 @@ def test_amplitudes_exactly_inverse_in_damper_coefficient(paper_model):
     base = harmonic_balance(paper_model, v)
     for cd in (100.0, 4536.0):
         other = harmonic_balance(paper_model, v, damper_coefficient=cd)
-        np.testing.assert_allclose(other.amplitude * cd, base.amplitude * base.damper_coefficient, rtol=1e-12)
+        np.testing.assert_allclose(
+            other.amplitude * cd, base.amplitude * base.damper_coefficient, rtol=1e-12
+        )
         np.testing.assert_array_equal(other.omega, base.omega)
 
 
@@ -58,7 +62,11 @@ def brute_force_cycle_count(model: ShimmyModel, velocity: float) -> int:
     b = model.mass_inverse @ model.damper_vector
     bc = np.zeros_like(a)
     bc[:, model.damper_state] = b
-    c = np.concatenate([[0.0], np.geomspace(1e-6, 1e6, 24001)]) * np.linalg.norm(a) / np.linalg.norm(b)
+    c = (
+        np.concatenate([[0.0], np.geomspace(1e-6, 1e6, 24001)])
+        * np.linalg.norm(a)
+        / np.linalg.norm(b)
+    )
     s = np.linalg.eigvals(a[None] - c[:, None, None] * bc[None])
     unstable = (s.real > 0).sum(axis=1)
     return int((np.abs(np.diff(unstable)) == 2).sum())

@@ -92,7 +92,9 @@ def test_eq46_eq47_alpha(crossings, results):
 def test_eq46_as_printed_disagrees(crossings, results):
     c, r = crossings[0], results[0]
     k34 = K["k3"] * K["k4"]
-    printed_r = CT + LAM * k34 * c.V0 * (c.V0**2 - LAM * c.omega0**2) / (LAM**2 * c.omega0**2 + c.V0**2)
+    printed_r = CT + LAM * k34 * c.V0 * (c.V0**2 - LAM * c.omega0**2) / (
+        LAM**2 * c.omega0**2 + c.V0**2
+    )
     assert abs(printed_r / r.alpha.real - 1) > 0.1
 
 

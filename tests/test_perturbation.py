@@ -29,7 +29,9 @@ def test_f1_closed_form_against_quadrature(u_m):
         return 2 * (u_m * np.exp(1j * psi)).real
 
     def part(f):
-        return quad(lambda p: f(np.sign(q(p)) * q(p) ** 2 * np.exp(-1j * p)), 0, 2 * np.pi, limit=200)[0]
+        return quad(
+            lambda p: f(np.sign(q(p)) * q(p) ** 2 * np.exp(-1j * p)), 0, 2 * np.pi, limit=200
+        )[0]
 
     numeric = complex(part(np.real), part(np.imag)) / (2 * np.pi)
     assert first_harmonic_coefficient(u_m) == pytest.approx(numeric, rel=1e-9)
@@ -57,7 +59,9 @@ def test_amplitude_and_criticality_invariant_to_eigenvector_scaling(paper_model,
     assert scaled.beta_per_velocity == pytest.approx(ref.beta_per_velocity, rel=1e-12)
     velocities = c.V0 + np.array([1.0, 10.0, 100.0])
     np.testing.assert_allclose(
-        limit_cycle_amplitude(scaled, velocities), limit_cycle_amplitude(ref, velocities), rtol=1e-12
+        limit_cycle_amplitude(scaled, velocities),
+        limit_cycle_amplitude(ref, velocities),
+        rtol=1e-12,
     )
     assert scaled.frequency_slope == pytest.approx(ref.frequency_slope, rel=1e-10)
 
