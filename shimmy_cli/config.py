@@ -14,16 +14,28 @@ import typing
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
+import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from shimmy_cli.errors import ConfigError, ModelError
 
 __all__ = [
+    "METHODS",
     "CriticalSpeedSettings",
     "NoseGearParameters",
     "ShimmyConfig",
     "StateSpaceParameters",
+    "SweepSettings",
+    "TimeDomainOptions",
+    "VelocityGrid",
     "load_config",
     "parse_config",
 ]
@@ -136,6 +148,118 @@ class CriticalSpeedSettings(_Strict):
         return value
 
 
+METHODS = ("perturbation", "harmonic_balance", "time_domain")
+
+
+class VelocityGrid(_Strict):
+    """Velocities of a sweep: ``{start, stop, num}``, ``{start, stop, step}`` or a list."""
+
+    start: Annotated[float, Field(ge=0)] | None = Field(default=None, description="first velocity")
+    stop: Annotated[float, Field(ge=0)] | None = Field(default=None, description="last velocity")
+    num: Annotated[int, Field(ge=1)] | None = Field(
+        default=None, description="number of velocities"
+    )
+    step: float | None = Field(default=None, description="spacing, with the sign of stop - start")
+    values: list[Annotated[float, Field(ge=0)]] | None = Field(
+        default=None, min_length=1, description="explicit velocities, each >= 0"
+    )
+
+    @model_validator(mode="after")
+    def _one_form(self) -> VelocityGrid:
+        if self.values is not None:
+            if any(v is not None for v in (self.start, self.stop, self.num, self.step)):
+                raise ValueError(
+                    "give either a list of values or {start, stop, num | step}, not both"
+                )
+            return self
+        if self.start is None or self.stop is None:
+            raise ValueError(
+                "expected {start = ..., stop = ..., num = ...} (or step = ...) or a list"
+            )
+        if (self.num is None) == (self.step is None):
+            raise ValueError(
+                "give exactly one of num (how many velocities) and step (their spacing)"
+            )
+        if self.step is not None:
+            span = self.stop - self.start
+            if self.step == 0 or (span != 0 and np.sign(self.step) != np.sign(span)):
+                raise ValueError(
+                    f"step = {self.step:g} cannot go from start = {self.start:g} to stop = "
+                    f"{self.stop:g}; it must be nonzero with the sign of stop - start"
+                )
+        return self
+
+    def count(self) -> int:
+        """Number of velocities, without building the grid."""
+        if self.values is not None:
+            return len(self.values)
+        if self.num is not None:
+            return self.num
+        return int(np.floor((self.stop - self.start) / self.step * (1 + 1e-12))) + 1
+
+    def velocities(self) -> np.ndarray:
+        if self.values is not None:
+            return np.array(self.values, dtype=float)
+        if self.num is not None:
+            return np.linspace(self.start, self.stop, self.num)
+        return self.start + self.step * np.arange(self.count())
+
+
+class SweepSettings(_Strict):
+    """The grid and methods of ``shimmy sweep``."""
+
+    velocity: VelocityGrid = Field(description="{start, stop, num}, {start, stop, step} or a list")
+    damper_coefficient: list[Positive] | None = Field(
+        default=None, min_length=1, description="C_d values (default: the model's C_d)"
+    )
+    methods: list[Literal["perturbation", "harmonic_balance", "time_domain"]] = Field(
+        default=list(METHODS), min_length=1, description="any of " + ", ".join(METHODS)
+    )
+
+    @field_validator("velocity", mode="before")
+    @classmethod
+    def _list_is_values(cls, value: Any) -> Any:
+        return {"values": value} if isinstance(value, list) else value
+
+    @field_validator("damper_coefficient", mode="before")
+    @classmethod
+    def _scalar_is_list(cls, value: Any) -> Any:
+        return [value] if isinstance(value, int | float) and not isinstance(value, bool) else value
+
+    @field_validator("methods")
+    @classmethod
+    def _dedupe(cls, value: list[str]) -> list[str]:
+        return list(dict.fromkeys(value))
+
+
+class TimeDomainOptions(_Strict):
+    """Settings of the time-domain method; every one is optional."""
+
+    initial_state: dict[str, float] | Literal["harmonic_balance"] | None = Field(
+        default=None,
+        description='x(0) as {state = value, ...} (others 0), or "harmonic_balance" to start '
+        "on the predicted cycle; default: 1e-3 in the output state",
+    )
+    steps_per_period: int = Field(default=64, ge=16, le=4096, description="RK4 steps per period")
+    window_periods: int = Field(default=6, ge=4, le=1000, description="periods per window")
+    rtol: float = Field(default=1e-4, gt=0, lt=0.1, description="settling tolerance")
+    min_periods: float = Field(default=8.0, ge=0, description="periods before any verdict")
+    max_periods: float = Field(default=4000.0, gt=0, le=1e7, description="give up after this")
+    damper_scaling: bool = Field(
+        default=True,
+        description="integrate each velocity once and use the exact 1/C_d scaling for other C_d",
+    )
+
+    @field_validator("initial_state", mode="before")
+    @classmethod
+    def _initial_state_form(cls, value: Any) -> Any:
+        if isinstance(value, str) and value != "harmonic_balance":
+            raise ValueError(
+                f'expected a table of state values such as {{ theta = 1e-3 }} or "harmonic_balance", got {value!r}'
+            )
+        return value
+
+
 ModelParameters = Annotated[NoseGearParameters | StateSpaceParameters, Field(discriminator="kind")]
 
 
@@ -145,6 +269,8 @@ class ShimmyConfig(_Strict):
     name: str | None = Field(default=None, description="a label for the study")
     model: ModelParameters
     critical_speed: CriticalSpeedSettings = CriticalSpeedSettings()
+    sweep: SweepSettings | None = Field(default=None, description="the grid of `shimmy sweep`")
+    time_domain: TimeDomainOptions = TimeDomainOptions()
 
 
 # --------------------------------------------------------------------------- loading
@@ -216,7 +342,7 @@ def parse_config(text: str, fmt: str = "TOML", source: str = "<config>") -> Shim
     try:
         config = ShimmyConfig.model_validate(data)
     except ValidationError as exc:
-        lines = [_describe(err) for err in exc.errors()]
+        lines = [_describe(err) for err in exc.errors() if not _other_union_member(err)]
         raise ConfigError(f"{source}: invalid configuration:\n" + "\n".join(lines)) from None
     _check_model_builds(config, source)
     return config
@@ -277,6 +403,21 @@ _NOSE_GEAR_INPUTS = {
 # --------------------------------------------------------------------------- messages
 
 
+def _is_member_tag(part: Any) -> bool:
+    """pydantic names union members in error locations by their type, e.g. ``dict[str,float]``."""
+    return (
+        isinstance(part, str) and "[" in part and part.split("[")[0] in {"dict", "literal", "list"}
+    )
+
+
+def _other_union_member(err: dict[str, Any]) -> bool:
+    """The error of a union member the input plainly was not meant for (a table vs a string)."""
+    loc = err.get("loc", ())
+    return any(isinstance(p, str) and p.startswith("literal[") for p in loc) and not isinstance(
+        err.get("input"), str
+    )
+
+
 def _did_you_mean(word: str, choices: typing.Iterable[str]) -> str:
     close = difflib.get_close_matches(str(word), list(choices), n=1, cutoff=0.6)
     return f"; did you mean {close[0]!r}?" if close else ""
@@ -313,7 +454,7 @@ def _resolve(loc: tuple[Any, ...]) -> tuple[type[BaseModel] | None, list[str]]:
 
 
 def _describe(err: dict[str, Any]) -> str:
-    loc = tuple(err.get("loc", ()))
+    loc = tuple(p for p in err.get("loc", ()) if not _is_member_tag(p))
     kind = err.get("type", "")
     if kind == "extra_forbidden":
         parent, shown = _resolve(loc[:-1])
@@ -334,6 +475,10 @@ def _describe(err: dict[str, Any]) -> str:
         tag = err.get("ctx", {}).get("tag", "")
         hint = _did_you_mean(tag, ["nose-gear", "state-space"])
         return f"  - {where}.kind: {tag!r} is not a model kind; expected 'nose-gear' or 'state-space'{hint}"
+    if kind == "literal_error":
+        expected = re.findall(r"'([^']*)'", str(err.get("ctx", {}).get("expected", "")))
+        hint = _did_you_mean(err.get("input", ""), expected)
+        return f"  - {where}: {err.get('input')!r} is not one of {', '.join(expected)}{hint}"
     msg = str(err.get("msg", "invalid value"))
     msg = msg.removeprefix("Value error, ")
     if "input" in err and kind not in {"value_error", "assertion_error"}:

@@ -48,6 +48,8 @@ class HarmonicBalanceCycles:
         eigenvalue of the equivalent linear system is stable.
     converged : (k,) bool array
         Newton polishing reached |Re s| <= 1e-9 |s|.
+    mode_shape : (k, n) complex array
+        The cycle as ``x(t) = Re(mode_shape e^{i omega t})``, phased so that x_m peaks at t = 0.
     damper_coefficient : float
     """
 
@@ -58,6 +60,7 @@ class HarmonicBalanceCycles:
     amplitude: np.ndarray
     stable: np.ndarray
     converged: np.ndarray
+    mode_shape: np.ndarray
     damper_coefficient: float
 
 
@@ -164,8 +167,9 @@ def harmonic_balance(
     if rows.size == 0:
         empty = np.zeros(0)
         return HarmonicBalanceCycles(
-            rows, empty, empty, empty, np.zeros((0, n)), empty.astype(bool), empty.astype(bool), cd
-        )
+            rows, empty, empty, empty, np.zeros((0, n)), empty.astype(bool), empty.astype(bool),
+            np.zeros((0, n), dtype=complex), cd,
+        )  # fmt: skip
     a = a[rows]
     target = 1j * omega
     for _ in range(_NEWTON_STEPS):
@@ -182,7 +186,8 @@ def harmonic_balance(
     stable = (dsdc.real < 0) & (others.max(axis=-1) < -1e-9 * scale)
 
     x_m = c / (EQUIVALENT_DAMPING_FACTOR * cd)
-    amplitude = x_m[:, None] * np.abs(u) / np.abs(u[:, m : m + 1])
+    mode_shape = x_m[:, None] * u / u[:, m : m + 1]
+    amplitude = np.abs(mode_shape)
     order = np.lexsort((x_m, rows))
     return HarmonicBalanceCycles(
         velocity_index=rows[order],
@@ -192,6 +197,7 @@ def harmonic_balance(
         amplitude=amplitude[order],
         stable=stable[order],
         converged=converged[order],
+        mode_shape=mode_shape[order],
         damper_coefficient=cd,
     )
 
