@@ -105,6 +105,161 @@ def critical_speed(
     _print_crossings(report)
 
 
+@app.command("sweep")
+def sweep(
+    config: ConfigArg,
+    output: Annotated[
+        Path | None,
+        typer.Option(
+            "-o",
+            "--output",
+            help="Table to write (.parquet or .csv); default ./<config stem>.parquet.",
+        ),
+    ] = None,
+    fmt: Annotated[
+        str | None, typer.Option("--format", help="parquet or csv (default: from the suffix).")
+    ] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            "--workers",
+            min=1,
+            help="Worker processes for the time domain (default: CPUs available).",
+        ),
+    ] = None,
+    methods: Annotated[
+        str | None,
+        typer.Option(
+            "--methods", help="Comma-separated: perturbation,harmonic_balance,time_domain."
+        ),
+    ] = None,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", "-q", help="No progress and no summary.")
+    ] = False,
+    debug: DebugOpt = False,
+) -> None:
+    """Sweep the config's V x C_d grid with every method and write an amplitude-vs-V table."""
+    import time
+
+    def work() -> tuple[Any, ...]:
+        from shimmy_cli.config import load_config
+        from shimmy_cli.model import build_model
+        from shimmy_cli.sweep import default_workers, plan_sweep
+        from shimmy_cli.table import resolve_output
+
+        cfg = load_config(config)
+        out, out_fmt = resolve_output(output or Path(config.stem + ".parquet"), fmt)
+        chosen = (
+            [m.strip() for m in methods.split(",") if m.strip()] if methods is not None else None
+        )
+        if chosen is not None and not chosen:
+            raise typer.BadParameter("give at least one method", param_hint="--methods")
+        model = build_model(cfg.model)
+        plan = plan_sweep(cfg, model, chosen, source=str(config))
+        return cfg, model, plan, out, out_fmt, workers or default_workers()
+
+    cfg, model, plan, out, out_fmt, n_workers = _guarded(debug, work)
+    start = time.perf_counter()
+    with _progress_reporter(quiet, plan.n_points * len(plan.methods)) as progress:
+
+        def run() -> Any:
+            from shimmy_cli.sweep import run_sweep
+
+            return run_sweep(model, plan, workers=n_workers, progress=progress)
+
+        frame = _guarded(debug, run)
+    wall = time.perf_counter() - start
+
+    def save() -> Path:
+        import numpy
+        import scipy
+
+        from shimmy_cli.table import write_table
+
+        metadata = {
+            "shimmy_version": __version__,
+            "numpy_version": numpy.__version__,
+            "scipy_version": scipy.__version__,
+            "config_file": str(config),
+            "config": cfg.model_dump(mode="json"),
+            "methods": list(plan.methods),
+            "time_domain": {
+                **plan.time_domain.as_dict(),
+                "initial_state": plan.initial_state
+                if isinstance(plan.initial_state, str)
+                else dict(zip(model.states, map(float, plan.initial_state), strict=True)),
+                "damper_scaling": plan.damper_scaling,
+            },
+            "workers": n_workers,
+        }
+        return write_table(frame, out, out_fmt, metadata)
+
+    written = _guarded(debug, save)
+    if not quiet:
+        from shimmy_cli.sweep import pool_size
+
+        used = pool_size(plan, n_workers)
+        counts = frame.groupby(["method", "status"]).size()
+        lines = [
+            f"  {meth:<17} " + ", ".join(f"{st} {n}" for st, n in counts[meth].items())
+            for meth in plan.methods
+        ]
+        typer.echo(
+            f"swept {plan.velocities.size} velocities x {plan.damper_coefficients.size} C_d = "
+            f"{plan.n_points} points with {', '.join(plan.methods)} in {wall:.2f} s "
+            f"({f'{used} worker processes' if used > 1 else 'in-process'}); rows by status:\n"
+            + "\n".join(lines)
+            + f"\nwrote {len(frame)} rows to {written}",
+            err=True,
+        )
+
+
+class _progress_reporter:
+    """Progress on stderr: a rich bar on a terminal, plain lines otherwise, nothing if quiet."""
+
+    def __init__(self, quiet: bool, total: int) -> None:
+        self.quiet, self.total = quiet, total
+        self.bar: Any = None
+        self.last_line = 0.0
+
+    def __enter__(self) -> Callable[[int, int], None] | None:
+        import time
+
+        if self.quiet:
+            return None
+        if sys.stderr.isatty():
+            from rich.console import Console
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TaskProgressColumn,
+                TimeRemainingColumn,
+            )
+
+            self.bar = Progress(
+                "[progress.description]{task.description}", BarColumn(), MofNCompleteColumn(),
+                TaskProgressColumn(), TimeRemainingColumn(), console=Console(stderr=True),
+            )  # fmt: skip
+            self.bar.start()
+            task = self.bar.add_task("sweep", total=self.total)
+            return lambda done, total: self.bar.update(task, completed=done)
+        self.started = time.monotonic()
+
+        def plain(done: int, total: int) -> None:
+            now = time.monotonic()
+            if done == total or now - self.last_line >= 5.0:
+                self.last_line = now
+                rate = done / max(now - self.started, 1e-9)
+                typer.echo(f"progress: {done}/{total} points ({rate:.0f}/s)", err=True)
+
+        return plain
+
+    def __exit__(self, *exc: object) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+
 def _print_crossings(report: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table

@@ -36,6 +36,7 @@ __all__ = [
     "SweepSettings",
     "TimeDomainOptions",
     "VelocityGrid",
+    "did_you_mean",
     "load_config",
     "parse_config",
 ]
@@ -117,7 +118,7 @@ class StateSpaceParameters(_Strict):
         states = info.data.get("states") or []
         if value is not None and states and value not in states:
             raise ValueError(
-                f"{value!r} is not one of the states {states}{_did_you_mean(value, states)}"
+                f"{value!r} is not one of the states {states}{did_you_mean(value, states)}"
             )
         return value
 
@@ -418,7 +419,7 @@ def _other_union_member(err: dict[str, Any]) -> bool:
     )
 
 
-def _did_you_mean(word: str, choices: typing.Iterable[str]) -> str:
+def did_you_mean(word: str, choices: typing.Iterable[str]) -> str:
     close = difflib.get_close_matches(str(word), list(choices), n=1, cutoff=0.6)
     return f"; did you mean {close[0]!r}?" if close else ""
 
@@ -461,7 +462,7 @@ def _describe(err: dict[str, Any]) -> str:
         key = str(loc[-1])
         valid = list(parent.model_fields) if parent is not None else []
         where = ".".join([*shown, key])
-        return f"  - {where}: unknown key{_did_you_mean(key, valid)}"
+        return f"  - {where}: unknown key{did_you_mean(key, valid)}"
     parent, shown = _resolve(loc)
     where = ".".join(shown) or "(top level)"
     if kind == "missing":
@@ -473,11 +474,11 @@ def _describe(err: dict[str, Any]) -> str:
         return f"  - {where}.kind: missing required key (one of 'nose-gear', 'state-space')"
     if kind == "union_tag_invalid":
         tag = err.get("ctx", {}).get("tag", "")
-        hint = _did_you_mean(tag, ["nose-gear", "state-space"])
+        hint = did_you_mean(tag, ["nose-gear", "state-space"])
         return f"  - {where}.kind: {tag!r} is not a model kind; expected 'nose-gear' or 'state-space'{hint}"
     if kind == "literal_error":
         expected = re.findall(r"'([^']*)'", str(err.get("ctx", {}).get("expected", "")))
-        hint = _did_you_mean(err.get("input", ""), expected)
+        hint = did_you_mean(err.get("input", ""), expected)
         return f"  - {where}: {err.get('input')!r} is not one of {', '.join(expected)}{hint}"
     msg = str(err.get("msg", "invalid value"))
     msg = msg.removeprefix("Value error, ")

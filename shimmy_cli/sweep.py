@@ -1,0 +1,431 @@
+"""Sweep orchestration: a V x C_d grid through every method, into one tidy table.
+
+The pipeline is visible: :func:`plan_sweep` turns a config into a :class:`SweepPlan` (the
+grid, the methods, the time-domain settings) and refuses bad or oversized grids;
+:func:`run_sweep` runs each method over the grid and returns a pandas DataFrame with one
+row per grid point, method and cycle branch. A point that fails is a row with its status,
+never an exception that ends the sweep.
+
+The time-domain method runs in fixed-size batches (the same batches whatever the worker
+count, so results do not depend on it), in-process for one worker or one batch, otherwise in
+a process pool with an explicit ``spawn`` context.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from shimmy_cli.config import METHODS, ShimmyConfig, did_you_mean
+from shimmy_cli.errors import ConfigError
+from shimmy_cli.harmonic_balance import harmonic_balance
+from shimmy_cli.linear import critical_speeds, stability_margin
+from shimmy_cli.model import ShimmyModel
+from shimmy_cli.perturbation import limit_cycle_amplitude, limit_cycle_frequency, multiple_scales
+from shimmy_cli.time_domain import TimeDomainSettings, integrate_to_cycle
+
+__all__ = [
+    "SweepPlan",
+    "default_workers",
+    "plan_sweep",
+    "pool_size",
+    "run_sweep",
+    "table_columns",
+]
+
+#: Points per time-domain batch: large enough to amortize numpy's per-call cost.
+BATCH_POINTS = 512
+#: Default initial state: this much in the output state, the rest at rest.
+DEFAULT_KICK = 1e-3
+#: Bytes per table cell and per time-domain point, for the memory estimate.
+_BYTES_PER_CELL = 24
+
+ProgressCallback = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """What a sweep will compute.
+
+    Attributes
+    ----------
+    velocities : (nV,) array
+    damper_coefficients : (nC,) array
+    methods : tuple of str
+    time_domain : TimeDomainSettings
+    initial_state : (n,) array or "harmonic_balance"
+    damper_scaling : bool
+        Time domain: integrate each V once at the model's C_d and scale (exact, Eq. 2).
+    search_range : (float, float)
+        Where the perturbation method looks for Hopf points.
+    """
+
+    velocities: np.ndarray
+    damper_coefficients: np.ndarray
+    methods: tuple[str, ...]
+    time_domain: TimeDomainSettings
+    initial_state: np.ndarray | str
+    damper_scaling: bool = True
+    search_range: tuple[float, float] = (0.0, 1.0)
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_points(self) -> int:
+        return self.velocities.size * self.damper_coefficients.size
+
+
+def default_workers() -> int:
+    """CPUs available to this process."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _available_memory() -> int:
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 4 * 1024**3
+
+
+def plan_sweep(
+    config: ShimmyConfig,
+    model: ShimmyModel,
+    methods: list[str] | None = None,
+    source: str = "<config>",
+    memory_limit: int | None = None,
+) -> SweepPlan:
+    """Check a config's ``[sweep]`` and ``[time_domain]`` tables against the model.
+
+    Raises
+    ------
+    ConfigError
+        No ``[sweep]`` table, an unknown method, an initial state naming an unknown state,
+        or a grid whose table would not fit in memory (with the estimate and how to split).
+    """
+    if config.sweep is None:
+        raise ConfigError(
+            f"{source}: no [sweep] table; add one, e.g.\n"
+            "  [sweep]\n  velocity = { start = 150.0, stop = 1500.0, num = 60 }"
+        )
+    sweep = config.sweep
+    chosen = list(sweep.methods if methods is None else methods)
+    for name in chosen:
+        if name not in METHODS:
+            raise ConfigError(
+                f"unknown method {name!r}; expected any of {', '.join(METHODS)}"
+                f"{did_you_mean(name, METHODS)}"
+            )
+    n_v = sweep.velocity.count()
+    cds = sweep.damper_coefficient or [model.damper_coefficient]
+    n_points = n_v * len(cds)
+    rows = n_points * len(chosen)
+    cells = rows * (model.n_states + 10)
+    need = cells * _BYTES_PER_CELL
+    limit = memory_limit if memory_limit is not None else _available_memory() // 2
+    if need > limit:
+        parts = int(np.ceil(need / limit))
+        raise ConfigError(
+            f"{source}: sweep.velocity: the grid has {n_points:,} points x {len(chosen)} methods; "
+            f"its table would need about {need / 1024**3:.3g} GiB, more than the "
+            f"{limit / 1024**3:.3g} GiB at hand. Split the velocity range into {parts} or more "
+            "configs and run them one by one."
+        )
+    velocities = sweep.velocity.velocities()
+    if velocities.size == 0 or not np.all(np.isfinite(velocities)):
+        raise ConfigError(f"{source}: sweep.velocity: the grid is empty or not finite")
+
+    td = config.time_domain
+    init = td.initial_state
+    if init == "harmonic_balance":
+        initial: np.ndarray | str = "harmonic_balance"
+    else:
+        initial = np.zeros(model.n_states)
+        values = init if init is not None else {model.states[model.output_state]: DEFAULT_KICK}
+        for key, value in values.items():
+            if key not in model.states:
+                raise ConfigError(
+                    f"{source}: invalid configuration:\n  - time_domain.initial_state.{key}: "
+                    f"not a state of the model ({', '.join(model.states)})"
+                    f"{did_you_mean(key, model.states)}"
+                )
+            initial[model.states.index(key)] = value
+        if not np.any(initial):
+            raise ConfigError(
+                f"{source}: invalid configuration:\n  - time_domain.initial_state: all zero; "
+                "the gear would stay at rest"
+            )
+    settings = TimeDomainSettings(
+        steps_per_period=td.steps_per_period,
+        window_periods=td.window_periods,
+        rtol=td.rtol,
+        min_periods=td.min_periods,
+        max_periods=td.max_periods,
+    )
+    lo, hi = config.critical_speed.velocity_range
+    return SweepPlan(
+        velocities=velocities,
+        damper_coefficients=np.array(cds, dtype=float),
+        methods=tuple(chosen),
+        time_domain=settings,
+        initial_state=initial,
+        damper_scaling=td.damper_scaling,
+        search_range=(
+            min(lo, float(velocities.min())),
+            max(hi, float(velocities.max()) * 1.001 + 1e-9),
+        ),
+    )
+
+
+def pool_size(plan: SweepPlan, workers: int, damper_scaling: bool | None = None) -> int:
+    """Processes the time domain will really use: 1 (in-process) for one worker or one batch."""
+    if "time_domain" not in plan.methods:
+        return 1
+    scaled = plan.damper_scaling if damper_scaling is None else damper_scaling
+    points = plan.velocities.size if scaled else plan.n_points
+    batches = -(-points // BATCH_POINTS)
+    return 1 if workers <= 1 or batches <= 1 else min(workers, batches)
+
+
+def table_columns(model: ShimmyModel) -> list[str]:
+    """Columns of the sweep table, in order."""
+    amps = [f"amp_{s}" for s in model.states]
+    return [
+        "V", "Cd", "method", "branch", *amps, "omega", "frequency_hz", "stability", "status",
+        "simulated_time", "periods",
+    ]  # fmt: skip
+
+
+def run_sweep(
+    model: ShimmyModel,
+    plan: SweepPlan,
+    workers: int = 1,
+    progress: ProgressCallback | None = None,
+) -> Any:
+    """Run every method of ``plan`` over its grid; returns a pandas DataFrame.
+
+    ``progress(done, total)`` is called as grid points finish (time domain) or as a whole
+    method finishes (the analytic methods).
+    """
+    import pandas as pd
+
+    total = plan.n_points * len(plan.methods)
+    done = 0
+    parts = []
+
+    def tick(n: int) -> None:
+        nonlocal done
+        done += n
+        if progress is not None:
+            progress(done, total)
+
+    for method in plan.methods:
+        if method == "perturbation":
+            parts.append(_perturbation_rows(model, plan))
+            tick(plan.n_points)
+        elif method == "harmonic_balance":
+            parts.append(_harmonic_balance_rows(model, plan))
+            tick(plan.n_points)
+        else:
+            parts.append(_time_domain_rows(model, plan, workers, tick))
+    frame = pd.concat([pd.DataFrame(p) for p in parts], ignore_index=True)
+    frame["method"] = pd.Categorical(frame["method"], categories=list(METHODS))
+    frame = frame.sort_values(["method", "Cd", "V", "branch"], kind="stable", ignore_index=True)
+    frame["method"] = frame["method"].astype(str)
+    frame["stability"] = frame["stability"].astype(object).where(frame["stability"].notna(), None)
+    return frame[table_columns(model)]
+
+
+def _grid(plan: SweepPlan) -> tuple[np.ndarray, np.ndarray]:
+    """(V, C_d) of every point, C_d slowest."""
+    cd, v = np.meshgrid(plan.damper_coefficients, plan.velocities, indexing="ij")
+    return v.ravel(), cd.ravel()
+
+
+def _rows(
+    model: ShimmyModel,
+    method: str,
+    v: np.ndarray,
+    cd: np.ndarray,
+    amplitude: np.ndarray,
+    omega: np.ndarray,
+    stability: np.ndarray,
+    status: np.ndarray,
+    branch: np.ndarray | None = None,
+    simulated_time: np.ndarray | None = None,
+    periods: np.ndarray | None = None,
+) -> dict[str, Any]:
+    k = v.size
+    nan = np.full(k, np.nan)
+    rows: dict[str, Any] = {
+        "V": v,
+        "Cd": cd,
+        "method": np.full(k, method, dtype=object),
+        "branch": np.zeros(k, dtype=np.int64) if branch is None else branch.astype(np.int64),
+    }
+    for i, name in enumerate(model.states):
+        rows[f"amp_{name}"] = amplitude[:, i]
+    rows["omega"] = omega
+    rows["frequency_hz"] = omega / (2 * np.pi)
+    rows["stability"] = stability
+    rows["status"] = status
+    rows["simulated_time"] = nan if simulated_time is None else simulated_time
+    rows["periods"] = nan if periods is None else periods
+    return rows
+
+
+def _no_cycle_status(model: ShimmyModel, v: np.ndarray) -> np.ndarray:
+    """Where a method finds no cycle: ``no_cycle`` if the gear is linearly stable, else
+    ``diverged`` (nothing bounds the growth)."""
+    margin = stability_margin(model, v)
+    return np.where(margin < 0, "no_cycle", "diverged").astype(object)
+
+
+def _perturbation_rows(model: ShimmyModel, plan: SweepPlan) -> dict[str, Any]:
+    v, cd = _grid(plan)
+    n = model.n_states
+    hopf = [c for c in critical_speeds(model, plan.search_range) if c.kind == "hopf"]
+    amplitude = np.zeros((v.size, n))
+    omega = np.full(v.size, np.nan)
+    stability = np.full(v.size, None, dtype=object)
+    status = _no_cycle_status(model, v)
+    if hopf:
+        # each point takes the multiple-scales result of the nearest Hopf point
+        results = [multiple_scales(model, c) for c in hopf]
+        v0 = np.array([r.V0 for r in results])
+        nearest = np.abs(v[:, None] - v0[None, :]).argmin(axis=1)
+        for j, r in enumerate(results):
+            sel = nearest == j
+            amp = limit_cycle_amplitude(r, v[sel], cd[sel])
+            has = amp.max(axis=1) > 0
+            idx = np.flatnonzero(sel)[has]
+            amplitude[idx] = amp[has]
+            omega[idx] = limit_cycle_frequency(r, v[idx])
+            stability[idx] = "stable" if r.criticality == "supercritical" else "unstable"
+            status[idx] = "ok"
+    return _rows(model, "perturbation", v, cd, amplitude, omega, stability, status)
+
+
+def _harmonic_balance_rows(model: ShimmyModel, plan: SweepPlan) -> dict[str, Any]:
+    hb = harmonic_balance(model, plan.velocities)  # C_d only scales the amplitudes
+    n_v = plan.velocities.size
+    blocks = []
+    for cd in plan.damper_coefficients:
+        scale = hb.damper_coefficient / cd
+        found = np.zeros(n_v, dtype=bool)
+        found[hb.velocity_index] = True
+        branch = np.zeros(hb.velocity_index.size, dtype=np.int64)
+        for i in range(1, hb.velocity_index.size):
+            if hb.velocity_index[i] == hb.velocity_index[i - 1]:
+                branch[i] = branch[i - 1] + 1
+        amplitude = np.where(hb.converged[:, None], hb.amplitude * scale, np.nan)
+        stability = np.where(hb.stable, "stable", "unstable").astype(object)
+        status = np.where(hb.converged, "ok", "not_converged").astype(object)
+        stability[~hb.converged] = None
+        empty_v = plan.velocities[~found]
+        v = np.concatenate([hb.velocity, empty_v])
+        blocks.append(
+            _rows(
+                model,
+                "harmonic_balance",
+                v,
+                np.full(v.size, cd),
+                np.concatenate([amplitude, np.zeros((empty_v.size, model.n_states))]),
+                np.concatenate(
+                    [np.where(hb.converged, hb.omega, np.nan), np.full(empty_v.size, np.nan)]
+                ),
+                np.concatenate([stability, np.full(empty_v.size, None, dtype=object)]),
+                np.concatenate([status, _no_cycle_status(model, empty_v)]),
+                branch=np.concatenate([branch, np.zeros(empty_v.size, dtype=np.int64)]),
+            )
+        )
+    return {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+
+
+def _initial_states(
+    model: ShimmyModel, plan: SweepPlan, v: np.ndarray, cd: np.ndarray
+) -> np.ndarray:
+    """x(0) of every point: the configured state, or the largest stable harmonic-balance cycle
+    (the default kick where there is none)."""
+    if not isinstance(plan.initial_state, str):
+        return np.broadcast_to(plan.initial_state, (v.size, model.n_states)).copy()
+    x0 = np.zeros((v.size, model.n_states))
+    x0[:, model.output_state] = DEFAULT_KICK
+    unique_v, where = np.unique(v, return_inverse=True)
+    hb = harmonic_balance(model, unique_v)
+    start = {}
+    for k in range(hb.velocity_index.size):  # by amplitude within a velocity: the last wins
+        if hb.stable[k] and hb.converged[k]:
+            start[int(hb.velocity_index[k])] = hb.mode_shape[k].real
+    for k, i in enumerate(where):
+        if int(i) in start:
+            x0[k] = start[int(i)] * hb.damper_coefficient / cd[k]
+    return x0
+
+
+def _time_domain_rows(
+    model: ShimmyModel, plan: SweepPlan, workers: int, tick: Callable[[int], None]
+) -> dict[str, Any]:
+    v_all, cd_all = _grid(plan)
+    if plan.damper_scaling:
+        # x(t) solves the equations with C_d iff x(t) C_d / C_d' solves them with C_d': one run per V
+        v, cd = plan.velocities, np.full(plan.velocities.size, model.damper_coefficient)
+        weight = plan.damper_coefficients.size
+    else:
+        v, cd, weight = v_all, cd_all, 1
+    x0 = _initial_states(model, plan, v, cd)
+    amplitude = np.full((v.size, model.n_states), np.nan)
+    omega, sim_time, periods = (np.full(v.size, np.nan) for _ in range(3))
+    status = np.full(v.size, "not_converged", dtype=object)
+    batches = [np.arange(i, min(i + BATCH_POINTS, v.size)) for i in range(0, v.size, BATCH_POINTS)]
+    jobs = [(model, v[b], cd[b], x0[b], plan.time_domain) for b in batches]
+
+    def store(b: np.ndarray, out: tuple[np.ndarray, ...]) -> None:
+        amplitude[b], omega[b], status[b], sim_time[b], periods[b] = out
+        tick(b.size * weight)
+
+    if pool_size(plan, workers) == 1:
+        for b, job in zip(batches, jobs, strict=True):
+            store(b, _time_domain_batch(job))
+    else:
+        import multiprocessing
+
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=pool_size(plan, workers), mp_context=ctx) as pool:
+            futures = {
+                pool.submit(_time_domain_batch, job): b
+                for b, job in zip(batches, jobs, strict=True)
+            }
+            for fut in as_completed(futures):
+                store(futures[fut], fut.result())
+
+    if plan.damper_scaling:
+        # expand the per-V results to the grid, C_d slowest
+        n_c = plan.damper_coefficients.size
+        scale = np.repeat(model.damper_coefficient / plan.damper_coefficients, v.size)
+        amplitude = np.tile(amplitude, (n_c, 1)) * scale[:, None]
+        omega, sim_time, periods, status = (
+            np.tile(a, n_c) for a in (omega, sim_time, periods, status)
+        )
+    stability = np.where(status == "ok", "stable", None).astype(object)
+    return _rows(
+        model, "time_domain", v_all, cd_all, amplitude, omega, stability, status,
+        simulated_time=sim_time, periods=periods,
+    )  # fmt: skip
+
+
+def _time_domain_batch(job: tuple[Any, ...]) -> tuple[np.ndarray, ...]:
+    """Worker: integrate one batch (top level, so a spawned process can unpickle it)."""
+    model, v, cd, x0, settings = job
+    r = integrate_to_cycle(model, v, cd, x0, settings)
+    return r.amplitude, r.omega, r.status.astype(object), r.simulated_time, r.periods

@@ -1,0 +1,88 @@
+"""Table output: Parquet (with provenance metadata) or CSV, always written atomically.
+
+The table goes to a temporary file in the destination directory, which is then renamed over
+the destination: a reader never sees a half-written table, and an interrupted run leaves
+the previous file (or none) in place.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+from shimmy_cli.errors import ConfigError, ShimmyError
+
+__all__ = ["FORMATS", "read_metadata", "resolve_output", "write_table"]
+
+FORMATS = {".parquet": "parquet", ".csv": "csv"}
+METADATA_KEY = b"shimmy"
+
+
+def resolve_output(path: str | Path, fmt: str | None = None) -> tuple[Path, str]:
+    """Check an output path before any work: a known format and an existing directory.
+
+    ``fmt`` (``"parquet"`` or ``"csv"``) overrides the suffix.
+    """
+    path = Path(path)
+    if fmt is None:
+        fmt = FORMATS.get(path.suffix.lower())
+        if fmt is None:
+            raise ConfigError(
+                f"{path}: cannot write a table with suffix {path.suffix or '(none)'!r}; "
+                "use .parquet or .csv, or give --format parquet|csv"
+            )
+    elif fmt not in FORMATS.values():
+        raise ConfigError(f"unknown table format {fmt!r}; expected parquet or csv")
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise ConfigError(f"{path}: output directory {str(parent)!r} does not exist")
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory; give a file name such as results.parquet")
+    if not os.access(parent, os.W_OK):
+        raise ConfigError(f"{path}: output directory {str(parent)!r} is not writable")
+    return path, fmt
+
+
+def write_table(frame: Any, path: str | Path, fmt: str, metadata: dict[str, Any]) -> Path:
+    """Write ``frame`` (a pandas DataFrame) to ``path`` atomically.
+
+    Parquet files carry ``metadata`` as JSON under the schema key ``shimmy``; CSV files hold
+    the same columns.
+    """
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+    os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    try:
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; the table gets the usual mode
+        if fmt == "parquet":
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+
+            table = pa.Table.from_pandas(frame, preserve_index=False)
+            meta = dict(table.schema.metadata or {})
+            meta[METADATA_KEY] = json.dumps(metadata, default=str).encode()
+            pq.write_table(table.replace_schema_metadata(meta), tmp)
+        else:
+            frame.to_csv(tmp, index=False)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise ShimmyError(f"{path}: could not write the table ({exc.strerror or exc})") from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def read_metadata(path: str | Path) -> dict[str, Any]:
+    """The provenance a Parquet table was written with."""
+    import pyarrow.parquet as pq
+
+    meta = pq.read_schema(path).metadata or {}
+    return json.loads(meta[METADATA_KEY]) if METADATA_KEY in meta else {}
