@@ -26,6 +26,8 @@ __all__ = ["STATUSES", "TimeDomainResult", "TimeDomainSettings", "integrate_to_c
 
 STATUSES = ("ok", "no_cycle", "diverged", "not_converged")
 _OK, _NO_CYCLE, _DIVERGED, _NOT_CONVERGED, _RUNNING = range(5)
+#: Relative noise of a measured cycle amplitude (Hermite peaks at 64 steps per period).
+_NOISE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -175,16 +177,20 @@ def _run_group(
     for window in range(1, max_windows + 1):
         buf, dbuf = buf[:, :, : active.size], dbuf[:, :, : active.size]
         buf[:2], dbuf[:2] = prev, dprev
-        for k in range(steps):
-            x = _rk4_step(at, bt, x, h, m, dbuf[k + 1])
-            buf[k + 2] = x
-        dbuf[-1] = _rhs(at, bt, x, m)
+        with np.errstate(over="ignore", invalid="ignore"):  # a diverging point may overflow
+            for k in range(steps):
+                x = _rk4_step(at, bt, x, h, m, dbuf[k + 1])
+                buf[k + 2] = x
+            dbuf[-1] = _rhs(at, bt, x, m)
         prev, dprev = buf[-2:].copy(), dbuf[-2:].copy()
         t_end = t0 + steps * h
-        cycles, period = _last_cycles(buf, dbuf, m, t0, h)  # (3, n, P), (P,)
-        verdict, limit, decay = _judge(
-            cycles, period, last_limit, last_decay, x, scale0[active], lin_growth, settings
-        )
+        with np.errstate(
+            over="ignore", invalid="ignore", divide="ignore"
+        ):  # inf of diverged points
+            cycles, period = _last_cycles(buf, dbuf, m, t0, h)  # (3, n, P), (P,)
+            verdict, limit, decay = _judge(
+                cycles, period, last_limit, last_decay, x, scale0[active], lin_growth, settings
+            )
         if window <= min_windows:
             verdict = np.where(verdict == _DIVERGED, _DIVERGED, _RUNNING)
         if window == max_windows:
@@ -328,7 +334,8 @@ def _judge(
 
     Settled: the Aitken limit of the last three cycle amplitudes is within ``rtol`` of the
     last one, or (a nearly geometric slow approach) within 2 % and equal to the previous
-    window's limit to rtol / 4. Decaying to rest: the linear system is stable and two
+    window's limit to rtol / 4, or the changes are at the noise floor and the contraction
+    is fast enough that nothing larger than rtol hides behind it. Decaying to rest: the linear system is stable and two
     windows in a row shrink the amplitude at the linear rate (the damper no longer matters).
     """
     a0, a1, a2 = cycles
@@ -342,6 +349,12 @@ def _judge(
         agree = np.abs(limit - last_limit) / np.abs(limit)
         settled = np.all(gap <= rtol, axis=0) & np.all(agree <= rtol, axis=0)
         slow = np.all(gap <= 0.02, axis=0) & np.all(agree <= 0.25 * rtol, axis=0)
+        # Changes at the measurement's noise floor: settled if the contraction per cycle (near
+        # V0 about exp(-|growth| T), Eq. 19) cannot hide more than rtol behind that noise.
+        quiet = np.all(np.maximum(np.abs(d1), np.abs(d0)) <= _NOISE * np.abs(a2), axis=0)
+        contraction = np.exp(-np.abs(lin_growth) * period)
+        quiet &= _NOISE * contraction / (1 - contraction) <= rtol
+        limit = np.where(quiet, (a0 + a1 + a2) / 3, limit)
         shrink = np.log(a2 / a1)  # per cycle; the linear system gives growth * period
         linear_rate = lin_growth * period
         decay = (
@@ -350,11 +363,11 @@ def _judge(
             & np.all(np.abs(shrink - linear_rate) <= 0.02 * np.abs(linear_rate), axis=0)
         )
         blown = ~np.all(np.isfinite(x), axis=0) | (
-            np.nanmax(np.abs(x), axis=0) > settings.divergence_factor * scale0
+            np.abs(x).max(axis=0) > settings.divergence_factor * scale0
         )
     verdict = np.full(x.shape[1], _RUNNING)
     big_enough = np.all(a2 > 1e-9 * scale0, axis=0)
-    verdict[(settled | slow) & big_enough] = _OK
+    verdict[(settled | slow | quiet) & big_enough] = _OK
     verdict[(decay & last_decay) | np.all(a2 <= 1e-12 * scale0, axis=0)] = _NO_CYCLE
     verdict[blown] = _DIVERGED
     return verdict, limit, decay

@@ -1,0 +1,92 @@
+"""Batched time-domain integration against tight-tolerance solve_ivp, and its invariants."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from shimmy_cli.harmonic_balance import harmonic_balance
+from shimmy_cli.time_domain import TimeDomainSettings, integrate_to_cycle
+from tests.conftest import PAPER, paper_matrices, reference_amplitude
+
+CD = PAPER["damper_coefficient"]
+KICK = np.array([0.0, 1e-3, 0.0])
+
+
+@pytest.fixture(scope="module")
+def batch(paper_model):
+    """One batch holding points near and far from both Hopf points (196.26 and 5948.28)."""
+    v = np.array([150.0, 206.0, 300.0, 600.0, 1500.0, 5000.0, 5800.0])
+    return v, integrate_to_cycle(paper_model, v, np.full(v.size, CD), KICK)
+
+
+@pytest.mark.parametrize(
+    "velocity, t_settle, x0",
+    [
+        (300.0, 14.0, KICK),  # far from V0
+        (600.0, 8.0, KICK),
+        (1500.0, 8.0, KICK),
+        (5000.0, 30.0, KICK),
+        (206.0, 55.0, KICK),  # near the first Hopf point: V - V0 = 9.7
+        (5800.0, 70.0, KICK),  # near the second, on its cycle side below it
+    ],
+)
+def test_amplitude_against_dop853(batch, velocity, t_settle, x0):
+    v, result = batch
+    i = int(np.flatnonzero(v == velocity)[0])
+    ref, omega_ref = reference_amplitude(*paper_matrices(), velocity, x0, t_settle)
+    assert result.status[i] == "ok"
+    np.testing.assert_allclose(result.amplitude[i], ref, rtol=1e-3)
+    assert result.omega[i] == pytest.approx(omega_ref, rel=1e-4)
+
+
+def test_below_v0_decays_to_rest(batch):
+    v, result = batch
+    assert result.status[0] == "no_cycle"
+    np.testing.assert_array_equal(result.amplitude[0], 0.0)
+    assert np.isnan(result.omega[0])
+
+
+def test_result_does_not_depend_on_the_batch(paper_model, batch):
+    # to rounding: numpy's vector kernels may sum in another order for another batch length
+    v, result = batch
+    for i in (2, 4):
+        alone = integrate_to_cycle(paper_model, v[i : i + 1], np.array([CD]), KICK)
+        np.testing.assert_allclose(alone.amplitude[0], result.amplitude[i], rtol=1e-11)
+        assert alone.status[0] == result.status[i]
+
+
+def test_exact_inverse_damper_scaling(paper_model):
+    # if x(t) solves Eq. (2) with C_d, then x(t) C_d / C_d' solves it with C_d'
+    v = np.array([400.0, 1200.0])
+    base = integrate_to_cycle(paper_model, v, np.full(2, CD), KICK)
+    for cd in (0.25 * CD, 3.0 * CD):
+        other = integrate_to_cycle(paper_model, v, np.full(2, cd), KICK * CD / cd)
+        np.testing.assert_allclose(other.amplitude * cd, base.amplitude * CD, rtol=1e-9)
+        np.testing.assert_allclose(other.omega, base.omega, rtol=1e-9)
+
+
+def test_start_on_harmonic_balance_cycle_agrees(paper_model):
+    v = np.array([250.0, 900.0])
+    hb = harmonic_balance(paper_model, v)
+    from_kick = integrate_to_cycle(paper_model, v, np.full(2, CD), KICK)
+    from_hb = integrate_to_cycle(paper_model, v, np.full(2, CD), hb.mode_shape.real)
+    np.testing.assert_allclose(from_hb.amplitude, from_kick.amplitude, rtol=2e-4)
+    assert np.all(from_hb.simulated_time < from_kick.simulated_time)
+
+
+def test_unsettled_point_is_not_converged(paper_model):
+    # 5 in/s above V0 the approach takes far more than 40 periods: say so, with no number
+    settings = TimeDomainSettings(max_periods=40.0)
+    r = integrate_to_cycle(paper_model, np.array([201.0]), np.array([CD]), KICK, settings)
+    assert r.status[0] == "not_converged"
+    assert np.all(np.isnan(r.amplitude[0]))
+    assert r.periods[0] == pytest.approx(42, abs=6)
+
+
+def test_divergence_is_detected(paper_model):
+    # with a negative damper the cycle cannot bound the growth
+    weak = paper_model.with_damper_coefficient(CD)
+    r = integrate_to_cycle(weak, np.array([600.0]), np.array([-CD]), KICK)
+    assert r.status[0] == "diverged"
+    assert np.all(np.isnan(r.amplitude[0]))
