@@ -41,7 +41,7 @@ def test_amplitude_against_dop853(batch, velocity, t_settle, x0):
 
 
 def test_below_v0_decays_to_rest(batch):
-    v, result = batch
+    _, result = batch
     assert result.status[0] == "no_cycle"
     np.testing.assert_array_equal(result.amplitude[0], 0.0)
     assert np.isnan(result.omega[0])

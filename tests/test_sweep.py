@@ -1,0 +1,139 @@
+"""Sweep orchestration: the three methods side by side, the pool, the table files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from shimmy_cli import sweep as sweep_module
+from shimmy_cli.config import parse_config
+from shimmy_cli.linear import critical_speeds
+from shimmy_cli.model import build_model
+from shimmy_cli.sweep import plan_sweep, run_sweep
+from shimmy_cli.table import read_metadata, write_table
+from tests.conftest import CONFIGS
+
+BASE = (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]
+
+
+def make(sweep: str, time_domain: str = "") -> tuple:
+    cfg = parse_config(
+        BASE + "[sweep]\n" + sweep + "\n[time_domain]\n" + time_domain, source="t.toml"
+    )
+    model = build_model(cfg.model)
+    return cfg, model, plan_sweep(cfg, model, source="t.toml")
+
+
+def amp(frame: pd.DataFrame, method: str, state: str = "theta") -> np.ndarray:
+    return frame[frame.method == method][f"amp_{state}"].to_numpy()
+
+
+@pytest.fixture(scope="module")
+def v0(paper_model):
+    return critical_speeds(paper_model, (1.0, 1e4))[0].V0
+
+
+def test_all_methods_agree_as_v_approaches_v0(v0):
+    deltas = np.array([2.5, 5.0, 10.0, 20.0])
+    values = ", ".join(repr(float(v)) for v in v0 + deltas)
+    _, model, plan = make(f"velocity = [{values}]", 'initial_state = "harmonic_balance"')
+    frame = run_sweep(model, plan)
+    assert (frame.status == "ok").all()
+    td, hb, ms = (amp(frame, m) for m in ("time_domain", "harmonic_balance", "perturbation"))
+    # harmonic balance tracks the integration closely; the first-order result converges to it
+    np.testing.assert_allclose(hb, td, rtol=2e-3)
+    err = np.abs(ms / td - 1)
+    assert err[0] < 0.01
+    assert np.all(np.diff(err) > 0)
+    np.testing.assert_allclose(err[1:] / err[:-1], 2.0, rtol=0.3)
+
+
+def test_harmonic_balance_tracks_time_domain_far_from_v0():
+    _, model, plan = make(
+        "velocity = [400.0, 900.0, 1500.0, 3000.0]\ndamper_coefficient = [1134.0, 4536.0]"
+    )
+    frame = run_sweep(model, plan)
+    for state in ("theta_dot", "theta", "y"):
+        np.testing.assert_allclose(
+            amp(frame, "harmonic_balance", state), amp(frame, "time_domain", state), rtol=0.01
+        )
+    hb_w = frame[frame.method == "harmonic_balance"].omega.to_numpy()
+    td_w = frame[frame.method == "time_domain"].omega.to_numpy()
+    np.testing.assert_allclose(hb_w, td_w, rtol=0.01)
+
+
+def test_amplitude_inverse_in_damper_coefficient_by_separate_integrations():
+    cds = [1134.0, 2268.0, 4536.0]
+    _, model, plan = make(
+        f"velocity = [230.0, 700.0]\ndamper_coefficient = {cds}\nmethods = ['time_domain']",
+        "damper_scaling = false",
+    )
+    frame = run_sweep(model, plan)
+    assert (frame.status == "ok").all()
+    product = (frame.amp_theta * frame.Cd).to_numpy().reshape(3, 2)
+    np.testing.assert_allclose(product, np.broadcast_to(product[1], product.shape), rtol=3e-4)
+    # and the fast path (one run per V, scaled) gives the same table
+    _, _, scaled = make(
+        f"velocity = [230.0, 700.0]\ndamper_coefficient = {cds}\nmethods = ['time_domain']"
+    )
+    fast = run_sweep(model, scaled)
+    np.testing.assert_allclose(fast.amp_theta, frame.amp_theta, rtol=3e-4)
+
+
+def test_below_v0_every_method_says_no_cycle():
+    _, model, plan = make("velocity = [50.0, 120.0, 180.0]")
+    frame = run_sweep(model, plan)
+    assert (frame.status == "no_cycle").all()
+    assert (frame.filter(like="amp_") == 0).all().all()
+    assert frame.stability.isna().all()
+
+
+def test_table_is_tidy(paper_model):
+    _, model, plan = make(
+        "velocity = { start = 150.0, stop = 450.0, step = 100.0 }\ndamper_coefficient = [1134.0, 2268.0]"
+    )
+    frame = run_sweep(model, plan)
+    assert len(frame) == 4 * 2 * 3
+    assert list(frame.columns[:4]) == ["V", "Cd", "method", "branch"]
+    assert frame.groupby(["method", "Cd"]).size().eq(4).all()
+    ok = frame.status == "ok"
+    assert set(frame.stability[ok]) == {"stable"}
+    np.testing.assert_allclose(frame.frequency_hz, frame.omega / (2 * np.pi))
+    td = frame[frame.method == "time_domain"]
+    assert (td.simulated_time > 0).all() and (td.periods[td.status == "ok"] > 8).all()
+
+
+def test_workers_do_not_change_the_table(monkeypatch):
+    _, model, plan = make(
+        "velocity = { start = 300.0, stop = 1500.0, num = 24 }\nmethods = ['time_domain']"
+    )
+    monkeypatch.setattr(sweep_module, "BATCH_POINTS", 5)  # 5 batches, so the pool is used
+    assert sweep_module.pool_size(plan, 2) == 2
+    one = run_sweep(model, plan, workers=1)
+    two = run_sweep(model, plan, workers=2)
+    pd.testing.assert_frame_equal(one, two)
+
+
+def test_parquet_and_csv_round_trip(tmp_path):
+    _, model, plan = make("velocity = [150.0, 400.0, 800.0]")
+    frame = run_sweep(model, plan)
+    meta = {"shimmy_version": "x", "config": {"a": 1}, "time_domain": plan.time_domain.as_dict()}
+    pq_path = write_table(frame, tmp_path / "t.parquet", "parquet", meta)
+    csv_path = write_table(frame, tmp_path / "t.csv", "csv", meta)
+    back_pq, back_csv = pd.read_parquet(pq_path), pd.read_csv(csv_path)
+    assert list(back_pq.columns) == list(frame.columns) == list(back_csv.columns)
+    for col in frame.columns:
+        if frame[col].dtype.kind == "f":
+            np.testing.assert_allclose(back_pq[col], frame[col], rtol=0, equal_nan=True)
+            np.testing.assert_allclose(back_csv[col], frame[col], rtol=1e-15, equal_nan=True)
+        else:
+            assert (
+                back_pq[col].fillna("").astype(str).tolist()
+                == frame[col].fillna("").astype(str).tolist()
+            )
+    assert read_metadata(pq_path) == meta
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "t.csv",
+        "t.parquet",
+    ]  # no temp files left
