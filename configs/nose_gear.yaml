@@ -14,3 +14,9 @@ model:
   damper_coefficient: 2268.0    # C_d, lb s^2 in / rad^2
 critical_speed:
   velocity_range: [1.0, 10000.0]  # in/s
+sweep:                          # `shimmy sweep`: the amplitude-vs-V curves of the paper's Fig. 4-5
+  velocity: {start: 150.0, stop: 1500.0, num: 28}   # in/s; or step: ..., or a list
+  damper_coefficient: [1134.0, 2268.0, 4536.0]      # C_d values (half, paper, double)
+  methods: [perturbation, harmonic_balance, time_domain]
+time_domain:                    # all optional
+  initial_state: {theta: 1.0e-3}  # rad; or harmonic_balance to start on the predicted cycle

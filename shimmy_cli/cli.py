@@ -142,7 +142,8 @@ def sweep(
     import time
 
     def work() -> tuple[Any, ...]:
-        from shimmy_cli.config import load_config
+        from shimmy_cli.config import METHODS, did_you_mean, load_config
+        from shimmy_cli.errors import ConfigError
         from shimmy_cli.model import build_model
         from shimmy_cli.sweep import default_workers, plan_sweep
         from shimmy_cli.table import resolve_output
@@ -150,10 +151,18 @@ def sweep(
         cfg = load_config(config)
         out, out_fmt = resolve_output(output or Path(config.stem + ".parquet"), fmt)
         chosen = (
-            [m.strip() for m in methods.split(",") if m.strip()] if methods is not None else None
+            list(dict.fromkeys(m.strip() for m in methods.split(",") if m.strip()))
+            if methods is not None
+            else None
         )
+        expected = f"expected any of {', '.join(METHODS)}"
         if chosen is not None and not chosen:
-            raise typer.BadParameter("give at least one method", param_hint="--methods")
+            raise ConfigError(f"--methods: give at least one method; {expected}")
+        for name in chosen or []:
+            if name not in METHODS:
+                raise ConfigError(
+                    f"--methods: unknown method {name!r}; {expected}{did_you_mean(name, METHODS)}"
+                )
         model = build_model(cfg.model)
         plan = plan_sweep(cfg, model, chosen, source=str(config))
         return cfg, model, plan, out, out_fmt, workers or default_workers()

@@ -35,7 +35,7 @@ def resolve_output(path: str | Path, fmt: str | None = None) -> tuple[Path, str]
                 "use .parquet or .csv, or give --format parquet|csv"
             )
     elif fmt not in FORMATS.values():
-        raise ConfigError(f"unknown table format {fmt!r}; expected parquet or csv")
+        raise ConfigError(f"--format: unknown table format {fmt!r}; expected parquet or csv")
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise ConfigError(f"{path}: output directory {str(parent)!r} does not exist")

@@ -26,8 +26,6 @@ __all__ = ["STATUSES", "TimeDomainResult", "TimeDomainSettings", "integrate_to_c
 
 STATUSES = ("ok", "no_cycle", "diverged", "not_converged")
 _OK, _NO_CYCLE, _DIVERGED, _NOT_CONVERGED, _RUNNING = range(5)
-#: Relative noise of a measured cycle amplitude (Hermite peaks at 64 steps per period).
-_NOISE = 1e-6
 
 
 @dataclass(frozen=True)
@@ -169,7 +167,7 @@ def _run_group(
     min_windows = int(np.ceil(settings.min_periods / settings.window_periods))
     prev = np.stack([x, x])  # the last two samples and their slopes, to join windows
     dprev = np.stack([_rhs(at, bt, x, m)] * 2)
-    last_limit = np.full((n, p), np.nan)  # previous window's extrapolated cycle amplitude
+    history = np.full((2, n, p), np.nan)  # last-cycle amplitudes of the two previous windows
     last_decay = np.zeros(p, dtype=bool)
     t0 = np.zeros(p)
     buf = np.empty((steps + 2, n, p))
@@ -189,7 +187,15 @@ def _run_group(
         ):  # inf of diverged points
             cycles, period = _last_cycles(buf, dbuf, m, t0, h)  # (3, n, P), (P,)
             verdict, limit, decay = _judge(
-                cycles, period, last_limit, last_decay, x, scale0[active], lin_growth, settings
+                cycles,
+                period,
+                history,
+                last_decay,
+                x,
+                scale0[active],
+                lin_growth,
+                settings.window_periods,
+                settings,
             )
         if window <= min_windows:
             verdict = np.where(verdict == _DIVERGED, _DIVERGED, _RUNNING)
@@ -212,7 +218,8 @@ def _run_group(
             lin_growth[keep],
         )
         at, bt, prev, dprev = at[:, :, keep], bt[:, keep], prev[:, :, keep], dprev[:, :, keep]
-        last_limit, last_decay = limit[:, keep], decay[keep]
+        history = np.stack([history[1], cycles[2]])[:, :, keep]
+        last_decay = decay[keep]
         if active.size == 0:
             break
     sim_time[active] = t0
@@ -323,38 +330,46 @@ def _last_cycles(
 def _judge(
     cycles: np.ndarray,
     period: np.ndarray,
-    last_limit: np.ndarray,
+    history: np.ndarray,
     last_decay: np.ndarray,
     x: np.ndarray,
     scale0: np.ndarray,
     lin_growth: np.ndarray,
+    window_cycles: float,
     settings: TimeDomainSettings,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Status of every active point after a window, the extrapolated amplitude, decay flag.
+    """Status of every active point after a window, its cycle amplitude, and the decay flag.
 
-    Settled: the Aitken limit of the last three cycle amplitudes is within ``rtol`` of the
-    last one, or (a nearly geometric slow approach) within 2 % and equal to the previous
-    window's limit to rtol / 4, or the changes are at the noise floor and the contraction
-    is fast enough that nothing larger than rtol hides behind it. Decaying to rest: the linear system is stable and two
-    windows in a row shrink the amplitude at the linear rate (the damper no longer matters).
+    ``history`` holds the last-cycle amplitudes of the two previous windows. The drift per
+    window D and its ratio R = D_w / D_{w-1} (the contraction towards the cycle) are measured
+    where D stands clear of the measurement noise (estimated from the second difference of
+    the window's three cycles); elsewhere R is bounded by the contraction the amplitude
+    equation predicts near V0, exp(-|growth| t) (Eq. 19 linearized about the cycle). The point
+    is settled when the remaining change (|D| + noise) R / (1 - R), the Aitken extrapolation
+    of the approach, is below ``rtol``; it is reported extrapolated where R was measured.
+    Decaying to rest: the linear system is stable and two windows in a row shrink the
+    amplitude at the linear rate (the damper no longer matters).
     """
     a0, a1, a2 = cycles
-    rtol = settings.rtol
+    older, previous = history
     with np.errstate(divide="ignore", invalid="ignore"):
-        d1, d0 = a2 - a1, a1 - a0
-        ratio = d1 / d0
-        limit = np.where(np.abs(ratio) < 1, a2 + d1 * ratio / (1 - ratio), np.nan)
-        limit = np.where(d1 == 0, a2, limit)
-        gap = np.abs(limit - a2) / np.abs(limit)
-        agree = np.abs(limit - last_limit) / np.abs(limit)
-        settled = np.all(gap <= rtol, axis=0) & np.all(agree <= rtol, axis=0)
-        slow = np.all(gap <= 0.02, axis=0) & np.all(agree <= 0.25 * rtol, axis=0)
-        # Changes at the measurement's noise floor: settled if the contraction per cycle (near
-        # V0 about exp(-|growth| T), Eq. 19) cannot hide more than rtol behind that noise.
-        quiet = np.all(np.maximum(np.abs(d1), np.abs(d0)) <= _NOISE * np.abs(a2), axis=0)
-        contraction = np.exp(-np.abs(lin_growth) * period)
-        quiet &= _NOISE * contraction / (1 - contraction) <= rtol
-        limit = np.where(quiet, (a0 + a1 + a2) / 3, limit)
+        size = np.abs(a2)
+        noise = np.maximum(np.abs(a2 - 2.0 * a1 + a0), 1e-12 * size)
+        drift, drift_before = a2 - previous, previous - older
+        ratio = drift / drift_before
+        measured = (
+            (np.abs(drift) > 10 * noise)
+            & (np.abs(drift_before) > 10 * noise)
+            & (ratio > 0)
+            & (ratio < 1)
+        )
+        predicted = np.exp(-np.abs(lin_growth) * period * window_cycles)[None, :]
+        contraction = np.where(measured, ratio, np.maximum(predicted, 0.0))
+        remaining = (np.abs(drift) + 3 * noise) * contraction / (1 - contraction) + noise
+        settled = np.all(remaining <= settings.rtol * size, axis=0) & np.all(
+            np.isfinite(remaining), axis=0
+        )
+        limit = np.where(measured, a2 + drift * contraction / (1 - contraction), (a0 + a1 + a2) / 3)
         shrink = np.log(a2 / a1)  # per cycle; the linear system gives growth * period
         linear_rate = lin_growth * period
         decay = (
@@ -367,7 +382,7 @@ def _judge(
         )
     verdict = np.full(x.shape[1], _RUNNING)
     big_enough = np.all(a2 > 1e-9 * scale0, axis=0)
-    verdict[(settled | slow | quiet) & big_enough] = _OK
+    verdict[settled & big_enough] = _OK
     verdict[(decay & last_decay) | np.all(a2 <= 1e-12 * scale0, axis=0)] = _NO_CYCLE
     verdict[blown] = _DIVERGED
     return verdict, limit, decay

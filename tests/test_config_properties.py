@@ -19,6 +19,9 @@ from shimmy_cli.config import (
     NoseGearParameters,
     ShimmyConfig,
     StateSpaceParameters,
+    SweepSettings,
+    TimeDomainOptions,
+    VelocityGrid,
     parse_config,
 )
 from shimmy_cli.errors import ConfigError
@@ -36,6 +39,9 @@ SCHEMA_PATHS = {
     *(f"model.{k}" for k in NoseGearParameters.model_fields),
     *(f"model.{k}" for k in StateSpaceParameters.model_fields),
     *(f"critical_speed.{k}" for k in CriticalSpeedSettings.model_fields),
+    *(f"sweep.{k}" for k in SweepSettings.model_fields),
+    *(f"sweep.velocity.{k}" for k in VelocityGrid.model_fields),
+    *(f"time_domain.{k}" for k in TimeDomainOptions.model_fields),
 }
 LINE_AND_COLUMN = re.compile(r"line \d+, column \d+")
 
