@@ -137,3 +137,31 @@ def test_parquet_and_csv_round_trip(tmp_path):
         "t.csv",
         "t.parquet",
     ]  # no temp files left
+
+
+def test_cli_sweep_writes_provenance(tmp_path):
+    from typer.testing import CliRunner
+
+    from shimmy_cli import __version__
+    from shimmy_cli.cli import app
+
+    config = tmp_path / "gear.toml"
+    config.write_text(BASE + "[sweep]\nvelocity = [150.0, 500.0]\ndamper_coefficient = [2268.0]\n")
+    out = tmp_path / "gear.parquet"
+    result = CliRunner().invoke(app, ["sweep", str(config), "-o", str(out), "--workers", "1"])
+    assert result.exit_code == 0, result.stderr
+    assert "no_cycle 1, ok 1" in result.stderr and str(out) in result.stderr
+    meta = read_metadata(out)
+    assert meta["shimmy_version"] == __version__
+    assert meta["numpy_version"] == np.__version__
+    import scipy
+
+    assert meta["scipy_version"] == scipy.__version__
+    assert meta["config"] == parse_config(config.read_text(), source="x").model_dump(mode="json")
+    assert meta["time_domain"]["rtol"] == 1e-4 and meta["time_domain"]["damper_scaling"] is True
+    frame = pd.read_parquet(out)
+    assert len(frame) == 6 and set(frame.method) == {
+        "perturbation",
+        "harmonic_balance",
+        "time_domain",
+    }
