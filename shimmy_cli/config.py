@@ -343,7 +343,7 @@ def parse_config(text: str, fmt: str = "TOML", source: str = "<config>") -> Shim
     try:
         config = ShimmyConfig.model_validate(data)
     except ValidationError as exc:
-        lines = [_describe(err) for err in exc.errors() if not _other_union_member(err)]
+        lines = [_describe(err, data) for err in exc.errors() if not _other_union_member(err)]
         raise ConfigError(f"{source}: invalid configuration:\n" + "\n".join(lines)) from None
     _check_model_builds(config, source)
     return config
@@ -454,16 +454,47 @@ def _resolve(loc: tuple[Any, ...]) -> tuple[type[BaseModel] | None, list[str]]:
     return cls, shown
 
 
-def _describe(err: dict[str, Any]) -> str:
+def _as_in_file(shown: list[str], raw: Any) -> list[str]:
+    """The key path as the file spells it: drop what before-validators added (a list read as
+    ``{values = [...]}``, a number read as a one-item list)."""
+    out: list[str] = []
+    for i, part in enumerate(shown):
+        last = i == len(shown) - 1
+        if isinstance(raw, dict):
+            if part in raw:
+                raw = raw[part]
+            elif not last:
+                continue  # a key the loader inserted
+            out.append(part)
+        elif isinstance(raw, list):
+            if not part.isdigit():
+                continue  # a key the loader inserted over a list
+            if int(part) < len(raw):
+                raw = raw[int(part)]
+            elif not last:
+                continue
+            out.append(part)
+        else:
+            break  # a scalar the loader wrapped in a list
+    return out
+
+
+def _describe(err: dict[str, Any], raw: Any = None) -> str:
     loc = tuple(p for p in err.get("loc", ()) if not _is_member_tag(p))
     kind = err.get("type", "")
     if kind == "extra_forbidden":
         parent, shown = _resolve(loc[:-1])
         key = str(loc[-1])
         valid = list(parent.model_fields) if parent is not None else []
-        where = ".".join([*shown, key])
+        where = (
+            ".".join([*_as_in_file(shown, raw), key])
+            if raw is not None
+            else ".".join([*shown, key])
+        )
         return f"  - {where}: unknown key{did_you_mean(key, valid)}"
     parent, shown = _resolve(loc)
+    if raw is not None:
+        shown = _as_in_file(shown, raw)
     where = ".".join(shown) or "(top level)"
     if kind == "missing":
         owner, _ = _resolve(loc[:-1])

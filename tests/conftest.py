@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
 
 from shimmy_cli.model import ShimmyModel, nose_gear_model
+
+# CI replays the same examples every run (a red CI must be reproducible); locally they vary.
+settings.register_profile("ci", derandomize=True, database=None)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 

@@ -167,16 +167,15 @@ def test_velocity_bad_step(tmp_path, step, shown):
 def test_velocity_empty_list(tmp_path):
     assert_config_rejected(
         run(tmp_path, tiny("velocity = [300.0]", "velocity = []")),
-        "  - sweep.velocity.values: List should have at least 1 item after validation, "
-        "not 0, got []",
+        "  - sweep.velocity: List should have at least 1 item after validation, not 0, got []",
     )
 
 
 @pytest.mark.parametrize(
     ("velocity", "key", "shown"),
     [
-        ("[300.0, nan]", "values.1", "nan"),
-        ("[inf, 300.0]", "values.0", "inf"),
+        ("[300.0, nan]", "1", "nan"),
+        ("[inf, 300.0]", "0", "inf"),
         ("{ start = 150.0, stop = inf, num = 3 }", "stop", "inf"),
     ],
     ids=["nan-in-list", "inf-in-list", "inf-stop"],
@@ -191,7 +190,7 @@ def test_velocity_not_finite(tmp_path, velocity, key, shown):
 @pytest.mark.parametrize(
     ("velocity", "key", "shown"),
     [
-        ("[300.0, -5.0]", "values.1", "-5.0"),
+        ("[300.0, -5.0]", "1", "-5.0"),
         ("{ start = -150.0, stop = 1500.0, num = 3 }", "start", "-150.0"),
     ],
     ids=["in-list", "start"],
@@ -213,8 +212,8 @@ def test_velocity_unknown_key_suggests(tmp_path):
 @pytest.mark.parametrize(
     ("value", "expected"),
     [
-        ("0.0", "sweep.damper_coefficient.0: Input should be greater than 0, got 0.0"),
-        ("-1.0", "sweep.damper_coefficient.0: Input should be greater than 0, got -1.0"),
+        ("0.0", "sweep.damper_coefficient: Input should be greater than 0, got 0.0"),
+        ("-1.0", "sweep.damper_coefficient: Input should be greater than 0, got -1.0"),
         (
             "[1134.0, -2.0]",
             "sweep.damper_coefficient.1: Input should be greater than 0, got -2.0",

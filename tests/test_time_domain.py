@@ -90,3 +90,13 @@ def test_divergence_is_detected(paper_model):
     r = integrate_to_cycle(weak, np.array([600.0]), np.array([-CD]), KICK)
     assert r.status[0] == "diverged"
     assert np.all(np.isnan(r.amplitude[0]))
+
+
+@pytest.mark.parametrize("velocity, cd, t_settle", [(600.0, 1134.0, 8.0), (1500.0, 4536.0, 8.0)])
+def test_other_damper_coefficients_against_dop853(paper_model, velocity, cd, t_settle):
+    mass, k0, k1, d = paper_matrices()
+    ref, omega_ref = reference_amplitude(mass, k0, k1, d * cd / CD, velocity, KICK, t_settle)
+    r = integrate_to_cycle(paper_model, np.array([velocity]), np.array([cd]), KICK)
+    assert r.status[0] == "ok"
+    np.testing.assert_allclose(r.amplitude[0], ref, rtol=1e-3)
+    assert r.omega[0] == pytest.approx(omega_ref, rel=1e-4)
