@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from shimmy_cli.errors import ModelError
 from shimmy_cli.harmonic_balance import harmonic_balance
+from shimmy_cli.model import ShimmyModel
 from shimmy_cli.time_domain import TimeDomainSettings, integrate_to_cycle
 from tests.conftest import PAPER, paper_matrices, reference_amplitude
 
@@ -84,12 +86,64 @@ def test_unsettled_point_is_not_converged(paper_model):
     assert r.periods[0] == pytest.approx(42, abs=6)
 
 
+def reversed_damper(model: ShimmyModel) -> ShimmyModel:
+    """The paper's gear with the damper force reversed: it feeds the shimmy mode (gamma_R < 0)."""
+    return ShimmyModel(
+        model.mass, model.stiffness, model.stiffness_velocity, -model.damper_vector,
+        model.damper_state, model.damper_coefficient, model.states, model.output_state,
+    )  # fmt: skip
+
+
 def test_divergence_is_detected(paper_model):
-    # with a negative damper the cycle cannot bound the growth
-    weak = paper_model.with_damper_coefficient(CD)
-    r = integrate_to_cycle(weak, np.array([600.0]), np.array([-CD]), KICK)
+    # above V0 with a damper that feeds the mode, nothing bounds the growth
+    r = integrate_to_cycle(reversed_damper(paper_model), np.array([600.0]), np.array([CD]), KICK)
     assert r.status[0] == "diverged"
     assert np.all(np.isnan(r.amplitude[0]))
+    assert r.periods[0] < 50
+
+
+def test_tiny_kick_still_reaches_the_cycle(paper_model):
+    big = integrate_to_cycle(paper_model, np.array([600.0]), np.array([CD]), KICK)
+    tiny = integrate_to_cycle(paper_model, np.array([600.0]), np.array([CD]), KICK * 1e-7)
+    assert tiny.status[0] == "ok"
+    np.testing.assert_allclose(tiny.amplitude[0], big.amplitude[0], rtol=2e-4)
+
+
+def with_bystander(model: ShimmyModel) -> ShimmyModel:
+    """The paper's gear plus a state z' = -z the shimmy mode does not move."""
+    n = model.n_states
+    grow = np.zeros((n + 1, n + 1))
+    mass, k0, k1 = (grow.copy() for _ in range(3))
+    mass[:n, :n], k0[:n, :n], k1[:n, :n] = model.mass, model.stiffness, model.stiffness_velocity
+    mass[n, n], k0[n, n] = 1.0, 1.0
+    return ShimmyModel(
+        mass, k0, k1, np.append(model.damper_vector, 0.0), model.damper_state,
+        model.damper_coefficient, (*model.states, "z"), model.output_state,
+    )  # fmt: skip
+
+
+def test_state_outside_the_mode_does_not_block_settling(paper_model):
+    ref = integrate_to_cycle(paper_model, np.array([600.0]), np.array([CD]), KICK)
+    r = integrate_to_cycle(
+        with_bystander(paper_model), np.array([600.0]), np.array([CD]), np.append(KICK, 1e-3)
+    )
+    assert r.status[0] == "ok"
+    np.testing.assert_allclose(r.amplitude[0, :3], ref.amplitude[0], rtol=2e-4)
+
+
+def test_model_without_oscillation_decays_to_rest():
+    # x' = -(1 - V / 100) x - x |x|: no oscillatory mode at all; below V = 100 it decays
+    model = ShimmyModel(np.eye(1), np.eye(1), -0.01 * np.eye(1), np.ones(1), 0, 1.0, ("x",), 0)
+    r = integrate_to_cycle(model, np.array([50.0]), np.array([1.0]), np.array([0.5]))
+    assert r.status[0] == "no_cycle"
+    assert r.amplitude[0, 0] == 0.0
+
+
+def test_bad_arguments_are_refused(paper_model):
+    with pytest.raises(ModelError):
+        integrate_to_cycle(paper_model, np.array([600.0]), np.array([-CD]), KICK)
+    with pytest.raises(ModelError):
+        integrate_to_cycle(paper_model, np.array([600.0]), np.array([CD]), np.zeros(3))
 
 
 @pytest.mark.parametrize("velocity, cd, t_settle", [(600.0, 1134.0, 8.0), (1500.0, 4536.0, 8.0)])
