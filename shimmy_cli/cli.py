@@ -100,7 +100,7 @@ def critical_speed(
 
     report = _guarded(debug, work)
     if as_json:
-        sys.stdout.write(json.dumps(report) + "\n")
+        sys.stdout.write(json.dumps(report, allow_nan=False) + "\n")
         return
     _print_crossings(report)
 
@@ -169,7 +169,7 @@ def sweep(
 
     cfg, model, plan, out, out_fmt, n_workers = _guarded(debug, work)
     start = time.perf_counter()
-    with _progress_reporter(quiet, plan.n_points * len(plan.methods)) as progress:
+    with _ProgressReporter(quiet, plan.n_points * len(plan.methods)) as progress:
 
         def run() -> Any:
             from shimmy_cli.sweep import run_sweep
@@ -223,13 +223,13 @@ def sweep(
         )
 
 
-class _progress_reporter:
+class _ProgressReporter:
     """Progress on stderr: a rich bar on a terminal, plain lines otherwise, nothing if quiet."""
 
     def __init__(self, quiet: bool, total: int) -> None:
         self.quiet, self.total = quiet, total
         self.bar: Any = None
-        self.last_line = 0.0
+        self.started = self.last_line = 0.0
 
     def __enter__(self) -> Callable[[int, int], None] | None:
         import time
@@ -316,10 +316,19 @@ def _print_crossings(report: dict[str, Any]) -> None:
     for label, cell in rows:
         table.add_row(label, *(cell(c) for c in crossings))
     out.print(table)
-    out.print(
-        f"C_d = {report['damper_coefficient']:g}; amplitudes are half of peak-to-peak and scale as "
-        "1/C_d; alpha and gamma use u scaled to 1 in the output state and v to 1 in its first entry."
-    )
+    scalings = {
+        f"u to 1 in {c['eigenvector_scaling']['u']} and v to 1 in {c['eigenvector_scaling']['v']}"
+        for c in crossings
+        if c["eigenvector_scaling"]
+    }
+    notes = [
+        f"C_d = {report['damper_coefficient']:g}; amplitudes are half of peak-to-peak and scale "
+        "as 1/C_d."
+    ]
+    if scalings:
+        notes.append(f"alpha and gamma use {'; '.join(sorted(scalings))}.")
+    notes += [f"#{i + 1}: {c['error']}" for i, c in enumerate(crossings) if c.get("error")]
+    out.print(" ".join(notes[:2]), *notes[2:], sep="\n")
 
 
 def main() -> None:

@@ -251,6 +251,15 @@ class TimeDomainOptions(_Strict):
         description="integrate each velocity once and use the exact 1/C_d scaling for other C_d",
     )
 
+    @model_validator(mode="after")
+    def _periods_ordered(self) -> TimeDomainOptions:
+        if self.min_periods > self.max_periods:
+            raise ValueError(
+                f"min_periods = {self.min_periods:g} exceeds max_periods = {self.max_periods:g}: "
+                "no point could ever settle"
+            )
+        return self
+
     @field_validator("initial_state", mode="before")
     @classmethod
     def _initial_state_form(cls, value: Any) -> Any:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from shimmy_cli.errors import SolverError
 from shimmy_cli.linear import Crossing, critical_speeds
 from shimmy_cli.model import ShimmyModel
 from shimmy_cli.perturbation import multiple_scales
@@ -17,7 +18,8 @@ def _pair(z: complex) -> list[float]:
 
 
 def crossing_record(model: ShimmyModel, crossing: Crossing) -> dict[str, Any]:
-    """One crossing as a JSON-ready mapping; the cycle fields are None for a divergence."""
+    """One crossing as a JSON-ready mapping; the cycle fields are None for a divergence, and
+    for a degenerate Hopf point, whose reason is then in ``error``."""
     record: dict[str, Any] = {
         "V0": crossing.V0,
         "omega0": crossing.omega0,
@@ -32,10 +34,15 @@ def crossing_record(model: ShimmyModel, crossing: Crossing) -> dict[str, Any]:
         "amplitude_slope": None,
         "frequency_slope": None,
         "eigenvector_scaling": None,
+        "error": None,
     }
     if crossing.kind != "hopf":
         return record
-    ms = multiple_scales(model, crossing)
+    try:
+        ms = multiple_scales(model, crossing)
+    except SolverError as exc:  # one degenerate point does not sink the report
+        record["error"] = str(exc)
+        return record
     record.update(
         criticality=ms.criticality,
         cycle_side=ms.cycle_side,

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shimmy_cli.errors import ModelError
+from shimmy_cli.linear import NEUTRAL_TOLERANCE
 from shimmy_cli.model import ShimmyModel
 
 __all__ = ["EQUIVALENT_DAMPING_FACTOR", "HarmonicBalanceCycles", "harmonic_balance"]
@@ -139,6 +141,8 @@ def harmonic_balance(
     ([600.0], True)
     """
     cd = model.damper_coefficient if damper_coefficient is None else float(damper_coefficient)
+    if not (np.isfinite(cd) and cd > 0):
+        raise ModelError(f"C_d must be finite and > 0, got {cd}", key="damper_coefficient")
     vel = np.atleast_1d(np.asarray(velocities, dtype=float))
     n, m = model.n_states, model.damper_state
     a = model.state_matrix(vel)  # (nV, n, n)
@@ -183,7 +187,10 @@ def harmonic_balance(
     others = np.where(np.arange(n) == j[:, None], -np.inf, s.real)
     pair = np.abs(s - lam.conj()[:, None]) + np.where(np.arange(n) == j[:, None], np.inf, 0.0)
     others[np.arange(rows.size), np.argmin(pair, axis=-1)] = -np.inf
-    stable = (dsdc.real < 0) & (others.max(axis=-1) < -1e-9 * scale)
+    # a neutral mode (eigenvalue ~0, a free coordinate) does not make the cycle unstable
+    neutral = np.abs(s) <= NEUTRAL_TOLERANCE * scale[:, None]
+    others = np.where(neutral, -np.inf, others)
+    stable = (dsdc.real < 0) & (others.max(axis=-1) < 1e-9 * scale)
 
     x_m = c / (EQUIVALENT_DAMPING_FACTOR * cd)
     mode_shape = x_m[:, None] * u / u[:, m : m + 1]

@@ -16,7 +16,14 @@ from scipy.optimize import brentq
 
 from shimmy_cli.model import ShimmyModel
 
-__all__ = ["Crossing", "critical_speeds", "eigenvalues", "stability_margin"]
+__all__ = [
+    "NEUTRAL_TOLERANCE",
+    "Crossing",
+    "critical_speeds",
+    "eigenvalues",
+    "neutral_mode_count",
+    "stability_margin",
+]
 
 
 @dataclass(frozen=True)
@@ -50,9 +57,31 @@ def eigenvalues(model: ShimmyModel, velocities: float | np.ndarray) -> np.ndarra
     return np.take_along_axis(s, order, axis=-1)
 
 
-def stability_margin(model: ShimmyModel, velocities: float | np.ndarray) -> np.ndarray:
-    """Largest real part of the eigenvalues: < 0 stable, > 0 unstable (1/s)."""
-    return np.linalg.eigvals(model.state_matrix(velocities)).real.max(axis=-1)
+#: Eigenvalues within this fraction of the spectral radius of 0 are neutral (a free
+#: coordinate, say): a mode neutral over the whole range neither shimmies nor diverges.
+NEUTRAL_TOLERANCE = 1e-10
+
+
+def neutral_mode_count(model: ShimmyModel, velocities: np.ndarray) -> int:
+    """How many eigenvalues stay at 0 (within ``NEUTRAL_TOLERANCE``) at every velocity."""
+    s = np.abs(np.linalg.eigvals(model.state_matrix(np.atleast_1d(velocities))))
+    return int((s <= NEUTRAL_TOLERANCE * s.max(axis=-1, keepdims=True)).sum(axis=-1).min())
+
+
+def stability_margin(
+    model: ShimmyModel, velocities: float | np.ndarray, neutral: int = 0
+) -> np.ndarray:
+    """Largest real part of the eigenvalues: < 0 stable, > 0 unstable (1/s).
+
+    ``neutral`` eigenvalues nearest 0 (modes neutral over the whole range, from
+    :func:`neutral_mode_count`) are left out.
+    """
+    s = np.linalg.eigvals(model.state_matrix(velocities))
+    if neutral:
+        drop = np.argsort(np.abs(s), axis=-1)[..., :neutral]
+        s = s.copy()
+        np.put_along_axis(s, drop, -np.inf, axis=-1)
+    return s.real.max(axis=-1)
 
 
 def critical_speeds(
@@ -86,15 +115,19 @@ def critical_speeds(
     grid = np.linspace(lo, hi, grid_points)
     if lo > 0:
         grid = np.union1d(grid, np.geomspace(lo, hi, grid_points))
-    margin = stability_margin(model, grid)
+    neutral = neutral_mode_count(model, grid)
+    margin = stability_margin(model, grid, neutral)
     unstable = margin > 0
     crossings = []
     for i in np.flatnonzero(unstable[:-1] != unstable[1:]):
         a, b = grid[i], grid[i + 1]
         v0 = brentq(
-            lambda v: float(stability_margin(model, v)), a, b, xtol=1e-13 * max(b, 1.0), rtol=1e-15
-        )
+            lambda v: float(stability_margin(model, v, neutral)),
+            a, b, xtol=1e-13 * max(b, 1.0), rtol=1e-15,
+        )  # fmt: skip
         s = eigenvalues(model, v0)
+        if neutral:
+            s = s[np.argsort(np.abs(s))[neutral:]]
         scale = max(np.abs(s).max(), 1.0)
         # At V0 the crossing eigenvalue (or pair) has the largest real part.
         lead = s[s.real >= s.real.max() - 1e-9 * scale]

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shimmy_cli.errors import SolverError
+from shimmy_cli.errors import ModelError, SolverError
 from shimmy_cli.linear import Crossing
 from shimmy_cli.model import ShimmyModel
 
@@ -77,10 +77,6 @@ class MultipleScalesResult:
     def growth_rate_slope(self) -> float:
         """d Re(s)/dV at V0 = -b_R, 1/s per velocity unit."""
         return -self.beta_per_velocity.real
-
-    @property
-    def direction(self) -> str:
-        return "destabilizing" if self.growth_rate_slope > 0 else "restabilizing"
 
     @property
     def criticality(self) -> str:
@@ -152,8 +148,11 @@ def multiple_scales_coefficients(
     b = complex(v @ model.stiffness_velocity @ u) / alpha  # Eq. (21), beta / V1
     f1 = first_harmonic_coefficient(u[model.damper_state]) * model.damper_force_vector  # Eq. (16)
     gamma = complex(v @ f1) / alpha  # Eq. (22)
-    if gamma.real == 0.0 or b.real == 0.0:
-        raise SolverError(f"degenerate Hopf point at V0 = {V0:g}: gamma_R or beta_R vanishes")
+    if abs(gamma.real) <= 1e-12 * abs(gamma) or abs(b.real) <= 1e-12 * abs(b):
+        raise SolverError(
+            f"degenerate Hopf point at V0 = {V0:g}: gamma_R or beta_R vanishes, so the "
+            "first-order amplitude is undefined"
+        )
     return MultipleScalesResult(
         V0=V0,
         omega0=omega0,
@@ -197,6 +196,8 @@ def limit_cycle_amplitude(
     """
     v = np.asarray(velocity, dtype=float)
     cd = result.damper_coefficient if damper_coefficient is None else np.asarray(damper_coefficient)
+    if not np.all(np.isfinite(cd) & (np.asarray(cd) > 0)):
+        raise ModelError("C_d must be finite and > 0", key="damper_coefficient")
     a = _cycle_amplitude_a(result, v, 1.0) / cd  # a* is exactly proportional to 1 / C_d
     return 2.0 * a[..., None] * np.abs(result.u)
 

@@ -16,18 +16,21 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from shimmy_cli.config import METHODS, ShimmyConfig, did_you_mean
-from shimmy_cli.errors import ConfigError
+from shimmy_cli.errors import ConfigError, SolverError
 from shimmy_cli.harmonic_balance import harmonic_balance
-from shimmy_cli.linear import critical_speeds, stability_margin
+from shimmy_cli.linear import critical_speeds, neutral_mode_count, stability_margin
 from shimmy_cli.model import ShimmyModel
 from shimmy_cli.perturbation import limit_cycle_amplitude, limit_cycle_frequency, multiple_scales
 from shimmy_cli.time_domain import TimeDomainSettings, integrate_to_cycle
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "SweepPlan",
@@ -62,7 +65,9 @@ class SweepPlan:
     damper_scaling : bool
         Time domain: integrate each V once at the model's C_d and scale (exact, Eq. 2).
     search_range : (float, float)
-        Where the perturbation method looks for Hopf points.
+        Where the perturbation method looks for Hopf points, sampled at ``grid_points``.
+    neutral_modes : int
+        Eigenvalues that stay at 0 over the grid (free coordinates): left out of stability.
     """
 
     velocities: np.ndarray
@@ -72,7 +77,8 @@ class SweepPlan:
     initial_state: np.ndarray | str
     damper_scaling: bool = True
     search_range: tuple[float, float] = (0.0, 1.0)
-    metadata: dict[str, Any] = field(default_factory=dict)
+    grid_points: int = 2001
+    neutral_modes: int = 0
 
     @property
     def n_points(self) -> int:
@@ -96,6 +102,11 @@ def _available_memory() -> int:
     except OSError:
         pass
     return 4 * 1024**3
+
+
+def _gib(n_bytes: float) -> str:
+    gib = n_bytes / 1024**3
+    return f"{gib:,.0f}" if gib >= 10 else f"{gib:.2g}"
 
 
 def plan_sweep(
@@ -136,10 +147,10 @@ def plan_sweep(
     if need > limit:
         parts = int(np.ceil(need / limit))
         raise ConfigError(
-            f"{source}: sweep.velocity: the grid has {n_points:,} points x {len(chosen)} methods; "
-            f"its table would need about {need / 1024**3:.3g} GiB, more than the "
-            f"{limit / 1024**3:.3g} GiB at hand. Split the velocity range into {parts} or more "
-            "configs and run them one by one."
+            f"{source}: sweep.velocity: the grid has {n_points:,} points x {len(chosen)} "
+            f"method{'s' if len(chosen) > 1 else ''}; its table would need about "
+            f"{_gib(need)} GiB, more than the {_gib(limit)} GiB at hand. Split the velocity "
+            f"range into {parts:,} or more configs and run them one by one."
         )
     velocities = sweep.velocity.velocities()
     if velocities.size == 0 or not np.all(np.isfinite(velocities)):
@@ -173,6 +184,7 @@ def plan_sweep(
         max_periods=td.max_periods,
     )
     lo, hi = config.critical_speed.velocity_range
+    search = (min(lo, float(velocities.min())), max(hi, float(velocities.max()) * 1.001 + 1e-9))
     return SweepPlan(
         velocities=velocities,
         damper_coefficients=np.array(cds, dtype=float),
@@ -180,10 +192,9 @@ def plan_sweep(
         time_domain=settings,
         initial_state=initial,
         damper_scaling=td.damper_scaling,
-        search_range=(
-            min(lo, float(velocities.min())),
-            max(hi, float(velocities.max()) * 1.001 + 1e-9),
-        ),
+        search_range=search,
+        grid_points=config.critical_speed.grid_points,
+        neutral_modes=neutral_mode_count(model, np.linspace(*search, 64)),
     )
 
 
@@ -211,7 +222,7 @@ def run_sweep(
     plan: SweepPlan,
     workers: int = 1,
     progress: ProgressCallback | None = None,
-) -> Any:
+) -> pd.DataFrame:
     """Run every method of ``plan`` over its grid; returns a pandas DataFrame.
 
     ``progress(done, total)`` is called as grid points finish (time domain) or as a whole
@@ -284,31 +295,38 @@ def _rows(
     return rows
 
 
-def _no_cycle_status(model: ShimmyModel, v: np.ndarray) -> np.ndarray:
-    """Where a method finds no cycle: ``no_cycle`` if the gear is linearly stable, else
-    ``diverged`` (nothing bounds the growth)."""
-    margin = stability_margin(model, v)
-    return np.where(margin < 0, "no_cycle", "diverged").astype(object)
+def _without_cycle(
+    model: ShimmyModel, v: np.ndarray, neutral: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Status and amplitude where a method finds no cycle: ``no_cycle`` (amplitude 0) if the
+    gear is linearly stable, else ``diverged`` (nothing bounds the growth; amplitude NaN)."""
+    stable = stability_margin(model, v, neutral) < 0
+    status = np.where(stable, "no_cycle", "diverged").astype(object)
+    amplitude = np.where(stable[:, None], 0.0, np.full((v.size, model.n_states), np.nan))
+    return status, amplitude
 
 
 def _perturbation_rows(model: ShimmyModel, plan: SweepPlan) -> dict[str, Any]:
     v, cd = _grid(plan)
-    n = model.n_states
-    hopf = [c for c in critical_speeds(model, plan.search_range) if c.kind == "hopf"]
-    amplitude = np.zeros((v.size, n))
+    status, amplitude = _without_cycle(model, v, plan.neutral_modes)
     omega = np.full(v.size, np.nan)
     stability = np.full(v.size, None, dtype=object)
-    status = _no_cycle_status(model, v)
+    hopf = [
+        c for c in critical_speeds(model, plan.search_range, plan.grid_points) if c.kind == "hopf"
+    ]
     if hopf:
         # each point takes the multiple-scales result of the nearest Hopf point
-        results = [multiple_scales(model, c) for c in hopf]
-        v0 = np.array([r.V0 for r in results])
-        nearest = np.abs(v[:, None] - v0[None, :]).argmin(axis=1)
-        for j, r in enumerate(results):
-            sel = nearest == j
+        nearest = np.abs(v[:, None] - np.array([c.V0 for c in hopf])[None, :]).argmin(axis=1)
+        for j, crossing in enumerate(hopf):
+            sel = np.flatnonzero(nearest == j)
+            try:
+                r = multiple_scales(model, crossing)
+            except SolverError:  # a degenerate Hopf point fails its own points, not the sweep
+                status[sel], amplitude[sel] = "not_converged", np.nan
+                continue
             amp = limit_cycle_amplitude(r, v[sel], cd[sel])
             has = amp.max(axis=1) > 0
-            idx = np.flatnonzero(sel)[has]
+            idx = sel[has]
             amplitude[idx] = amp[has]
             omega[idx] = limit_cycle_frequency(r, v[idx])
             stability[idx] = "stable" if r.criticality == "supercritical" else "unstable"
@@ -318,38 +336,40 @@ def _perturbation_rows(model: ShimmyModel, plan: SweepPlan) -> dict[str, Any]:
 
 def _harmonic_balance_rows(model: ShimmyModel, plan: SweepPlan) -> dict[str, Any]:
     hb = harmonic_balance(model, plan.velocities)  # C_d only scales the amplitudes
-    n_v = plan.velocities.size
-    blocks = []
-    for cd in plan.damper_coefficients:
-        scale = hb.damper_coefficient / cd
-        found = np.zeros(n_v, dtype=bool)
-        found[hb.velocity_index] = True
-        branch = np.zeros(hb.velocity_index.size, dtype=np.int64)
-        for i in range(1, hb.velocity_index.size):
-            if hb.velocity_index[i] == hb.velocity_index[i - 1]:
-                branch[i] = branch[i - 1] + 1
-        amplitude = np.where(hb.converged[:, None], hb.amplitude * scale, np.nan)
-        stability = np.where(hb.stable, "stable", "unstable").astype(object)
-        status = np.where(hb.converged, "ok", "not_converged").astype(object)
-        stability[~hb.converged] = None
-        empty_v = plan.velocities[~found]
-        v = np.concatenate([hb.velocity, empty_v])
-        blocks.append(
-            _rows(
-                model,
-                "harmonic_balance",
-                v,
-                np.full(v.size, cd),
-                np.concatenate([amplitude, np.zeros((empty_v.size, model.n_states))]),
-                np.concatenate(
-                    [np.where(hb.converged, hb.omega, np.nan), np.full(empty_v.size, np.nan)]
-                ),
-                np.concatenate([stability, np.full(empty_v.size, None, dtype=object)]),
-                np.concatenate([status, _no_cycle_status(model, empty_v)]),
-                branch=np.concatenate([branch, np.zeros(empty_v.size, dtype=np.int64)]),
-            )
-        )
-    return {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+    found = np.zeros(plan.velocities.size, dtype=bool)
+    found[hb.velocity_index] = True
+    empty_v = plan.velocities[~found]
+    empty_status, empty_amplitude = _without_cycle(model, empty_v, plan.neutral_modes)
+    # one block over the velocity grid at the model's C_d, then scaled for every C_d
+    first = np.searchsorted(hb.velocity_index, hb.velocity_index, side="left")
+    block = {
+        "v": np.concatenate([hb.velocity, empty_v]),
+        "amplitude": np.concatenate(
+            [np.where(hb.converged[:, None], hb.amplitude, np.nan), empty_amplitude]
+        ),
+        "omega": np.concatenate([np.where(hb.converged, hb.omega, np.nan), np.full(empty_v.size, np.nan)]),
+        "stability": np.concatenate([
+            np.where(hb.converged, np.where(hb.stable, "stable", "unstable"), None).astype(object),
+            np.full(empty_v.size, None, dtype=object),
+        ]),
+        "status": np.concatenate(
+            [np.where(hb.converged, "ok", "not_converged").astype(object), empty_status]
+        ),
+        "branch": np.concatenate([np.arange(hb.velocity.size) - first, np.zeros(empty_v.size, dtype=int)]),
+    }  # fmt: skip
+    n_c, k = plan.damper_coefficients.size, block["v"].size
+    scale = np.repeat(hb.damper_coefficient / plan.damper_coefficients, k)
+    return _rows(
+        model,
+        "harmonic_balance",
+        np.tile(block["v"], n_c),
+        np.repeat(plan.damper_coefficients, k),
+        np.tile(block["amplitude"], (n_c, 1)) * scale[:, None],
+        np.tile(block["omega"], n_c),
+        np.tile(block["stability"], n_c),
+        np.tile(block["status"], n_c),
+        branch=np.tile(block["branch"], n_c),
+    )
 
 
 def _initial_states(

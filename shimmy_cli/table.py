@@ -11,9 +11,12 @@ import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from shimmy_cli.errors import ConfigError, ShimmyError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = ["FORMATS", "read_metadata", "resolve_output", "write_table"]
 
@@ -46,7 +49,7 @@ def resolve_output(path: str | Path, fmt: str | None = None) -> tuple[Path, str]
     return path, fmt
 
 
-def write_table(frame: Any, path: str | Path, fmt: str, metadata: dict[str, Any]) -> Path:
+def write_table(frame: pd.DataFrame, path: str | Path, fmt: str, metadata: dict[str, Any]) -> Path:
     """Write ``frame`` (a pandas DataFrame) to ``path`` atomically.
 
     Parquet files carry ``metadata`` as JSON under the schema key ``shimmy``; CSV files hold
@@ -72,12 +75,31 @@ def write_table(frame: Any, path: str | Path, fmt: str, metadata: dict[str, Any]
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+        _fsync_directory(path.parent)
     except OSError as exc:
         raise ShimmyError(f"{path}: could not write the table ({exc.strerror or exc})") from None
+    except Exception as exc:  # pyarrow's own errors, e.g. a column it cannot encode
+        raise ShimmyError(
+            f"{path}: could not write the table ({type(exc).__name__}: {exc})"
+        ) from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+def _fsync_directory(directory: Path) -> None:
+    """Make the rename itself durable (POSIX); a no-op where directories cannot be opened."""
+    try:
+        fd = os.open(directory or ".", os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
 
 
 def read_metadata(path: str | Path) -> dict[str, Any]:

@@ -16,8 +16,8 @@ from typer.testing import CliRunner
 
 from shimmy_cli.cli import app
 from shimmy_cli.errors import ConfigError
+from tests.conftest import CONFIGS
 
-CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 NOSE_TOML = (CONFIGS / "nose_gear.toml").read_text(encoding="utf-8")
 NOSE_YAML = (CONFIGS / "nose_gear.yaml").read_text(encoding="utf-8")
 STATE_SPACE_TOML = (CONFIGS / "nose_gear_state_space.toml").read_text(encoding="utf-8")
@@ -56,7 +56,8 @@ def assert_config_error(result, path: Path, *expected: str) -> None:
     """Exit 2, nothing on stdout, no traceback, stderr names the file and holds ``expected``."""
     assert result.exit_code == 2, (result.exit_code, result.stdout, result.stderr)
     assert result.stdout == ""
-    assert "Traceback" not in result.stdout
+    # an exception escaping the command would be kept here (CliRunner prints no traceback)
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
     assert "Traceback" not in result.stderr
     assert result.stderr.startswith(f"error: {path}: "), result.stderr
     for fragment in expected:

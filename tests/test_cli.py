@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 
@@ -73,7 +74,9 @@ def test_human_table():
 
 
 def test_module_entry_point_and_console_script():
-    for cmd in ([sys.executable, "-m", "shimmy_cli", "--version"],):
+    script = shutil.which("shimmy")
+    assert script is not None, "the console script is not installed (pip install -e .)"
+    for cmd in ([sys.executable, "-m", "shimmy_cli", "--version"], [script, "--version"]):
         out = subprocess.run(cmd, capture_output=True, text=True, check=True)
         assert out.stdout.strip() == f"shimmy {__version__}"
 

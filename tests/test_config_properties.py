@@ -6,7 +6,6 @@ import copy
 import math
 import re
 import tomllib
-from pathlib import Path
 from typing import Any
 
 import pytest
@@ -25,8 +24,8 @@ from shimmy_cli.config import (
     parse_config,
 )
 from shimmy_cli.errors import ConfigError
+from tests.conftest import CONFIGS
 
-CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 NOSE_TOML = (CONFIGS / "nose_gear.toml").read_text(encoding="utf-8")
 NOSE_YAML = (CONFIGS / "nose_gear.yaml").read_text(encoding="utf-8")
 BASE = tomllib.loads(NOSE_TOML)

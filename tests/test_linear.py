@@ -74,3 +74,20 @@ def test_bad_range_is_refused(paper_model):
         critical_speeds(paper_model, (10.0, 10.0))
     with pytest.raises(ValueError):
         critical_speeds(paper_model, (-1.0, 10.0))
+
+
+def test_a_neutral_coordinate_changes_nothing(paper_model):
+    """A free coordinate (z' = 0, eigenvalue 0 at every V) neither shimmies nor diverges."""
+    n = paper_model.n_states
+    mass, k0, k1 = (np.zeros((n + 1, n + 1)) for _ in range(3))
+    mass[:n, :n], k0[:n, :n] = paper_model.mass, paper_model.stiffness
+    k1[:n, :n], mass[n, n] = paper_model.stiffness_velocity, 1.0
+    free = ShimmyModel(
+        mass, k0, k1, np.append(paper_model.damper_vector, 0.0), 0, 2268.0,
+        (*paper_model.states, "z"), 1,
+    )  # fmt: skip
+    with_free = critical_speeds(free, (1.0, 1e4))
+    plain = critical_speeds(paper_model, (1.0, 1e4))
+    assert [c.kind for c in with_free] == ["hopf", "hopf"]
+    np.testing.assert_allclose([c.V0 for c in with_free], [c.V0 for c in plain], rtol=1e-10)
+    assert [c.direction for c in with_free] == [c.direction for c in plain]

@@ -66,16 +66,15 @@ def test_amplitude_and_criticality_invariant_to_eigenvector_scaling(paper_model,
     assert scaled.frequency_slope == pytest.approx(ref.frequency_slope, rel=1e-10)
 
 
-def test_amplitude_exactly_inverse_in_damper_coefficient(paper_model, crossings):
+def test_amplitude_inverse_in_damper_coefficient_through_the_model(paper_model, crossings):
+    # gamma is rebuilt from Eq. (16) and (22) with the other model's d = C_d d_hat
     r = multiple_scales(paper_model, crossings[0])
     v = crossings[0].V0 + np.array([5.0, 50.0])
     base = limit_cycle_amplitude(r, v)
-    for cd in (0.5 * r.damper_coefficient, 4.0 * r.damper_coefficient):
-        ratio = limit_cycle_amplitude(r, v, cd) / base
-        np.testing.assert_allclose(ratio, r.damper_coefficient / cd, rtol=1e-14)
-    # and through the model: rebuilding with another C_d gives the same scaled amplitudes
-    other = multiple_scales(paper_model.with_damper_coefficient(1134.0), crossings[0])
-    np.testing.assert_allclose(limit_cycle_amplitude(other, v), 2.0 * base, rtol=1e-10)
+    for cd in (1134.0, 9072.0):
+        other = multiple_scales(paper_model.with_damper_coefficient(cd), crossings[0])
+        np.testing.assert_allclose(limit_cycle_amplitude(other, v), base * 2268.0 / cd, rtol=1e-10)
+        np.testing.assert_allclose(limit_cycle_amplitude(r, v, cd), base * 2268.0 / cd, rtol=1e-12)
 
 
 def test_no_cycle_on_the_stable_side(paper_model, crossings):
@@ -85,10 +84,18 @@ def test_no_cycle_on_the_stable_side(paper_model, crossings):
     assert np.all(limit_cycle_amplitude(second, [5900.0]) > 0)
 
 
-def test_amplitude_slope_matches_amplitude(paper_model, crossings):
-    r = multiple_scales(paper_model, crossings[0])
-    amp = limit_cycle_amplitude(r, r.V0 + 7.0)
-    np.testing.assert_allclose(amp, 7.0 * r.amplitude_slope, rtol=1e-12)
+@pytest.mark.parametrize("index", [0, 1])
+def test_slopes_are_the_derivatives_of_harmonic_balance_at_v0(paper_model, crossings, index):
+    """Eq. (32)-(33) slopes against Richardson-extrapolated differences of harmonic balance."""
+    c = crossings[index]
+    r = multiple_scales(paper_model, c)
+    side = 1.0 if r.cycle_side == "above" else -1.0
+    h = 0.02 * (1.0 if index == 0 else 20.0)
+    hb = harmonic_balance(paper_model, c.V0 + side * np.array([h, 2 * h]))
+    amp_slope = 2 * hb.amplitude[0] / h - hb.amplitude[1] / (2 * h)
+    freq_slope = side * (2 * (hb.omega[0] - c.omega0) / h - (hb.omega[1] - c.omega0) / (2 * h))
+    np.testing.assert_allclose(r.amplitude_slope, amp_slope, rtol=1e-4)
+    assert r.frequency_slope == pytest.approx(freq_slope, rel=1e-3)
     assert limit_cycle_frequency(r, r.V0) == pytest.approx(r.omega0)
 
 

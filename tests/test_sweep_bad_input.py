@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 import re
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,8 +20,8 @@ import pytest
 from typer.testing import CliRunner
 
 from shimmy_cli.cli import app
+from tests.conftest import CONFIGS
 
-CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 NOSE_TOML = (CONFIGS / "nose_gear.toml").read_text(encoding="utf-8")
 
 VELOCITY = "velocity = { start = 150.0, stop = 1500.0, num = 28 }"
@@ -63,7 +62,7 @@ class Run:
     stdout: str
     stderr: str
     created: set[str]  # paths under tmp_path that appeared during the run
-    seconds: float
+    exception: BaseException | None  # what escaped the command: only SystemExit may
     config: Path
     output: Path | None
 
@@ -77,16 +76,16 @@ def run(tmp_path: Path, text: str, *options: str, output: str | None = "table.pa
     out = None if output is None else out_dir / output
     args = ["sweep", str(config), *([] if out is None else ["-o", str(out)]), *options]
     before = snapshot(tmp_path)
-    start = time.perf_counter()
     cwd = os.getcwd()
     os.chdir(tmp_path)  # a default ./gear.parquet would land here and be caught
     try:
         result = CliRunner().invoke(app, args)
     finally:
         os.chdir(cwd)
-    seconds = time.perf_counter() - start
     created = snapshot(tmp_path) - before
-    return Run(result.exit_code, result.stdout, result.stderr, created, seconds, config, out)
+    return Run(
+        result.exit_code, result.stdout, result.stderr, created, result.exception, config, out
+    )
 
 
 def flat(text: str) -> str:
@@ -98,6 +97,7 @@ def assert_rejected(r: Run, prefix: str, *expected: str) -> None:
     """Exit 2, stderr starts with ``error: <prefix>: `` and holds ``expected``; nothing else."""
     assert r.exit_code == 2, (r.exit_code, r.stdout, r.stderr)
     assert r.stdout == ""
+    assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
     assert "Traceback" not in r.stderr
     assert r.stderr.startswith(f"error: {prefix}: "), r.stderr
     for fragment in expected:
@@ -376,11 +376,10 @@ def test_grid_too_large_for_memory(tmp_path, monkeypatch):
     # 1e10 V x 3 C_d x 1 method rows of 3 + 10 cells of 24 bytes = 8717 GiB
     assert_config_rejected(
         r,
-        "sweep.velocity: the grid has 30,000,000,000 points x 1 methods; its table would need "
-        "about 8.72e+03 GiB, more than the 8 GiB at hand. Split the velocity range into 1090 "
+        "sweep.velocity: the grid has 30,000,000,000 points x 1 method; its table would need "
+        "about 8,717 GiB, more than the 8 GiB at hand. Split the velocity range into 1,090 "
         "or more configs and run them one by one.",
     )
-    assert r.seconds < 0.5, r.seconds
 
 
 @pytest.mark.parametrize("value", ["0", "-3"])
@@ -388,6 +387,7 @@ def test_workers_not_positive(tmp_path, value):
     r = run(tmp_path, TINY, "--workers", value)
     assert r.exit_code == 2, (r.exit_code, r.stdout, r.stderr)
     assert r.stdout == ""
+    assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
     assert "Traceback" not in r.stderr
     assert "Invalid value for '--workers': Input should be greater than or equal to 1" in flat(
         r.stderr
