@@ -28,7 +28,14 @@ import numpy as np
 from shimmy_cli.errors import ModelError
 from shimmy_cli.model import ShimmyModel
 
-__all__ = ["STATUSES", "TimeDomainResult", "TimeDomainSettings", "integrate_to_cycle"]
+__all__ = [
+    "STATUSES",
+    "TimeDomainResult",
+    "TimeDomainSettings",
+    "hermite_extrema",
+    "integrate_to_cycle",
+    "steps_for_accuracy",
+]
 
 STATUSES = ("ok", "no_cycle", "diverged", "not_converged")
 _OK, _NO_CYCLE, _DIVERGED, _NOT_CONVERGED, _RUNNING = range(5)
@@ -43,7 +50,9 @@ class TimeDomainSettings:
     Attributes
     ----------
     steps_per_period : int
-        RK4 steps per period of the shimmy mode (the linear estimate at each V).
+        RK4 steps per period of the shimmy mode (the linear estimate at each V), at least;
+        more near V0, where the integrator's own damping would bias the small cycle
+        (:func:`steps_for_accuracy`).
     window_periods : int
         Periods per measurement window; a window must hold four upward crossings of x_m
         (three whole cycles), so the cycle period may exceed the linear estimate by 1.5x.
@@ -99,6 +108,26 @@ def _linear_scales(a: np.ndarray, m: int) -> dict[str, np.ndarray]:
     return {"omega": omega, "radius": radius, "growth": s.real.max(axis=-1), "shape": shape.T}
 
 
+#: Bias allowed in an amplitude from the integrator's own numerical damping (see below).
+DISCRETIZATION_TOLERANCE = 2e-5
+
+
+def steps_for_accuracy(
+    omega: np.ndarray, growth: np.ndarray, minimum: int, tol: float = DISCRETIZATION_TOLERANCE
+) -> np.ndarray:
+    """RK4 steps per period that keep the cycle amplitude's bias below ``tol``.
+
+    RK4 damps an oscillation of frequency omega by about omega (omega h)^5 / 144 per unit time.
+    Near V0 the cycle amplitude is proportional to the growth rate sigma of the equilibrium
+    (Eq. 27), so that damping biases it by about omega (omega h)^5 / (144 |sigma|): the step
+    must shrink as V -> V0. At least ``minimum``; at most 64 times that.
+    """
+    with np.errstate(divide="ignore"):
+        theta = (144.0 * tol * np.abs(growth) / omega) ** 0.2  # omega h
+        needed = np.ceil(2 * np.pi / theta)
+    return np.clip(np.nan_to_num(needed, nan=minimum, posinf=64 * minimum), minimum, 64 * minimum)
+
+
 def integrate_to_cycle(
     model: ShimmyModel,
     velocity: np.ndarray,
@@ -135,9 +164,13 @@ def integrate_to_cycle(
 
     a = model.state_matrix(vel)  # (P, n, n)
     lin = _linear_scales(a, model.damper_state)
-    dt = 2 * np.pi / (lin["omega"] * settings.steps_per_period)
+    # the bias may use the settling tolerance: together they stay well inside 0.1 %
+    steps = steps_for_accuracy(
+        lin["omega"], lin["growth"], settings.steps_per_period, settings.rtol
+    )
+    dt = 2 * np.pi / (lin["omega"] * steps)
     dt = np.minimum(dt, 1.5 / np.maximum(lin["radius"], 1e-300))  # RK4 stays accurate and stable
-    # Points whose step the fastest mode caps need more steps per window: group them.
+    # Points that need a finer step (near V0, or a fast mode) take more steps per window.
     steps_needed = 2 * np.pi / (lin["omega"] * dt) / settings.steps_per_period
     group = np.maximum(np.ceil(np.log2(steps_needed * (1 - 1e-12))), 0).astype(int)
     b = -cd[:, None] * (model.mass_inverse @ model.damper_vector)[None, :]  # (P, n)
@@ -263,7 +296,7 @@ def _rk4_step(
     return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
 
-def _hermite_extrema(y: np.ndarray, dy: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def hermite_extrema(y: np.ndarray, dy: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Highest and lowest value of the cubic Hermite interpolant on each step interval.
 
     ``y``, ``dy`` are samples and slopes (rows = time); the result has one row per interval.
@@ -300,7 +333,7 @@ def _last_cycles(
     far below rtol). Row 0 of ``buf`` is at time t0. NaN where the window holds fewer than
     four crossings.
     """
-    top, bottom = _hermite_extrema(buf, dbuf, h)  # one row per step interval
+    top, bottom = hermite_extrema(buf, dbuf, h)  # one row per step interval
     xm = buf[:, m, :]
     lo, hi = xm[:-1], xm[1:]
     up = (lo < 0) & (hi >= 0)

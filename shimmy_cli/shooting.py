@@ -1,0 +1,461 @@
+"""Periodic orbits directly: batched shooting with Floquet stability and continuation in V.
+
+A periodic orbit of ``x' = f(x) = A x + b sgn(x_m) x_m^2`` is a start x(0) and a period T
+with ``phi_T(x(0)) = x(0)``. The vector field is odd, f(-x) = -f(x), and the shimmy cycles are
+symmetric: x(t + T/2) = -x(t). So the problem is solved over half a period,
+``R = phi_{T/2}(x0) + x0 = 0``, with the phase condition x_m(0) = 0: the unknowns are the other
+n - 1 states and T. Newton's method needs ``Phi = d phi_{T/2} / d x0`` (the variational
+equations ``Phi' = J Phi``, ``J = A + 2 |x_m| b e_m^T``, integrated with the orbit) and
+``d phi_{T/2} / dT = x'(T/2) / 2``. Every point's Newton iteration advances together: one RK4
+pass over the whole batch per iteration, a fixed number of steps per period, so that the zero
+crossings of x_m (t = 0 and T/2) fall on step boundaries, where the kink of sgn(x) x^2 does
+no harm.
+
+J(-x) = J(x), so the monodromy matrix is Phi^2 and the Floquet multipliers are the squares of
+Phi's eigenvalues: one is 1 (the orbit's own direction; its distance from 1 is reported as a
+check), and the orbit is stable when every other one lies inside the unit circle. Unstable
+orbits, which forward integration can never reach, are found as readily as stable ones.
+Asymmetric orbits (which come in pairs x, -x) are not sought.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from shimmy_cli.errors import ModelError
+from shimmy_cli.harmonic_balance import harmonic_balance
+from shimmy_cli.model import ShimmyModel
+from shimmy_cli.time_domain import hermite_extrema, steps_for_accuracy
+
+__all__ = ["PeriodicOrbits", "ShootingSettings", "periodic_orbits", "shoot"]
+
+
+@dataclass(frozen=True)
+class ShootingSettings:
+    """Settings of the shooting method.
+
+    Attributes
+    ----------
+    steps_per_period : int
+        RK4 steps per period (even), at least; more near V0 (``steps_for_accuracy``).
+    tol : float
+        Converged when max_k |phi_T(x0) - x0|_k <= tol max_k |x0_k|.
+    max_iterations : int
+        Newton iterations before ``not_converged``.
+    continuation_passes : int
+        Passes of natural-parameter continuation: each extends every branch by one velocity.
+    """
+
+    steps_per_period: int = 64
+    tol: float = 1e-9
+    max_iterations: int = 30
+    continuation_passes: int = 200
+
+
+@dataclass(frozen=True)
+class PeriodicOrbits:
+    """Periodic orbits, one entry each (a velocity may hold 0, 1 or more).
+
+    Attributes
+    ----------
+    velocity_index : (k,) int array
+        Index into the velocities asked for.
+    velocity : (k,) array
+    initial_state : (k, n) array
+        x(0), with x_m(0) = 0 (the phase condition).
+    period, omega : (k,) arrays
+        T (s) and 2 pi / T (rad/s).
+    amplitude : (k, n) array
+        Half of peak-to-peak of every state over the orbit, model units.
+    multipliers : (k, n) complex array
+        Floquet multipliers, the trivial one (nearest 1) first.
+    floquet_max : (k,) array
+        Largest modulus of the nontrivial multipliers; stable iff < 1.
+    trivial_error : (k,) array
+        |mu_trivial - 1|, a check of the orbit and of the monodromy matrix.
+    stable, converged : (k,) bool arrays
+    newton_iterations : (k,) int array
+    reason : (k,) object array
+        Why a point did not converge (None where it did).
+    damper_coefficient : float
+    """
+
+    velocity_index: np.ndarray
+    velocity: np.ndarray
+    initial_state: np.ndarray
+    period: np.ndarray
+    omega: np.ndarray
+    amplitude: np.ndarray
+    multipliers: np.ndarray
+    floquet_max: np.ndarray
+    trivial_error: np.ndarray
+    stable: np.ndarray
+    converged: np.ndarray
+    newton_iterations: np.ndarray
+    reason: np.ndarray
+    damper_coefficient: float
+
+    def take(self, index: np.ndarray) -> PeriodicOrbits:
+        """The entries at ``index``."""
+        fields = {k: v[index] for k, v in self.__dict__.items() if isinstance(v, np.ndarray)}
+        return PeriodicOrbits(**fields, damper_coefficient=self.damper_coefficient)
+
+
+def _flow(
+    at: np.ndarray, bt: np.ndarray, x0: np.ndarray, h: np.ndarray, m: int, steps: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """RK4 over ``steps`` steps for the orbit and its variational equations, batch layout.
+
+    The orbit and Phi travel as one array Y = [x | Phi] of shape (n, n + 1, P), so that each
+    stage is one batched product A Y. Returns x(end) (n, P), Phi(end) (n, n, P), x'(end), and
+    the samples and slopes of x (steps + 1, n, P).
+    """
+    n, p = x0.shape
+    y = np.empty((n, n + 1, p))
+    y[:, 0], y[:, 1:] = x0, np.eye(n)[:, :, None]
+    b3 = bt[:, None, :]
+
+    def rhs(y: np.ndarray) -> np.ndarray:
+        # d/dt [x | Phi] = A [x | Phi] + b [sgn(x_m) x_m^2 | 2 |x_m| Phi_m]
+        w = np.abs(y[m, 0]) * y[m]
+        w[1:] *= 2.0
+        return np.einsum("ijp,jkp->ikp", at, y) + b3 * w[None]
+
+    xs = np.empty((steps + 1, n, p))
+    fs = np.empty((steps + 1, n, p))
+    xs[0] = x0
+    half = (0.5 * h)[None, None, :]
+    full, sixth = h[None, None, :], (h / 6.0)[None, None, :]
+    for k in range(steps):
+        k1 = rhs(y)
+        fs[k] = k1[:, 0]
+        k2 = rhs(y + half * k1)
+        k3 = rhs(y + half * k2)
+        k4 = rhs(y + full * k3)
+        y = y + sixth * (k1 + 2.0 * (k2 + k3) + k4)
+        xs[k + 1] = y[:, 0]
+    f_end = rhs(y)[:, 0]
+    fs[steps] = f_end
+    return y[:, 0], y[:, 1:], f_end, xs, fs
+
+
+def shoot(
+    model: ShimmyModel,
+    velocity: np.ndarray,
+    initial_state: np.ndarray,
+    period: np.ndarray,
+    damper_coefficient: float | None = None,
+    settings: ShootingSettings | None = None,
+    velocity_index: np.ndarray | None = None,
+) -> PeriodicOrbits:
+    """Newton's method on the one-period flow map, all points at once, from given guesses.
+
+    Parameters
+    ----------
+    model : ShimmyModel
+    velocity : (P,) array
+    initial_state : (P, n) array
+        Guesses of x(0); x_m(0) is set to 0 (the phase condition).
+    period : (P,) array
+        Guesses of T, s.
+    damper_coefficient : float, optional
+        C_d (> 0); the model's by default.
+    settings : ShootingSettings, optional
+    velocity_index : (P,) int array, optional
+        Carried into the result (default ``arange(P)``).
+
+    Returns
+    -------
+    PeriodicOrbits
+        Entry i belongs to guess i; ``converged`` says which ones Newton solved.
+    """
+    settings = settings or ShootingSettings()
+    cd = model.damper_coefficient if damper_coefficient is None else float(damper_coefficient)
+    if not (np.isfinite(cd) and cd > 0):
+        raise ModelError(f"C_d must be finite and > 0, got {cd}", key="damper_coefficient")
+    if settings.steps_per_period % 2:
+        raise ValueError("steps_per_period must be even (a zero crossing at T/2)")
+    vel = np.atleast_1d(np.asarray(velocity, dtype=float))
+    p, n, m = vel.size, model.n_states, model.damper_state
+    x0 = np.array(initial_state, dtype=float).reshape(p, n).T.copy()  # (n, P)
+    x0[m] = 0.0
+    t = np.array(period, dtype=float).reshape(p).copy()
+    at = np.ascontiguousarray(np.transpose(model.state_matrix(vel), (1, 2, 0)))
+    b = -cd * (model.mass_inverse @ model.damper_vector)
+    bt = np.ascontiguousarray(np.broadcast_to(b[:, None], (n, p)))
+    size0 = np.abs(x0).max(axis=0)
+
+    done = np.zeros(p, dtype=bool)
+    iterations = np.zeros(p, dtype=int)
+    amplitude = np.full((p, n), np.nan)
+    multipliers = np.full((p, n), np.nan, dtype=complex)
+    reason = np.full(p, None, dtype=object)
+    residual = np.full(p, np.inf)
+    active = np.arange(p)
+    # steps per period: more near V0, where RK4's own damping would bias the small orbit
+    growth = np.linalg.eigvals(model.state_matrix(vel)).real.max(axis=-1)
+    per_period = steps_for_accuracy(2 * np.pi / t, growth, settings.steps_per_period)
+    group = np.exp2(np.ceil(np.log2(per_period / settings.steps_per_period - 1e-9))).astype(int)
+    group = np.maximum(group, 1)
+    for it in range(settings.max_iterations + 1):
+        if active.size == 0:
+            break
+        x_end, f_end = np.empty((n, active.size)), np.empty((n, active.size))
+        phi = np.empty((n, n, active.size))
+        samples = {}
+        for g in np.unique(group[active]):
+            sel = np.flatnonzero(group[active] == g)
+            steps = settings.steps_per_period * int(g) // 2  # half a period
+            ids = active[sel]
+            with np.errstate(over="ignore", invalid="ignore"):
+                xe, ph, fe, xs, fs = _flow(
+                    at[:, :, ids], bt[:, ids], x0[:, ids], 0.5 * t[ids] / steps, m, steps
+                )
+            x_end[:, sel], phi[:, :, sel], f_end[:, sel] = xe, ph, fe
+            samples[int(g)] = (sel, xs, fs, 0.5 * t[ids] / steps)
+        res_vec = x_end + x0[:, active]  # the symmetric orbit: x(T/2) = -x(0)
+        scale = np.abs(x0[:, active]).max(axis=0)
+        res = np.abs(res_vec).max(axis=0) / np.maximum(scale, 1e-300)
+        residual[active] = res
+        finite = np.all(np.isfinite(res_vec), axis=0) & np.all(np.isfinite(phi), axis=(0, 1))
+        ok = finite & (res <= settings.tol)
+        collapsed = finite & (scale < 1e-8 * size0[active])
+        if ok.any():
+            ids = active[ok]
+            for sel, xs, fs, h in samples.values():
+                # over half a period x runs from x0 to -x0: the largest |x| is the amplitude
+                hit = ok[sel]
+                top, bottom = hermite_extrema(xs[:, :, hit], fs[:, :, hit], h[hit])
+                amplitude[active[sel[hit]]] = np.maximum(top.max(axis=0), -bottom.min(axis=0)).T
+            multipliers[ids] = np.linalg.eigvals(np.moveaxis(phi[:, :, ok], -1, 0)) ** 2
+            iterations[ids] = it
+            done[ids] = True
+        bad = ~finite | collapsed
+        reason[active[~finite]] = "the orbit blew up during Newton's iterations"
+        reason[active[collapsed & ~ok]] = "Newton's iterations collapsed onto the equilibrium x = 0"
+        iterations[active[bad]] = it
+        keep = ~(ok | bad)
+        active = active[keep]
+        if it == settings.max_iterations or active.size == 0:
+            break
+        # Newton step: columns of Phi + I for the free states, x'(T/2) / 2 for T (x_m(0) = 0)
+        jac = np.moveaxis(phi[:, :, keep], -1, 0) + np.eye(n)
+        jac[:, :, m] = 0.5 * f_end[:, keep].T
+        rhs = -res_vec[:, keep].T
+        try:
+            delta = np.linalg.solve(jac, rhs[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            delta = np.array(
+                [np.linalg.lstsq(j, r, rcond=None)[0] for j, r in zip(jac, rhs, strict=True)]
+            )
+        dt = delta[:, m].copy()
+        delta[:, m] = 0.0
+        # damped step: T changes by at most 20 %, the state by at most half its size
+        t_now, x_now = t[active], x0[:, active]
+        limit = np.minimum(
+            0.2 * t_now / np.maximum(np.abs(dt), 1e-300),
+            0.5 * np.abs(x_now).max(axis=0) / np.maximum(np.abs(delta).max(axis=1), 1e-300),
+        )
+        step = np.minimum(1.0, limit)
+        t[active] = t_now + step * dt
+        x0[:, active] = x_now + step[None, :] * delta.T
+    left = ~done & (reason == None)  # noqa: E711 - object array
+    iterations[left] = settings.max_iterations
+    for i in np.flatnonzero(left):
+        reason[i] = (
+            f"no convergence in {settings.max_iterations} Newton iterations "
+            f"(residual {residual[i]:.2g}; near V0 the orbit is nearly neutral and the "
+            "Newton matrix nearly singular)"
+        )
+    return _orbits(
+        vel, x0.T, t, amplitude, multipliers, done, iterations, reason, cd, velocity_index
+    )
+
+
+def _orbits(
+    vel: np.ndarray,
+    x0: np.ndarray,
+    t: np.ndarray,
+    amplitude: np.ndarray,
+    multipliers: np.ndarray,
+    converged: np.ndarray,
+    iterations: np.ndarray,
+    reason: np.ndarray,
+    cd: float,
+    velocity_index: np.ndarray | None,
+) -> PeriodicOrbits:
+    trivial = np.argmin(np.abs(multipliers - 1.0), axis=1)
+    rows = np.arange(vel.size)
+    ordered = multipliers.copy()
+    ordered[:, 0], ordered[rows, trivial] = multipliers[rows, trivial], multipliers[:, 0]
+    with np.errstate(invalid="ignore"):
+        floquet_max = (
+            np.abs(ordered[:, 1:]).max(axis=1)
+            if vel.size and x0.shape[1] > 1
+            else np.zeros(vel.size)
+        )
+        trivial_error = np.abs(ordered[:, 0] - 1.0)
+    converged = converged & np.isfinite(floquet_max)
+    stable = converged & (floquet_max < 1.0)
+    nan = ~converged
+    return PeriodicOrbits(
+        velocity_index=np.arange(vel.size)
+        if velocity_index is None
+        else np.asarray(velocity_index),
+        velocity=vel,
+        initial_state=np.where(nan[:, None], np.nan, x0),
+        period=np.where(nan, np.nan, t),
+        omega=np.where(nan, np.nan, 2 * np.pi / t),
+        amplitude=np.where(nan[:, None], np.nan, amplitude),
+        multipliers=ordered,
+        floquet_max=np.where(nan, np.nan, floquet_max),
+        trivial_error=np.where(nan, np.nan, trivial_error),
+        stable=stable,
+        converged=converged,
+        newton_iterations=iterations,
+        reason=reason,
+        damper_coefficient=cd,
+    )
+
+
+def _concat(parts: list[PeriodicOrbits]) -> PeriodicOrbits:
+    fields = {
+        k: np.concatenate([getattr(p, k) for p in parts])
+        for k, v in parts[0].__dict__.items()
+        if isinstance(v, np.ndarray)
+    }
+    return PeriodicOrbits(**fields, damper_coefficient=parts[0].damper_coefficient)
+
+
+def periodic_orbits(
+    model: ShimmyModel,
+    velocities: np.ndarray,
+    damper_coefficient: float | None = None,
+    settings: ShootingSettings | None = None,
+) -> tuple[PeriodicOrbits, list[tuple[float, float]]]:
+    """Every periodic orbit on a velocity grid, stable and unstable, with folds located.
+
+    Newton starts from every harmonic-balance cycle, then natural-parameter continuation
+    along V seeds each velocity next to a found orbit with that orbit, where no orbit of
+    about that amplitude was found, until no branch grows. A fold (two branches, one stable
+    and one unstable, ending together between neighbouring velocities) is reported.
+
+    Parameters
+    ----------
+    model : ShimmyModel
+    velocities : (nV,) array, sorted
+    damper_coefficient : float, optional
+        C_d; the model's by default. Amplitudes scale exactly as 1 / C_d.
+    settings : ShootingSettings, optional
+
+    Returns
+    -------
+    orbits : PeriodicOrbits
+        Converged orbits, by velocity index then amplitude, followed by guesses that failed
+        at velocities where no orbit was found (``converged`` False, with ``reason``).
+    folds : list of (float, float)
+        Velocity intervals holding a fold.
+    """
+    settings = settings or ShootingSettings()
+    cd = model.damper_coefficient if damper_coefficient is None else float(damper_coefficient)
+    vel = np.atleast_1d(np.asarray(velocities, dtype=float))
+    if np.any(np.diff(vel) < 0):
+        raise ValueError("velocities must be sorted for continuation")
+    hb = harmonic_balance(model, vel, cd)
+    guess_x = hb.mode_shape.imag  # x_m = 0 and rising at t = 0
+    found = shoot(
+        model, hb.velocity, guess_x, 2 * np.pi / hb.omega, cd, settings, hb.velocity_index
+    )
+    kept = found.take(np.flatnonzero(found.converged))
+    failed = [found.take(np.flatnonzero(~found.converged))]
+    for _ in range(settings.continuation_passes):
+        seeds = _continuation_seeds(kept, vel.size)
+        if seeds.size == 0:
+            break
+        target, source = seeds[:, 0], seeds[:, 1]
+        trial = shoot(
+            model,
+            vel[target],
+            kept.initial_state[source],
+            kept.period[source],
+            cd,
+            settings,
+            target,
+        )
+        new = trial.converged & ~_matches(kept, trial)
+        if not new.any():
+            break
+        kept = _concat([kept, trial.take(np.flatnonzero(new))])
+    kept = _dedupe(kept)
+    order = np.lexsort((kept.amplitude[:, model.damper_state], kept.velocity_index))
+    kept = kept.take(order)
+    failures = _concat(failed)
+    lost = ~np.isin(failures.velocity_index, kept.velocity_index)
+    orbits = _concat([kept, failures.take(np.flatnonzero(lost))])
+    return orbits, _folds(kept, vel)
+
+
+def _by_velocity(kept: PeriodicOrbits) -> dict[int, np.ndarray]:
+    """Amplitudes of the kept orbits, grouped by velocity index."""
+    groups: dict[int, list[np.ndarray]] = {}
+    for i, amp in zip(kept.velocity_index.tolist(), kept.amplitude, strict=True):
+        groups.setdefault(i, []).append(amp)
+    return {i: np.array(a) for i, a in groups.items()}
+
+
+def _similar(amplitudes: np.ndarray | None, amplitude: np.ndarray, rel: float) -> bool:
+    if amplitudes is None:
+        return False
+    close = np.abs(amplitudes - amplitude) <= rel * np.abs(amplitude) + 1e-300
+    return bool(np.any(np.all(close, axis=1)))
+
+
+def _continuation_seeds(kept: PeriodicOrbits, n_v: int) -> np.ndarray:
+    """(target velocity index, source orbit) pairs: neighbours of each orbit that lack one
+    of about its amplitude."""
+    groups = _by_velocity(kept)
+    pairs = [
+        (j, src)
+        for src, i in enumerate(kept.velocity_index.tolist())
+        for j in (i - 1, i + 1)
+        if 0 <= j < n_v and not _similar(groups.get(j), kept.amplitude[src], 0.2)
+    ]
+    return np.array(pairs, dtype=int).reshape(-1, 2)
+
+
+def _matches(kept: PeriodicOrbits, trial: PeriodicOrbits) -> np.ndarray:
+    """Which converged trials repeat an orbit already kept (same velocity, same amplitude)."""
+    groups = _by_velocity(kept)
+    return np.array(
+        [
+            bool(c) and _similar(groups.get(int(i)), a, 1e-6)
+            for c, i, a in zip(trial.converged, trial.velocity_index, trial.amplitude, strict=True)
+        ],
+        dtype=bool,
+    )
+
+
+def _dedupe(kept: PeriodicOrbits) -> PeriodicOrbits:
+    """Drop repeats of an orbit (same velocity, amplitudes equal to 1e-6)."""
+    seen: dict[int, list[np.ndarray]] = {}
+    keep = []
+    for k, (i, amp) in enumerate(zip(kept.velocity_index.tolist(), kept.amplitude, strict=True)):
+        if not any(np.allclose(other, amp, rtol=1e-6) for other in seen.get(i, [])):
+            seen.setdefault(i, []).append(amp)
+            keep.append(k)
+    return kept.take(np.array(keep, dtype=int))
+
+
+def _folds(kept: PeriodicOrbits, vel: np.ndarray) -> list[tuple[float, float]]:
+    """Intervals (V_i, V_i+1) where a stable and an unstable branch both end."""
+    idx = kept.velocity_index
+    stable = np.bincount(idx[kept.stable], minlength=vel.size)
+    unstable = np.bincount(idx[~kept.stable], minlength=vel.size)
+    total = stable + unstable
+    drop = np.abs(np.diff(total)) >= 2
+    # the side with the two extra orbits must hold one of each kind
+    more = np.where(np.diff(total) < 0, np.arange(vel.size - 1), np.arange(1, vel.size))
+    pair = (stable[more] >= 1) & (unstable[more] >= 1)
+    return [(float(vel[i]), float(vel[i + 1])) for i in np.flatnonzero(drop & pair)]
