@@ -82,6 +82,12 @@ def critical_speed(
     as_json: Annotated[
         bool, typer.Option("--json", help="Print one JSON object to stdout instead of tables.")
     ] = False,
+    verify: Annotated[
+        bool,
+        typer.Option(
+            "--verify", help="Check each criticality by shooting just on the cycle side of V0."
+        ),
+    ] = False,
     debug: DebugOpt = False,
 ) -> None:
     """Find every speed where the gear loses or regains stability, with its limit-cycle data."""
@@ -94,7 +100,7 @@ def critical_speed(
         cfg = load_config(config)
         settings = cfg.critical_speed
         report = critical_speed_report(
-            build_model(cfg.model), tuple(settings.velocity_range), settings.grid_points
+            build_model(cfg.model), tuple(settings.velocity_range), settings.grid_points, verify
         )
         return {"config": str(config), "name": cfg.name, "model": cfg.model.kind, **report}
 
@@ -180,6 +186,8 @@ def sweep(
     wall = time.perf_counter() - start
 
     def save() -> Path:
+        from dataclasses import asdict
+
         import numpy
         import scipy
 
@@ -199,6 +207,8 @@ def sweep(
                 else dict(zip(model.states, map(float, plan.initial_state), strict=True)),
                 "damper_scaling": plan.damper_scaling,
             },
+            "shooting": asdict(plan.shooting),
+            "folds": frame.attrs.get("folds", []),
             "workers": n_workers,
         }
         return write_table(frame, out, out_fmt, metadata)
@@ -218,6 +228,10 @@ def sweep(
             f"{plan.n_points} points with {', '.join(plan.methods)} in {wall:.2f} s "
             f"({f'{used} worker processes' if used > 1 else 'in-process'}); rows by status:\n"
             + "\n".join(lines)
+            + "".join(
+                f"\nfold: a stable and an unstable cycle meet between V = {lo:g} and {hi:g}"
+                for lo, hi in frame.attrs.get("folds", [])
+            )
             + f"\nwrote {len(frame)} rows to {written}",
             err=True,
         )
@@ -313,6 +327,25 @@ def _print_crossings(report: dict[str, Any]) -> None:
                 ),
             )
         )
+    if any("verification" in c for c in crossings):
+
+        def check(c: dict[str, Any], key: str) -> str:
+            ver = c.get("verification")
+            if ver is None:
+                return "-"
+            if key == "velocity":
+                return num(ver["velocity"])
+            if key == "result":
+                if ver["stability"] is None:
+                    return "not found"
+                return f"{ver['stability']} ({'agrees' if ver['agrees'] else 'DISAGREES'})"
+            return num(ver[key])
+
+        rows += [
+            ("shooting at V", lambda c: check(c, "velocity")),
+            ("shooting: cycle", lambda c: check(c, "result")),
+            ("shooting: Floquet max", lambda c: check(c, "floquet_max")),
+        ]
     for label, cell in rows:
         table.add_row(label, *(cell(c) for c in crossings))
     out.print(table)

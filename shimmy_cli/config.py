@@ -32,6 +32,7 @@ __all__ = [
     "CriticalSpeedSettings",
     "NoseGearParameters",
     "ShimmyConfig",
+    "ShootingOptions",
     "StateSpaceParameters",
     "SweepSettings",
     "TimeDomainOptions",
@@ -149,7 +150,7 @@ class CriticalSpeedSettings(_Strict):
         return value
 
 
-METHODS = ("perturbation", "harmonic_balance", "time_domain")
+METHODS = ("perturbation", "harmonic_balance", "time_domain", "shooting")
 
 
 class VelocityGrid(_Strict):
@@ -213,8 +214,8 @@ class SweepSettings(_Strict):
     damper_coefficient: list[Positive] | None = Field(
         default=None, min_length=1, description="C_d values (default: the model's C_d)"
     )
-    methods: list[Literal["perturbation", "harmonic_balance", "time_domain"]] = Field(
-        default=list(METHODS), min_length=1, description="any of " + ", ".join(METHODS)
+    methods: list[Literal["perturbation", "harmonic_balance", "time_domain", "shooting"]] = Field(
+        default=list(METHODS[:3]), min_length=1, description="any of " + ", ".join(METHODS)
     )
 
     @field_validator("velocity", mode="before")
@@ -270,6 +271,19 @@ class TimeDomainOptions(_Strict):
         return value
 
 
+class ShootingOptions(_Strict):
+    """Settings of the shooting method; every one is optional."""
+
+    steps_per_period: int = Field(
+        default=64, ge=16, le=4096, multiple_of=2, description="RK4 steps per period, even"
+    )
+    tol: float = Field(default=1e-9, gt=0, lt=1e-3, description="Newton residual, relative")
+    max_iterations: int = Field(default=30, ge=1, le=1000, description="Newton iterations")
+    continuation_passes: int = Field(
+        default=200, ge=0, le=100_000, description="passes of continuation along V"
+    )
+
+
 ModelParameters = Annotated[NoseGearParameters | StateSpaceParameters, Field(discriminator="kind")]
 
 
@@ -281,6 +295,7 @@ class ShimmyConfig(_Strict):
     critical_speed: CriticalSpeedSettings = CriticalSpeedSettings()
     sweep: SweepSettings | None = Field(default=None, description="the grid of `shimmy sweep`")
     time_domain: TimeDomainOptions = TimeDomainOptions()
+    shooting: ShootingOptions = ShootingOptions()
 
 
 # --------------------------------------------------------------------------- loading

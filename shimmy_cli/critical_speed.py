@@ -5,12 +5,14 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import numpy as np
+
 from shimmy_cli.errors import SolverError
 from shimmy_cli.linear import Crossing, critical_speeds
 from shimmy_cli.model import ShimmyModel
 from shimmy_cli.perturbation import multiple_scales
 
-__all__ = ["critical_speed_report", "crossing_record"]
+__all__ = ["critical_speed_report", "crossing_record", "verify_crossing"]
 
 
 def _pair(z: complex) -> list[float]:
@@ -56,18 +58,79 @@ def crossing_record(model: ShimmyModel, crossing: Crossing) -> dict[str, Any]:
     return record
 
 
+#: Verification runs this fraction of V0 away from the Hopf point, on the cycle's side.
+VERIFY_OFFSET = 0.005
+
+
+def verify_crossing(model: ShimmyModel, record: dict[str, Any]) -> dict[str, Any] | None:
+    """Shooting just on the cycle side of a Hopf point: does it find the cycle, of the
+    stability the multiple-scales criticality predicts?
+
+    Returns None for a crossing without multiple-scales data (a divergence, a degenerate
+    point); otherwise the velocity used, the orbit's amplitudes, the first-order prediction,
+    the largest nontrivial Floquet multiplier, the stability, and ``agrees``.
+    """
+    from shimmy_cli.perturbation import limit_cycle_amplitude
+    from shimmy_cli.shooting import periodic_orbits
+
+    if record["criticality"] is None:
+        return None
+    side = 1.0 if record["cycle_side"] == "above" else -1.0
+    v = record["V0"] * (1.0 + side * VERIFY_OFFSET)
+    ms = multiple_scales(
+        model, Crossing(record["V0"], record["omega0"], "hopf", record["direction"])
+    )
+    predicted = limit_cycle_amplitude(ms, v)
+    orbits, _ = periodic_orbits(model, np.array([v]), settings=None)
+    found = np.flatnonzero(orbits.converged)
+    out: dict[str, Any] = {
+        "method": "shooting",
+        "velocity": v,
+        "predicted_amplitude": dict(zip(model.states, map(float, predicted), strict=True)),
+        "amplitude": None,
+        "floquet_max": None,
+        "stability": None,
+        "agrees": None,
+        "reason": None,
+    }
+    if found.size == 0:
+        reasons = [r for r in orbits.reason if r]
+        out["reason"] = reasons[0] if reasons else "no periodic orbit found near the Hopf point"
+        return out
+    # the orbit born at this Hopf point is the one nearest the first-order prediction
+    m = model.damper_state
+    k = found[np.argmin(np.abs(orbits.amplitude[found, m] - predicted[m]))]
+    expected = "stable" if record["criticality"] == "supercritical" else "unstable"
+    stability = "stable" if orbits.stable[k] else "unstable"
+    out.update(
+        amplitude=dict(zip(model.states, map(float, orbits.amplitude[k]), strict=True)),
+        floquet_max=float(orbits.floquet_max[k]),
+        stability=stability,
+        agrees=stability == expected,
+    )
+    return out
+
+
 def critical_speed_report(
-    model: ShimmyModel, velocity_range: tuple[float, float], grid_points: int = 2001
+    model: ShimmyModel,
+    velocity_range: tuple[float, float],
+    grid_points: int = 2001,
+    verify: bool = False,
 ) -> dict[str, Any]:
     """Crossings of the stability boundary in ``velocity_range``, JSON-ready.
 
     Returns ``{"velocity_range", "damper_coefficient", "states", "crossings": [...]}``; each
-    crossing as :func:`crossing_record` gives it.
+    crossing as :func:`crossing_record` gives it, with ``verification`` (see
+    :func:`verify_crossing`) when ``verify`` is set.
     """
     found = critical_speeds(model, velocity_range, grid_points)
+    records = [crossing_record(model, c) for c in found]
+    if verify:
+        for record in records:
+            record["verification"] = verify_crossing(model, record)
     return {
         "velocity_range": [float(velocity_range[0]), float(velocity_range[1])],
         "damper_coefficient": model.damper_coefficient,
         "states": list(model.states),
-        "crossings": [crossing_record(model, c) for c in found],
+        "crossings": records,
     }

@@ -16,7 +16,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -27,6 +27,7 @@ from shimmy_cli.harmonic_balance import harmonic_balance
 from shimmy_cli.linear import critical_speeds, neutral_mode_count, stability_margin
 from shimmy_cli.model import ShimmyModel
 from shimmy_cli.perturbation import limit_cycle_amplitude, limit_cycle_frequency, multiple_scales
+from shimmy_cli.shooting import ShootingSettings, periodic_orbits
 from shimmy_cli.time_domain import TimeDomainSettings, integrate_to_cycle
 
 if TYPE_CHECKING:
@@ -61,6 +62,7 @@ class SweepPlan:
     damper_coefficients : (nC,) array
     methods : tuple of str
     time_domain : TimeDomainSettings
+    shooting : ShootingSettings
     initial_state : (n,) array or "harmonic_balance"
     damper_scaling : bool
         Time domain: integrate each V once at the model's C_d and scale (exact, Eq. 2).
@@ -75,6 +77,7 @@ class SweepPlan:
     methods: tuple[str, ...]
     time_domain: TimeDomainSettings
     initial_state: np.ndarray | str
+    shooting: ShootingSettings = field(default_factory=ShootingSettings)
     damper_scaling: bool = True
     search_range: tuple[float, float] = (0.0, 1.0)
     grid_points: int = 2001
@@ -183,6 +186,13 @@ def plan_sweep(
         min_periods=td.min_periods,
         max_periods=td.max_periods,
     )
+    shoot_cfg = config.shooting
+    shooting = ShootingSettings(
+        steps_per_period=shoot_cfg.steps_per_period,
+        tol=shoot_cfg.tol,
+        max_iterations=shoot_cfg.max_iterations,
+        continuation_passes=shoot_cfg.continuation_passes,
+    )
     lo, hi = config.critical_speed.velocity_range
     search = (min(lo, float(velocities.min())), max(hi, float(velocities.max()) * 1.001 + 1e-9))
     return SweepPlan(
@@ -191,6 +201,7 @@ def plan_sweep(
         methods=tuple(chosen),
         time_domain=settings,
         initial_state=initial,
+        shooting=shooting,
         damper_scaling=td.damper_scaling,
         search_range=search,
         grid_points=config.critical_speed.grid_points,
@@ -213,7 +224,8 @@ def table_columns(model: ShimmyModel) -> list[str]:
     amps = [f"amp_{s}" for s in model.states]
     return [
         "V", "Cd", "method", "branch", *amps, "omega", "frequency_hz", "stability", "status",
-        "simulated_time", "periods",
+        "simulated_time", "periods", "floquet_max", "floquet_trivial_error",
+        "newton_iterations", "reason",
     ]  # fmt: skip
 
 
@@ -233,6 +245,7 @@ def run_sweep(
     total = plan.n_points * len(plan.methods)
     done = 0
     parts = []
+    folds: list[tuple[float, float]] = []
 
     def tick(n: int) -> None:
         nonlocal done
@@ -247,14 +260,22 @@ def run_sweep(
         elif method == "harmonic_balance":
             parts.append(_harmonic_balance_rows(model, plan))
             tick(plan.n_points)
+        elif method == "shooting":
+            rows, folds = _shooting_rows(model, plan)
+            parts.append(rows)
+            tick(plan.n_points)
         else:
             parts.append(_time_domain_rows(model, plan, workers, tick))
     frame = pd.concat([pd.DataFrame(p) for p in parts], ignore_index=True)
+    frame["newton_iterations"] = frame["newton_iterations"].astype("Int64")
     frame["method"] = pd.Categorical(frame["method"], categories=list(METHODS))
     frame = frame.sort_values(["method", "Cd", "V", "branch"], kind="stable", ignore_index=True)
     frame["method"] = frame["method"].astype(str)
-    frame["stability"] = frame["stability"].astype(object).where(frame["stability"].notna(), None)
-    return frame[table_columns(model)]
+    for col in ("stability", "reason"):
+        frame[col] = frame[col].astype(object).where(frame[col].notna(), None)
+    frame = frame[table_columns(model)]
+    frame.attrs["folds"] = folds if "shooting" in plan.methods else []
+    return frame
 
 
 def _grid(plan: SweepPlan) -> tuple[np.ndarray, np.ndarray]:
@@ -275,6 +296,7 @@ def _rows(
     branch: np.ndarray | None = None,
     simulated_time: np.ndarray | None = None,
     periods: np.ndarray | None = None,
+    extra: dict[str, np.ndarray] | None = None,
 ) -> dict[str, Any]:
     k = v.size
     nan = np.full(k, np.nan)
@@ -292,6 +314,11 @@ def _rows(
     rows["status"] = status
     rows["simulated_time"] = nan if simulated_time is None else simulated_time
     rows["periods"] = nan if periods is None else periods
+    extra = extra or {}
+    rows["floquet_max"] = extra.get("floquet_max", nan)
+    rows["floquet_trivial_error"] = extra.get("floquet_trivial_error", nan)
+    rows["newton_iterations"] = extra.get("newton_iterations", np.full(k, np.nan))
+    rows["reason"] = extra.get("reason", np.full(k, None, dtype=object))
     return rows
 
 
@@ -370,6 +397,58 @@ def _harmonic_balance_rows(model: ShimmyModel, plan: SweepPlan) -> dict[str, Any
         np.tile(block["status"], n_c),
         branch=np.tile(block["branch"], n_c),
     )
+
+
+def _shooting_rows(model: ShimmyModel, plan: SweepPlan) -> tuple[dict[str, Any], list]:
+    """Periodic orbits by shooting at the model's C_d, scaled exactly to every C_d."""
+    orbits, folds = periodic_orbits(model, plan.velocities, settings=plan.shooting)
+    ok = orbits.converged
+    found = np.zeros(plan.velocities.size, dtype=bool)
+    found[orbits.velocity_index[ok]] = True
+    failed = ~ok  # failures are listed only where no orbit was found
+    empty = ~found
+    empty[orbits.velocity_index[failed]] = False
+    empty_v = plan.velocities[empty]
+    empty_status, empty_amplitude = _without_cycle(model, empty_v, plan.neutral_modes)
+    first = np.searchsorted(orbits.velocity_index, orbits.velocity_index, side="left")
+    n_e = empty_v.size
+    nan_e = np.full(n_e, np.nan)
+    block = {
+        "v": np.concatenate([orbits.velocity, empty_v]),
+        "amplitude": np.concatenate([orbits.amplitude, empty_amplitude]),
+        "omega": np.concatenate([orbits.omega, nan_e]),
+        "stability": np.concatenate([
+            np.where(ok, np.where(orbits.stable, "stable", "unstable"), None).astype(object),
+            np.full(n_e, None, dtype=object),
+        ]),
+        "status": np.concatenate(
+            [np.where(ok, "ok", "not_converged").astype(object), empty_status]
+        ),
+        "branch": np.concatenate([np.where(ok, np.arange(ok.size) - first, 0), np.zeros(n_e, dtype=int)]),
+        "floquet_max": np.concatenate([orbits.floquet_max, nan_e]),
+        "floquet_trivial_error": np.concatenate([orbits.trivial_error, nan_e]),
+        "newton_iterations": np.concatenate([orbits.newton_iterations.astype(float), nan_e]),
+        "reason": np.concatenate([orbits.reason, np.full(n_e, None, dtype=object)]),
+    }  # fmt: skip
+    n_c, k = plan.damper_coefficients.size, block["v"].size
+    scale = np.repeat(orbits.damper_coefficient / plan.damper_coefficients, k)
+    tiled = {key: np.tile(block[key], n_c) for key in block if key not in ("v", "amplitude")}
+    rows = _rows(
+        model,
+        "shooting",
+        np.tile(block["v"], n_c),
+        np.repeat(plan.damper_coefficients, k),
+        np.tile(block["amplitude"], (n_c, 1)) * scale[:, None],
+        tiled["omega"],
+        tiled["stability"],
+        tiled["status"],
+        branch=tiled["branch"],
+        extra={
+            key: tiled[key]
+            for key in ("floquet_max", "floquet_trivial_error", "newton_iterations", "reason")
+        },
+    )
+    return rows, folds
 
 
 def _initial_states(
