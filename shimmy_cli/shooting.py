@@ -392,9 +392,16 @@ def periodic_orbits(
     order = np.lexsort((kept.amplitude[:, model.damper_state], kept.velocity_index))
     kept = kept.take(order)
     failures = _concat(failed)
-    lost = ~np.isin(failures.velocity_index, kept.velocity_index)
-    orbits = _concat([kept, failures.take(np.flatnonzero(lost))])
-    return orbits, _folds(kept, vel)
+    failures = failures.take(np.flatnonzero(~np.isin(failures.velocity_index, kept.velocity_index)))
+    folds = _folds(kept, vel)
+    for k, v in enumerate(failures.velocity):
+        if folds:  # past a fold the cycles vanish: say so next to the Newton failure
+            lo, hi = min(folds, key=lambda f: min(abs(v - f[0]), abs(v - f[1])))
+            failures.reason[k] = (
+                f"{failures.reason[k]}; a fold lies between V = {lo:g} and {hi:g}, past which "
+                "the cycles vanish, so there may be no orbit here"
+            )
+    return _concat([kept, failures]), folds
 
 
 def _by_velocity(kept: PeriodicOrbits) -> dict[int, np.ndarray]:

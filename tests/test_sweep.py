@@ -128,10 +128,12 @@ def test_parquet_and_csv_round_trip(tmp_path):
             np.testing.assert_allclose(back_pq[col], frame[col], rtol=0, equal_nan=True)
             np.testing.assert_allclose(back_csv[col], frame[col], rtol=1e-15, equal_nan=True)
         else:
-            assert (
-                back_pq[col].fillna("").astype(str).tolist()
-                == frame[col].fillna("").astype(str).tolist()
-            )
+
+            def text(series: pd.Series) -> list[str]:
+                return ["" if pd.isna(x) else str(x) for x in series]
+
+            assert text(back_pq[col]) == text(frame[col]), col
+            assert text(back_csv[col]) == text(frame[col]), col
     assert read_metadata(pq_path) == meta
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         "t.csv",

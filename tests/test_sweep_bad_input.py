@@ -28,7 +28,7 @@ VELOCITY = "velocity = { start = 150.0, stop = 1500.0, num = 28 }"
 METHODS = 'methods = ["perturbation", "harmonic_balance", "time_domain"]'
 DAMPERS = "damper_coefficient = [1134.0, 2268.0, 4536.0]"
 INITIAL = "initial_state = { theta = 1e-3 }"
-EXPECTED_METHODS = "expected any of perturbation, harmonic_balance, time_domain"
+EXPECTED_METHODS = "expected any of perturbation, harmonic_balance, time_domain, shooting"
 
 
 def mutate(text: str, old: str, new: str) -> str:
@@ -236,7 +236,7 @@ def test_unknown_method_in_config_suggests(tmp_path):
     assert_config_rejected(
         run(tmp_path, text),
         "  - sweep.methods.0: 'harmonic' is not one of perturbation, harmonic_balance, "
-        "time_domain; did you mean 'harmonic_balance'?",
+        "time_domain, shooting; did you mean 'harmonic_balance'?",
     )
 
 

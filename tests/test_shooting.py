@@ -1,0 +1,216 @@
+"""Shooting: orbits against tight-tolerance solve_ivp, Floquet stability, both branches, folds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import shimmy_cli.shooting as shooting_module
+from shimmy_cli.config import load_config
+from shimmy_cli.harmonic_balance import harmonic_balance
+from shimmy_cli.model import ShimmyModel, build_model
+from shimmy_cli.shooting import ShootingSettings, periodic_orbits, shoot
+from shimmy_cli.time_domain import integrate_to_cycle
+from tests.conftest import CONFIGS, PAPER
+
+
+@pytest.fixture(scope="module")
+def subcritical() -> ShimmyModel:
+    return build_model(load_config(CONFIGS / "subcritical.toml").model)
+
+
+def rhs_of(model: ShimmyModel, velocity: float):
+    a = model.state_matrix(velocity)
+    b = -model.damper_coefficient * model.mass_inverse @ model.damper_vector
+    m = model.damper_state
+
+    def rhs(_t, x):
+        return a @ x + b * (np.sign(x[m]) * x[m] ** 2)
+
+    return rhs
+
+
+def dop853_period(model, velocity, x0, period, **kw):
+    return solve_ivp(
+        rhs_of(model, velocity), (0, period), x0, method="DOP853", rtol=1e-12, atol=1e-15,
+        dense_output=True, **kw,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("velocity", [197.0, 200.0, 600.0, 1500.0, 5900.0, 5940.0])
+def test_orbit_against_dop853(paper_model, velocity):
+    orbits, _ = periodic_orbits(paper_model, np.array([velocity]))
+    assert orbits.converged.tolist() == [True]
+    x0, period = orbits.initial_state[0], orbits.period[0]
+    sol = dop853_period(paper_model, velocity, x0, period)
+    x = sol.sol(np.linspace(0, period, 20001))
+    ref = (x.max(axis=1) - x.min(axis=1)) / 2
+    # the independent integration returns to its start after one period ...
+    assert np.all(np.abs(sol.y[:, -1] - x0) < 2e-5 * ref)
+    # ... and its amplitudes agree to 0.01 %
+    np.testing.assert_allclose(orbits.amplitude[0], ref, rtol=1e-4)
+
+
+def test_floquet_multipliers_against_finite_differences(paper_model):
+    v = 600.0
+    orbits, _ = periodic_orbits(paper_model, np.array([v]))
+    x0, period = orbits.initial_state[0], orbits.period[0]
+    eps = 1e-6 * np.abs(x0).max()
+    cols = []
+    for j in range(3):
+        step = np.zeros(3)
+        step[j] = eps
+        plus, minus = (
+            dop853_period(paper_model, v, x0 + s, period).y[:, -1] for s in (step, -step)
+        )
+        cols.append((plus - minus) / (2 * eps))
+    mu = np.linalg.eigvals(np.array(cols).T)
+    trivial = np.argmin(np.abs(mu - 1))
+    assert abs(mu[trivial] - 1) < 1e-5
+    assert orbits.trivial_error[0] < 1e-5
+    ref_max = np.abs(np.delete(mu, trivial)).max()
+    assert orbits.floquet_max[0] == pytest.approx(ref_max, rel=1e-4)
+    assert orbits.stable[0]
+
+
+def test_transient_started_on_a_stable_orbit_stays(paper_model):
+    orbits, _ = periodic_orbits(paper_model, np.array([900.0]))
+    r = integrate_to_cycle(
+        paper_model,
+        np.array([900.0]),
+        np.array([PAPER["damper_coefficient"]]),
+        orbits.initial_state,
+    )
+    assert r.status[0] == "ok"
+    np.testing.assert_allclose(r.amplitude[0], orbits.amplitude[0], rtol=1e-4)
+    assert r.omega[0] == pytest.approx(orbits.omega[0], rel=1e-5)
+
+
+def test_subcritical_has_both_branches(subcritical):
+    orbits, _ = periodic_orbits(subcritical, np.array([1.8]))
+    assert orbits.converged.tolist() == [True, True]
+    small, large = orbits.amplitude[:, 0]
+    assert small < large
+    assert orbits.stable.tolist() == [False, True]
+    assert orbits.floquet_max[0] > 1 > orbits.floquet_max[1]
+
+
+@pytest.mark.parametrize("factor, grows", [(1.001, True), (0.999, False)])
+def test_transient_started_just_off_the_unstable_orbit_leaves_it(subcritical, factor, grows):
+    orbits, _ = periodic_orbits(subcritical, np.array([1.8]))
+    x0, period = orbits.initial_state[0], orbits.period[0]
+    sol = dop853_period(subcritical, 1.8, x0 * factor, 80 * period)
+    late = sol.sol(np.linspace(78 * period, 80 * period, 4001))
+    amp = (late.max(axis=1) - late.min(axis=1)) / 2
+    ratio = amp[0] / orbits.amplitude[0, 0]
+    # a 0.1 % offset has grown by far more than 0.1 %: outward to the large cycle, inward to rest
+    assert (ratio > 1.05) if grows else (ratio < 0.95)
+
+
+def test_fold_is_found_between_the_branches(subcritical):
+    v = np.linspace(1.40, 1.52, 25)
+    orbits, folds = periodic_orbits(subcritical, v)
+    assert len(folds) == 1
+    lo, hi = folds[0]
+    assert hi - lo == pytest.approx(0.005)
+    ok = orbits.converged
+    # no orbit below the fold, two above it (one stable, one unstable)
+    assert np.all(orbits.velocity[ok] >= hi)
+    at_hi = ok & (orbits.velocity == hi)
+    assert sorted(orbits.stable[at_hi].tolist()) == [False, True]
+    # harmonic balance puts its fold lower: those guesses fail, with a reason
+    failed = ~ok
+    assert failed.any() and all(isinstance(r, str) and r for r in orbits.reason[failed])
+
+
+def test_continuation_traces_a_branch_from_one_guess(paper_model, monkeypatch):
+    v = np.linspace(300.0, 1200.0, 10)
+    full = harmonic_balance(paper_model, v)
+
+    def first_only(model, velocities, cd=None):
+        hb = full
+        keep = hb.velocity_index == 0
+        return type(hb)(
+            *(getattr(hb, f)[keep] for f in hb.__dataclass_fields__ if f != "damper_coefficient"),
+            hb.damper_coefficient,
+        )
+
+    monkeypatch.setattr(shooting_module, "harmonic_balance", first_only)
+    orbits, _ = periodic_orbits(paper_model, v)
+    assert orbits.converged.all() and orbits.velocity_index.tolist() == list(range(10))
+    monkeypatch.undo()
+    direct, _ = periodic_orbits(paper_model, v)
+    np.testing.assert_allclose(orbits.amplitude, direct.amplitude, rtol=1e-7)
+
+
+def test_failure_is_reported_with_its_reason(paper_model):
+    hb = harmonic_balance(paper_model, np.array([600.0]))
+    r = shoot(
+        paper_model, hb.velocity, hb.mode_shape.imag * 3.0, 2 * np.pi / hb.omega,
+        settings=ShootingSettings(max_iterations=1),
+    )  # fmt: skip
+    assert not r.converged[0]
+    assert np.all(np.isnan(r.amplitude[0]))
+    assert "no convergence in 1 Newton iterations" in r.reason[0]
+
+
+def test_sweep_shooting_rows_scale_with_damper_and_match_time_domain(tmp_path):
+    from shimmy_cli.config import parse_config
+    from shimmy_cli.sweep import plan_sweep, run_sweep
+
+    base = (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]
+    cfg = parse_config(
+        base + "[sweep]\nvelocity = [150.0, 400.0, 1200.0]\ndamper_coefficient = [1134.0, 4536.0]\n"
+        "methods = ['time_domain', 'shooting']\n[time_domain]\ndamper_scaling = false\n",
+        source="t.toml",
+    )
+    model = build_model(cfg.model)
+    frame = run_sweep(model, plan_sweep(cfg, model))
+    sh, td = frame[frame.method == "shooting"], frame[frame.method == "time_domain"]
+    assert sh.status.tolist() == td.status.tolist() == ["no_cycle", "ok", "ok"] * 2
+    np.testing.assert_allclose(sh.amp_theta, td.amp_theta, rtol=2e-4)
+    ok = sh[sh.status == "ok"]
+    assert (ok.floquet_max < 1).all() and (ok.floquet_trivial_error < 1e-5).all()
+    assert (ok.newton_iterations >= 1).all() and ok.reason.isna().all()
+    assert set(ok.stability) == {"stable"}
+
+
+def test_subcritical_sweep_reports_the_fold(tmp_path):
+    from typer.testing import CliRunner
+
+    from shimmy_cli.cli import app
+    from shimmy_cli.table import read_metadata
+
+    out = tmp_path / "sub.parquet"
+    result = CliRunner().invoke(
+        app, ["sweep", str(CONFIGS / "subcritical.toml"), "-o", str(out), "--methods", "shooting"]
+    )
+    assert result.exit_code == 0, result.stderr
+    assert "fold: a stable and an unstable cycle meet between V = 1.45 and 1.5" in result.stderr
+    assert read_metadata(out)["folds"] == [[1.45, 1.5]]
+
+
+@pytest.mark.parametrize(
+    "config, criticality",
+    [("nose_gear.toml", "supercritical"), ("subcritical.toml", "subcritical")],
+)
+def test_critical_speed_verify(config, criticality):
+    import json
+
+    from typer.testing import CliRunner
+
+    from shimmy_cli.cli import app
+
+    result = CliRunner().invoke(
+        app, ["critical-speed", str(CONFIGS / config), "--verify", "--json"]
+    )
+    assert result.exit_code == 0, result.stderr
+    for crossing in json.loads(result.stdout)["crossings"]:
+        ver = crossing["verification"]
+        assert crossing["criticality"] == criticality
+        assert ver["agrees"] is True
+        assert ver["stability"] == ("stable" if criticality == "supercritical" else "unstable")
+        # 0.5 % from V0 the first-order amplitude is already close to the orbit's
+        for state, amp in ver["amplitude"].items():
+            assert amp == pytest.approx(ver["predicted_amplitude"][state], rel=0.1)
