@@ -2,4 +2,5 @@
 
 from shimmy_cli.cli import main
 
-main()
+if __name__ == "__main__":  # a spawned worker imports this module too: it must not rerun the CLI
+    main()

@@ -242,7 +242,7 @@ class TimeDomainOptions(_Strict):
         description='x(0) as {state = value, ...} (others 0), or "harmonic_balance" to start '
         "on the predicted cycle; default: 1e-3 in the output state",
     )
-    steps_per_period: int = Field(default=64, ge=16, le=4096, description="RK4 steps per period")
+    steps_per_period: int = Field(default=32, ge=16, le=4096, description="RK4 steps per period")
     window_periods: int = Field(default=6, ge=4, le=1000, description="periods per window")
     rtol: float = Field(default=1e-4, gt=0, lt=0.1, description="settling tolerance")
     min_periods: float = Field(default=8.0, ge=0, description="periods before any verdict")

@@ -8,12 +8,15 @@ never an exception that ends the sweep.
 
 The time-domain method runs in fixed-size batches (the same batches whatever the worker
 count, so results do not depend on it), in-process for one worker or one batch, otherwise in
-a process pool with an explicit ``spawn`` context.
+a process pool with an explicit start context: ``fork`` on Linux (the workers inherit the
+imported modules instead of importing numpy and scipy again, which halves a 1,000-point
+sweep), ``spawn`` elsewhere.
 """
 
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -86,6 +89,17 @@ class SweepPlan:
     @property
     def n_points(self) -> int:
         return self.velocities.size * self.damper_coefficients.size
+
+
+def start_method() -> str:
+    """The pool's start context: ``fork`` on Linux (no re-import in the workers), else ``spawn``."""
+    import multiprocessing
+
+    return (
+        "fork"
+        if sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods()
+        else "spawn"
+    )
 
 
 def default_workers() -> int:
@@ -499,7 +513,7 @@ def _time_domain_rows(
     else:
         import multiprocessing
 
-        ctx = multiprocessing.get_context("spawn")
+        ctx = multiprocessing.get_context(start_method())
         with ProcessPoolExecutor(max_workers=pool_size(plan, workers), mp_context=ctx) as pool:
             futures = {
                 pool.submit(_time_domain_batch, job): b
@@ -524,7 +538,7 @@ def _time_domain_rows(
 
 
 def _time_domain_batch(job: tuple[Any, ...]) -> tuple[np.ndarray, ...]:
-    """Worker: integrate one batch (top level, so a spawned process can unpickle it)."""
+    """Worker: integrate one batch (top level, so a spawned worker can unpickle it too)."""
     model, v, cd, x0, settings = job
     r = integrate_to_cycle(model, v, cd, x0, settings)
     return r.amplitude, r.omega, r.status.astype(object), r.simulated_time, r.periods

@@ -68,7 +68,7 @@ class TimeDomainSettings:
         initial state and the amplitude at which the damper force matches the linear forces.
     """
 
-    steps_per_period: int = 64
+    steps_per_period: int = 32
     window_periods: int = 6
     rtol: float = 1e-4
     min_periods: float = 8.0
@@ -300,14 +300,21 @@ def hermite_extrema(y: np.ndarray, dy: np.ndarray, h: np.ndarray) -> tuple[np.nd
     """Highest and lowest value of the cubic Hermite interpolant on each step interval.
 
     ``y``, ``dy`` are samples and slopes (rows = time); the result has one row per interval.
+    Only intervals where the slope changes sign hold an interior extremum; the cubic is
+    solved there alone (a few per cycle), elsewhere the end values bound the interval.
     """
     y0, y1 = y[:-1], y[1:]
-    g0, g1 = h * dy[:-1], h * dy[1:]
-    # p'(s) = qa s^2 + qb s + qc on s in [0, 1]; a turning point where the slope changes sign
-    qa = 6.0 * (y0 - y1) + 3.0 * (g0 + g1)
-    qb = 6.0 * (y1 - y0) - 4.0 * g0 - 2.0 * g1
+    top, bottom = np.maximum(y0, y1), np.minimum(y0, y1)
+    turn = np.nonzero(np.signbit(dy[:-1]) != np.signbit(dy[1:]))
+    if turn[0].size == 0:
+        return top, bottom
+    hh = np.broadcast_to(h, y0.shape)[turn]
+    a0, a1 = y0[turn], y1[turn]
+    g0, g1 = hh * dy[:-1][turn], hh * dy[1:][turn]
+    # p'(s) = qa s^2 + qb s + qc on s in [0, 1]
+    qa = 6.0 * (a0 - a1) + 3.0 * (g0 + g1)
+    qb = 6.0 * (a1 - a0) - 4.0 * g0 - 2.0 * g1
     qc = g0
-    turn = np.signbit(g0) != np.signbit(g1)
     with np.errstate(divide="ignore", invalid="ignore"):
         root = np.sqrt(np.maximum(qb * qb - 4.0 * qa * qc, 0.0))
         q = -0.5 * (qb + np.copysign(root, qb))
@@ -316,10 +323,10 @@ def hermite_extrema(y: np.ndarray, dy: np.ndarray, h: np.ndarray) -> tuple[np.nd
         linear = np.where(np.abs(qb) > 0, -qc / qb, 0.5)
         s = np.clip(np.where(np.isfinite(s) & (s >= 0) & (s <= 1), s, linear), 0.0, 1.0)
     s2_, s3_ = s * s, s * s * s
-    value = (2 * s3_ - 3 * s2_ + 1) * y0 + (s3_ - 2 * s2_ + s) * g0
-    value += (3 * s2_ - 2 * s3_) * y1 + (s3_ - s2_) * g1
-    top = np.maximum(np.maximum(y0, y1), np.where(turn, value, -np.inf))
-    bottom = np.minimum(np.minimum(y0, y1), np.where(turn, value, np.inf))
+    value = (2 * s3_ - 3 * s2_ + 1) * a0 + (s3_ - 2 * s2_ + s) * g0
+    value += (3 * s2_ - 2 * s3_) * a1 + (s3_ - s2_) * g1
+    top[turn] = np.maximum(top[turn], value)
+    bottom[turn] = np.minimum(bottom[turn], value)
     return top, bottom
 
 
