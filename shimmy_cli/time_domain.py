@@ -347,7 +347,24 @@ def _last_cycles(
     count = np.cumsum(up, axis=0)
     total = count[-1]
     with np.errstate(divide="ignore", invalid="ignore"):
-        times = t0 + (np.arange(lo.shape[0])[:, None] - lo / (hi - lo)) * h
+        # the crossing: linear guess, then one Newton step on the cubic Hermite interpolant
+        s = -lo / (hi - lo)
+        g0, g1 = h * dbuf[:-1, m, :], h * dbuf[1:, m, :]
+        s2, s3 = s * s, s * s * s
+        p = (
+            (2 * s3 - 3 * s2 + 1) * lo
+            + (s3 - 2 * s2 + s) * g0
+            + (3 * s2 - 2 * s3) * hi
+            + (s3 - s2) * g1
+        )
+        dp = (
+            (6 * s2 - 6 * s) * lo
+            + (3 * s2 - 4 * s + 1) * g0
+            + (6 * s - 6 * s2) * hi
+            + (3 * s2 - 2 * s) * g1
+        )
+        s = np.where(up, np.clip(s - p / dp, 0.0, 1.0), s)
+        times = t0 + (np.arange(lo.shape[0])[:, None] + s) * h
 
     def crossing_time(k: np.ndarray) -> np.ndarray:
         hit = up & (count == k)
