@@ -1,0 +1,359 @@
+"""shimmy's benchmarks: speed against a hand-written baseline, accuracy against DOP853.
+
+    python benchmarks/run.py            # the full run (a few minutes), table + benchmarks/results.json
+    python benchmarks/run.py --quick    # a smoke run of every case on small grids (CI)
+
+Every case runs in a fresh subprocess, so that its peak resident memory is its own and import
+costs are not shared. Ratios are against the baseline measured in the same run: one
+``scipy.integrate.solve_ivp`` call per grid point with a Python right-hand side, at the
+loosest tolerance that still gives 0.1 % amplitudes (found in the run), what an engineer
+writes by hand. Accuracy is the largest relative amplitude error, over a sample of points,
+against ``solve_ivp`` with DOP853 at rtol 1e-10.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+CD = 2268.0
+KICK = np.array([0.0, 1e-3, 0.0])
+V_RANGE = (250.0, 2000.0)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def paper_model():
+    from shimmy_cli.config import load_config
+    from shimmy_cli.model import build_model
+
+    return build_model(load_config(ROOT / "configs" / "nose_gear.toml").model)
+
+
+def velocities(n: int) -> np.ndarray:
+    return np.linspace(*V_RANGE, n)
+
+
+def peak_mb() -> float:
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return max(own, kids) / 1024.0  # Linux reports KiB
+
+
+def settle_amplitude(model, velocity: float, t_end: float, rtol: float, method: str, x0=KICK):
+    """solve_ivp of the full equations to t_end; amplitudes over the last two periods."""
+    from scipy.integrate import solve_ivp
+
+    a = model.state_matrix(velocity)
+    b = -model.damper_coefficient * model.mass_inverse @ model.damper_vector
+    m = model.damper_state
+
+    def rhs(_t, x):
+        return a @ x + b * (np.sign(x[m]) * x[m] ** 2)
+
+    sol = solve_ivp(
+        rhs, (0.0, t_end), x0, method=method, rtol=rtol, atol=rtol * 1e-6, dense_output=True
+    )
+    window = 2 * 2 * np.pi / np.abs(np.linalg.eigvals(a).imag).max()
+    x = sol.sol(np.linspace(t_end - window, t_end, 4001))
+    return (x.max(axis=1) - x.min(axis=1)) / 2
+
+
+def reference(model, v: np.ndarray, t_settle: np.ndarray) -> np.ndarray:
+    """DOP853 at rtol 1e-10, run 1.5x longer than shimmy needed plus two seconds."""
+    return np.array(
+        [
+            settle_amplitude(model, vi, 1.5 * ti + 2.0, 1e-10, "DOP853")
+            for vi, ti in zip(v, t_settle, strict=True)
+        ]
+    )
+
+
+def accuracy(
+    model, v: np.ndarray, amplitude: np.ndarray, t_settle: np.ndarray, sample: int, cd: float = CD
+) -> float:
+    pick = np.unique(np.linspace(0, v.size - 1, sample).round().astype(int))
+    ref = reference(model.with_damper_coefficient(cd), v[pick], t_settle[pick])
+    return float(np.max(np.abs(amplitude[pick] / ref - 1)))
+
+
+def sweep_plan(n_v: int, cds: list[float], methods: list[str], td: str = ""):
+    from shimmy_cli.config import parse_config
+    from shimmy_cli.model import build_model
+    from shimmy_cli.sweep import plan_sweep
+
+    base = (ROOT / "configs" / "nose_gear.toml").read_text().split("[sweep]")[0]
+    text = (
+        base
+        + f"[sweep]\nvelocity = {{ start = {V_RANGE[0]}, stop = {V_RANGE[1]}, num = {n_v} }}\n"
+        + f"damper_coefficient = {cds}\nmethods = {methods}\n[time_domain]\n{td}\n"
+    )
+    cfg = parse_config(text, source="benchmark")
+    model = build_model(cfg.model)
+    return model, plan_sweep(cfg, model, source="benchmark")
+
+
+# --------------------------------------------------------------------------- cases
+
+
+def case_baseline(quick: bool) -> list[dict]:
+    """One solve_ivp (RK45, Python RHS) per point, at the loosest tolerance giving 0.1 %."""
+    from shimmy_cli.time_domain import integrate_to_cycle
+
+    model = paper_model()
+    n = 4 if quick else 24
+    v = velocities(n)
+    # each point runs as long as shimmy's own integration needed: generous to the baseline
+    ours = integrate_to_cycle(model, v, np.full(n, CD), KICK)
+    t_end = ours.simulated_time + 2 * (2 * np.pi / ours.omega)
+    pick = np.unique(np.linspace(0, n - 1, 3).round().astype(int))
+    ref = reference(model, v[pick], ours.simulated_time[pick])
+    chosen = None
+    for rtol in (1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 1e-6):
+        amp = np.array([settle_amplitude(model, v[i], t_end[i], rtol, "RK45") for i in pick])
+        err = float(np.max(np.abs(amp / ref - 1)))
+        if err <= 1e-3:
+            chosen = (rtol, err)
+            break
+    rtol, err = chosen
+    start = time.perf_counter()
+    for vi, ti in zip(v, t_end, strict=True):
+        settle_amplitude(model, vi, ti, rtol, "RK45")
+    wall = time.perf_counter() - start
+    periods = float(np.sum(t_end * ours.omega / (2 * np.pi)))
+    return [
+        dict(
+            case="1 baseline", method=f"solve_ivp RK45 rtol={rtol:g} loop", points=n, workers=1,
+            wall_s=wall, points_per_s=n / wall, accuracy=err,
+            ns_per_period_point=wall / periods * 1e9, peak_mb=peak_mb(), rtol=rtol,
+        )
+    ]  # fmt: skip
+
+
+def time_domain_case(
+    label: str, n_v: int, cds: list[float], workers: int, quick: bool, td: str = ""
+):
+    from shimmy_cli.sweep import run_sweep
+
+    model, plan = sweep_plan(n_v, cds, ["time_domain"], td)
+    warm_model, warm_plan = sweep_plan(4, cds[:1], ["time_domain"], td)
+    run_sweep(warm_model, warm_plan)  # first calls into numpy's kernels
+    start = time.perf_counter()
+    frame = run_sweep(model, plan, workers=workers)
+    wall = time.perf_counter() - start
+    first = frame[frame.Cd == cds[0]]
+    amp = first.filter(like="amp_").to_numpy()
+    acc = accuracy(
+        model, first.V.to_numpy(), amp, first.simulated_time.to_numpy(), 2 if quick else 4, cds[0]
+    )
+    periods = float(frame.periods.sum())
+    return dict(
+        case=label, method="time_domain", points=plan.n_points, workers=workers, wall_s=wall,
+        points_per_s=plan.n_points / wall, accuracy=acc,
+        ns_per_period_point=wall * workers / periods * 1e9, peak_mb=peak_mb(),
+        not_ok=int((frame.status != "ok").sum()),
+    )  # fmt: skip
+
+
+def case_td_1k(quick: bool) -> list[dict]:
+    n = 200 if quick else 1000
+    return [time_domain_case("2 time domain, distinct V", n, [CD], w, quick) for w in (1, 2)]
+
+
+def case_td_10k(quick: bool) -> list[dict]:
+    n = 1000 if quick else 10000
+    return [time_domain_case("3 time domain, distinct V", n, [CD], w, quick) for w in (1, 2)]
+
+
+def case_grid(quick: bool) -> list[dict]:
+    n_v, n_c = (40, 4) if quick else (200, 10)
+    cds = [float(c) for c in np.geomspace(1134.0, 9072.0, n_c)]
+    rows = []
+    for scaling in ("true", "false"):
+        row = time_domain_case(
+            f"4 V x C_d {n_v} x {n_c}", n_v, cds, 2, quick, f"damper_scaling = {scaling}"
+        )
+        row["method"] = f"time_domain, damper_scaling = {scaling}"
+        rows.append(row)
+    return rows
+
+
+def case_analytic(quick: bool) -> list[dict]:
+    from shimmy_cli.sweep import run_sweep
+
+    n = 10000 if quick else 100000
+    rows = []
+    for method in ("harmonic_balance", "perturbation"):
+        model, plan = sweep_plan(n, [CD], [method])
+        start = time.perf_counter()
+        frame = run_sweep(model, plan)
+        wall = time.perf_counter() - start
+        sample = frame.iloc[np.linspace(0, len(frame) - 1, 2 if quick else 4).round().astype(int)]
+        t_settle = np.full(len(sample), 8.0)
+        acc = accuracy(
+            model, sample.V.to_numpy(), sample.filter(like="amp_").to_numpy(), t_settle, len(sample)
+        )
+        rows.append(
+            dict(
+                case="5 analytic", method=method, points=n, workers=1, wall_s=wall,
+                points_per_s=n / wall, accuracy=acc, ns_per_period_point=None, peak_mb=peak_mb(),
+            )
+        )  # fmt: skip
+    return rows
+
+
+def case_shooting(quick: bool) -> list[dict]:
+    from shimmy_cli.sweep import run_sweep
+
+    rows = []
+    for n in (200, 1000) if quick else (1000, 10000):
+        model, plan = sweep_plan(n, [CD], ["shooting"])
+        start = time.perf_counter()
+        frame = run_sweep(model, plan)
+        wall = time.perf_counter() - start
+        amp = frame.filter(like="amp_").to_numpy()
+        t_settle = np.full(len(frame), 8.0)
+        acc = accuracy(model, frame.V.to_numpy(), amp, t_settle, 2 if quick else 4)
+        rows.append(
+            dict(
+                case="6 shooting", method="shooting", points=n, workers=1, wall_s=wall,
+                points_per_s=n / wall, accuracy=acc, ns_per_period_point=None, peak_mb=peak_mb(),
+                not_ok=int((frame.status != "ok").sum()),
+            )
+        )  # fmt: skip
+    return rows
+
+
+def case_startup(quick: bool) -> list[dict]:
+    exe = [sys.executable, "-m", "shimmy_cli"]
+    rows = []
+    for label, args in (
+        ("shimmy --version", ["--version"]),
+        (
+            "shimmy critical-speed configs/nose_gear.toml",
+            ["critical-speed", str(ROOT / "configs" / "nose_gear.toml")],
+        ),
+    ):
+        times = []
+        for _ in range(3 if quick else 7):
+            start = time.perf_counter()
+            subprocess.run(exe + args, check=True, capture_output=True)
+            times.append(time.perf_counter() - start)
+        rows.append(
+            dict(
+                case="7 start-up", method=label, points=1, workers=1, wall_s=float(np.median(times)),
+                points_per_s=None, accuracy=None, ns_per_period_point=None, peak_mb=None,
+            )
+        )  # fmt: skip
+    return rows
+
+
+def case_flops(quick: bool) -> list[dict]:
+    """Peak double-precision rate of one core (large matrix product, one BLAS thread)."""
+    n = 1000 if quick else 2000
+    a, b = np.random.default_rng(0).random((2, n, n))
+    a @ b
+    start = time.perf_counter()
+    reps = 3
+    for _ in range(reps):
+        a @ b
+    wall = (time.perf_counter() - start) / reps
+    return [dict(case="peak", method="dgemm, 1 thread", gflops=2 * n**3 / wall / 1e9)]
+
+
+CASES = {
+    "baseline": case_baseline,
+    "td_1k": case_td_1k,
+    "td_10k": case_td_10k,
+    "grid": case_grid,
+    "analytic": case_analytic,
+    "shooting": case_shooting,
+    "startup": case_startup,
+    "flops": case_flops,
+}
+
+
+# --------------------------------------------------------------------------- driver
+
+#: flops of one RK4 step of x' = A x + b sgn(x_m) x_m^2 for n = 3: four right-hand sides of
+#: 15 (A x) + 2 (x_m |x_m|) + 6 (b g, add) = 23, three stage updates of 6, the final update 12.
+FLOPS_PER_STEP = 4 * 23 + 3 * 6 + 12
+
+
+def run_child(name: str, quick: bool) -> None:
+    rows = CASES[name](quick)
+    sys.stdout.write(json.dumps(rows) + "\n")
+
+
+def fmt(x, spec: str) -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small grids, for a smoke run")
+    parser.add_argument("--case", choices=list(CASES), help=argparse.SUPPRESS)
+    parser.add_argument("--json", type=Path, default=None, help="where to write the rows")
+    args = parser.parse_args()
+    if args.case:
+        run_child(args.case, args.quick)
+        return
+    out = args.json or (
+        ROOT / "benchmarks" / ("results-quick.json" if args.quick else "results.json")
+    )
+    rows: list[dict] = []
+    for name in CASES:
+        env = dict(os.environ)
+        if name == "flops":
+            env.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+        cmd = [sys.executable, __file__, "--case", name] + (["--quick"] if args.quick else [])
+        done = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env, cwd=ROOT)
+        rows += json.loads(done.stdout.strip().splitlines()[-1])
+        print(f"ran {name}", file=sys.stderr)
+    base = next(r for r in rows if r["case"] == "1 baseline")
+    peak = next(r for r in rows if r["case"] == "peak")["gflops"]
+    for r in rows:
+        if r.get("points_per_s") and r is not base:
+            r["ratio_to_baseline"] = r["points_per_s"] / base["points_per_s"]
+    limit_ns = 32 * FLOPS_PER_STEP / peak  # 32 steps per period at the peak rate
+    header = f"{'case':<26} {'method':<40} {'points':>7} {'w':>2} {'wall s':>8} {'pts/s':>10} {'accuracy':>9} {'x base':>8} {'ns/per/pt':>10} {'peak MB':>8}"
+    lines = [header, "-" * len(header)]
+    for r in rows:
+        if r["case"] == "peak":
+            continue
+        lines.append(
+            f"{r['case']:<26} {r['method'][:40]:<40} {r['points']:>7} {r['workers']:>2} "
+            f"{fmt(r['wall_s'], '8.3f')} {fmt(r.get('points_per_s'), '10.1f')} "
+            f"{fmt(r.get('accuracy'), '9.1e')} {fmt(r.get('ratio_to_baseline'), '8.1f')} "
+            f"{fmt(r.get('ns_per_period_point'), '10.0f')} {fmt(r.get('peak_mb'), '8.0f')}"
+        )
+    lines.append(
+        f"\npeak {peak:.2f} GFLOP/s on one core (dgemm); RK4 needs {FLOPS_PER_STEP} flops per step, "
+        f"32 steps per period: arithmetic limit {limit_ns:.0f} ns per simulated period per point"
+    )
+    print("\n".join(lines))
+    meta = dict(
+        date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), quick=args.quick,
+        machine=platform.processor() or platform.machine(), cpus=os.cpu_count(),
+        python=platform.python_version(), numpy=np.__version__,
+        flops_per_rk4_step=FLOPS_PER_STEP, limit_ns_per_period_point=limit_ns,
+    )  # fmt: skip
+    out.write_text(json.dumps({"meta": meta, "rows": rows}, indent=1) + "\n")
+    print(f"wrote {out}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
