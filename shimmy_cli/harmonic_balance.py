@@ -27,7 +27,7 @@ __all__ = ["EQUIVALENT_DAMPING_FACTOR", "HarmonicBalanceCycles", "harmonic_balan
 # Describing function of sgn(x) x^2: (1 / pi) int |cos|^3 = 8 / (3 pi).
 EQUIVALENT_DAMPING_FACTOR = 8.0 / (3.0 * np.pi)
 
-_NEWTON_STEPS = 4
+_NEWTON_STEPS = 2  # from the polynomial roots, two steps reach rounding (quadratic convergence)
 
 
 @dataclass(frozen=True)
