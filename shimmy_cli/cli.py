@@ -283,6 +283,240 @@ class _ProgressReporter:
             self.bar.stop()
 
 
+@app.command("simulate")
+def simulate(
+    config: ConfigArg,
+    velocity: Annotated[float, typer.Option("--velocity", help="Taxi velocity V, model units.")],
+    cd: Annotated[
+        float | None, typer.Option("--cd", help="Damper coefficient C_d (default: the model's).")
+    ] = None,
+    duration: Annotated[
+        float, typer.Option("--duration", help="Simulated time of the history, s.")
+    ] = 5.0,
+    output: Annotated[
+        Path | None,
+        typer.Option("-o", "--output", help="History table (.parquet or .csv): t and every state."),
+    ] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option("--plot", help="Picture of the states and a phase portrait (.png/.svg/.pdf)."),
+    ] = None,
+    debug: DebugOpt = False,
+) -> None:
+    """One time history at one velocity, with its settled amplitude and frequency."""
+
+    def work() -> tuple[Any, ...]:
+        import numpy as np
+
+        from shimmy_cli.config import load_config
+        from shimmy_cli.errors import ConfigError
+        from shimmy_cli.model import build_model
+        from shimmy_cli.sweep import initial_states, resolve_initial_state, time_domain_settings
+        from shimmy_cli.table import resolve_output
+        from shimmy_cli.time_domain import integrate_to_cycle, time_history
+
+        cfg = load_config(config)
+        model = build_model(cfg.model)
+        c_d = model.damper_coefficient if cd is None else cd
+        if not (np.isfinite(velocity) and velocity >= 0):
+            raise ConfigError(f"--velocity: expected a finite velocity >= 0, got {velocity}")
+        if not (np.isfinite(c_d) and c_d > 0):
+            raise ConfigError(f"--cd: expected a damper coefficient > 0, got {c_d}")
+        if not (np.isfinite(duration) and duration > 0):
+            raise ConfigError(f"--duration: expected a simulated time > 0 s, got {duration}")
+        out = resolve_output(output) if output is not None else None
+        if plot is not None:
+            resolve_output(plot.with_suffix(".csv"))  # the directory must exist
+            if plot.suffix.lower() not in {".png", ".svg", ".pdf"}:
+                raise ConfigError(f"--plot {plot}: expected a .png, .svg or .pdf file")
+        spec = resolve_initial_state(cfg, model, str(config))
+        x0 = initial_states(model, spec, np.array([velocity]), np.array([c_d]))[0]
+        # the settled cycle exactly as the sweep's time domain finds it at this point
+        settled = integrate_to_cycle(
+            model, np.array([velocity]), np.array([c_d]), x0, time_domain_settings(cfg)
+        )
+        t, x = time_history(model, velocity, c_d, x0, duration)
+        return cfg, model, c_d, out, settled, t, x
+
+    cfg, model, c_d, out, settled, t, x = _guarded(debug, work)
+
+    def save() -> None:
+        import pandas as pd
+
+        from shimmy_cli.table import write_table
+
+        if out is not None:
+            frame = pd.DataFrame({"t": t, **{s: x[:, i] for i, s in enumerate(model.states)}})
+            meta = {"shimmy_version": __version__, "config": cfg.model_dump(mode="json"),
+                    "velocity": velocity, "damper_coefficient": c_d}  # fmt: skip
+            write_table(frame, out[0], out[1], meta)
+        if plot is not None:
+            from shimmy_cli.plotting import plot_history
+
+            title = f"{cfg.name or config.stem}: V = {velocity:g}, C_d = {c_d:g}"
+            plot_history(t, x, list(model.states), plot, title=title)
+
+    _guarded(debug, save)
+    status = settled.status[0]
+    lines = [f"V = {velocity:g}, C_d = {c_d:g}: {status} after {settled.simulated_time[0]:.3g} s"]
+    if status == "ok":
+        omega = settled.omega[0]
+        lines.append(f"  frequency {omega:.6g} rad/s ({omega / 6.283185307179586:.6g} Hz)")
+        lines += [
+            f"  amplitude of {s}: {a:.6g}"
+            for s, a in zip(model.states, settled.amplitude[0], strict=True)
+        ]
+    if out is not None:
+        lines.append(f"wrote {len(t)} samples of {duration:g} s to {out[0]}")
+    if plot is not None:
+        lines.append(f"wrote {plot}")
+    typer.echo("\n".join(lines))
+
+
+@app.command("init")
+def init(
+    kind: Annotated[
+        str, typer.Argument(help="nose-gear or state-space.", show_default=True)
+    ] = "nose-gear",
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="Where to write the starter config.")
+    ] = Path("gear.toml"),
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing file.")] = False,
+    debug: DebugOpt = False,
+) -> None:
+    """Write a commented starter config (the paper's example) that `shimmy sweep` runs as is."""
+
+    def work() -> Path:
+        import os
+        import tempfile
+
+        from shimmy_cli.config import did_you_mean
+        from shimmy_cli.errors import ConfigError
+        from shimmy_cli.starter import STARTERS
+
+        if kind not in STARTERS:
+            raise ConfigError(
+                f"unknown starter {kind!r}; expected nose-gear or state-space"
+                f"{did_you_mean(kind, STARTERS)}"
+            )
+        if output.suffix.lower() != ".toml":
+            raise ConfigError(f"{output}: the starter config is TOML; give a .toml file name")
+        if output.exists() and not force:
+            raise ConfigError(f"{output}: exists already; give another -o or add --force")
+        parent = output.parent if str(output.parent) else Path(".")
+        if not parent.is_dir():
+            raise ConfigError(f"{output}: output directory {str(parent)!r} does not exist")
+        fd, tmp = tempfile.mkstemp(prefix=f".{output.name}.", dir=parent)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(STARTERS[kind])
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, output)
+        return output
+
+    written = _guarded(debug, work)
+    typer.echo(
+        f"wrote {written}; try: shimmy validate {written} && shimmy sweep {written}", err=True
+    )
+
+
+@app.command("validate")
+def validate(
+    config: ConfigArg,
+    workers: Annotated[
+        int | None, typer.Option("--workers", min=1, help="Workers the estimate assumes.")
+    ] = None,
+    debug: DebugOpt = False,
+) -> None:
+    """Check a config; print the model's matrices, the grid and a run-time estimate."""
+
+    def work() -> tuple[Any, ...]:
+        from shimmy_cli.config import load_config
+        from shimmy_cli.model import build_model
+        from shimmy_cli.sweep import default_workers, estimate_run_time, plan_sweep
+
+        cfg = load_config(config)
+        model = build_model(cfg.model)
+        plan = plan_sweep(cfg, model, source=str(config)) if cfg.sweep is not None else None
+        n_workers = workers or default_workers()
+        estimate = estimate_run_time(model, plan, n_workers) if plan is not None else None
+        return cfg, model, plan, n_workers, estimate
+
+    cfg, model, plan, n_workers, estimate = _guarded(debug, work)
+    import numpy as np
+
+    with np.printoptions(precision=6, suppress=False, linewidth=100):
+        lines = [
+            f"{config}: valid ({cfg.model.kind} model, states {', '.join(model.states)})",
+            f"M =\n{model.mass}",
+            f"K0 =\n{model.stiffness}",
+            f"K1 =\n{model.stiffness_velocity}",
+            f"d / C_d = {model.damper_vector}, x_m = {model.states[model.damper_state]}, "
+            f"C_d = {model.damper_coefficient:g}, output state {model.states[model.output_state]}",
+        ]
+    if plan is None:
+        lines.append("no [sweep] table: `shimmy critical-speed` runs, `shimmy sweep` needs one")
+    else:
+        v = plan.velocities
+        lines.append(
+            f"sweep: {v.size} velocities in [{v.min():g}, {v.max():g}] x "
+            f"{plan.damper_coefficients.size} C_d = {plan.n_points} points; methods "
+            f"{', '.join(plan.methods)}; estimated {estimate:.2g} s with {n_workers} worker"
+            f"{'s' if n_workers > 1 else ''} (a rough guide)"
+        )
+    typer.echo("\n".join(lines))
+
+
+@app.command("plot")
+def plot_table(
+    table: Annotated[Path, typer.Argument(help="A table from `shimmy sweep` (.parquet or .csv).")],
+    output: Annotated[
+        Path, typer.Option("-o", "--output", help="Picture to write: .png, .svg or .pdf.")
+    ] = Path("amplitude.png"),
+    state: Annotated[
+        str | None, typer.Option("--state", help="State to plot (default: the output state).")
+    ] = None,
+    methods: Annotated[
+        str | None, typer.Option("--methods", help="Comma-separated methods (default: all).")
+    ] = None,
+    degrees: Annotated[bool, typer.Option("--degrees", help="Amplitudes in degrees.")] = False,
+    debug: DebugOpt = False,
+) -> None:
+    """Plot amplitude against V for every method and C_d of a sweep table."""
+
+    def work() -> Path:
+        import pandas as pd
+
+        from shimmy_cli.errors import ConfigError
+        from shimmy_cli.plotting import plot_amplitudes
+        from shimmy_cli.table import read_metadata
+
+        if not table.is_file():
+            raise ConfigError(f"{table}: table not found")
+        suffix = table.suffix.lower()
+        try:
+            if suffix == ".parquet":
+                frame, metadata = pd.read_parquet(table), read_metadata(table)
+            elif suffix == ".csv":
+                frame, metadata = pd.read_csv(table), None
+            else:
+                raise ConfigError(f"{table}: expected a .parquet or .csv table from shimmy sweep")
+        except ConfigError:
+            raise
+        except Exception as exc:
+            raise ConfigError(
+                f"{table}: cannot read the table ({type(exc).__name__}: {exc})"
+            ) from None
+        chosen = [m.strip() for m in methods.split(",") if m.strip()] if methods else None
+        units = (metadata or {}).get("config", {}).get("units") or {}
+        return plot_amplitudes(
+            frame, output, metadata=metadata or None, state=state, methods=chosen,
+            degrees=degrees, length_unit=units.get("length"),
+        )  # fmt: skip
+
+    written = _guarded(debug, work)
+    typer.echo(f"wrote {written}", err=True)
+
+
 def _print_crossings(report: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table

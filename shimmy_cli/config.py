@@ -36,6 +36,7 @@ __all__ = [
     "StateSpaceParameters",
     "SweepSettings",
     "TimeDomainOptions",
+    "UnitsSettings",
     "VelocityGrid",
     "did_you_mean",
     "load_config",
@@ -165,6 +166,9 @@ class VelocityGrid(_Strict):
     values: list[Annotated[float, Field(ge=0)]] | None = Field(
         default=None, min_length=1, description="explicit velocities, each >= 0"
     )
+    unit: Literal["kn", "mph", "km/h", "m/s", "ft/s", "in/s"] | None = Field(
+        default=None, description="unit of these velocities; needs [units] length"
+    )
 
     @model_validator(mode="after")
     def _one_form(self) -> VelocityGrid:
@@ -205,6 +209,14 @@ class VelocityGrid(_Strict):
         if self.num is not None:
             return np.linspace(self.start, self.stop, self.num)
         return self.start + self.step * np.arange(self.count())
+
+
+class UnitsSettings(_Strict):
+    """The model's units, for velocity conversion and labels; shimmy never converts the model."""
+
+    length: Literal["m", "cm", "mm", "in", "ft"] = Field(
+        description="length unit the model is written in (velocities are length / s)"
+    )
 
 
 class SweepSettings(_Strict):
@@ -291,6 +303,7 @@ class ShimmyConfig(_Strict):
     """A whole gear configuration file."""
 
     name: str | None = Field(default=None, description="a label for the study")
+    units: UnitsSettings | None = Field(default=None, description="the model's units")
     model: ModelParameters
     critical_speed: CriticalSpeedSettings = CriticalSpeedSettings()
     sweep: SweepSettings | None = Field(default=None, description="the grid of `shimmy sweep`")

@@ -31,7 +31,8 @@ from shimmy_cli.linear import critical_speeds, neutral_mode_count, stability_mar
 from shimmy_cli.model import ShimmyModel
 from shimmy_cli.perturbation import limit_cycle_amplitude, limit_cycle_frequency, multiple_scales
 from shimmy_cli.shooting import ShootingSettings, periodic_orbits
-from shimmy_cli.time_domain import TimeDomainSettings, integrate_to_cycle
+from shimmy_cli.time_domain import TimeDomainSettings, integrate_to_cycle, steps_for_accuracy
+from shimmy_cli.units import velocity_column, velocity_factor
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -39,10 +40,14 @@ if TYPE_CHECKING:
 __all__ = [
     "SweepPlan",
     "default_workers",
+    "estimate_run_time",
+    "initial_states",
     "plan_sweep",
     "pool_size",
+    "resolve_initial_state",
     "run_sweep",
     "table_columns",
+    "time_domain_settings",
 ]
 
 #: Points per time-domain batch: large enough to amortize numpy's per-call cost.
@@ -67,6 +72,9 @@ class SweepPlan:
     time_domain : TimeDomainSettings
     shooting : ShootingSettings
     initial_state : (n,) array or "harmonic_balance"
+    velocity_unit, velocity_factor : str or None, float
+        The unit the config gave velocities in and model units per that unit; the table
+        then has a column ``V_<unit>`` beside ``V`` (model units).
     damper_scaling : bool
         Time domain: integrate each V once at the model's C_d and scale (exact, Eq. 2).
     search_range : (float, float)
@@ -80,6 +88,8 @@ class SweepPlan:
     methods: tuple[str, ...]
     time_domain: TimeDomainSettings
     initial_state: np.ndarray | str
+    velocity_unit: str | None = None
+    velocity_factor: float = 1.0
     shooting: ShootingSettings = field(default_factory=ShootingSettings)
     damper_scaling: bool = True
     search_range: tuple[float, float] = (0.0, 1.0)
@@ -119,6 +129,43 @@ def _available_memory() -> int:
     except OSError:
         pass
     return 4 * 1024**3
+
+
+def resolve_initial_state(
+    config: ShimmyConfig, model: ShimmyModel, source: str = "<config>"
+) -> np.ndarray | str:
+    """``[time_domain] initial_state`` as a state vector, or ``"harmonic_balance"``."""
+    init = config.time_domain.initial_state
+    if init == "harmonic_balance":
+        return "harmonic_balance"
+    initial = np.zeros(model.n_states)
+    values = init if init is not None else {model.states[model.output_state]: DEFAULT_KICK}
+    for key, value in values.items():
+        if key not in model.states:
+            raise ConfigError(
+                f"{source}: invalid configuration:\n  - time_domain.initial_state.{key}: "
+                f"not a state of the model ({', '.join(model.states)})"
+                f"{did_you_mean(key, model.states)}"
+            )
+        initial[model.states.index(key)] = value
+    if not np.any(initial):
+        raise ConfigError(
+            f"{source}: invalid configuration:\n  - time_domain.initial_state: all zero; "
+            "the gear would stay at rest"
+        )
+    return initial
+
+
+def time_domain_settings(config: ShimmyConfig) -> TimeDomainSettings:
+    """The integrator settings of a config's ``[time_domain]`` table."""
+    td = config.time_domain
+    return TimeDomainSettings(
+        steps_per_period=td.steps_per_period,
+        window_periods=td.window_periods,
+        rtol=td.rtol,
+        min_periods=td.min_periods,
+        max_periods=td.max_periods,
+    )
 
 
 def _gib(n_bytes: float) -> str:
@@ -172,34 +219,18 @@ def plan_sweep(
     velocities = sweep.velocity.velocities()
     if velocities.size == 0 or not np.all(np.isfinite(velocities)):
         raise ConfigError(f"{source}: sweep.velocity: the grid is empty or not finite")
+    unit = sweep.velocity.unit
+    if unit is not None:
+        if config.units is None:
+            raise ConfigError(
+                f"{source}: invalid configuration:\n  - sweep.velocity.unit: {unit!r} needs the "
+                'model\'s length unit to convert to; add [units] length = "in" (or m, cm, mm, ft)'
+            )
+        velocities = velocities * velocity_factor(unit, config.units.length)
 
     td = config.time_domain
-    init = td.initial_state
-    if init == "harmonic_balance":
-        initial: np.ndarray | str = "harmonic_balance"
-    else:
-        initial = np.zeros(model.n_states)
-        values = init if init is not None else {model.states[model.output_state]: DEFAULT_KICK}
-        for key, value in values.items():
-            if key not in model.states:
-                raise ConfigError(
-                    f"{source}: invalid configuration:\n  - time_domain.initial_state.{key}: "
-                    f"not a state of the model ({', '.join(model.states)})"
-                    f"{did_you_mean(key, model.states)}"
-                )
-            initial[model.states.index(key)] = value
-        if not np.any(initial):
-            raise ConfigError(
-                f"{source}: invalid configuration:\n  - time_domain.initial_state: all zero; "
-                "the gear would stay at rest"
-            )
-    settings = TimeDomainSettings(
-        steps_per_period=td.steps_per_period,
-        window_periods=td.window_periods,
-        rtol=td.rtol,
-        min_periods=td.min_periods,
-        max_periods=td.max_periods,
-    )
+    initial = resolve_initial_state(config, model, source)
+    settings = time_domain_settings(config)
     shoot_cfg = config.shooting
     shooting = ShootingSettings(
         steps_per_period=shoot_cfg.steps_per_period,
@@ -215,6 +246,8 @@ def plan_sweep(
         methods=tuple(chosen),
         time_domain=settings,
         initial_state=initial,
+        velocity_unit=unit,
+        velocity_factor=velocity_factor(unit, config.units.length) if unit else 1.0,
         shooting=shooting,
         damper_scaling=td.damper_scaling,
         search_range=search,
@@ -231,6 +264,45 @@ def pool_size(plan: SweepPlan, workers: int, damper_scaling: bool | None = None)
     points = plan.velocities.size if scaled else plan.n_points
     batches = -(-points // BATCH_POINTS)
     return 1 if workers <= 1 or batches <= 1 else min(workers, batches)
+
+
+#: Points per second per process of each method on the bundled example, from
+#: benchmarks/README.md (2 cores, 2026-12): the basis of :func:`estimate_run_time`.
+RATES = {"perturbation": 4e5, "harmonic_balance": 6e4, "time_domain": 2.5e3, "shooting": 6e3}
+
+
+def estimate_run_time(model: ShimmyModel, plan: SweepPlan, workers: int = 1) -> float:
+    """A rough wall-time estimate of a sweep, in seconds, from the benchmark rates.
+
+    Harmonic balance and shooting run once per velocity (C_d only scales them), the time
+    domain once per velocity with ``damper_scaling`` and per point without, in the pool; its
+    periods per point grow near V0 as the growth rate of the equilibrium vanishes.
+    """
+    n_v, n_points = plan.velocities.size, plan.n_points
+    total = 0.3  # imports and table output
+    for method in plan.methods:
+        if method == "perturbation":
+            total += n_points / RATES[method]
+        elif method == "time_domain":
+            # periods to settle: ~9 time constants 1 / |growth| (ln 1e4), at least ~24
+            s = np.linalg.eigvals(model.state_matrix(plan.velocities))
+            lead = s[np.arange(s.shape[0]), s.real.argmax(axis=1)]
+            cycles = np.abs(lead.imag) / (2 * np.pi) / np.maximum(np.abs(lead.real), 1e-12)
+            periods = np.minimum(24 + 9 * cycles, plan.time_domain.max_periods)
+            td = plan.time_domain
+            # near V0 each period also takes more steps (steps_for_accuracy)
+            work = (
+                periods
+                * steps_for_accuracy(np.abs(lead.imag), lead.real, td.steps_per_period, td.rtol)
+                / td.steps_per_period
+            )
+            repeat = 1 if plan.damper_scaling else plan.damper_coefficients.size
+            # the bulk at the benchmark's ~1e5 point-periods per second and process, and
+            # the slowest point alone at ~1 ms per period (per-call cost)
+            total += repeat * work.sum() / 1e5 / pool_size(plan, workers) + work.max() * 1e-3
+        else:
+            total += n_v / RATES[method]
+    return total
 
 
 def table_columns(model: ShimmyModel) -> list[str]:
@@ -288,6 +360,8 @@ def run_sweep(
     for col in ("stability", "reason"):
         frame[col] = frame[col].astype(object).where(frame[col].notna(), None)
     frame = frame[table_columns(model)]
+    if plan.velocity_unit is not None:
+        frame.insert(1, velocity_column(plan.velocity_unit), frame["V"] / plan.velocity_factor)
     frame.attrs["folds"] = folds if "shooting" in plan.methods else []
     return frame
 
@@ -465,13 +539,13 @@ def _shooting_rows(model: ShimmyModel, plan: SweepPlan) -> tuple[dict[str, Any],
     return rows, folds
 
 
-def _initial_states(
-    model: ShimmyModel, plan: SweepPlan, v: np.ndarray, cd: np.ndarray
+def initial_states(
+    model: ShimmyModel, initial_state: np.ndarray | str, v: np.ndarray, cd: np.ndarray
 ) -> np.ndarray:
-    """x(0) of every point: the configured state, or the largest stable harmonic-balance cycle
-    (the default kick where there is none)."""
-    if not isinstance(plan.initial_state, str):
-        return np.broadcast_to(plan.initial_state, (v.size, model.n_states)).copy()
+    """x(0) of every point (V, C_d): the configured state, or for ``"harmonic_balance"`` the
+    largest stable harmonic-balance cycle (the default kick where there is none)."""
+    if not isinstance(initial_state, str):
+        return np.broadcast_to(initial_state, (v.size, model.n_states)).copy()
     x0 = np.zeros((v.size, model.n_states))
     x0[:, model.output_state] = DEFAULT_KICK
     unique_v, where = np.unique(v, return_inverse=True)
@@ -496,7 +570,7 @@ def _time_domain_rows(
         weight = plan.damper_coefficients.size
     else:
         v, cd, weight = v_all, cd_all, 1
-    x0 = _initial_states(model, plan, v, cd)
+    x0 = initial_states(model, plan.initial_state, v, cd)
     amplitude = np.full((v.size, model.n_states), np.nan)
     omega, sim_time, periods = (np.full(v.size, np.nan) for _ in range(3))
     status = np.full(v.size, "not_converged", dtype=object)

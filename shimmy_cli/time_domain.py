@@ -35,6 +35,7 @@ __all__ = [
     "hermite_extrema",
     "integrate_to_cycle",
     "steps_for_accuracy",
+    "time_history",
 ]
 
 STATUSES = ("ok", "no_cycle", "diverged", "not_converged")
@@ -199,6 +200,57 @@ def integrate_to_cycle(
         out["simulated_time"],
         out["simulated_time"] / period,
     )
+
+
+def time_history(
+    model: ShimmyModel,
+    velocity: float,
+    damper_coefficient: float,
+    initial_state: np.ndarray,
+    duration: float,
+    steps_per_period: int = 64,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One time history of the full equations by fixed-step RK4, every step sampled.
+
+    Parameters
+    ----------
+    model : ShimmyModel
+    velocity, damper_coefficient : float
+        V and C_d (> 0).
+    initial_state : (n,) array
+    duration : float
+        Simulated time, s (> 0).
+    steps_per_period : int
+        RK4 steps per period of the shimmy mode (refined near V0 as in the sweep).
+
+    Returns
+    -------
+    t : (k,) array
+    x : (k, n) array
+    """
+    cd = float(damper_coefficient)
+    if not (np.isfinite(cd) and cd > 0):
+        raise ModelError(f"C_d must be finite and > 0, got {cd}", key="damper_coefficient")
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be > 0, got {duration}")
+    a = model.state_matrix(np.array([float(velocity)]))
+    lin = _linear_scales(a, model.damper_state)
+    steps = steps_for_accuracy(lin["omega"], lin["growth"], steps_per_period)
+    h = float(min(2 * np.pi / (lin["omega"][0] * steps[0]), 1.5 / max(lin["radius"][0], 1e-300)))
+    n_steps = max(int(np.ceil(duration / h)), 1)
+    h = duration / n_steps
+    at = np.ascontiguousarray(np.transpose(a, (1, 2, 0)))
+    bt = (-cd * (model.mass_inverse @ model.damper_vector))[:, None]
+    x = np.asarray(initial_state, dtype=float).reshape(-1, 1).copy()
+    out = np.empty((n_steps + 1, model.n_states))
+    out[0] = x[:, 0]
+    slope = np.empty_like(x)
+    hh = np.array([h])
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(n_steps):
+            x = _rk4_step(at, bt, x, hh, model.damper_state, slope)
+            out[k + 1] = x[:, 0]
+    return np.linspace(0.0, duration, n_steps + 1), out
 
 
 def _run_group(
