@@ -1,0 +1,162 @@
+"""simulate, init, validate and velocity units, through the CLI."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from shimmy_cli.cli import app
+from shimmy_cli.config import parse_config
+from shimmy_cli.model import build_model
+from shimmy_cli.sweep import plan_sweep, run_sweep
+from shimmy_cli.units import VELOCITY_UNITS, velocity_column, velocity_factor
+from tests.conftest import CONFIGS
+
+runner = CliRunner()
+BASE = (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]
+
+
+def invoke(*args: str):
+    result = runner.invoke(app, [str(a) for a in args])
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.exception
+    return result
+
+
+def test_simulate_matches_the_sweep_time_domain(tmp_path):
+    config = tmp_path / "gear.toml"
+    config.write_text(
+        BASE
+        + "[sweep]\nvelocity = [400.0]\ndamper_coefficient = [1134.0]\nmethods = ['time_domain']\n"
+        + "[time_domain]\ndamper_scaling = false\n"
+    )
+    history = tmp_path / "h.parquet"
+    r = invoke(
+        "simulate", config, "--velocity", "400", "--cd", "1134", "--duration", "2", "-o", history
+    )
+    assert r.exit_code == 0, r.stderr
+    cfg = parse_config(config.read_text(), source="x")
+    model = build_model(cfg.model)
+    table = run_sweep(model, plan_sweep(cfg, model))
+    for state in model.states:
+        expected = f"amplitude of {state}: {table[f'amp_{state}'].iloc[0]:.6g}"
+        assert expected in r.stdout
+    frame = pd.read_parquet(history)
+    assert list(frame.columns) == ["t", *model.states]
+    assert frame.t.iloc[0] == 0.0 and frame.t.iloc[-1] == pytest.approx(2.0)
+    # the history starts from the configured kick and its late swing nears the settled cycle
+    late = frame[frame.t > 1.8]
+    swing = (late.theta.max() - late.theta.min()) / 2
+    assert swing == pytest.approx(table.amp_theta.iloc[0], rel=0.02)
+
+
+def test_simulate_bad_arguments(tmp_path):
+    for args, message in (
+        (["--velocity", "-1"], "--velocity: expected a finite velocity >= 0, got -1.0"),
+        (["--velocity", "400", "--cd", "0"], "--cd: expected a damper coefficient > 0, got 0.0"),
+        (["--velocity", "400", "--duration", "0"], "--duration: expected a simulated time > 0 s"),
+        (
+            ["--velocity", "400", "-o", tmp_path / "h.xlsx"],
+            "cannot write a table with suffix '.xlsx'",
+        ),
+    ):
+        r = invoke("simulate", CONFIGS / "nose_gear.toml", *args)
+        assert r.exit_code == 2, (args, r.stderr)
+        assert message in r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("kind", ["nose-gear", "state-space"])
+def test_init_round_trips_through_validate_and_sweep(tmp_path, kind):
+    path = tmp_path / "my_gear.toml"
+    assert invoke("init", kind, "-o", path).exit_code == 0
+    v = invoke("validate", path)
+    assert v.exit_code == 0, v.stderr
+    assert "valid" in v.stdout and "28 velocities" in v.stdout and "estimated" in v.stdout
+    out = tmp_path / "t.parquet"
+    s = invoke("sweep", path, "-o", out, "--methods", "harmonic_balance", "-q")
+    assert s.exit_code == 0, s.stderr
+    assert len(pd.read_parquet(out)) == 28 * 3
+    # both starters are the paper's example: the same crossings
+    j = invoke("critical-speed", path, "--json")
+    ref = invoke("critical-speed", CONFIGS / "nose_gear.toml", "--json")
+    import json
+
+    got = [c["V0"] for c in json.loads(j.stdout)["crossings"]]
+    want = [c["V0"] for c in json.loads(ref.stdout)["crossings"]]
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def test_init_refuses_to_overwrite_and_unknown_kinds(tmp_path):
+    path = tmp_path / "g.toml"
+    path.write_text("keep me")
+    r = invoke("init", "-o", path)
+    assert r.exit_code == 2 and "exists already; give another -o or add --force" in r.stderr
+    assert path.read_text() == "keep me"
+    r = invoke("init", "nose_gear", "-o", tmp_path / "x.toml")
+    assert r.exit_code == 2 and "did you mean 'nose-gear'?" in r.stderr
+    assert invoke("init", "-o", path, "--force").exit_code == 0
+    assert 'kind = "nose-gear"' in path.read_text()
+
+
+def test_validate_without_sweep_table(tmp_path):
+    path = tmp_path / "g.toml"
+    path.write_text(BASE)
+    r = invoke("validate", path)
+    assert r.exit_code == 0 and "no [sweep] table" in r.stdout and "K0 =" in r.stdout
+
+
+@pytest.mark.parametrize(
+    "unit, metres_per_second",
+    [
+        ("kn", 0.514444),
+        ("mph", 0.44704),
+        ("km/h", 0.277778),
+        ("m/s", 1.0),
+        ("ft/s", 0.3048),
+        ("in/s", 0.0254),
+    ],
+)
+def test_velocity_units_against_known_factors(unit, metres_per_second):
+    assert VELOCITY_UNITS[unit] == pytest.approx(metres_per_second, rel=1e-5)
+    assert velocity_factor(unit, "m") == pytest.approx(metres_per_second, rel=1e-5)
+    assert velocity_factor(unit, "in") == pytest.approx(metres_per_second / 0.0254, rel=1e-5)
+    assert velocity_factor(unit, "ft") == pytest.approx(metres_per_second / 0.3048, rel=1e-5)
+
+
+def test_sweep_table_keeps_model_units_and_adds_the_column():
+    cfg = parse_config(
+        BASE
+        + '[units]\nlength = "in"\n[sweep]\nvelocity = { start = 10.0, stop = 50.0, num = 3, unit = "kn" }\n'
+        "methods = ['perturbation']\n",
+        source="x",
+    )
+    model = build_model(cfg.model)
+    frame = run_sweep(model, plan_sweep(cfg, model))
+    np.testing.assert_allclose(frame.V, np.array([10.0, 30.0, 50.0]) * 1852 / 3600 / 0.0254)
+    np.testing.assert_allclose(frame[velocity_column("kn")], [10.0, 30.0, 50.0])
+    assert list(frame.columns[:2]) == ["V", "V_kn"]
+
+
+def test_velocity_unit_without_length_unit_is_refused(tmp_path):
+    config = tmp_path / "g.toml"
+    config.write_text(
+        BASE + '[sweep]\nvelocity = { start = 10.0, stop = 50.0, num = 3, unit = "kn" }\n'
+    )
+    r = invoke("sweep", config, "-o", tmp_path / "t.parquet")
+    assert r.exit_code == 2
+    assert "sweep.velocity.unit: 'kn' needs the model's length unit" in r.stderr
+    assert not (tmp_path / "t.parquet").exists()
+
+
+def test_unknown_units_are_refused(tmp_path):
+    config = tmp_path / "g.toml"
+    config.write_text(
+        BASE
+        + '[units]\nlength = "furlong"\n[sweep]\nvelocity = { start = 10.0, stop = 50.0, num = 3, unit = "knots" }\n'
+    )
+    r = invoke("validate", config)
+    assert r.exit_code == 2
+    assert "units.length: 'furlong' is not one of m, cm, mm, in, ft" in r.stderr
+    assert "sweep.velocity.unit: 'knots' is not one of kn, mph, km/h, m/s, ft/s, in/s" in r.stderr
