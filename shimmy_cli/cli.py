@@ -354,7 +354,10 @@ def simulate(
             from shimmy_cli.plotting import plot_history
 
             title = f"{cfg.name or config.stem}: V = {velocity:g}, C_d = {c_d:g}"
-            plot_history(t, x, list(model.states), plot, title=title)
+            phase = (model.output_state, model.damper_state)
+            if phase[0] == phase[1]:
+                phase = (model.damper_state, (model.damper_state + 1) % model.n_states)
+            plot_history(t, x, list(model.states), plot, title=title, phase=phase)
 
     _guarded(debug, save)
     status = settled.status[0]

@@ -1,0 +1,721 @@
+"""Figures: amplitude against taxi velocity from a sweep table, and time histories.
+
+:func:`plot_amplitudes` draws the paper's Fig. 4/5 from a table of :func:`~shimmy_cli.sweep.run_sweep`
+(one line style per method, one colour per C_d, unstable cycles dashed, the critical speeds
+dotted); :func:`plot_history` draws a time history with its phase portrait. Both write PNG,
+SVG or PDF (from the suffix) atomically: the figure goes to a temporary file in the
+destination directory, which is then renamed over the destination, so a failed call leaves
+nothing (or the previous file) at the path.
+
+:func:`amplitude_figure` and :func:`history_figure` build the same figures without writing
+them, to inspect or to save elsewhere.
+
+matplotlib is imported only inside these functions, and only its object-oriented API with
+the Agg canvas is used: no pyplot, so a call neither needs a display nor changes the
+caller's pyplot backend or figures.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from shimmy_cli.config import METHODS, did_you_mean
+from shimmy_cli.errors import ConfigError, ShimmyError
+
+if TYPE_CHECKING:
+    import pandas as pd
+    from matplotlib.figure import Figure
+
+    from shimmy_cli.config import ShimmyConfig
+
+__all__ = [
+    "FIGURE_FORMATS",
+    "amplitude_figure",
+    "history_figure",
+    "plot_amplitudes",
+    "plot_history",
+]
+
+#: Figure formats by (lower-case) suffix.
+FIGURE_FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
+#: Columns every amplitude plot needs, besides ``amp_<state>``.
+REQUIRED_COLUMNS = ("V", "Cd", "method", "status", "stability")
+#: Statuses that are plotted: ``ok`` cycles, and ``no_cycle`` (rest, stable) at amplitude 0.
+PLOTTED_STATUSES = ("ok", "no_cycle")
+#: Resolution of PNG output, dots per inch.
+PNG_DPI = 150
+
+# How each method is drawn: the analytic ones as lines (solid stable, dashed unstable), the
+# numerical ones as markers (filled stable, open unstable).
+_METHOD_STYLE: dict[str, dict[str, Any]] = {
+    "perturbation": {"kind": "line", "linewidth": 1.2, "alpha": 1.0, "zorder": 3},
+    "harmonic_balance": {"kind": "line", "linewidth": 3.2, "alpha": 0.35, "zorder": 2},
+    "time_domain": {"kind": "marker", "marker": "o", "markersize": 5.5, "edge": None, "zorder": 4},
+    "shooting": {"kind": "marker", "marker": "s", "markersize": 4.0, "edge": "white", "zorder": 5},
+}
+# No timestamps in the files: the same figure gives the same bytes.
+_FILE_METADATA: dict[str, dict[str, Any]] = {
+    "png": {"Software": "shimmy (matplotlib)"},
+    "svg": {"Date": None, "Creator": "shimmy (matplotlib)"},
+    "pdf": {"CreationDate": None, "Creator": "shimmy (matplotlib)"},
+}
+_METHOD_LABEL = {
+    "perturbation": "multiple scales (perturbation)",
+    "harmonic_balance": "harmonic balance",
+    "time_domain": "time domain",
+    "shooting": "shooting",
+}
+
+
+# --------------------------------------------------------------------------- amplitude plot
+
+
+def plot_amplitudes(
+    frame: pd.DataFrame,
+    path: str | Path,
+    *,
+    metadata: dict[str, Any] | None = None,
+    state: str | None = None,
+    methods: list[str] | None = None,
+    degrees: bool = False,
+    length_unit: str | None = None,
+) -> Path:
+    """Plot the cycle amplitude of one state against taxi velocity and write the figure.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        A sweep table (:func:`shimmy_cli.sweep.run_sweep`, or one read back from Parquet or
+        CSV) with at least the columns ``V``, ``Cd``, ``method``, ``status``, ``stability``
+        and ``amp_<state>``.
+    path : str or Path
+        Output file; the format comes from the suffix: ``.png``, ``.svg`` or ``.pdf``. Its
+        directory must exist. Written atomically.
+    metadata : dict, optional
+        The table's metadata (:func:`shimmy_cli.table.read_metadata`). Its ``config`` gives
+        the default state, the title (the config's ``name``) and the critical speeds, which
+        are marked as dotted vertical lines. Without it (or with an empty dict) neither is
+        drawn.
+    state : str, optional
+        The state whose amplitude is plotted. Default: the model's output state (``theta``
+        for a ``nose-gear`` model; ``output_state``, else ``damper_state``, for a
+        ``state-space`` model); without metadata, the first ``amp_*`` column.
+    methods : list of str, optional
+        Methods to draw, each present in the table. Default: every method in the table.
+    degrees : bool
+        Multiply the amplitude by 180/pi and label the axis in degrees. Meant for an angle
+        state (shimmy cannot tell which states are angles, so any state is accepted).
+    length_unit : str, optional
+        The model's length unit (e.g. ``"in"``): the velocity axis is then labelled in
+        ``<length_unit>/s``; otherwise in model units.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    ConfigError
+        A bad suffix or a missing output directory; missing columns; an unknown state
+        (with the closest one suggested); an unknown method or one not in the table; or
+        metadata whose config is not valid.
+    ShimmyError
+        The figure could not be written (e.g. the disk is full).
+
+    See Also
+    --------
+    amplitude_figure : the same figure, returned instead of written.
+    """
+    target, fmt = _check_output(path)
+    fig = amplitude_figure(
+        frame,
+        metadata=metadata,
+        state=state,
+        methods=methods,
+        degrees=degrees,
+        length_unit=length_unit,
+    )
+    return _save(fig, target, fmt)
+
+
+def amplitude_figure(
+    frame: pd.DataFrame,
+    *,
+    metadata: dict[str, Any] | None = None,
+    state: str | None = None,
+    methods: list[str] | None = None,
+    degrees: bool = False,
+    length_unit: str | None = None,
+) -> Figure:
+    """Build the figure of :func:`plot_amplitudes` without writing it.
+
+    The figure has one axes (``fig.axes[0]``). Each curve is one method and C_d through the
+    velocities, joining the k-th smallest cycle of one stability at each velocity: the
+    table's ``branch`` ranks all cycles at a velocity together, so its index changes meaning
+    where cycles appear or vanish (at a fold or at V0), and joining by it would draw a small
+    unstable cycle into a large stable one. Only rows with status ``ok`` are drawn, and
+    ``no_cycle`` rows (the gear at rest, which is stable) at amplitude 0 as part of the
+    stable curve; ``diverged`` and ``not_converged`` rows leave a gap. Stable cycles are
+    solid lines or filled markers, unstable ones dashed lines or open markers. Critical
+    speeds (Hopf points) within the table's velocity span are dotted vertical lines.
+
+    Parameters
+    ----------
+    frame, metadata, state, methods, degrees, length_unit
+        As for :func:`plot_amplitudes`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        On an Agg canvas; not registered with pyplot.
+
+    Raises
+    ------
+    ConfigError
+        As for :func:`plot_amplitudes`.
+    """
+    import pandas as pd
+
+    if not isinstance(frame, pd.DataFrame):
+        raise ConfigError(
+            f"frame: expected a pandas DataFrame (a sweep table), got {type(frame).__name__}"
+        )
+    config = _config_from_metadata(metadata)
+    name = _resolve_state(frame, state, config)
+    column = f"amp_{name}"
+    if frame.empty:
+        raise ConfigError("frame: the table has no rows; expected a sweep table with results")
+    chosen = _resolve_methods(frame, methods)
+    data = _numeric(frame, ["V", "Cd", column])
+    data["method"] = frame["method"].astype(str).to_numpy()
+    data["status"] = frame["status"].astype(str).to_numpy()
+    data["unstable"] = (frame["stability"].astype(object) == "unstable").to_numpy()
+    data = data[data["method"].isin(chosen)]
+
+    scale = 180.0 / np.pi if degrees else 1.0
+    cds = np.unique(data["Cd"].to_numpy())
+    colours = _colours(cds.size)
+    v_lo, v_hi = float(data["V"].min()), float(data["V"].max())
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    fig = Figure(figsize=(9.0, 5.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    any_unstable = False
+    for method in chosen:
+        style = _METHOD_STYLE[method]
+        rows = data[data["method"] == method]
+        for colour, cd in zip(colours, cds, strict=True):
+            sub = rows[rows["Cd"] == cd]
+            grid = np.unique(sub["V"].to_numpy())  # every velocity, to leave gaps
+            for unstable, v, y in _tracks(sub, column, grid):
+                any_unstable |= unstable
+                y = y * scale
+                if style["kind"] == "line":
+                    ax.plot(
+                        v, y,
+                        color=colour,
+                        linestyle="--" if unstable else "-",
+                        linewidth=style["linewidth"],
+                        alpha=style["alpha"],
+                        zorder=style["zorder"],
+                    )  # fmt: skip
+                    alone = _isolated(y)
+                    if alone.any():  # a line through one point would not show
+                        ax.plot(
+                            v[alone], y[alone],
+                            color=colour,
+                            linestyle="none",
+                            marker="o",
+                            markersize=style["linewidth"] + 2.0,
+                            markerfacecolor="none" if unstable else colour,
+                            alpha=max(style["alpha"], 0.5),
+                            zorder=style["zorder"],
+                        )  # fmt: skip
+                else:
+                    ax.plot(
+                        v, y,
+                        color=colour,
+                        linestyle="none",
+                        marker=style["marker"],
+                        markersize=style["markersize"],
+                        markerfacecolor="none" if unstable else colour,
+                        markeredgecolor=colour if unstable else (style["edge"] or colour),
+                        markeredgewidth=1.0 if unstable else 0.6,
+                        zorder=style["zorder"],
+                    )  # fmt: skip
+
+    handles: list[Any] = [_header("method")]
+    headings = [0]
+    for method in chosen:
+        style = _METHOD_STYLE[method]
+        if style["kind"] == "line":
+            handle = Line2D(
+                [], [], color="0.2", linewidth=style["linewidth"], alpha=max(style["alpha"], 0.5)
+            )
+        else:
+            handle = Line2D(
+                [], [], color="0.2", linestyle="none",
+                marker=style["marker"], markersize=style["markersize"],
+            )  # fmt: skip
+        handle.set_label(_METHOD_LABEL[method])
+        handles.append(handle)
+    handles.append(
+        Line2D([], [], color="0.2", marker="o", markersize=4, label="stable cycle (solid, filled)")
+    )
+    if any_unstable:
+        handles.append(
+            Line2D(
+                [], [], color="0.2", linestyle="--", marker="o", markersize=4,
+                markerfacecolor="none",
+                label="unstable cycle (dashed, open)",
+            )
+        )  # fmt: skip
+
+    if config is not None:
+        from shimmy_cli.linear import critical_speeds
+        from shimmy_cli.model import build_model
+
+        crossings = critical_speeds(
+            build_model(config.model),
+            (
+                float(config.critical_speed.velocity_range[0]),
+                float(config.critical_speed.velocity_range[1]),
+            ),
+            config.critical_speed.grid_points,
+        )
+        for c in crossings:
+            if c.kind == "hopf" and v_lo <= c.V0 <= v_hi:
+                ax.axvline(c.V0, color="0.35", linestyle=":", linewidth=1.3, zorder=1)
+                handles.append(
+                    Line2D(
+                        [], [], color="0.35", linestyle=":", linewidth=1.3,
+                        label=f"$V_0$ = {c.V0:.4g} ({c.direction})",
+                    )
+                )  # fmt: skip
+        if config.name:
+            ax.set_title(_plain(config.name))
+
+    headings.append(len(handles))
+    handles.append(_header("damper $C_d$"))
+    handles.extend(
+        Patch(color=colour, label=f"$C_d$ = {cd:g}")
+        for colour, cd in zip(colours, cds, strict=True)
+    )
+    legend = ax.legend(
+        handles=handles,
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        borderaxespad=0.0,
+        frameon=False,
+        handlelength=2.6,
+    )
+    for i in headings:
+        legend.get_texts()[i].set_fontweight("bold")
+
+    unit = f" ({_plain(length_unit)}/s)" if length_unit else " (model units)"
+    ax.set_xlabel(f"taxi velocity V{unit}")
+    ax.set_ylabel(f"amplitude of {_plain(name)}" + (" (deg)" if degrees else ""))
+    ax.grid(True, color="0.9", linewidth=0.6, zorder=0)
+    return fig
+
+
+def _tracks(
+    rows: pd.DataFrame, column: str, grid: np.ndarray
+) -> list[tuple[bool, np.ndarray, np.ndarray]]:
+    """Curves of one method and C_d: ``(unstable, V, amplitude)`` over ``grid``, NaN in gaps.
+
+    A curve is the k-th smallest cycle of one stability at each velocity; ``no_cycle`` rows
+    are the stable rest state at amplitude 0.
+    """
+    keep = rows[rows["status"].isin(PLOTTED_STATUSES)].copy()
+    keep.loc[keep["status"] == "no_cycle", column] = 0.0
+    keep.loc[keep["status"] == "no_cycle", "unstable"] = False
+    keep = keep.sort_values(["unstable", "V", column], kind="stable")
+    keep["rank"] = keep.groupby(["unstable", "V"]).cumcount()
+    out = []
+    for (unstable, _rank), track in keep.groupby(["unstable", "rank"], sort=True):
+        y = np.full(grid.size, np.nan)
+        y[np.searchsorted(grid, track["V"].to_numpy())] = track[column].to_numpy()
+        out.append((bool(unstable), grid, y))
+    return out
+
+
+def _isolated(y: np.ndarray) -> np.ndarray:
+    """Finite points with no finite neighbour (a line segment cannot show them)."""
+    finite = np.isfinite(y)
+    padded = np.concatenate([[False], finite, [False]])
+    return finite & ~padded[:-2] & ~padded[2:]
+
+
+def _header(text: str) -> Any:
+    """An invisible legend handle: its label is a section heading (made bold)."""
+    from matplotlib.lines import Line2D
+
+    return Line2D([], [], linestyle="none", label=text)
+
+
+def _config_from_metadata(metadata: dict[str, Any] | None) -> ShimmyConfig | None:
+    """The validated config stored in a table's metadata, or None without metadata."""
+    if metadata is None or (isinstance(metadata, dict) and not metadata):
+        return None
+    if not isinstance(metadata, dict):
+        raise ConfigError(
+            f"metadata: expected a dict (from shimmy_cli.table.read_metadata), "
+            f"got {type(metadata).__name__}"
+        )
+    if "config" not in metadata:
+        raise ConfigError(
+            "metadata: no 'config' key; expected the metadata of a shimmy sweep table "
+            "(shimmy_cli.table.read_metadata), or pass metadata=None"
+        )
+    from pydantic import ValidationError
+
+    from shimmy_cli.config import ShimmyConfig
+
+    try:
+        return ShimmyConfig.model_validate(metadata["config"])
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first.get("loc", ())) or "(top level)"
+        raise ConfigError(
+            f"metadata['config'] is not a valid shimmy config: {where}: {first.get('msg')}"
+        ) from None
+
+
+def _model_output_state(config: ShimmyConfig) -> str:
+    model = config.model
+    if model.kind == "nose-gear":
+        return "theta"
+    return model.output_state or model.damper_state
+
+
+def _resolve_state(frame: pd.DataFrame, state: str | None, config: ShimmyConfig | None) -> str:
+    """The state to plot; raises for missing columns or an unknown state."""
+    missing = [c for c in REQUIRED_COLUMNS if c not in frame.columns]
+    states = [str(c)[4:] for c in frame.columns if str(c).startswith("amp_")]
+    explicit = state is not None
+    if state is None:
+        if config is not None:
+            state = _model_output_state(config)
+        elif states:
+            state = states[0]
+    if state is not None and not isinstance(state, str):
+        raise ConfigError(f"state: expected a state name (a string), got {state!r}")
+    if explicit and state not in states and states and not missing:
+        raise ConfigError(
+            f"state: unknown state {state!r}; the table has amplitudes of "
+            f"{', '.join(states)}{did_you_mean(state, states)}"
+        )
+    if state is None or state not in states:
+        missing.append(f"amp_{state if state is not None else '<state>'}")
+    if missing:
+        raise ConfigError(
+            f"frame: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
+            f"expected a sweep table with {', '.join(REQUIRED_COLUMNS)} and amp_<state>"
+        )
+    return state
+
+
+def _resolve_methods(frame: pd.DataFrame, methods: Sequence[str] | None) -> list[str]:
+    """Methods to draw, in the canonical order; each must be known and in the table."""
+    present = [m for m in METHODS if m in set(frame["method"].astype(str))]
+    if methods is None:
+        if not present:
+            found = sorted(set(frame["method"].astype(str)))
+            raise ConfigError(
+                f"frame: no known method in column 'method' (found {', '.join(found) or 'none'}); "
+                f"expected any of {', '.join(METHODS)}"
+            )
+        return present
+    if isinstance(methods, str) or not all(isinstance(m, str) for m in methods):
+        raise ConfigError(
+            f"methods: expected a list of method names, e.g. ['time_domain'], got {methods!r}"
+        )
+    if not methods:
+        raise ConfigError(
+            f"methods: give at least one method; expected any of {', '.join(present)}"
+        )
+    for m in methods:
+        if m not in METHODS:
+            raise ConfigError(
+                f"methods: unknown method {m!r}; expected any of {', '.join(METHODS)}"
+                f"{did_you_mean(m, METHODS)}"
+            )
+        if m not in present:
+            raise ConfigError(
+                f"methods: method {m!r} is not in the table; it has {', '.join(present) or 'none'}"
+            )
+    return [m for m in METHODS if m in methods]
+
+
+def _numeric(frame: pd.DataFrame, columns: list[str]) -> pd.DataFrame:
+    import pandas as pd
+
+    out = {}
+    for c in columns:
+        try:
+            out[c] = pd.to_numeric(frame[c], errors="raise").astype(float).to_numpy()
+        except (TypeError, ValueError):
+            raise ConfigError(f"frame: column {c} must hold numbers") from None
+    return pd.DataFrame(out, index=frame.index)
+
+
+def _colours(n: int) -> list[Any]:
+    """One colour per C_d: the tab10 cycle, or viridis for more than ten."""
+    if n <= 10:
+        return [f"C{i}" for i in range(n)]
+    from matplotlib import colormaps
+
+    return [colormaps["viridis"](x) for x in np.linspace(0.0, 0.9, n)]
+
+
+# --------------------------------------------------------------------------- time history
+
+
+def plot_history(
+    t: np.ndarray,
+    states: np.ndarray,
+    names: list[str],
+    path: str | Path,
+    *,
+    title: str | None = None,
+    phase: tuple[int | str, int | str] | None = (0, 1),
+) -> Path:
+    """Plot a time history (each state against time) with a phase portrait, and write it.
+
+    Parameters
+    ----------
+    t : (k,) array
+        Times, increasing, at least two.
+    states : (k, n) or (n, k) array
+        The states at each time: one column per state, as
+        :func:`shimmy_cli.time_domain.time_history` returns them, or one row per state.
+    names : list of str
+        The n state names, unique.
+    path : str or Path
+        Output file; ``.png``, ``.svg`` or ``.pdf``. Its directory must exist. Written
+        atomically.
+    title : str, optional
+        Figure title.
+    phase : (int or str, int or str) or None
+        The states of the phase portrait, by index or name: the first on the horizontal
+        axis. Default: the first state against the second. ``None`` leaves it out (needed
+        for a single state). E.g. ``(model.damper_state, model.output_state)``.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    ConfigError
+        A bad suffix or a missing output directory; arrays whose shapes do not match
+        ``names``; times that are not finite and increasing; bad names; or a phase portrait
+        naming an unknown state or the same state twice.
+    ShimmyError
+        The figure could not be written.
+
+    See Also
+    --------
+    history_figure : the same figure, returned instead of written.
+    """
+    target, fmt = _check_output(path)
+    fig = history_figure(t, states, names, title=title, phase=phase)
+    return _save(fig, target, fmt)
+
+
+def history_figure(
+    t: np.ndarray,
+    states: np.ndarray,
+    names: list[str],
+    *,
+    title: str | None = None,
+    phase: tuple[int | str, int | str] | None = (0, 1),
+) -> Figure:
+    """Build the figure of :func:`plot_history` without writing it.
+
+    The first n axes are the states against time (shared time axis), the last the phase
+    portrait (unless ``phase`` is None).
+
+    Parameters
+    ----------
+    t, states, names, title, phase
+        As for :func:`plot_history`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        On an Agg canvas; not registered with pyplot.
+
+    Raises
+    ------
+    ConfigError
+        As for :func:`plot_history`.
+    """
+    t, x, names = _check_history(t, states, names)
+    pair = _resolve_phase(phase, names)
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    n = len(names)
+    fig = Figure(figsize=(10.0 if pair else 7.0, max(3.0, 1.6 * n + 1.0)), layout="constrained")
+    FigureCanvasAgg(fig)
+    grid = fig.add_gridspec(n, 2 if pair else 1, width_ratios=[1.7, 1.0] if pair else None)
+    first = None
+    for i, name in enumerate(names):
+        ax = fig.add_subplot(grid[i, 0], sharex=first)
+        first = first or ax
+        ax.plot(t, x[:, i], color=f"C{i % 10}", linewidth=0.9)
+        ax.set_ylabel(_plain(name))
+        ax.grid(True, color="0.9", linewidth=0.6)
+        if i < n - 1:
+            ax.tick_params(labelbottom=False)
+    ax.set_xlabel("time t")
+    ax.set_xlim(float(t[0]), float(t[-1]))
+    if pair:
+        i, j = pair
+        ax = fig.add_subplot(grid[:, 1])
+        ax.plot(x[:, i], x[:, j], color="0.2", linewidth=0.7)
+        ax.plot(x[0, i], x[0, j], "o", color="C3", markersize=5, label="start")
+        ax.plot(x[-1, i], x[-1, j], "s", color="C0", markersize=5, label="end")
+        ax.set_xlabel(_plain(names[i]))
+        ax.set_ylabel(_plain(names[j]))
+        ax.set_title("phase portrait", fontsize="medium")
+        ax.legend(loc="best", fontsize="small")
+        ax.grid(True, color="0.9", linewidth=0.6)
+    if title:
+        fig.suptitle(_plain(title))
+    return fig
+
+
+def _check_history(
+    t: np.ndarray, states: np.ndarray, names: Sequence[str]
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Validated ``t`` (k,), ``x`` (k, n) and names."""
+    if isinstance(names, str) or not all(isinstance(s, str) and s.strip() for s in names):
+        raise ConfigError(f"names: expected a list of non-empty state names, got {names!r}")
+    names = list(names)
+    if not names:
+        raise ConfigError("names: give at least one state name")
+    dupes = sorted({s for s in names if names.count(s) > 1})
+    if dupes:
+        raise ConfigError(f"names: state names must be unique, repeated: {', '.join(dupes)}")
+    try:
+        t = np.asarray(t, dtype=float)
+        x = np.asarray(states, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError("t, states: expected arrays of numbers") from None
+    if t.ndim != 1 or t.size < 2:
+        raise ConfigError(f"t: expected a 1-D array of at least 2 times, got shape {t.shape}")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ConfigError("t: times must be finite and strictly increasing")
+    n, k = len(names), t.size
+    if x.ndim == 1 and n == 1:
+        x = x[:, None]
+    if x.ndim == 2 and x.shape == (n, k) and x.shape != (k, n):
+        x = x.T
+    if x.ndim != 2 or x.shape != (k, n):
+        raise ConfigError(
+            f"states: expected shape ({k}, {n}) (one column per name, one row per time) "
+            f"or ({n}, {k}), got {x.shape}"
+        )
+    return t, x, names
+
+
+def _resolve_phase(
+    phase: tuple[int | str, int | str] | None, names: list[str]
+) -> tuple[int, int] | None:
+    if phase is None:
+        return None
+    if isinstance(phase, str) or len(phase) != 2:
+        raise ConfigError(f"phase: expected two states (indices or names), got {phase!r}")
+    n = len(names)
+    pair = []
+    for p in phase:
+        if isinstance(p, str):
+            if p not in names:
+                raise ConfigError(
+                    f"phase: unknown state {p!r}; expected one of {', '.join(names)}"
+                    f"{did_you_mean(p, names)}"
+                )
+            pair.append(names.index(p))
+        elif isinstance(p, int | np.integer) and not isinstance(p, bool) and -n <= p < n:
+            pair.append(int(p) % n)
+        else:
+            hint = "; pass phase=None for a single state" if n == 1 else ""
+            raise ConfigError(
+                f"phase: state index {p!r} out of range for {n} state"
+                f"{'s' if n > 1 else ''} (0 to {n - 1}){hint}"
+            )
+    if pair[0] == pair[1]:
+        raise ConfigError(
+            f"phase: the portrait needs two different states, got {names[pair[0]]!r} twice"
+        )
+    return pair[0], pair[1]
+
+
+# --------------------------------------------------------------------------- output
+
+
+def _check_output(path: str | Path) -> tuple[Path, str]:
+    """The figure format from the suffix, and an existing, writable directory."""
+    path = Path(path)
+    fmt = FIGURE_FORMATS.get(path.suffix.lower())
+    if fmt is None:
+        raise ConfigError(
+            f"{path}: cannot write a figure with suffix {path.suffix or '(none)'!r}; "
+            "use .png, .svg or .pdf"
+        )
+    parent = path.parent
+    if not parent.is_dir():
+        raise ConfigError(f"{path}: output directory {str(parent)!r} does not exist")
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory; give a file name such as figure.png")
+    return path, fmt
+
+
+def _save(fig: Figure, path: Path, fmt: str) -> Path:
+    """Write ``fig`` atomically: a temporary file in the same directory, then a rename."""
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise ShimmyError(f"{path}: could not write the figure ({exc.strerror or exc})") from None
+    os.close(fd)
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; the figure gets the usual mode
+        import matplotlib
+
+        with matplotlib.rc_context({"svg.hashsalt": "shimmy"}):  # stable SVG element ids
+            fig.savefig(
+                tmp, format=fmt, dpi=PNG_DPI, metadata=_FILE_METADATA[fmt], facecolor="white"
+            )
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        raise ShimmyError(f"{path}: could not write the figure ({exc.strerror or exc})") from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return path
+
+
+def _plain(text: str) -> str:
+    """``text`` shown literally: a ``$`` would otherwise start matplotlib's mathtext."""
+    return str(text).replace("$", r"\$")
