@@ -160,3 +160,22 @@ def test_unknown_units_are_refused(tmp_path):
     assert r.exit_code == 2
     assert "units.length: 'furlong' is not one of m, cm, mm, in, ft" in r.stderr
     assert "sweep.velocity.unit: 'knots' is not one of kn, mph, km/h, m/s, ft/s, in/s" in r.stderr
+
+
+def test_plot_cli_writes_and_refuses_bad_tables(tmp_path):
+    table = tmp_path / "t.parquet"
+    config = tmp_path / "g.toml"
+    config.write_text(BASE + "[sweep]\nvelocity = [150.0, 400.0, 900.0]\n")
+    assert invoke("sweep", config, "-o", table, "-q").exit_code == 0
+    png = tmp_path / "a.png"
+    r = invoke("plot", table, "-o", png, "--state", "y")
+    assert r.exit_code == 0 and png.read_bytes()[:4] == b"\x89PNG"
+    r = invoke("plot", table, "-o", tmp_path / "b.png", "--state", "thetaa")
+    assert r.exit_code == 2 and "did you mean 'theta'" in r.stderr
+    broken = tmp_path / "broken.csv"
+    pd.read_parquet(table).drop(columns=["status"]).to_csv(broken, index=False)
+    r = invoke("plot", broken, "-o", tmp_path / "c.png")
+    assert r.exit_code == 2 and "status" in r.stderr
+    r = invoke("plot", tmp_path / "absent.parquet", "-o", tmp_path / "d.png")
+    assert r.exit_code == 2 and "table not found" in r.stderr
+    assert not (tmp_path / "b.png").exists() and not (tmp_path / "c.png").exists()
