@@ -8,6 +8,7 @@ Heavy modules are imported inside the commands so that ``shimmy --version`` star
 from __future__ import annotations
 
 import json
+import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -139,6 +140,14 @@ def sweep(
             "--methods", help="Comma-separated: perturbation,harmonic_balance,time_domain."
         ),
     ] = None,
+    resume: Annotated[
+        bool,
+        typer.Option("--resume", help="Reuse the finished batches of an interrupted run."),
+    ] = False,
+    strict: Annotated[
+        bool,
+        typer.Option("--strict", help="Exit 1 if any point ends not_converged or diverged."),
+    ] = False,
     quiet: Annotated[
         bool, typer.Option("--quiet", "-q", help="No progress and no summary.")
     ] = False,
@@ -174,15 +183,48 @@ def sweep(
         return cfg, model, plan, out, out_fmt, workers or default_workers()
 
     cfg, model, plan, out, out_fmt, n_workers = _guarded(debug, work)
+
+    def open_checkpoint() -> Any:
+        from shimmy_cli.checkpoint import Checkpoint, partial_directory, sweep_key
+
+        return Checkpoint(partial_directory(out), sweep_key(model, plan), resume)
+
+    checkpoint = _guarded(debug, open_checkpoint) if "time_domain" in plan.methods else None
+    if checkpoint is not None and checkpoint.resumed and not quiet:
+        typer.echo(
+            f"resuming: {checkpoint.resumed} finished batches in {checkpoint.directory}", err=True
+        )
     start = time.perf_counter()
-    with _ProgressReporter(quiet, plan.n_points * len(plan.methods)) as progress:
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        with _ProgressReporter(quiet, plan.n_points * len(plan.methods)) as progress:
 
-        def run() -> Any:
-            from shimmy_cli.sweep import run_sweep
+            def run() -> Any:
+                from shimmy_cli.sweep import run_sweep
 
-            return run_sweep(model, plan, workers=n_workers, progress=progress)
+                return run_sweep(model, plan, n_workers, progress, checkpoint)
 
-        frame = _guarded(debug, run)
+            frame = _guarded(debug, run)
+    except KeyboardInterrupt as exc:
+        code = 143 if isinstance(exc, _Terminated) else 130
+        kept = (
+            f"{checkpoint.count()} finished batches are kept in {checkpoint.directory}; "
+            if checkpoint
+            else ""
+        )
+        args = (
+            " ".join(sys.argv[1:])
+            if "--resume" in sys.argv
+            else " ".join([*sys.argv[1:], "--resume"])
+        )
+        typer.echo(
+            f"interrupted ({'SIGTERM' if code == 143 else 'SIGINT'}): {kept}nothing was written to "
+            f"{out}. Resume with: shimmy {args}",
+            err=True,
+        )
+        raise typer.Exit(code) from None
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     wall = time.perf_counter() - start
 
     def save() -> Path:
@@ -214,6 +256,9 @@ def sweep(
         return write_table(frame, out, out_fmt, metadata)
 
     written = _guarded(debug, save)
+    if checkpoint is not None:
+        checkpoint.remove()
+    failed = int(frame.status.isin(["not_converged", "diverged"]).sum())
     if not quiet:
         from shimmy_cli.sweep import pool_size
 
@@ -235,6 +280,17 @@ def sweep(
             + f"\nwrote {len(frame)} rows to {written}",
             err=True,
         )
+    if strict and failed:
+        typer.echo(f"--strict: {failed} rows are not_converged or diverged", err=True)
+        raise typer.Exit(1)
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread so that a sweep stops as on Ctrl-C (exit 143)."""
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise _Terminated()
 
 
 class _ProgressReporter:

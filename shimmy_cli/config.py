@@ -259,6 +259,9 @@ class TimeDomainOptions(_Strict):
     rtol: float = Field(default=1e-4, gt=0, lt=0.1, description="settling tolerance")
     min_periods: float = Field(default=8.0, ge=0, description="periods before any verdict")
     max_periods: float = Field(default=4000.0, gt=0, le=1e7, description="give up after this")
+    batch_points: int = Field(
+        default=512, ge=1, le=1_000_000, description="points per batch of the process pool"
+    )
     damper_scaling: bool = Field(
         default=True,
         description="integrate each velocity once and use the exact 1/C_d scaling for other C_d",

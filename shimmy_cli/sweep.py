@@ -19,11 +19,13 @@ import os
 import sys
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from shimmy_cli.checkpoint import Checkpoint
 from shimmy_cli.config import METHODS, ShimmyConfig, did_you_mean
 from shimmy_cli.errors import ConfigError, SolverError
 from shimmy_cli.harmonic_balance import harmonic_balance
@@ -90,6 +92,7 @@ class SweepPlan:
     initial_state: np.ndarray | str
     velocity_unit: str | None = None
     velocity_factor: float = 1.0
+    batch_points: int = BATCH_POINTS
     shooting: ShootingSettings = field(default_factory=ShootingSettings)
     damper_scaling: bool = True
     search_range: tuple[float, float] = (0.0, 1.0)
@@ -247,6 +250,7 @@ def plan_sweep(
         time_domain=settings,
         initial_state=initial,
         velocity_unit=unit,
+        batch_points=td.batch_points,
         velocity_factor=velocity_factor(unit, config.units.length) if unit else 1.0,
         shooting=shooting,
         damper_scaling=td.damper_scaling,
@@ -256,13 +260,15 @@ def plan_sweep(
     )
 
 
-def pool_size(plan: SweepPlan, workers: int, damper_scaling: bool | None = None) -> int:
-    """Processes the time domain will really use: 1 (in-process) for one worker or one batch."""
+def pool_size(plan: SweepPlan, workers: int, batches: int | None = None) -> int:
+    """Processes the time domain will really use: 1 (in-process) for one worker or one batch.
+
+    ``batches`` is the number of batches left to run (all of the plan's by default)."""
     if "time_domain" not in plan.methods:
         return 1
-    scaled = plan.damper_scaling if damper_scaling is None else damper_scaling
-    points = plan.velocities.size if scaled else plan.n_points
-    batches = -(-points // BATCH_POINTS)
+    if batches is None:
+        points = plan.velocities.size if plan.damper_scaling else plan.n_points
+        batches = -(-points // plan.batch_points)
     return 1 if workers <= 1 or batches <= 1 else min(workers, batches)
 
 
@@ -320,11 +326,13 @@ def run_sweep(
     plan: SweepPlan,
     workers: int = 1,
     progress: ProgressCallback | None = None,
+    checkpoint: Checkpoint | None = None,
 ) -> pd.DataFrame:
     """Run every method of ``plan`` over its grid; returns a pandas DataFrame.
 
     ``progress(done, total)`` is called as grid points finish (time domain) or as a whole
-    method finishes (the analytic methods).
+    method finishes (the analytic methods). With a ``checkpoint``, finished time-domain
+    batches are saved as they come and batches saved by an earlier run are reused.
     """
     import pandas as pd
 
@@ -351,7 +359,7 @@ def run_sweep(
             parts.append(rows)
             tick(plan.n_points)
         else:
-            parts.append(_time_domain_rows(model, plan, workers, tick))
+            parts.append(_time_domain_rows(model, plan, workers, tick, checkpoint))
     frame = pd.concat([pd.DataFrame(p) for p in parts], ignore_index=True)
     frame["newton_iterations"] = frame["newton_iterations"].astype("Int64")
     frame["method"] = pd.Categorical(frame["method"], categories=list(METHODS))
@@ -560,8 +568,62 @@ def initial_states(
     return x0
 
 
+def _run_pool(jobs: dict[int, tuple[Any, ...]], processes: int, store: Callable[..., None]) -> None:
+    """Run batches in a process pool; on an interrupt stop the workers at once (finished
+    batches are already stored), and turn a dead worker into a clear error."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context(start_method())
+    pool = ProcessPoolExecutor(max_workers=processes, mp_context=ctx, initializer=_worker_init)
+    try:
+        futures = {pool.submit(_time_domain_batch, job): k for k, job in jobs.items()}
+        for fut in as_completed(futures):
+            store(futures[fut], fut.result())
+    except BrokenProcessPool:
+        _stop(pool)
+        raise SolverError(
+            "a worker process died (killed, or out of memory) while integrating a batch; "
+            "the batches finished before it are kept: rerun with --resume to compute the rest"
+        ) from None
+    except BaseException:
+        _stop(pool)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    # shutdown(cancel_futures) drops the queue but waits for running batches: end them too
+    processes = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.kill()  # SIGKILL: a worker told to stop mid-batch has nothing worth saying
+    for process in processes:
+        process.join(timeout=5)
+
+
+def _worker_init() -> None:
+    """Workers leave Ctrl-C to the parent, which stops them and keeps what is finished; on
+    Linux they also die with the parent (a kill -9 of the sweep leaves no orphans)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except OSError:
+            return
+        if os.getppid() == 1:  # the parent died before prctl took effect
+            os._exit(1)
+
+
 def _time_domain_rows(
-    model: ShimmyModel, plan: SweepPlan, workers: int, tick: Callable[[int], None]
+    model: ShimmyModel,
+    plan: SweepPlan,
+    workers: int,
+    tick: Callable[[int], None],
+    checkpoint: Checkpoint | None = None,
 ) -> dict[str, Any]:
     v_all, cd_all = _grid(plan)
     if plan.damper_scaling:
@@ -574,27 +636,31 @@ def _time_domain_rows(
     amplitude = np.full((v.size, model.n_states), np.nan)
     omega, sim_time, periods = (np.full(v.size, np.nan) for _ in range(3))
     status = np.full(v.size, "not_converged", dtype=object)
-    batches = [np.arange(i, min(i + BATCH_POINTS, v.size)) for i in range(0, v.size, BATCH_POINTS)]
-    jobs = [(model, v[b], cd[b], x0[b], plan.time_domain) for b in batches]
+    size = plan.batch_points
+    batches = [np.arange(i, min(i + size, v.size)) for i in range(0, v.size, size)]
 
-    def store(b: np.ndarray, out: tuple[np.ndarray, ...]) -> None:
+    def store(k: int, out: tuple[np.ndarray, ...], fresh: bool = True) -> None:
+        b = batches[k]
         amplitude[b], omega[b], status[b], sim_time[b], periods[b] = out
+        if fresh and checkpoint is not None:
+            checkpoint.save(k, out)
         tick(b.size * weight)
 
-    if pool_size(plan, workers) == 1:
-        for b, job in zip(batches, jobs, strict=True):
-            store(b, _time_domain_batch(job))
-    else:
-        import multiprocessing
-
-        ctx = multiprocessing.get_context(start_method())
-        with ProcessPoolExecutor(max_workers=pool_size(plan, workers), mp_context=ctx) as pool:
-            futures = {
-                pool.submit(_time_domain_batch, job): b
-                for b, job in zip(batches, jobs, strict=True)
-            }
-            for fut in as_completed(futures):
-                store(futures[fut], fut.result())
+    todo = []
+    for k in range(len(batches)):
+        saved = checkpoint.load(k) if checkpoint is not None else None
+        if saved is None:
+            todo.append(k)
+        else:
+            store(k, saved, fresh=False)
+    jobs = {
+        k: (model, v[batches[k]], cd[batches[k]], x0[batches[k]], plan.time_domain) for k in todo
+    }
+    if pool_size(plan, workers, len(todo)) == 1:
+        for k in todo:
+            store(k, _time_domain_batch(jobs[k]))
+    elif todo:
+        _run_pool(jobs, pool_size(plan, workers, len(todo)), store)
 
     if plan.damper_scaling:
         # expand the per-V results to the grid, C_d slowest

@@ -104,11 +104,11 @@ def test_table_is_tidy(paper_model):
     assert (td.simulated_time > 0).all() and (td.periods[td.status == "ok"] > 8).all()
 
 
-def test_workers_do_not_change_the_table(monkeypatch):
+def test_workers_do_not_change_the_table():
     _, model, plan = make(
-        "velocity = { start = 300.0, stop = 1500.0, num = 24 }\nmethods = ['time_domain']"
+        "velocity = { start = 300.0, stop = 1500.0, num = 24 }\nmethods = ['time_domain']",
+        "batch_points = 5",  # 5 batches, so the pool is used
     )
-    monkeypatch.setattr(sweep_module, "BATCH_POINTS", 5)  # 5 batches, so the pool is used
     assert sweep_module.pool_size(plan, 2) == 2
     one = run_sweep(model, plan, workers=1)
     two = run_sweep(model, plan, workers=2)

@@ -1,0 +1,128 @@
+"""Checkpoints of a sweep: finished time-domain batches kept in ``<output>.partial/``.
+
+A sweep's expensive part, the time-domain batches, is saved batch by batch as each one
+finishes (each file written atomically). An interrupted run leaves the directory behind;
+``shimmy sweep --resume`` reuses every batch whose run had the same key (a hash of the model
+matrices, the grid, the methods and every setting) and computes only the rest, so the table
+is identical to an uninterrupted run's. The directory is removed once the table is written.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shimmy_cli import __version__
+from shimmy_cli.errors import ConfigError
+
+__all__ = ["Checkpoint", "partial_directory", "sweep_key"]
+
+_FIELDS = ("amplitude", "omega", "status", "simulated_time", "periods")
+
+
+def partial_directory(output: str | Path) -> Path:
+    """Where the checkpoints of a sweep writing ``output`` live."""
+    output = Path(output)
+    return output.with_name(output.name + ".partial")
+
+
+def sweep_key(model: Any, plan: Any) -> str:
+    """A hash of everything a sweep's result depends on."""
+    h = hashlib.sha256()
+    for array in (
+        model.mass, model.stiffness, model.stiffness_velocity, model.damper_vector,
+        plan.velocities, plan.damper_coefficients,
+    ):  # fmt: skip
+        h.update(np.ascontiguousarray(array, dtype=float).tobytes())
+    initial = plan.initial_state
+    settings = {
+        "version": __version__,
+        "states": list(model.states),
+        "damper": [model.damper_state, model.damper_coefficient, model.output_state],
+        "methods": list(plan.methods),
+        "time_domain": plan.time_domain.as_dict(),
+        "initial_state": initial if isinstance(initial, str) else [float(x) for x in initial],
+        "damper_scaling": plan.damper_scaling,
+        "batch_points": plan.batch_points,
+    }
+    h.update(json.dumps(settings, sort_keys=True).encode())
+    return h.hexdigest()
+
+
+class Checkpoint:
+    """Finished batches of one sweep in a directory.
+
+    Parameters
+    ----------
+    directory : Path
+    key : str
+        From :func:`sweep_key`.
+    resume : bool
+        Reuse the batches of an earlier run with the same key; without it, an existing
+        directory is cleared.
+
+    Raises
+    ------
+    ConfigError
+        ``resume`` with a directory made by a run with another key (changed config or
+        settings): it refuses, and says what to do.
+    """
+
+    def __init__(self, directory: str | Path, key: str, resume: bool = False) -> None:
+        self.directory = Path(directory)
+        self.key = key
+        self.resumed = 0
+        key_file = self.directory / "key"
+        if self.directory.exists() and resume:
+            found = key_file.read_text().strip() if key_file.exists() else ""
+            if found != key:
+                raise ConfigError(
+                    f"{self.directory}: these checkpoints were made with another config or other "
+                    "settings, so they cannot be resumed; run without --resume to start again "
+                    "(the directory is then replaced)"
+                )
+            self.resumed = len(list(self.directory.glob("batch_*.npz")))
+            return
+        if self.directory.exists():
+            shutil.rmtree(self.directory)
+        self.directory.mkdir(parents=True)
+        self._write(key_file, key.encode())
+
+    def load(self, index: int) -> tuple[np.ndarray, ...] | None:
+        """The saved arrays of batch ``index``, or None."""
+        path = self.directory / f"batch_{index:06d}.npz"
+        if not path.exists():
+            return None
+        with np.load(path, allow_pickle=False) as data:
+            out = tuple(data[f] for f in _FIELDS)
+        return out[0], out[1], out[2].astype(object), out[3], out[4]
+
+    def save(self, index: int, arrays: tuple[np.ndarray, ...]) -> None:
+        """Save batch ``index`` atomically."""
+        fd, tmp = tempfile.mkstemp(dir=self.directory, suffix=".tmp")
+        os.close(fd)
+        packed = dict(zip(_FIELDS, arrays, strict=True))
+        packed["status"] = np.asarray(packed["status"]).astype(str)
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **packed)
+        os.replace(tmp, self.directory / f"batch_{index:06d}.npz")
+
+    def count(self) -> int:
+        return len(list(self.directory.glob("batch_*.npz")))
+
+    def remove(self) -> None:
+        shutil.rmtree(self.directory, ignore_errors=True)
+
+    @staticmethod
+    def _write(path: Path, data: bytes) -> None:
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)

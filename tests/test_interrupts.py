@@ -1,0 +1,163 @@
+"""Nothing lost, nothing silent: interrupted and killed sweeps resume to the same table."""
+
+from __future__ import annotations
+
+import errno
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from shimmy_cli.cli import app
+from tests.conftest import CONFIGS
+
+BASE = (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]
+GRID = (
+    "[sweep]\nvelocity = { start = 220.0, stop = 2000.0, num = 2000 }\nmethods = ['time_domain']\n"
+    "[time_domain]\nbatch_points = 20\n"
+)
+
+
+def sweep_cmd(config: Path, out: Path, *extra: str) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "shimmy_cli",
+        "sweep",
+        str(config),
+        "-o",
+        str(out),
+        "--workers",
+        "2",
+        "-q",
+        *extra,
+    ]
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    root = tmp_path_factory.mktemp("study")
+    config = root / "gear.toml"
+    config.write_text(BASE + GRID)
+    reference = root / "reference.parquet"
+    subprocess.run(sweep_cmd(config, reference), check=True, capture_output=True)
+    return config, pd.read_parquet(reference)
+
+
+def start_and_stop(config: Path, out: Path, sig: int) -> subprocess.CompletedProcess:
+    """Start a sweep, wait until two batches are saved, then send ``sig``."""
+    partial = out.with_name(out.name + ".partial")
+    proc = subprocess.Popen(sweep_cmd(config, out), stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while len(list(partial.glob("batch_*.npz"))) < 2:
+        assert proc.poll() is None, "the sweep ended before it could be interrupted"
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, "", err)
+
+
+@pytest.mark.parametrize(
+    "sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGKILL, -9)]
+)
+def test_stopped_sweep_resumes_to_the_same_table(tmp_path, study, sig, code):
+    config, reference = study
+    out = tmp_path / "table.parquet"
+    stopped = start_and_stop(config, out, sig)
+    assert stopped.returncode == code, stopped.stderr
+    assert not out.exists()  # never a half-written table
+    partial = tmp_path / "table.parquet.partial"
+    kept = len(list(partial.glob("batch_*.npz")))
+    assert kept >= 2
+    if sig != signal.SIGKILL:
+        assert f"{kept} finished batches are kept in {partial}" in stopped.stderr
+        assert "--resume" in stopped.stderr
+    resumed = subprocess.run(sweep_cmd(config, out, "--resume"), capture_output=True, text=True)
+    assert resumed.returncode == 0, resumed.stderr
+    pd.testing.assert_frame_equal(pd.read_parquet(out), reference)
+    assert not partial.exists()
+
+
+def test_changed_config_refuses_to_resume(tmp_path, study):
+    config, _ = study
+    out = tmp_path / "table.parquet"
+    assert start_and_stop(config, out, signal.SIGINT).returncode == 130
+    changed = tmp_path / "changed.toml"
+    changed.write_text(config.read_text().replace("num = 2000", "num = 1999"))
+    r = subprocess.run(sweep_cmd(changed, out, "--resume"), capture_output=True, text=True)
+    assert r.returncode == 2
+    assert "made with another config or other settings, so they cannot be resumed" in r.stderr
+    assert "Traceback" not in r.stderr and not out.exists()
+
+
+def children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(c) for c in path.read_text().split()] if path.exists() else []
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")
+def test_a_dead_worker_fails_the_batch_clearly(tmp_path, study):
+    config, _ = study
+    out = tmp_path / "table.parquet"
+    partial = tmp_path / "table.parquet.partial"
+    proc = subprocess.Popen(sweep_cmd(config, out), stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not (len(list(partial.glob("batch_*.npz"))) >= 1 and children(proc.pid)):
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.02)
+    os.kill(children(proc.pid)[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 1, err
+    assert "a worker process died (killed, or out of memory)" in err
+    assert "--resume" in err and "Traceback" not in err and not out.exists()
+
+
+def test_full_disk_leaves_no_table(tmp_path, monkeypatch):
+    import shimmy_cli.table as table
+
+    config = tmp_path / "gear.toml"
+    config.write_text(BASE + "[sweep]\nvelocity = [150.0, 600.0]\nmethods = ['harmonic_balance']\n")
+    out = tmp_path / "out.parquet"
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(table.os, "replace", full)
+    r = CliRunner().invoke(app, ["sweep", str(config), "-o", str(out)])
+    assert r.exit_code == 1
+    assert f"{out}: could not write the table (No space left on device)" in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gear.toml"]
+
+
+def test_unwritable_directory_is_refused_before_work(tmp_path, monkeypatch):
+    import shimmy_cli.table as table
+
+    config = tmp_path / "gear.toml"
+    config.write_text(BASE + "[sweep]\nvelocity = [150.0, 600.0]\n")
+    real = os.access
+    # as root every directory is writable: make this one read-only for the check alone
+    monkeypatch.setattr(
+        table.os, "access", lambda path, mode, **kw: Path(path) != tmp_path and real(path, mode)
+    )
+    r = CliRunner().invoke(app, ["sweep", str(config), "-o", str(tmp_path / "out.parquet")])
+    assert r.exit_code == 2
+    assert "is not writable" in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gear.toml"]
+
+
+def test_strict_fails_on_diverged_points(tmp_path):
+    out = tmp_path / "t.parquet"
+    args = ["sweep", str(CONFIGS / "subcritical.toml"), "-o", str(out), "--methods", "perturbation"]
+    lenient = CliRunner().invoke(app, args)
+    assert lenient.exit_code == 0 and "diverged 9" in lenient.stderr
+    strict = CliRunner().invoke(app, [*args, "--strict"])
+    assert strict.exit_code == 1
+    assert "--strict: 9 rows are not_converged or diverged" in strict.stderr
+    assert out.exists()  # the table is still written, with its statuses
