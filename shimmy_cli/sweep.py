@@ -671,9 +671,14 @@ def _time_domain_rows(
             np.tile(a, n_c) for a in (omega, sim_time, periods, status)
         )
     stability = np.where(status == "ok", "stable", None).astype(object)
+    reasons = {
+        "diverged": "the state grew past the divergence limit or overflowed",
+        "not_converged": f"did not settle within max_periods = {plan.time_domain.max_periods:g}",
+    }
+    reason = np.array([reasons.get(s) for s in status], dtype=object)
     return _rows(
         model, "time_domain", v_all, cd_all, amplitude, omega, stability, status,
-        simulated_time=sim_time, periods=periods,
+        simulated_time=sim_time, periods=periods, extra={"reason": reason},
     )  # fmt: skip
 
 
