@@ -128,6 +128,8 @@ def case_baseline(quick: bool) -> list[dict]:
         if err <= 1e-3:
             chosen = (rtol, err)
             break
+    if chosen is None:
+        raise RuntimeError("no rtol down to 1e-6 gave the baseline 0.1 % amplitudes")
     rtol, err = chosen
     start = time.perf_counter()
     for vi, ti in zip(v, t_end, strict=True):
@@ -159,7 +161,8 @@ def time_domain_case(
     acc = accuracy(
         model, first.V.to_numpy(), amp, first.simulated_time.to_numpy(), 2 if quick else 4, cds[0]
     )
-    periods = float(frame.periods.sum())
+    # periods really integrated: with the 1/C_d scaling only the first C_d's rows were run
+    periods = float((first if plan.damper_scaling else frame).periods.sum())
     return dict(
         case=label, method="time_domain", points=plan.n_points, workers=workers, wall_s=wall,
         points_per_s=plan.n_points / wall, accuracy=acc,

@@ -40,7 +40,9 @@ def sweep_key(model: Any, plan: Any) -> str:
         model.mass, model.stiffness, model.stiffness_velocity, model.damper_vector,
         plan.velocities, plan.damper_coefficients,
     ):  # fmt: skip
-        h.update(np.ascontiguousarray(array, dtype=float).tobytes())
+        data = np.ascontiguousarray(array, dtype=float)
+        h.update(repr(data.shape).encode())  # so that [1, 2] + [3] differs from [1] + [2, 3]
+        h.update(data.tobytes())
     initial = plan.initial_state
     settings = {
         "version": __version__,
@@ -81,48 +83,57 @@ class Checkpoint:
         self.resumed = 0
         key_file = self.directory / "key"
         if self.directory.exists() and resume:
-            found = key_file.read_text().strip() if key_file.exists() else ""
-            if found != key:
+            if not key_file.exists():
+                raise ConfigError(
+                    f"{self.directory}: this checkpoint directory has no key (its run stopped "
+                    "while creating it); run without --resume to start again"
+                )
+            if key_file.read_text().strip() != key:
                 raise ConfigError(
                     f"{self.directory}: these checkpoints were made with another config or other "
                     "settings, so they cannot be resumed; run without --resume to start again "
                     "(the directory is then replaced)"
                 )
-            self.resumed = len(list(self.directory.glob("batch_*.npz")))
+            self.resumed = self.count()
             return
         if self.directory.exists():
             shutil.rmtree(self.directory)
         self.directory.mkdir(parents=True)
-        self._write(key_file, key.encode())
+        self._write(key_file, lambda fh: fh.write(key.encode()))
 
-    def load(self, index: int) -> tuple[np.ndarray, ...] | None:
-        """The saved arrays of batch ``index``, or None."""
+    def load(self, index: int, points: np.ndarray) -> tuple[np.ndarray, ...] | None:
+        """The saved arrays of batch ``index``, or None; ``points`` (its (V, C_d) rows) must
+        match what was saved with it."""
         path = self.directory / f"batch_{index:06d}.npz"
         if not path.exists():
             return None
         with np.load(path, allow_pickle=False) as data:
+            if not np.array_equal(data["points"], points):
+                raise ConfigError(
+                    f"{path}: this batch was computed for other grid points; run without "
+                    "--resume to start again"
+                )
             out = tuple(data[f] for f in _FIELDS)
         return out[0], out[1], out[2].astype(object), out[3], out[4]
 
-    def save(self, index: int, arrays: tuple[np.ndarray, ...]) -> None:
-        """Save batch ``index`` atomically."""
-        fd, tmp = tempfile.mkstemp(dir=self.directory, suffix=".tmp")
-        os.close(fd)
+    def save(self, index: int, points: np.ndarray, arrays: tuple[np.ndarray, ...]) -> None:
+        """Save batch ``index`` (computed at ``points``) atomically."""
         packed = dict(zip(_FIELDS, arrays, strict=True))
         packed["status"] = np.asarray(packed["status"]).astype(str)
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **packed)
-        os.replace(tmp, self.directory / f"batch_{index:06d}.npz")
+        packed["points"] = points
+        self._write(self.directory / f"batch_{index:06d}.npz", lambda fh: np.savez(fh, **packed))
 
     def count(self) -> int:
+        """Batches saved so far."""
         return len(list(self.directory.glob("batch_*.npz")))
 
     def remove(self) -> None:
         shutil.rmtree(self.directory, ignore_errors=True)
 
     @staticmethod
-    def _write(path: Path, data: bytes) -> None:
+    def _write(path: Path, write: Any) -> None:
+        """Atomically: ``write(file)`` into a temporary file, then rename it to ``path``."""
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
         with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+            write(fh)
         os.replace(tmp, path)

@@ -137,7 +137,8 @@ def sweep(
     methods: Annotated[
         str | None,
         typer.Option(
-            "--methods", help="Comma-separated: perturbation,harmonic_balance,time_domain."
+            "--methods",
+            help="Comma-separated: perturbation,harmonic_balance,time_domain,shooting.",
         ),
     ] = None,
     resume: Annotated[
@@ -195,8 +196,9 @@ def sweep(
             f"resuming: {checkpoint.resumed} finished batches in {checkpoint.directory}", err=True
         )
     start = time.perf_counter()
-    previous = signal.signal(signal.SIGTERM, _terminate)
+    previous = signal.getsignal(signal.SIGTERM)
     try:
+        signal.signal(signal.SIGTERM, _terminate)
         with _ProgressReporter(quiet, plan.n_points * len(plan.methods)) as progress:
 
             def run() -> Any:
@@ -212,11 +214,9 @@ def sweep(
             if checkpoint
             else ""
         )
-        args = (
-            " ".join(sys.argv[1:])
-            if "--resume" in sys.argv
-            else " ".join([*sys.argv[1:], "--resume"])
-        )
+        import shlex
+
+        args = shlex.join(sys.argv[1:] if "--resume" in sys.argv else [*sys.argv[1:], "--resume"])
         typer.echo(
             f"interrupted ({'SIGTERM' if code == 143 else 'SIGINT'}): {kept}nothing was written to "
             f"{out}. Resume with: shimmy {args}",
@@ -387,11 +387,15 @@ def simulate(
                 raise ConfigError(f"--plot {plot}: expected a .png, .svg or .pdf file")
         spec = resolve_initial_state(cfg, model, str(config))
         x0 = initial_states(model, spec, np.array([velocity]), np.array([c_d]))[0]
-        # the settled cycle exactly as the sweep's time domain finds it at this point
+        t, x = time_history(model, velocity, c_d, x0, duration)  # refuses a huge duration first
+        # the settled cycle exactly as the sweep's time domain finds it at this point: with
+        # damper_scaling it integrates at the model's C_d and scales by C_d_model / C_d
+        ref_cd = model.damper_coefficient if cfg.time_domain.damper_scaling else c_d
+        ref_x0 = initial_states(model, spec, np.array([velocity]), np.array([ref_cd]))[0]
         settled = integrate_to_cycle(
-            model, np.array([velocity]), np.array([c_d]), x0, time_domain_settings(cfg)
+            model, np.array([velocity]), np.array([ref_cd]), ref_x0, time_domain_settings(cfg)
         )
-        t, x = time_history(model, velocity, c_d, x0, duration)
+        settled.amplitude[:] *= ref_cd / c_d
         return cfg, model, c_d, out, settled, t, x
 
     cfg, model, c_d, out, settled, t, x = _guarded(debug, work)
@@ -460,6 +464,8 @@ def init(
             )
         if output.suffix.lower() != ".toml":
             raise ConfigError(f"{output}: the starter config is TOML; give a .toml file name")
+        if output.is_dir():
+            raise ConfigError(f"{output}: is a directory; give a file name such as my_gear.toml")
         if output.exists() and not force:
             raise ConfigError(f"{output}: exists already; give another -o or add --force")
         parent = output.parent if str(output.parent) else Path(".")

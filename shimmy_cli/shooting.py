@@ -26,6 +26,7 @@ import numpy as np
 
 from shimmy_cli.errors import ModelError
 from shimmy_cli.harmonic_balance import harmonic_balance
+from shimmy_cli.linear import neutral_mode_count, stability_margin
 from shimmy_cli.model import ShimmyModel
 from shimmy_cli.time_domain import hermite_extrema, steps_for_accuracy
 
@@ -41,7 +42,7 @@ class ShootingSettings:
     steps_per_period : int
         RK4 steps per period (even), at least; more near V0 (``steps_for_accuracy``).
     tol : float
-        Converged when max_k |phi_T(x0) - x0|_k <= tol max_k |x0_k|.
+        Converged when max_k |phi_{T/2}(x0) + x0|_k <= tol max_k |x0_k|.
     max_iterations : int
         Newton iterations before ``not_converged``.
     continuation_passes : int
@@ -70,7 +71,7 @@ class PeriodicOrbits:
     amplitude : (k, n) array
         Half of peak-to-peak of every state over the orbit, model units.
     multipliers : (k, n) complex array
-        Floquet multipliers, the trivial one (nearest 1) first.
+        Floquet multipliers, nearest 1 first: the trivial one, then one per neutral mode.
     floquet_max : (k,) array
         Largest modulus of the nontrivial multipliers; stable iff < 1.
     trivial_error : (k,) array
@@ -150,7 +151,7 @@ def shoot(
     settings: ShootingSettings | None = None,
     velocity_index: np.ndarray | None = None,
 ) -> PeriodicOrbits:
-    """Newton's method on the one-period flow map, all points at once, from given guesses.
+    """Newton's method on the half-period flow map, all points at once, from given guesses.
 
     Parameters
     ----------
@@ -195,7 +196,8 @@ def shoot(
     residual = np.full(p, np.inf)
     active = np.arange(p)
     # steps per period: more near V0, where RK4's own damping would bias the small orbit
-    growth = np.linalg.eigvals(model.state_matrix(vel)).real.max(axis=-1)
+    neutral = neutral_mode_count(model, vel)  # free coordinates: multiplier 1, growth 0
+    growth = stability_margin(model, vel, neutral)
     per_period = steps_for_accuracy(2 * np.pi / t, growth, settings.steps_per_period)
     group = np.exp2(np.ceil(np.log2(per_period / settings.steps_per_period - 1e-9))).astype(int)
     group = np.maximum(group, 1)
@@ -228,7 +230,9 @@ def shoot(
                 # over half a period x runs from x0 to -x0: the largest |x| is the amplitude
                 hit = ok[sel]
                 top, bottom = hermite_extrema(xs[:, :, hit], fs[:, :, hit], h[hit])
-                amplitude[active[sel[hit]]] = np.maximum(top.max(axis=0), -bottom.min(axis=0)).T
+                amplitude[active[sel[hit]]] = np.abs(
+                    np.maximum(top.max(axis=0), -bottom.min(axis=0))
+                ).T
             multipliers[ids] = np.linalg.eigvals(np.moveaxis(phi[:, :, ok], -1, 0)) ** 2
             iterations[ids] = it
             done[ids] = True
@@ -270,7 +274,7 @@ def shoot(
             "Newton matrix nearly singular)"
         )
     return _orbits(
-        vel, x0.T, t, amplitude, multipliers, done, iterations, reason, cd, velocity_index
+        vel, x0.T, t, amplitude, multipliers, done, iterations, reason, cd, velocity_index, neutral
     )
 
 
@@ -285,15 +289,16 @@ def _orbits(
     reason: np.ndarray,
     cd: float,
     velocity_index: np.ndarray | None,
+    neutral: int = 0,
 ) -> PeriodicOrbits:
-    trivial = np.argmin(np.abs(multipliers - 1.0), axis=1)
-    rows = np.arange(vel.size)
-    ordered = multipliers.copy()
-    ordered[:, 0], ordered[rows, trivial] = multipliers[rows, trivial], multipliers[:, 0]
+    # nearest 1 first: the trivial multiplier, then one per neutral mode (also exactly 1)
+    order = np.argsort(np.abs(multipliers - 1.0), axis=1, kind="stable")
+    ordered = np.take_along_axis(multipliers, order, axis=1)
+    skip = 1 + neutral
     with np.errstate(invalid="ignore"):
         floquet_max = (
-            np.abs(ordered[:, 1:]).max(axis=1)
-            if vel.size and x0.shape[1] > 1
+            np.abs(ordered[:, skip:]).max(axis=1)
+            if vel.size and x0.shape[1] > skip
             else np.zeros(vel.size)
         )
         trivial_error = np.abs(ordered[:, 0] - 1.0)
@@ -370,8 +375,16 @@ def periodic_orbits(
     )
     kept = found.take(np.flatnonzero(found.converged))
     failed = [found.take(np.flatnonzero(~found.converged))]
+    tried: set[tuple[int, int]] = set()  # (target velocity, source orbit's velocity and rank)
     for _ in range(settings.continuation_passes):
         seeds = _continuation_seeds(kept, vel.size)
+        keys = [
+            (int(t), int(kept.velocity_index[src]), round(float(kept.period[src]), 12))
+            for t, src in seeds
+        ]
+        fresh = [i for i, key in enumerate(keys) if key not in tried]
+        tried.update(keys)
+        seeds = seeds[fresh]
         if seeds.size == 0:
             break
         target, source = seeds[:, 0], seeds[:, 1]
@@ -392,16 +405,22 @@ def periodic_orbits(
     order = np.lexsort((kept.amplitude[:, model.damper_state], kept.velocity_index))
     kept = kept.take(order)
     failures = _concat(failed)
-    failures = failures.take(np.flatnonzero(~np.isin(failures.velocity_index, kept.velocity_index)))
-    folds = _folds(kept, vel)
-    for k, v in enumerate(failures.velocity):
-        if folds:  # past a fold the cycles vanish: say so next to the Newton failure
-            lo, hi = min(folds, key=lambda f: min(abs(v - f[0]), abs(v - f[1])))
+    # one failure per velocity, and only where no orbit was found at all
+    lost = ~np.isin(failures.velocity_index, kept.velocity_index)
+    _, first = np.unique(failures.velocity_index[lost], return_index=True)
+    failures = failures.take(np.flatnonzero(lost)[first])
+    folds = _folds(kept, vel, failures.velocity_index)
+    for k, i in enumerate(failures.velocity_index):
+        near = [f for f in folds if i in (f[2] - 1, f[2], f[2] + 1, f[2] + 2)]
+        if near:  # just past a fold the cycles vanish: say so next to the Newton failure
+            lo, hi, _ = near[0]
             failures.reason[k] = (
                 f"{failures.reason[k]}; a fold lies between V = {lo:g} and {hi:g}, past which "
                 "the cycles vanish, so there may be no orbit here"
             )
-    return _concat([kept, failures]), folds
+    orbits = _concat([kept, failures])
+    order = np.lexsort((~orbits.converged, orbits.velocity_index))  # by velocity, found first
+    return orbits.take(order), [(lo, hi) for lo, hi, _ in folds]
 
 
 def _by_velocity(kept: PeriodicOrbits) -> dict[int, np.ndarray]:
@@ -449,20 +468,30 @@ def _dedupe(kept: PeriodicOrbits) -> PeriodicOrbits:
     seen: dict[int, list[np.ndarray]] = {}
     keep = []
     for k, (i, amp) in enumerate(zip(kept.velocity_index.tolist(), kept.amplitude, strict=True)):
-        if not any(np.allclose(other, amp, rtol=1e-6) for other in seen.get(i, [])):
+        if not any(np.allclose(other, amp, rtol=1e-6, atol=0.0) for other in seen.get(i, [])):
             seen.setdefault(i, []).append(amp)
             keep.append(k)
     return kept.take(np.array(keep, dtype=int))
 
 
-def _folds(kept: PeriodicOrbits, vel: np.ndarray) -> list[tuple[float, float]]:
-    """Intervals (V_i, V_i+1) where a stable and an unstable branch both end."""
+def _folds(
+    kept: PeriodicOrbits, vel: np.ndarray, failed: np.ndarray
+) -> list[tuple[float, float, int]]:
+    """Intervals (V_i, V_i+1, i) where a stable and an unstable branch both end.
+
+    Where Newton failed at a velocity, a drop in the count of orbits there is a fold only if
+    the branches do not come back at the next velocity beyond (a lone failure is no fold)."""
     idx = kept.velocity_index
     stable = np.bincount(idx[kept.stable], minlength=vel.size)
     unstable = np.bincount(idx[~kept.stable], minlength=vel.size)
     total = stable + unstable
-    drop = np.abs(np.diff(total)) >= 2
-    # the side with the two extra orbits must hold one of each kind
-    more = np.where(np.diff(total) < 0, np.arange(vel.size - 1), np.arange(1, vel.size))
-    pair = (stable[more] >= 1) & (unstable[more] >= 1)
-    return [(float(vel[i]), float(vel[i + 1])) for i in np.flatnonzero(drop & pair)]
+    folds = []
+    for i in np.flatnonzero(np.abs(np.diff(total)) >= 2):
+        more, less = (i, i + 1) if total[i] > total[i + 1] else (i + 1, i)
+        if not (stable[more] >= 1 and unstable[more] >= 1):
+            continue  # the side with the extra orbits must hold one of each kind
+        beyond = less + (less - more)
+        if less in failed and 0 <= beyond < vel.size and total[beyond] > total[less]:
+            continue
+        folds.append((float(vel[i]), float(vel[i + 1]), int(i)))
+    return folds

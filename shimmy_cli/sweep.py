@@ -607,6 +607,7 @@ def _worker_init() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler, copied by fork
     if sys.platform.startswith("linux"):
         import ctypes
 
@@ -639,16 +640,19 @@ def _time_domain_rows(
     size = plan.batch_points
     batches = [np.arange(i, min(i + size, v.size)) for i in range(0, v.size, size)]
 
+    def points(k: int) -> np.ndarray:
+        return np.stack([v[batches[k]], cd[batches[k]]], axis=1)
+
     def store(k: int, out: tuple[np.ndarray, ...], fresh: bool = True) -> None:
         b = batches[k]
         amplitude[b], omega[b], status[b], sim_time[b], periods[b] = out
         if fresh and checkpoint is not None:
-            checkpoint.save(k, out)
+            checkpoint.save(k, points(k), out)
         tick(b.size * weight)
 
     todo = []
     for k in range(len(batches)):
-        saved = checkpoint.load(k) if checkpoint is not None else None
+        saved = checkpoint.load(k, points(k)) if checkpoint is not None else None
         if saved is None:
             todo.append(k)
         else:

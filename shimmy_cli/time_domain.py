@@ -25,7 +25,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from shimmy_cli.errors import ModelError
+from shimmy_cli.errors import ConfigError, ModelError
+from shimmy_cli.linear import neutral_mode_count
 from shimmy_cli.model import ShimmyModel
 
 __all__ = [
@@ -40,6 +41,8 @@ __all__ = [
 
 STATUSES = ("ok", "no_cycle", "diverged", "not_converged")
 _OK, _NO_CYCLE, _DIVERGED, _NOT_CONVERGED, _RUNNING = range(5)
+#: Steps of a single time history (each sample is kept: 10^7 x n doubles at most).
+_MAX_HISTORY_STEPS = 10_000_000
 #: A state moves with the mode if |u_k| exceeds this fraction of the largest component.
 _PARTICIPATION = 1e-8
 
@@ -91,7 +94,7 @@ class TimeDomainResult:
     periods: np.ndarray  # (P,) simulated time / cycle (or estimated) period
 
 
-def _linear_scales(a: np.ndarray, m: int) -> dict[str, np.ndarray]:
+def _linear_scales(a: np.ndarray, m: int, neutral: int = 0) -> dict[str, np.ndarray]:
     """Per point: frequency of the least-damped oscillatory mode (or the spectral radius where
     there is none), spectral radius, growth rate, and the mode's shape |u_k / u_m| (n, P)."""
     s, vecs = np.linalg.eig(a)
@@ -106,7 +109,11 @@ def _linear_scales(a: np.ndarray, m: int) -> dict[str, np.ndarray]:
     ref = np.where(shape[:, m] > _PARTICIPATION * shape.max(axis=1), shape[:, m], shape.max(axis=1))
     shape = shape / ref[:, None]
     shape[shape < _PARTICIPATION * shape.max(axis=1, keepdims=True)] = np.nan  # not in the mode
-    return {"omega": omega, "radius": radius, "growth": s.real.max(axis=-1), "shape": shape.T}
+    # growth rate of the equilibrium, modes neutral over the batch (free coordinates) left out
+    near_zero = np.argsort(np.abs(s), axis=-1)[..., :neutral]
+    real = s.real.copy()
+    np.put_along_axis(real, near_zero, -np.inf, axis=-1)
+    return {"omega": omega, "radius": radius, "growth": real.max(axis=-1), "shape": shape.T}
 
 
 #: Bias allowed in an amplitude from the integrator's own numerical damping (see below).
@@ -164,7 +171,7 @@ def integrate_to_cycle(
         raise ModelError("the initial state must be finite and not all zero", key="initial_state")
 
     a = model.state_matrix(vel)  # (P, n, n)
-    lin = _linear_scales(a, model.damper_state)
+    lin = _linear_scales(a, model.damper_state, neutral_mode_count(model, vel))
     # the bias may use the settling tolerance: together they stay well inside 0.1 %
     steps = steps_for_accuracy(
         lin["omega"], lin["growth"], settings.steps_per_period, settings.rtol
@@ -234,10 +241,15 @@ def time_history(
     if not (np.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be > 0, got {duration}")
     a = model.state_matrix(np.array([float(velocity)]))
-    lin = _linear_scales(a, model.damper_state)
+    lin = _linear_scales(a, model.damper_state, neutral_mode_count(model, np.array([velocity])))
     steps = steps_for_accuracy(lin["omega"], lin["growth"], steps_per_period)
     h = float(min(2 * np.pi / (lin["omega"][0] * steps[0]), 1.5 / max(lin["radius"][0], 1e-300)))
     n_steps = max(int(np.ceil(duration / h)), 1)
+    if n_steps > _MAX_HISTORY_STEPS:
+        raise ConfigError(
+            f"--duration {duration:g}: the history would take {n_steps:,} steps; at most "
+            f"{_MAX_HISTORY_STEPS:,} (about {_MAX_HISTORY_STEPS * h:.3g} s here)"
+        )
     h = duration / n_steps
     at = np.ascontiguousarray(np.transpose(a, (1, 2, 0)))
     bt = (-cd * (model.mass_inverse @ model.damper_vector))[:, None]

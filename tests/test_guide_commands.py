@@ -24,12 +24,13 @@ def invoke(*args: str):
     return result
 
 
-def test_simulate_matches_the_sweep_time_domain(tmp_path):
+@pytest.mark.parametrize("scaling", ["true", "false"])
+def test_simulate_matches_the_sweep_time_domain(tmp_path, scaling):
     config = tmp_path / "gear.toml"
     config.write_text(
         BASE
         + "[sweep]\nvelocity = [400.0]\ndamper_coefficient = [1134.0]\nmethods = ['time_domain']\n"
-        + "[time_domain]\ndamper_scaling = false\n"
+        + f"[time_domain]\ndamper_scaling = {scaling}\n"
     )
     history = tmp_path / "h.parquet"
     r = invoke(

@@ -79,8 +79,12 @@ def test_stopped_sweep_resumes_to_the_same_table(tmp_path, study, sig, code):
     if sig != signal.SIGKILL:
         assert f"{kept} finished batches are kept in {partial}" in stopped.stderr
         assert "--resume" in stopped.stderr
-    resumed = subprocess.run(sweep_cmd(config, out, "--resume"), capture_output=True, text=True)
+    saved = {p.name: p.stat().st_mtime_ns for p in partial.glob("batch_*.npz")}
+    cmd = [c for c in sweep_cmd(config, out, "--resume") if c != "-q"]
+    resumed = subprocess.run(cmd, capture_output=True, text=True)
     assert resumed.returncode == 0, resumed.stderr
+    # the kept batches were reused, not recomputed
+    assert f"resuming: {len(saved)} finished batches" in resumed.stderr
     pd.testing.assert_frame_equal(pd.read_parquet(out), reference)
     assert not partial.exists()
 

@@ -214,3 +214,23 @@ def test_critical_speed_verify(config, criticality):
         # 0.5 % from V0 the first-order amplitude is already close to the orbit's
         for state, amp in ver["amplitude"].items():
             assert amp == pytest.approx(ver["predicted_amplitude"][state], rel=0.1)
+
+
+def test_sweep_branches_are_ranks_within_each_velocity():
+    from shimmy_cli.config import parse_config
+    from shimmy_cli.sweep import plan_sweep, run_sweep
+
+    text = (CONFIGS / "subcritical.toml").read_text().split("[sweep]")[0]
+    cfg = parse_config(
+        text
+        + "[sweep]\nvelocity = { start = 1.40, stop = 1.52, num = 25 }\nmethods = ['shooting']\n",
+        source="t.toml",
+    )
+    model = build_model(cfg.model)
+    frame = run_sweep(model, plan_sweep(cfg, model))
+    assert not frame.duplicated(["V", "Cd", "method", "branch"]).any()
+    for _, group in frame.groupby("V"):
+        assert sorted(group.branch) == list(range(len(group)))
+        ok = group[group.status == "ok"]
+        assert (np.diff(ok.sort_values("branch").amp_q1_dot) > 0).all()
+    assert frame.attrs["folds"] == [(1.47, 1.475)]
