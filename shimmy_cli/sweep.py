@@ -457,94 +457,69 @@ def _perturbation_rows(model: ShimmyModel, plan: SweepPlan) -> dict[str, Any]:
     return _rows(model, "perturbation", v, cd, amplitude, omega, stability, status)
 
 
+def _cycle_rows(
+    model: ShimmyModel,
+    plan: SweepPlan,
+    method: str,
+    cycles: Any,
+    extra: dict[str, np.ndarray] | None = None,
+) -> dict[str, Any]:
+    """Rows of a method that finds cycles at the model's C_d (harmonic balance, shooting).
+
+    ``cycles`` has per-cycle ``velocity_index`` (sorted), ``velocity``, ``amplitude``,
+    ``omega``, ``stable``, ``converged`` and ``damper_coefficient``; a velocity with no cycle
+    gets one row from :func:`_without_cycle`. The block is then scaled to every C_d (amplitudes
+    exactly as 1 / C_d, Eq. 2).
+    """
+    ok = cycles.converged
+    listed = np.zeros(plan.velocities.size, dtype=bool)
+    listed[cycles.velocity_index] = True
+    empty_v = plan.velocities[~listed]
+    n_e = empty_v.size
+    empty_status, empty_amplitude = _without_cycle(model, empty_v, plan.neutral_modes)
+    first = np.searchsorted(cycles.velocity_index, cycles.velocity_index, side="left")
+    block = {
+        "omega": np.concatenate([np.where(ok, cycles.omega, np.nan), np.full(n_e, np.nan)]),
+        "stability": np.concatenate([
+            np.where(ok, np.where(cycles.stable, "stable", "unstable"), None).astype(object),
+            np.full(n_e, None, dtype=object),
+        ]),
+        "status": np.concatenate([np.where(ok, "ok", "not_converged").astype(object), empty_status]),
+        "branch": np.concatenate([np.where(ok, np.arange(ok.size) - first, 0), np.zeros(n_e, dtype=int)]),
+    }  # fmt: skip
+    fill = {"reason": None}
+    for key, values in (extra or {}).items():
+        pad = np.full(n_e, fill.get(key, np.nan), dtype=values.dtype)
+        block[key] = np.concatenate([values, pad])
+    v = np.concatenate([cycles.velocity, empty_v])
+    amplitude = np.concatenate([np.where(ok[:, None], cycles.amplitude, np.nan), empty_amplitude])
+    n_c, k = plan.damper_coefficients.size, v.size
+    scale = np.repeat(cycles.damper_coefficient / plan.damper_coefficients, k)
+    tiled = {key: np.tile(values, n_c) for key, values in block.items()}
+    base = ("omega", "stability", "status", "branch")
+    return _rows(
+        model, method, np.tile(v, n_c), np.repeat(plan.damper_coefficients, k),
+        np.tile(amplitude, (n_c, 1)) * scale[:, None],
+        tiled["omega"], tiled["stability"], tiled["status"], branch=tiled["branch"],
+        extra={key: values for key, values in tiled.items() if key not in base},
+    )  # fmt: skip
+
+
 def _harmonic_balance_rows(model: ShimmyModel, plan: SweepPlan) -> dict[str, Any]:
     hb = harmonic_balance(model, plan.velocities)  # C_d only scales the amplitudes
-    found = np.zeros(plan.velocities.size, dtype=bool)
-    found[hb.velocity_index] = True
-    empty_v = plan.velocities[~found]
-    empty_status, empty_amplitude = _without_cycle(model, empty_v, plan.neutral_modes)
-    # one block over the velocity grid at the model's C_d, then scaled for every C_d
-    first = np.searchsorted(hb.velocity_index, hb.velocity_index, side="left")
-    block = {
-        "v": np.concatenate([hb.velocity, empty_v]),
-        "amplitude": np.concatenate(
-            [np.where(hb.converged[:, None], hb.amplitude, np.nan), empty_amplitude]
-        ),
-        "omega": np.concatenate([np.where(hb.converged, hb.omega, np.nan), np.full(empty_v.size, np.nan)]),
-        "stability": np.concatenate([
-            np.where(hb.converged, np.where(hb.stable, "stable", "unstable"), None).astype(object),
-            np.full(empty_v.size, None, dtype=object),
-        ]),
-        "status": np.concatenate(
-            [np.where(hb.converged, "ok", "not_converged").astype(object), empty_status]
-        ),
-        "branch": np.concatenate([np.arange(hb.velocity.size) - first, np.zeros(empty_v.size, dtype=int)]),
-    }  # fmt: skip
-    n_c, k = plan.damper_coefficients.size, block["v"].size
-    scale = np.repeat(hb.damper_coefficient / plan.damper_coefficients, k)
-    return _rows(
-        model,
-        "harmonic_balance",
-        np.tile(block["v"], n_c),
-        np.repeat(plan.damper_coefficients, k),
-        np.tile(block["amplitude"], (n_c, 1)) * scale[:, None],
-        np.tile(block["omega"], n_c),
-        np.tile(block["stability"], n_c),
-        np.tile(block["status"], n_c),
-        branch=np.tile(block["branch"], n_c),
-    )
+    return _cycle_rows(model, plan, "harmonic_balance", hb)
 
 
 def _shooting_rows(model: ShimmyModel, plan: SweepPlan) -> tuple[dict[str, Any], list]:
     """Periodic orbits by shooting at the model's C_d, scaled exactly to every C_d."""
     orbits, folds = periodic_orbits(model, plan.velocities, settings=plan.shooting)
-    ok = orbits.converged
-    found = np.zeros(plan.velocities.size, dtype=bool)
-    found[orbits.velocity_index[ok]] = True
-    failed = ~ok  # failures are listed only where no orbit was found
-    empty = ~found
-    empty[orbits.velocity_index[failed]] = False
-    empty_v = plan.velocities[empty]
-    empty_status, empty_amplitude = _without_cycle(model, empty_v, plan.neutral_modes)
-    first = np.searchsorted(orbits.velocity_index, orbits.velocity_index, side="left")
-    n_e = empty_v.size
-    nan_e = np.full(n_e, np.nan)
-    block = {
-        "v": np.concatenate([orbits.velocity, empty_v]),
-        "amplitude": np.concatenate([orbits.amplitude, empty_amplitude]),
-        "omega": np.concatenate([orbits.omega, nan_e]),
-        "stability": np.concatenate([
-            np.where(ok, np.where(orbits.stable, "stable", "unstable"), None).astype(object),
-            np.full(n_e, None, dtype=object),
-        ]),
-        "status": np.concatenate(
-            [np.where(ok, "ok", "not_converged").astype(object), empty_status]
-        ),
-        "branch": np.concatenate([np.where(ok, np.arange(ok.size) - first, 0), np.zeros(n_e, dtype=int)]),
-        "floquet_max": np.concatenate([orbits.floquet_max, nan_e]),
-        "floquet_trivial_error": np.concatenate([orbits.trivial_error, nan_e]),
-        "newton_iterations": np.concatenate([orbits.newton_iterations.astype(float), nan_e]),
-        "reason": np.concatenate([orbits.reason, np.full(n_e, None, dtype=object)]),
-    }  # fmt: skip
-    n_c, k = plan.damper_coefficients.size, block["v"].size
-    scale = np.repeat(orbits.damper_coefficient / plan.damper_coefficients, k)
-    tiled = {key: np.tile(block[key], n_c) for key in block if key not in ("v", "amplitude")}
-    rows = _rows(
-        model,
-        "shooting",
-        np.tile(block["v"], n_c),
-        np.repeat(plan.damper_coefficients, k),
-        np.tile(block["amplitude"], (n_c, 1)) * scale[:, None],
-        tiled["omega"],
-        tiled["stability"],
-        tiled["status"],
-        branch=tiled["branch"],
-        extra={
-            key: tiled[key]
-            for key in ("floquet_max", "floquet_trivial_error", "newton_iterations", "reason")
-        },
-    )
-    return rows, folds
+    extra = {
+        "floquet_max": orbits.floquet_max,
+        "floquet_trivial_error": orbits.trivial_error,
+        "newton_iterations": orbits.newton_iterations.astype(float),
+        "reason": orbits.reason,
+    }
+    return _cycle_rows(model, plan, "shooting", orbits, extra), folds
 
 
 def initial_states(
