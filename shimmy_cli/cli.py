@@ -58,8 +58,11 @@ def _fail(message: str, code: int) -> typer.Exit:
     return typer.Exit(code)
 
 
-def _guarded(debug: bool, work: Callable[[], T]) -> T:
-    """Run ``work``, turning shimmy's errors into a message and exit code (2 bad input, 1 runtime)."""
+def _guarded(debug: bool, work: Callable[[], T], interrupts: bool = True) -> T:
+    """Run ``work``, turning shimmy's errors into a message and exit code (2 bad input, 1 runtime).
+
+    Ctrl-C becomes exit 130 with a one-line message; ``interrupts=False`` lets the caller
+    handle it (the sweep, which keeps its finished batches)."""
     debug = debug or _state["debug"]
     try:
         return work()
@@ -67,7 +70,11 @@ def _guarded(debug: bool, work: Callable[[], T]) -> T:
         if debug:
             raise
         raise _fail(str(exc), exc.exit_code) from None
-    except (typer.Exit, typer.Abort, KeyboardInterrupt):
+    except KeyboardInterrupt:
+        if debug or not interrupts:
+            raise
+        raise _fail("interrupted; nothing was written", 130) from None
+    except (typer.Exit, typer.Abort):
         raise
     except Exception as exc:
         if debug:
@@ -206,7 +213,7 @@ def sweep(
 
                 return run_sweep(model, plan, n_workers, progress, checkpoint)
 
-            frame = _guarded(debug, run)
+            frame = _guarded(debug, run, interrupts=False)
     except KeyboardInterrupt as exc:
         code = 143 if isinstance(exc, _Terminated) else 130
         kept = (

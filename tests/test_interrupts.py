@@ -165,3 +165,15 @@ def test_strict_fails_on_diverged_points(tmp_path):
     assert strict.exit_code == 1
     assert "--strict: 9 rows are not_converged or diverged" in strict.stderr
     assert out.exists()  # the table is still written, with its statuses
+
+
+def test_ctrl_c_while_loading_exits_130(monkeypatch):
+    import shimmy_cli.config as config_module
+
+    def interrupted(path):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(config_module, "load_config", interrupted)
+    r = CliRunner().invoke(app, ["critical-speed", str(CONFIGS / "nose_gear.toml")])
+    assert r.exit_code == 130
+    assert r.stderr == "error: interrupted; nothing was written\n"
