@@ -30,7 +30,10 @@ from shimmy_cli.errors import ConfigError, ModelError
 __all__ = [
     "METHODS",
     "CriticalSpeedSettings",
+    "Distribution",
     "NoseGearParameters",
+    "ParameterGrid",
+    "SampleSettings",
     "ShimmyConfig",
     "ShootingOptions",
     "StateSpaceParameters",
@@ -154,24 +157,17 @@ class CriticalSpeedSettings(_Strict):
 METHODS = ("perturbation", "harmonic_balance", "time_domain", "shooting")
 
 
-class VelocityGrid(_Strict):
-    """Velocities of a sweep: ``{start, stop, num}``, ``{start, stop, step}`` or a list."""
+class ParameterGrid(_Strict):
+    """Values of a grid axis: ``{start, stop, num}``, ``{start, stop, step}`` or a list."""
 
-    start: Annotated[float, Field(ge=0)] | None = Field(default=None, description="first velocity")
-    stop: Annotated[float, Field(ge=0)] | None = Field(default=None, description="last velocity")
-    num: Annotated[int, Field(ge=1)] | None = Field(
-        default=None, description="number of velocities"
-    )
+    start: float | None = Field(default=None, description="first value")
+    stop: float | None = Field(default=None, description="last value")
+    num: Annotated[int, Field(ge=1)] | None = Field(default=None, description="number of values")
     step: float | None = Field(default=None, description="spacing, with the sign of stop - start")
-    values: list[Annotated[float, Field(ge=0)]] | None = Field(
-        default=None, min_length=1, description="explicit velocities, each >= 0"
-    )
-    unit: Literal["kn", "mph", "km/h", "m/s", "ft/s", "in/s"] | None = Field(
-        default=None, description="unit of these velocities; needs [units] length"
-    )
+    values: list[float] | None = Field(default=None, min_length=1, description="explicit values")
 
     @model_validator(mode="after")
-    def _one_form(self) -> VelocityGrid:
+    def _one_form(self) -> ParameterGrid:
         if self.values is not None:
             if any(v is not None for v in (self.start, self.stop, self.num, self.step)):
                 raise ValueError(
@@ -183,9 +179,7 @@ class VelocityGrid(_Strict):
                 "expected {start = ..., stop = ..., num = ...} (or step = ...) or a list"
             )
         if (self.num is None) == (self.step is None):
-            raise ValueError(
-                "give exactly one of num (how many velocities) and step (their spacing)"
-            )
+            raise ValueError("give exactly one of num (how many values) and step (their spacing)")
         if self.step is not None:
             span = self.stop - self.start
             if self.step == 0 or (span != 0 and np.sign(self.step) != np.sign(span)):
@@ -196,14 +190,15 @@ class VelocityGrid(_Strict):
         return self
 
     def count(self) -> int:
-        """Number of velocities, without building the grid."""
+        """Number of values, without building the grid."""
         if self.values is not None:
             return len(self.values)
         if self.num is not None:
             return self.num
         return int(np.floor((self.stop - self.start) / self.step * (1 + 1e-12))) + 1
 
-    def velocities(self) -> np.ndarray:
+    def grid(self) -> np.ndarray:
+        """The values."""
         if self.values is not None:
             return np.array(self.values, dtype=float)
         if self.num is not None:
@@ -211,11 +206,68 @@ class VelocityGrid(_Strict):
         return self.start + self.step * np.arange(self.count())
 
 
+class VelocityGrid(ParameterGrid):
+    """Velocities of a sweep: ``{start, stop, num}``, ``{start, stop, step}`` or a list."""
+
+    start: Annotated[float, Field(ge=0)] | None = Field(default=None, description="first velocity")
+    stop: Annotated[float, Field(ge=0)] | None = Field(default=None, description="last velocity")
+    values: list[Annotated[float, Field(ge=0)]] | None = Field(
+        default=None, min_length=1, description="explicit velocities, each >= 0"
+    )
+    unit: Literal["kn", "mph", "km/h", "m/s", "ft/s", "in/s"] | None = Field(
+        default=None, description="unit of these velocities; needs [units] length"
+    )
+
+    def velocities(self) -> np.ndarray:
+        """The velocities, in the unit given (converted by the sweep plan)."""
+        return self.grid()
+
+
 class UnitsSettings(_Strict):
     """The model's units, for velocity conversion and labels; shimmy never converts the model."""
 
     length: Literal["m", "cm", "mm", "in", "ft"] = Field(
         description="length unit the model is written in (velocities are length / s)"
+    )
+
+
+class Distribution(_Strict):
+    """How one parameter is sampled: normal (mean, std), uniform (low, high) or lognormal
+    (mean and sigma of the logarithm)."""
+
+    distribution: Literal["normal", "uniform", "lognormal"]
+    mean: float | None = Field(default=None, description="normal: mean; lognormal: mean of log")
+    std: Annotated[float, Field(ge=0)] | None = Field(default=None, description="normal: std")
+    sigma: Annotated[float, Field(ge=0)] | None = Field(
+        default=None, description="lognormal: std of log"
+    )
+    low: float | None = Field(default=None, description="uniform: lower bound")
+    high: float | None = Field(default=None, description="uniform: upper bound")
+
+    @model_validator(mode="after")
+    def _parameters(self) -> Distribution:
+        need = {
+            "normal": ("mean", "std"),
+            "uniform": ("low", "high"),
+            "lognormal": ("mean", "sigma"),
+        }[self.distribution]
+        given = {k for k in ("mean", "std", "sigma", "low", "high") if getattr(self, k) is not None}
+        if given != set(need):
+            raise ValueError(
+                f"a {self.distribution} distribution takes exactly {' and '.join(need)}"
+            )
+        if self.distribution == "uniform" and not self.low < self.high:
+            raise ValueError(f"expected low < high, got low = {self.low:g}, high = {self.high:g}")
+        return self
+
+
+class SampleSettings(_Strict):
+    """Monte Carlo over model parameters, reproducible by seed."""
+
+    n: int = Field(ge=1, le=10_000_000, description="number of samples")
+    seed: int = Field(default=0, ge=0, description="random seed")
+    parameters: dict[str, Distribution] = Field(
+        min_length=1, description="parameter -> distribution"
     )
 
 
@@ -229,6 +281,23 @@ class SweepSettings(_Strict):
     methods: list[Literal["perturbation", "harmonic_balance", "time_domain", "shooting"]] = Field(
         default=list(METHODS[:3]), min_length=1, description="any of " + ", ".join(METHODS)
     )
+    parameters: dict[str, ParameterGrid] | None = Field(
+        default=None, description="model parameters as further grid axes"
+    )
+    samples: SampleSettings | None = Field(default=None, description="Monte Carlo samples")
+
+    @field_validator("parameters", mode="before")
+    @classmethod
+    def _lists_are_values(cls, value: Any) -> Any:
+        if isinstance(value, dict):
+            return {k: {"values": v} if isinstance(v, list) else v for k, v in value.items()}
+        return value
+
+    @model_validator(mode="after")
+    def _grid_or_samples(self) -> SweepSettings:
+        if self.parameters and self.samples:
+            raise ValueError("give [sweep.parameters] (a grid) or [sweep.samples], not both")
+        return self
 
     @field_validator("velocity", mode="before")
     @classmethod

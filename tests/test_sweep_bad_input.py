@@ -127,7 +127,7 @@ def test_velocity_range_without_num_or_step(tmp_path):
     assert_config_rejected(
         run(tmp_path, text),
         "invalid configuration:\n  - sweep.velocity: give exactly one of num "
-        "(how many velocities) and step (their spacing)",
+        "(how many values) and step (their spacing)",
     )
 
 
@@ -137,7 +137,7 @@ def test_velocity_range_with_num_and_step(tmp_path):
     )
     assert_config_rejected(
         run(tmp_path, text),
-        "  - sweep.velocity: give exactly one of num (how many velocities) and step "
+        "  - sweep.velocity: give exactly one of num (how many values) and step "
         "(their spacing)",
     )
 
