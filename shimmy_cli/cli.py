@@ -186,22 +186,38 @@ def sweep(
                 raise ConfigError(
                     f"--methods: unknown method {name!r}; {expected}{did_you_mean(name, METHODS)}"
                 )
-        model = build_model(cfg.model)
-        plan = plan_sweep(cfg, model, chosen, source=str(config))
-        return cfg, model, plan, out, out_fmt, workers or default_workers()
+        from shimmy_cli.study import models_for, parameter_sets
 
-    cfg, model, plan, out, out_fmt, n_workers = _guarded(debug, work)
+        sets = parameter_sets(cfg, str(config))
+        models = (
+            models_for(cfg, sets, str(config)) if sets is not None else [build_model(cfg.model)]
+        )
+        plan = plan_sweep(cfg, models[0], chosen, source=str(config))
+        return cfg, models, sets, chosen, plan, out, out_fmt, workers or default_workers()
 
-    def open_checkpoint() -> Any:
+    cfg, models, sets, chosen, plan, out, out_fmt, n_workers = _guarded(debug, work)
+    model = models[0]
+
+    def open_checkpoints() -> Any:
+        import shutil
+
         from shimmy_cli.checkpoint import Checkpoint, partial_directory, sweep_key
 
-        return Checkpoint(partial_directory(out), sweep_key(model, plan), resume)
-
-    checkpoint = _guarded(debug, open_checkpoint) if "time_domain" in plan.methods else None
-    if checkpoint is not None and checkpoint.resumed and not quiet:
-        typer.echo(
-            f"resuming: {checkpoint.resumed} finished batches in {checkpoint.directory}", err=True
+        partial = partial_directory(out)
+        if sets is None:
+            return partial, Checkpoint(partial, sweep_key(model, plan), resume)
+        if not resume and partial.exists():
+            shutil.rmtree(partial)
+        return partial, lambda i, m, p: Checkpoint(
+            partial / f"set_{i:06d}", sweep_key(m, p), resume
         )
+
+    partial, checkpoint = (
+        _guarded(debug, open_checkpoints) if "time_domain" in plan.methods else (None, None)
+    )
+    reused = len(list(partial.rglob("batch_*.npz"))) if partial is not None and resume else 0
+    if reused and not quiet:
+        typer.echo(f"resuming: {reused} finished batches in {partial}", err=True)
     start = time.perf_counter()
     previous = signal.getsignal(signal.SIGTERM)
     try:
@@ -209,16 +225,21 @@ def sweep(
         with _ProgressReporter(quiet, plan.n_points * len(plan.methods)) as progress:
 
             def run() -> Any:
-                from shimmy_cli.sweep import run_sweep
+                from shimmy_cli.sweep import run_study, run_sweep
 
-                return run_sweep(model, plan, n_workers, progress, checkpoint)
+                if sets is None:
+                    return run_sweep(model, plan, n_workers, progress, checkpoint)
+                return run_study(
+                    cfg, models, sets.names, sets.values, n_workers, chosen, str(config),
+                    progress, checkpoint,
+                )  # fmt: skip
 
             frame = _guarded(debug, run, interrupts=False)
     except KeyboardInterrupt as exc:
         code = 143 if isinstance(exc, _Terminated) else 130
         kept = (
-            f"{checkpoint.count()} finished batches are kept in {checkpoint.directory}; "
-            if checkpoint
+            f"{len(list(partial.rglob('batch_*.npz')))} finished batches are kept in {partial}; "
+            if partial is not None and partial.exists()
             else ""
         )
         import shlex
@@ -263,8 +284,10 @@ def sweep(
         return write_table(frame, out, out_fmt, metadata)
 
     written = _guarded(debug, save)
-    if checkpoint is not None:
-        checkpoint.remove()
+    if partial is not None:
+        import shutil
+
+        shutil.rmtree(partial, ignore_errors=True)
     failed = int(frame.status.isin(["not_converged", "diverged"]).sum())
     if not quiet:
         from shimmy_cli.sweep import pool_size
@@ -275,21 +298,33 @@ def sweep(
             f"  {meth:<17} " + ", ".join(f"{st} {n}" for st, n in counts[meth].items())
             for meth in plan.methods
         ]
+        study = (
+            f" x {len(sets)} parameter {'samples' if sets.sampled else 'combinations'}"
+            if sets
+            else ""
+        )
         typer.echo(
-            f"swept {plan.velocities.size} velocities x {plan.damper_coefficients.size} C_d = "
-            f"{plan.n_points} points with {', '.join(plan.methods)} in {wall:.2f} s "
+            f"swept {plan.velocities.size} velocities x {plan.damper_coefficients.size} C_d"
+            f"{study} = {plan.n_points * len(models)} points with {', '.join(plan.methods)} in {wall:.2f} s "
             f"({f'{used} worker processes' if used > 1 else 'in-process'}); rows by status:\n"
             + "\n".join(lines)
-            + "".join(
-                f"\nfold: a stable and an unstable cycle meet between V = {lo:g} and {hi:g}"
-                for lo, hi in frame.attrs.get("folds", [])
-            )
+            + "".join(f"\nfold: {_fold_text(f)}" for f in frame.attrs.get("folds", []))
             + f"\nwrote {len(frame)} rows to {written}",
             err=True,
         )
     if strict and failed:
         typer.echo(f"--strict: {failed} rows are not_converged or diverged", err=True)
         raise typer.Exit(1)
+
+
+def _fold_text(fold: Any) -> str:
+    """A fold of the summary: (lo, hi), or for a study {"parameters": ..., "between": (lo, hi)}."""
+    if isinstance(fold, dict):
+        where = ", ".join(f"{k} = {v:g}" for k, v in fold["parameters"].items())
+        lo, hi = fold["between"]
+        return f"a stable and an unstable cycle meet between V = {lo:g} and {hi:g} at {where}"
+    lo, hi = fold
+    return f"a stable and an unstable cycle meet between V = {lo:g} and {hi:g}"
 
 
 class _Terminated(KeyboardInterrupt):

@@ -12,7 +12,7 @@ from shimmy_cli.linear import Crossing, critical_speeds
 from shimmy_cli.model import ShimmyModel
 from shimmy_cli.perturbation import multiple_scales
 
-__all__ = ["critical_speed_report", "crossing_record", "verify_crossing"]
+__all__ = ["critical_speed_report", "crossing_record", "stability_chart", "verify_crossing"]
 
 
 def _pair(z: complex) -> list[float]:
@@ -134,3 +134,37 @@ def critical_speed_report(
         "states": list(model.states),
         "crossings": records,
     }
+
+
+CHART_COLUMNS = (
+    "crossing", "V0", "omega0", "frequency_hz", "kind", "direction", "criticality", "cycle_side",
+)  # fmt: skip
+
+
+def stability_chart(
+    models: list[ShimmyModel],
+    names: tuple[str, ...],
+    values: np.ndarray,
+    velocity_range: tuple[float, float],
+    grid_points: int = 2001,
+) -> Any:
+    """Critical speeds for every parameter combination: a stability chart (pandas DataFrame).
+
+    One row per crossing of each combination (``crossing`` counts them from 0 in V), with
+    the parameter values as the first columns; a combination without any crossing in the
+    range has one row with ``kind = "none"`` and V0 empty.
+    """
+    import pandas as pd
+
+    rows = []
+    for model, row in zip(models, values, strict=True):
+        params = dict(zip(names, map(float, row), strict=True))
+        found = [
+            crossing_record(model, c) for c in critical_speeds(model, velocity_range, grid_points)
+        ]
+        if not found:
+            rows.append({**params, "crossing": 0, "V0": np.nan, "omega0": np.nan, "frequency_hz": np.nan,
+                         "kind": "none", "direction": None, "criticality": None, "cycle_side": None})  # fmt: skip
+        for k, rec in enumerate(found):
+            rows.append({**params, "crossing": k, **{c: rec[c] for c in CHART_COLUMNS[1:]}})
+    return pd.DataFrame(rows, columns=[*names, *CHART_COLUMNS])

@@ -666,3 +666,43 @@ def _time_domain_batch(job: tuple[Any, ...]) -> tuple[np.ndarray, ...]:
     model, v, cd, x0, settings = job
     r = integrate_to_cycle(model, v, cd, x0, settings)
     return r.amplitude, r.omega, r.status.astype(object), r.simulated_time, r.periods
+
+
+def run_study(
+    config: ShimmyConfig,
+    models: list[ShimmyModel],
+    names: tuple[str, ...],
+    values: np.ndarray,
+    workers: int = 1,
+    methods: list[str] | None = None,
+    source: str = "<config>",
+    progress: ProgressCallback | None = None,
+    checkpoint: Callable[[int, ShimmyModel, SweepPlan], Checkpoint | None] | None = None,
+) -> pd.DataFrame:
+    """The sweep of every parameter combination, in one table with a column per parameter.
+
+    ``checkpoint(i, model, plan)`` gives combination i's checkpoint (or None).
+    """
+    import pandas as pd
+
+    frames = []
+    plans = [plan_sweep(config, m, methods, source) for m in models]
+    total = sum(p.n_points * len(p.methods) for p in plans)
+    done = 0
+    for i, (model, plan, row) in enumerate(zip(models, plans, values, strict=True)):
+
+        def tick(n: int, _total: int, offset: int = done) -> None:
+            if progress is not None:
+                progress(offset + n, total)
+
+        cp = checkpoint(i, model, plan) if checkpoint is not None else None
+        frame = run_sweep(model, plan, workers, tick, cp)
+        for j, name in enumerate(names):
+            frame.insert(j, name, float(row[j]))
+        params = dict(zip(names, map(float, row), strict=True))
+        folds = [{"parameters": params, "between": list(f)} for f in frame.attrs.get("folds", [])]
+        frames.append((frame, folds))
+        done += plan.n_points * len(plan.methods)
+    table = pd.concat([f for f, _ in frames], ignore_index=True)
+    table.attrs["folds"] = [fold for _, folds in frames for fold in folds]
+    return table

@@ -1,0 +1,117 @@
+"""Studies over model parameters: grid axes (``[sweep.parameters]``) and Monte Carlo samples
+(``[sweep.samples]``).
+
+Each parameter combination is its own model: the config's ``[model]`` table with the values
+substituted and validated again, then built into matrices as usual. For the nose-gear model
+any physical parameter may vary; for a state-space model, ``damper_coefficient``.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+from pydantic import ValidationError
+
+from shimmy_cli.config import ShimmyConfig, did_you_mean
+from shimmy_cli.errors import ConfigError, ModelError
+from shimmy_cli.model import ShimmyModel, build_model
+
+__all__ = ["ParameterSets", "models_for", "parameter_sets", "varying_parameters"]
+
+#: Parameter combinations a study may have.
+MAX_COMBINATIONS = 1_000_000
+
+
+@dataclass(frozen=True)
+class ParameterSets:
+    """The parameter combinations of a study: ``values[i, j]`` is parameter ``names[j]`` of
+    combination ``i``."""
+
+    names: tuple[str, ...]
+    values: np.ndarray
+    sampled: bool = False
+
+    def __len__(self) -> int:
+        return self.values.shape[0]
+
+
+def varying_parameters(config: ShimmyConfig) -> tuple[str, ...]:
+    """The parameters of the config's model that a study may vary."""
+    fields = type(config.model).model_fields
+    if config.model.kind == "nose-gear":
+        return tuple(k for k in fields if k != "kind")
+    return ("damper_coefficient",)
+
+
+def parameter_sets(config: ShimmyConfig, source: str = "<config>") -> ParameterSets | None:
+    """The combinations of ``[sweep.parameters]`` (every one of the grid) or the draws of
+    ``[sweep.samples]`` (reproducible by seed); None when the config has neither."""
+    sweep = config.sweep
+    if sweep is None or not (sweep.parameters or sweep.samples):
+        return None
+    table = "sweep.parameters" if sweep.parameters else "sweep.samples.parameters"
+    chosen = sweep.parameters or sweep.samples.parameters
+    allowed = varying_parameters(config)
+    for name in chosen:
+        if name not in allowed:
+            raise ConfigError(
+                f"{source}: invalid configuration:\n  - {table}.{name}: not a parameter a study "
+                f"of a {config.model.kind} model can vary ({', '.join(allowed)})"
+                f"{did_you_mean(name, allowed)}"
+            )
+    names = tuple(chosen)
+    if sweep.parameters:
+        total = int(np.prod([g.count() for g in sweep.parameters.values()]))
+        if total > MAX_COMBINATIONS:
+            raise ConfigError(
+                f"{source}: sweep.parameters: {total:,} combinations; at most "
+                f"{MAX_COMBINATIONS:,} (split the study into several configs)"
+            )
+        axes = [sweep.parameters[n].grid() for n in names]
+        values = np.array(list(itertools.product(*axes)), dtype=float).reshape(-1, len(names))
+        return ParameterSets(names, values)
+    rng = np.random.default_rng(sweep.samples.seed)
+    columns = []
+    for name in names:
+        d = sweep.samples.parameters[name]
+        if d.distribution == "normal":
+            columns.append(rng.normal(d.mean, d.std, sweep.samples.n))
+        elif d.distribution == "uniform":
+            columns.append(rng.uniform(d.low, d.high, sweep.samples.n))
+        else:
+            columns.append(rng.lognormal(d.mean, d.sigma, sweep.samples.n))
+    return ParameterSets(names, np.stack(columns, axis=1), sampled=True)
+
+
+def models_for(
+    config: ShimmyConfig, sets: ParameterSets, source: str = "<config>"
+) -> list[ShimmyModel]:
+    """One validated model per combination.
+
+    Raises
+    ------
+    ConfigError
+        A combination the model refuses (a negative inertia drawn from a wide normal, say),
+        naming the combination and what is wrong.
+    """
+    base = config.model.model_dump()
+    models = []
+    for i, row in enumerate(sets.values):
+        values = dict(zip(sets.names, map(float, row), strict=True))
+        try:
+            params = type(config.model).model_validate({**base, **values})
+            models.append(build_model(params))
+        except (ValidationError, ModelError) as exc:
+            detail = (
+                "; ".join(e["msg"] for e in exc.errors())
+                if isinstance(exc, ValidationError)
+                else str(exc)
+            )
+            shown = ", ".join(f"{k} = {v:g}" for k, v in values.items())
+            kind = "sample" if sets.sampled else "combination"
+            raise ConfigError(
+                f"{source}: {kind} {i} of the study ({shown}) gives an invalid model: {detail}"
+            ) from None
+    return models
