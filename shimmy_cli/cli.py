@@ -96,27 +96,94 @@ def critical_speed(
             "--verify", help="Check each criticality by shooting just on the cycle side of V0."
         ),
     ] = False,
+    output: Annotated[
+        Path | None,
+        typer.Option(
+            "-o",
+            "--output",
+            help="With [sweep.parameters] or [sweep.samples]: write the stability chart (.parquet/.csv).",
+        ),
+    ] = None,
     debug: DebugOpt = False,
 ) -> None:
-    """Find every speed where the gear loses or regains stability, with its limit-cycle data."""
+    """Find every speed where the gear loses or regains stability, with its limit-cycle data.
 
-    def work() -> dict[str, Any]:
+    With parameter axes or samples in the config: a stability chart, V0 and criticality for
+    every combination and crossing."""
+
+    def work() -> Any:
         from shimmy_cli.config import load_config
-        from shimmy_cli.critical_speed import critical_speed_report
+        from shimmy_cli.critical_speed import critical_speed_report, stability_chart
+        from shimmy_cli.errors import ConfigError
         from shimmy_cli.model import build_model
+        from shimmy_cli.study import models_for, parameter_sets
+        from shimmy_cli.table import resolve_output, write_table
 
         cfg = load_config(config)
         settings = cfg.critical_speed
-        report = critical_speed_report(
-            build_model(cfg.model), tuple(settings.velocity_range), settings.grid_points, verify
-        )
-        return {"config": str(config), "name": cfg.name, "model": cfg.model.kind, **report}
+        vrange = tuple(settings.velocity_range)
+        sets = parameter_sets(cfg, str(config))
+        if sets is None:
+            if output is not None:
+                raise ConfigError(
+                    "-o: a stability chart needs [sweep.parameters] or [sweep.samples]; "
+                    "without them use --json"
+                )
+            report = critical_speed_report(
+                build_model(cfg.model), vrange, settings.grid_points, verify
+            )
+            return {"config": str(config), "name": cfg.name, "model": cfg.model.kind, **report}
+        target = resolve_output(output) if output is not None else None
+        models = models_for(cfg, sets, str(config))
+        chart = stability_chart(models, sets.names, sets.values, vrange, settings.grid_points)
+        if target is not None:
+            meta = {"shimmy_version": __version__, "config": cfg.model_dump(mode="json"),
+                    "parameters": list(sets.names), "sampled": sets.sampled}  # fmt: skip
+            write_table(chart, target[0], target[1], meta)
+        return chart, sets, target
 
-    report = _guarded(debug, work)
-    if as_json:
-        sys.stdout.write(json.dumps(report, allow_nan=False) + "\n")
+    result = _guarded(debug, work)
+    if isinstance(result, dict):
+        if as_json:
+            sys.stdout.write(json.dumps(result, allow_nan=False) + "\n")
+            return
+        _print_crossings(result)
         return
-    _print_crossings(report)
+    chart, sets, target = result
+    if as_json:
+        records = json.loads(chart.to_json(orient="records", double_precision=15))
+        out = {"config": str(config), "parameters": list(sets.names), "chart": records}
+        sys.stdout.write(json.dumps(out) + "\n")
+    else:
+        _print_chart(chart, sets)
+    if target is not None:
+        typer.echo(f"wrote {len(chart)} rows to {target[0]}", err=True)
+
+
+def _print_chart(chart: Any, sets: Any, limit: int = 40) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    kind = "samples" if sets.sampled else "combinations"
+    table = Table(title=f"Stability chart: {len(sets)} parameter {kind}", title_justify="left")
+    columns = [*sets.names, "crossing", "V0", "frequency_hz", "kind", "direction", "criticality"]
+    for c in columns:
+        table.add_column(c, justify="right")
+    for _, row in chart.head(limit).iterrows():
+        table.add_row(
+            *(
+                "-"
+                if row[c] is None or row[c] != row[c]
+                else f"{row[c]:.6g}"
+                if isinstance(row[c], float)
+                else str(row[c])
+                for c in columns
+            )
+        )
+    out = Console()
+    out.print(table)
+    if len(chart) > limit:
+        out.print(f"... {len(chart) - limit} more rows: use -o chart.parquet or --json for all")
 
 
 @app.command("sweep")

@@ -137,8 +137,7 @@ def test_velocity_range_with_num_and_step(tmp_path):
     )
     assert_config_rejected(
         run(tmp_path, text),
-        "  - sweep.velocity: give exactly one of num (how many values) and step "
-        "(their spacing)",
+        "  - sweep.velocity: give exactly one of num (how many values) and step (their spacing)",
     )
 
 

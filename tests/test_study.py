@@ -1,0 +1,165 @@
+"""Parameter studies: grid axes and Monte Carlo samples in sweeps and stability charts."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from shimmy_cli.cli import app
+from tests.conftest import CONFIGS, PAPER, paper_constants
+
+BASE = (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]
+runner = CliRunner()
+
+
+def write(tmp_path, study: str, sweep: str = "velocity = [150.0, 400.0, 900.0]\n") -> str:
+    path = tmp_path / "study.toml"
+    path.write_text(BASE + "[sweep]\n" + sweep + study)
+    return str(path)
+
+
+def eq42_v0(trail: float) -> float:
+    """The first root of the corrected Eq. (42) for a given mechanical trail."""
+    p = {**PAPER, "mechanical_trail": trail}
+    k = paper_constants(p)
+    lam, ct, inertia = p["relaxation_length"], p["pivot_damping"], p["inertia"]
+    roots = np.roots(
+        [1.0, lam * ct / inertia + k["k3"] * k["k4"] * lam / ct, k["k1"] * lam**2 / inertia]
+    )
+    return float(np.sort(roots.real)[0])
+
+
+def test_stability_chart_against_eq42(tmp_path):
+    config = write(
+        tmp_path, "[sweep.parameters]\nmechanical_trail = { start = 1.0, stop = 6.0, num = 6 }\n"
+    )
+    r = runner.invoke(app, ["critical-speed", config, "--json"])
+    assert r.exit_code == 0, r.stderr
+    chart = pd.DataFrame(json.loads(r.stdout)["chart"])
+    first = chart[chart.crossing == 0]
+    assert first.mechanical_trail.tolist() == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]
+    np.testing.assert_allclose(first.V0, [eq42_v0(t) for t in first.mechanical_trail], rtol=1e-9)
+    assert set(first.direction) == {"destabilizing"}
+
+
+def test_stability_chart_file(tmp_path):
+    config = write(
+        tmp_path,
+        "[sweep.parameters]\npivot_stiffness = [2.0e6, 2.4741e6]\nmechanical_trail = [2.0, 3.0]\n",
+    )
+    out = tmp_path / "chart.parquet"
+    r = runner.invoke(app, ["critical-speed", config, "-o", str(out)])
+    assert r.exit_code == 0, r.stderr
+    chart = pd.read_parquet(out)
+    assert list(chart.columns[:3]) == ["pivot_stiffness", "mechanical_trail", "crossing"]
+    assert len(chart.groupby(["pivot_stiffness", "mechanical_trail"])) == 4
+    paper = chart[(chart.pivot_stiffness == 2.4741e6) & (chart.mechanical_trail == 3.0)]
+    assert paper.V0.iloc[0] == pytest.approx(eq42_v0(3.0), rel=1e-9)
+
+
+def test_sweep_with_a_parameter_axis_contains_the_plain_sweep(tmp_path):
+    plain = tmp_path / "plain.toml"
+    plain.write_text(
+        BASE
+        + "[sweep]\nvelocity = [150.0, 400.0, 900.0]\nmethods = ['harmonic_balance', 'time_domain']\n"
+    )
+    config = write(
+        tmp_path,
+        "[sweep.parameters]\nmechanical_trail = [2.0, 3.0]\n",
+        "velocity = [150.0, 400.0, 900.0]\nmethods = ['harmonic_balance', 'time_domain']\n",
+    )
+    a, b = tmp_path / "a.parquet", tmp_path / "b.parquet"
+    assert runner.invoke(app, ["sweep", str(plain), "-o", str(a), "-q"]).exit_code == 0
+    r = runner.invoke(app, ["sweep", config, "-o", str(b)])
+    assert r.exit_code == 0 and "x 2 parameter combinations" in r.stderr
+    study = pd.read_parquet(b)
+    assert study.columns[0] == "mechanical_trail" and len(study) == 2 * len(pd.read_parquet(a))
+    at_paper = (
+        study[study.mechanical_trail == 3.0].drop(columns="mechanical_trail").reset_index(drop=True)
+    )
+    pd.testing.assert_frame_equal(at_paper, pd.read_parquet(a))
+    other = study[study.mechanical_trail == 2.0]
+    assert not np.allclose(other.amp_theta.to_numpy(), at_paper.amp_theta.to_numpy())
+
+
+def test_monte_carlo_is_reproducible_by_seed(tmp_path):
+    samples = (
+        "[sweep.samples]\nn = 200\nseed = {seed}\n[sweep.samples.parameters]\n"
+        'mechanical_trail = {{ distribution = "normal", mean = 3.0, std = 0.3 }}\n'
+        'relaxation_length = {{ distribution = "lognormal", mean = 2.326, sigma = 0.05 }}\n'
+        'pivot_stiffness = {{ distribution = "uniform", low = 2.0e6, high = 3.0e6 }}\n'
+    )
+    charts = []
+    for seed in (1, 1, 2):
+        config = write(tmp_path, samples.format(seed=seed))
+        r = runner.invoke(app, ["critical-speed", config, "--json"])
+        assert r.exit_code == 0, r.stderr
+        charts.append(pd.DataFrame(json.loads(r.stdout)["chart"]))
+    pd.testing.assert_frame_equal(charts[0], charts[1])
+    assert not charts[0].equals(charts[2])
+    first = charts[0][charts[0].crossing == 0]
+    assert len(first) == 200
+    assert first.mechanical_trail.mean() == pytest.approx(3.0, abs=0.1)
+    assert first.pivot_stiffness.between(2.0e6, 3.0e6).all()
+    assert (first.relaxation_length > 0).all()
+    np.testing.assert_allclose(
+        first.V0.iloc[:3], [eq42_v0_for(row) for _, row in first.head(3).iterrows()], rtol=1e-9
+    )
+
+
+def eq42_v0_for(row) -> float:
+    p = {
+        **PAPER,
+        **{k: row[k] for k in ("mechanical_trail", "relaxation_length", "pivot_stiffness")},
+    }
+    k = paper_constants(p)
+    lam, ct, inertia = p["relaxation_length"], p["pivot_damping"], p["inertia"]
+    roots = np.roots(
+        [1.0, lam * ct / inertia + k["k3"] * k["k4"] * lam / ct, k["k1"] * lam**2 / inertia]
+    )
+    return float(np.sort(roots.real)[0])
+
+
+@pytest.mark.parametrize(
+    "study, message",
+    [
+        ("[sweep.parameters]\nmechanical_trial = [2.0, 3.0]\n",
+         "sweep.parameters.mechanical_trial: not a parameter a study of a nose-gear model can vary"),
+        ("[sweep.parameters]\nmechanical_trial = [2.0, 3.0]\n", "did you mean 'mechanical_trail'?"),
+        ("[sweep.parameters]\ninertia = [189.0, -1.0]\n",
+         "combination 1 of the study (inertia = -1) gives an invalid model: Input should be greater than 0"),
+        ("[sweep.parameters]\ninertia = [189.0]\n[sweep.samples]\nn = 2\n[sweep.samples.parameters]\n"
+         'inertia = { distribution = "normal", mean = 189.0, std = 1.0 }\n',
+         "give [sweep.parameters] (a grid) or [sweep.samples], not both"),
+        ('[sweep.samples]\nn = 2\n[sweep.samples.parameters]\ninertia = { distribution = "normal", mean = 189.0 }\n',
+         "sweep.samples.parameters.inertia: a normal distribution takes exactly mean and std"),
+    ],
+)  # fmt: skip
+def test_bad_studies(tmp_path, study, message):
+    r = runner.invoke(app, ["critical-speed", write(tmp_path, study)])
+    assert r.exit_code == 2, r.stderr
+    assert message in r.stderr
+
+
+def test_chart_output_needs_a_study(tmp_path):
+    r = runner.invoke(
+        app, ["critical-speed", str(CONFIGS / "nose_gear.toml"), "-o", str(tmp_path / "c.csv")]
+    )
+    assert (
+        r.exit_code == 2
+        and "a stability chart needs [sweep.parameters] or [sweep.samples]" in r.stderr
+    )
+
+
+def test_state_space_studies_vary_the_damper_only(tmp_path):
+    text = (CONFIGS / "nose_gear_state_space.toml").read_text()
+    path = tmp_path / "ss.toml"
+    path.write_text(
+        text.replace("[time_domain]", "[sweep.parameters]\nmass = [1.0]\n\n[time_domain]")
+    )
+    r = runner.invoke(app, ["critical-speed", str(path)])
+    assert r.exit_code == 2 and "(damper_coefficient)" in r.stderr
