@@ -219,6 +219,12 @@ def sweep(
         bool,
         typer.Option("--resume", help="Reuse the finished batches of an interrupted run."),
     ] = False,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler", help="Run the time-domain batches on a Dask cluster (tcp://host:8786)."
+        ),
+    ] = None,
     strict: Annotated[
         bool,
         typer.Option("--strict", help="Exit 1 if any point ends not_converged or diverged."),
@@ -259,7 +265,11 @@ def sweep(
         models = (
             models_for(cfg, sets, str(config)) if sets is not None else [build_model(cfg.model)]
         )
-        plan = plan_sweep(cfg, models[0], chosen, source=str(config))
+        plan = plan_sweep(cfg, models[0], chosen, source=str(config), scheduler=scheduler)
+        if plan.scheduler is not None and "time_domain" in plan.methods:
+            from shimmy_cli.sweep import dask_client
+
+            dask_client(plan.scheduler).close()  # reachable, and dask installed: say so now
         return cfg, models, sets, chosen, plan, out, out_fmt, workers or default_workers()
 
     cfg, models, sets, chosen, plan, out, out_fmt, n_workers = _guarded(debug, work)
@@ -298,7 +308,7 @@ def sweep(
                     return run_sweep(model, plan, n_workers, progress, checkpoint)
                 return run_study(
                     cfg, models, sets.names, sets.values, n_workers, chosen, str(config),
-                    progress, checkpoint,
+                    progress, checkpoint, plan.scheduler,
                 )  # fmt: skip
 
             frame = _guarded(debug, run, interrupts=False)
@@ -360,6 +370,9 @@ def sweep(
         from shimmy_cli.sweep import pool_size
 
         used = pool_size(plan, n_workers)
+        where = f"{used} worker processes" if used > 1 else "in-process"
+        if plan.scheduler is not None and "time_domain" in plan.methods:
+            where = f"time domain on the Dask cluster at {plan.scheduler}"
         counts = frame.groupby(["method", "status"]).size()
         lines = [
             f"  {meth:<17} " + ", ".join(f"{st} {n}" for st, n in counts[meth].items())
@@ -373,7 +386,7 @@ def sweep(
         typer.echo(
             f"swept {plan.velocities.size} velocities x {plan.damper_coefficients.size} C_d"
             f"{study} = {plan.n_points * len(models)} points with {', '.join(plan.methods)} in {wall:.2f} s "
-            f"({f'{used} worker processes' if used > 1 else 'in-process'}); rows by status:\n"
+            f"({where}); rows by status:\n"
             + "\n".join(lines)
             + "".join(f"\nfold: {_fold_text(f)}" for f in frame.attrs.get("folds", []))
             + f"\nwrote {len(frame)} rows to {written}",
@@ -653,9 +666,17 @@ def plot_table(
         str | None, typer.Option("--methods", help="Comma-separated methods (default: all).")
     ] = None,
     degrees: Annotated[bool, typer.Option("--degrees", help="Amplitudes in degrees.")] = False,
+    x: Annotated[
+        str | None, typer.Option("--x", help="Stability charts: the parameter on the x axis.")
+    ] = None,
+    y: Annotated[
+        str | None,
+        typer.Option("--y", help="Stability charts: a second parameter (regions over two)."),
+    ] = None,
     debug: DebugOpt = False,
 ) -> None:
-    """Plot amplitude against V for every method and C_d of a sweep table."""
+    """Plot a sweep table (amplitude against V for every method and C_d) or a stability chart
+    from `shimmy critical-speed -o` (V0 against a parameter, or regions over two)."""
 
     def work() -> Path:
         import pandas as pd
@@ -680,6 +701,13 @@ def plot_table(
             raise ConfigError(
                 f"{table}: cannot read the table ({type(exc).__name__}: {exc})"
             ) from None
+        if metadata and metadata.get("parameters") and "crossing" in frame.columns:
+            from shimmy_cli.plotting import plot_chart
+
+            return plot_chart(
+                frame, output, parameters=list(metadata["parameters"]), x=x, y=y,
+                sampled=bool(metadata.get("sampled")),
+            )  # fmt: skip
         chosen = [m.strip() for m in methods.split(",") if m.strip()] if methods else None
         units = (metadata or {}).get("config", {}).get("units") or {}
         return plot_amplitudes(

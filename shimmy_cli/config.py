@@ -31,6 +31,7 @@ __all__ = [
     "METHODS",
     "CriticalSpeedSettings",
     "Distribution",
+    "ExecutorSettings",
     "NoseGearParameters",
     "ParameterGrid",
     "SampleSettings",
@@ -368,6 +369,26 @@ class ShootingOptions(_Strict):
     )
 
 
+class ExecutorSettings(_Strict):
+    """Where the time-domain batches run: the local process pool or a Dask cluster."""
+
+    kind: Literal["local", "dask"] = Field(default="local", description="local or dask")
+    address: str | None = Field(
+        default=None, description="the Dask scheduler, e.g. tcp://host:8786 (kind = dask)"
+    )
+
+    @model_validator(mode="after")
+    def _address(self) -> ExecutorSettings:
+        if self.kind == "dask" and not self.address:
+            raise ValueError('kind = "dask" needs address = "tcp://host:8786"')
+        if self.kind == "local" and self.address:
+            raise ValueError('address is for kind = "dask"')
+        return self
+
+    def scheduler(self) -> str | None:
+        return self.address if self.kind == "dask" else None
+
+
 ModelParameters = Annotated[NoseGearParameters | StateSpaceParameters, Field(discriminator="kind")]
 
 
@@ -381,6 +402,7 @@ class ShimmyConfig(_Strict):
     sweep: SweepSettings | None = Field(default=None, description="the grid of `shimmy sweep`")
     time_domain: TimeDomainOptions = TimeDomainOptions()
     shooting: ShootingOptions = ShootingOptions()
+    executor: ExecutorSettings = ExecutorSettings()
 
 
 # --------------------------------------------------------------------------- loading

@@ -8,7 +8,9 @@ destination directory, which is then renamed over the destination, so a failed c
 nothing (or the previous file) at the path.
 
 :func:`amplitude_figure` and :func:`history_figure` build the same figures without writing
-them, to inspect or to save elsewhere.
+them, to inspect or to save elsewhere. :func:`plot_chart` (and :func:`chart_figure`) draws a
+stability chart of :func:`~shimmy_cli.critical_speed.stability_chart`: the critical speeds
+against one parameter, or the first shimmy speed over two.
 
 matplotlib is imported only inside these functions, and only its object-oriented API with
 the Agg canvas is used: no pyplot, so a call neither needs a display nor changes the
@@ -37,8 +39,10 @@ if TYPE_CHECKING:
 __all__ = [
     "FIGURE_FORMATS",
     "amplitude_figure",
+    "chart_figure",
     "history_figure",
     "plot_amplitudes",
+    "plot_chart",
     "plot_history",
 ]
 
@@ -719,3 +723,410 @@ def _save(fig: Figure, path: Path, fmt: str) -> Path:
 def _plain(text: str) -> str:
     """``text`` shown literally: a ``$`` would otherwise start matplotlib's mathtext."""
     return str(text).replace("$", r"\$")
+
+
+# --------------------------------------------------------------------------- stability chart
+
+#: Columns every stability chart has, besides its parameter columns.
+CHART_REQUIRED_COLUMNS = ("crossing", "V0", "kind", "direction", "criticality")
+#: Most series (combinations of the other parameters) one chart-against-a-parameter draws.
+MAX_CHART_SERIES = 10
+_CROSSING_STYLES = ("-", "--", ":", "-.")
+_NO_SHIMMY_COLOUR = "0.78"
+
+
+def plot_chart(
+    chart: pd.DataFrame,
+    path: str | Path,
+    *,
+    parameters: list[str],
+    x: str | None = None,
+    y: str | None = None,
+    sampled: bool = False,
+) -> Path:
+    """Plot a stability chart (critical speeds over model parameters) and write the figure.
+
+    Parameters
+    ----------
+    chart : pandas.DataFrame
+        A chart of :func:`shimmy_cli.critical_speed.stability_chart` (or one read back from
+        Parquet or CSV): the parameter columns, then ``crossing``, ``V0``, ``kind``,
+        ``direction``, ``criticality`` (and the others it has).
+    path : str or Path
+        Output file; ``.png``, ``.svg`` or ``.pdf``. Its directory must exist. Written
+        atomically.
+    parameters : list of str
+        The chart's parameter columns (the metadata's ``parameters``,
+        :func:`shimmy_cli.table.read_metadata`).
+    x : str, optional
+        The parameter on the horizontal axis. Default: the only parameter, or the first of
+        two (then ``y`` is the second). Needed with more than two parameters.
+    y : str, optional
+        A second parameter, on the vertical axis: the figure then shows the first shimmy
+        speed over the two parameters instead of the critical speeds against ``x``.
+    sampled : bool
+        The chart is of Monte Carlo samples (the metadata's ``sampled``): points are drawn
+        as a scatter, not joined, and not grouped by the other parameters.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    ConfigError
+        A bad suffix or a missing output directory; a chart that is not a DataFrame, is
+        empty or lacks columns; an unknown parameter (with the closest one suggested); more
+        than two parameters and no ``x``; too many combinations of the other parameters
+        (more than :data:`MAX_CHART_SERIES` against one, or several over two on a grid).
+    ShimmyError
+        The figure could not be written.
+
+    See Also
+    --------
+    chart_figure : the same figure, returned instead of written.
+    """
+    target, fmt = _check_output(path)
+    fig = chart_figure(chart, parameters=parameters, x=x, y=y, sampled=sampled)
+    return _save(fig, target, fmt)
+
+
+def chart_figure(
+    chart: pd.DataFrame,
+    *,
+    parameters: list[str],
+    x: str | None = None,
+    y: str | None = None,
+    sampled: bool = False,
+) -> Figure:
+    """Build the figure of :func:`plot_chart` without writing it.
+
+    Against one parameter (``x`` alone, or a chart of one parameter), the figure's axes
+    (``fig.axes[0]``) show V0 of every Hopf crossing: one line per crossing index (the
+    chart's ``crossing``), labelled ``crossing <k>`` (with ``, <other> = <value>`` when
+    other parameters vary: one colour per combination of them, one line style per crossing
+    index), its points filled where the cycle born there is supercritical and open where
+    subcritical; divergence crossings are ``x`` markers and combinations without any
+    crossing grey ticks at the bottom. A sampled chart is the same as a scatter.
+
+    Over two parameters (``x`` and ``y``, or a chart of two parameters), the axes show the
+    first shimmy speed of each combination (the lowest V0 with direction
+    ``destabilizing``), coloured by a colour bar (``fig.axes[1]``) labelled ``first shimmy
+    speed V0``; a full grid is drawn as cells, anything else as points. Combinations with
+    none are grey, "no shimmy in range".
+
+    Parameters
+    ----------
+    chart, parameters, x, y, sampled
+        As for :func:`plot_chart`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        On an Agg canvas; not registered with pyplot.
+
+    Raises
+    ------
+    ConfigError
+        As for :func:`plot_chart`.
+    """
+    data, names = _check_chart(chart, parameters)
+    if y is not None and x is None:
+        raise ConfigError(f"y: give x as well (the horizontal axis) to plot over {y!r}")
+    for label, value in (("x", x), ("y", y)):
+        if value is not None and (not isinstance(value, str) or value not in names):
+            raise ConfigError(
+                f"{label}: unknown parameter {value!r}; the chart's parameters are "
+                f"{', '.join(names)}{did_you_mean(str(value), names)}"
+            )
+    if x is not None and x == y:
+        raise ConfigError(f"x, y: give two different parameters, got {x!r} twice")
+    if x is None:
+        if len(names) > 2:
+            raise ConfigError(
+                f"x: the chart has {len(names)} parameters ({', '.join(names)}); choose the "
+                "one to plot against with x (and a second with y)"
+            )
+        x = names[0]
+        y = names[1] if len(names) == 2 else None
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(9.0, 5.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    if y is None:
+        _chart_against(fig, ax, data, names, x, sampled)
+    else:
+        _chart_regions(fig, ax, data, names, x, y, sampled)
+    ax.grid(True, color="0.9", linewidth=0.6, zorder=0)
+    return fig
+
+
+def _check_chart(chart: pd.DataFrame, parameters: Sequence[str]) -> tuple[pd.DataFrame, list[str]]:
+    """The chart with numeric parameters and V0, and the validated parameter names."""
+    import pandas as pd
+
+    if not isinstance(chart, pd.DataFrame):
+        raise ConfigError(
+            f"chart: expected a pandas DataFrame (a stability chart), got {type(chart).__name__}"
+        )
+    if (
+        isinstance(parameters, str)
+        or not isinstance(parameters, Sequence)
+        or not all(isinstance(p, str) and p for p in parameters)
+    ):
+        raise ConfigError(
+            f"parameters: expected a list of parameter names, e.g. ['mechanical_trail'], "
+            f"got {parameters!r}"
+        )
+    names = list(parameters)
+    if not names:
+        raise ConfigError("parameters: give at least one parameter (the chart's first columns)")
+    dupes = sorted({p for p in names if names.count(p) > 1})
+    if dupes:
+        raise ConfigError(f"parameters: repeated: {', '.join(dupes)}")
+    missing = [c for c in (*names, *CHART_REQUIRED_COLUMNS) if c not in chart.columns]
+    if missing:
+        raise ConfigError(
+            f"chart: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
+            f"expected a stability chart (shimmy critical-speed -o chart.parquet) with the "
+            f"parameter columns and {', '.join(CHART_REQUIRED_COLUMNS)}"
+        )
+    if chart.empty:
+        raise ConfigError("chart: the chart has no rows; expected a stability chart with results")
+    try:
+        data = _numeric(chart, [*names, "V0"])
+    except ConfigError as exc:
+        raise ConfigError(str(exc).replace("frame:", "chart:", 1)) from None
+    try:
+        data["crossing"] = pd.to_numeric(chart["crossing"], errors="raise").astype(int).to_numpy()
+    except (TypeError, ValueError):
+        raise ConfigError("chart: column crossing must hold whole numbers") from None
+    for c in ("kind", "direction", "criticality"):
+        data[c] = chart[c].astype(object).where(chart[c].notna(), None).astype(str).to_numpy()
+    if not np.all(np.isfinite(data[names].to_numpy())):
+        raise ConfigError(f"chart: the parameter columns ({', '.join(names)}) must be finite")
+    return data, names
+
+
+def _value_label(names: Sequence[str], values: Sequence[float]) -> str:
+    return ", ".join(f"{_plain(n)} = {v:g}" for n, v in zip(names, values, strict=True))
+
+
+def _chart_against(
+    fig: Figure, ax: Any, data: pd.DataFrame, names: list[str], x: str, sampled: bool
+) -> None:
+    """V0 of every crossing against parameter ``x``."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    others = [n for n in names if n != x]
+    if sampled or not others:
+        groups: list[tuple[tuple[float, ...], pd.DataFrame]] = [((), data)]
+        shown: list[str] = []
+    else:
+        groups = [
+            (tuple(float(v) for v in np.atleast_1d(key)), rows)
+            for key, rows in data.groupby(others, sort=True)
+        ]
+        shown = [n for n in others if data[n].nunique() > 1]
+        if not shown:  # the others are fixed: one series, no need to name them
+            groups = [((), data)]
+        if len(groups) > MAX_CHART_SERIES:
+            raise ConfigError(
+                f"chart: {len(groups)} combinations of {', '.join(shown)} besides {x}; at most "
+                f"{MAX_CHART_SERIES} series are drawn against one parameter. Filter the chart "
+                f"to fewer values of {', '.join(shown)}, or plot over two parameters "
+                f"(x = {x!r}, y = {shown[0]!r})"
+            )
+    single = len(groups) == 1
+    crossings = sorted(set(data.loc[data["kind"] == "hopf", "crossing"]))
+    handles: list[Any] = []
+    any_open = any_filled = any_unknown = any_divergence = any_none = False
+    for i, (key, rows) in enumerate(groups):
+        colour = f"C{i % 10}"
+        label_rest = _value_label(shown, [key[others.index(n)] for n in shown]) if shown else ""
+        for j, k in enumerate(crossings):
+            sub = rows[(rows["kind"] == "hopf") & (rows["crossing"] == k)].sort_values(x)
+            if sub.empty:
+                continue
+            c = f"C{j % 10}" if single else colour
+            style = "none" if sampled else _CROSSING_STYLES[j % len(_CROSSING_STYLES)]
+            if single:
+                style = "none" if sampled else "-"
+            xs, vs = sub[x].to_numpy(), sub["V0"].to_numpy()
+            label = f"crossing {k}" + (f", {label_rest}" if label_rest else "")
+            ax.plot(
+                xs, vs, color=c, linestyle=style, linewidth=1.3, label=label, zorder=3,
+                marker="o" if sampled else None, markersize=3.0, alpha=0.6 if sampled else 1.0,
+                markerfacecolor=c, markeredgecolor=c,
+            )  # fmt: skip
+            if sampled:
+                continue
+            crit = sub["criticality"].to_numpy()
+            for kind, mask, face in (
+                ("super", crit == "supercritical", c),
+                ("sub", crit == "subcritical", "white"),
+                ("unknown", ~np.isin(crit, ["supercritical", "subcritical"]), "0.6"),
+            ):
+                if not mask.any():
+                    continue
+                any_filled |= kind == "super"
+                any_open |= kind == "sub"
+                any_unknown |= kind == "unknown"
+                ax.plot(
+                    xs[mask], vs[mask], color=c, linestyle="none", marker="o", markersize=5.5,
+                    markerfacecolor=face, markeredgecolor=c, markeredgewidth=1.1,
+                    label=f"_{label} {kind}", zorder=4,
+                )  # fmt: skip
+            if single:
+                handles.append(Line2D([], [], color=c, marker="o", label=label))
+        div = rows[rows["kind"] == "divergence"]
+        if not div.empty:
+            any_divergence = True
+            ax.plot(
+                div[x].to_numpy(), div["V0"].to_numpy(), color="0.2" if single else colour,
+                linestyle="none", marker="x", markersize=6.5, markeredgewidth=1.4,
+                label="_divergence", zorder=5,
+            )  # fmt: skip
+        none = rows[rows["kind"] == "none"]
+        if not none.empty:
+            any_none = True
+            ax.plot(
+                none[x].to_numpy(), np.zeros(len(none)), transform=ax.get_xaxis_transform(),
+                color=_NO_SHIMMY_COLOUR if single else colour, linestyle="none", marker="|",
+                markersize=12, markeredgewidth=2.0, label="_no crossing", zorder=5,
+                clip_on=False,
+            )  # fmt: skip
+        if not single:
+            handles.append(Patch(color=colour, label=label_rest))
+
+    if not single:
+        handles[:0] = [
+            Line2D([], [], color="0.2", linestyle=_CROSSING_STYLES[j % 4], label=f"crossing {k}")
+            for j, k in enumerate(crossings)
+        ]
+    if sampled:
+        handles = [
+            Line2D([], [], color=f"C{j % 10}", linestyle="none", marker="o", label=f"crossing {k}")
+            for j, k in enumerate(crossings)
+        ]
+    if any_filled:
+        handles.append(
+            Line2D(
+                [], [], color="0.2", linestyle="none", marker="o", label="supercritical (filled)"
+            )
+        )
+    if any_open:
+        handles.append(
+            Line2D(
+                [], [], color="0.2", linestyle="none", marker="o", markerfacecolor="white",
+                label="subcritical (open)",
+            )
+        )  # fmt: skip
+    if any_unknown:
+        handles.append(
+            Line2D(
+                [], [], color="0.2", linestyle="none", marker="o", markerfacecolor="0.6",
+                label="criticality unknown (degenerate)",
+            )
+        )  # fmt: skip
+    if any_divergence:
+        handles.append(
+            Line2D(
+                [], [], color="0.2", linestyle="none", marker="x", markeredgewidth=1.4,
+                label="divergence",
+            )
+        )  # fmt: skip
+    if any_none:
+        handles.append(
+            Line2D(
+                [], [], color=_NO_SHIMMY_COLOUR, linestyle="none", marker="|", markersize=10,
+                markeredgewidth=2.0, label="no crossing in range",
+            )
+        )  # fmt: skip
+    if handles:
+        ax.legend(
+            handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0,
+            frameon=False, fontsize="small",
+        )  # fmt: skip
+    ax.set_xlabel(_plain(x))
+    ax.set_ylabel("critical speed V0")
+
+
+def _first_shimmy(data: pd.DataFrame, names: list[str]) -> pd.DataFrame:
+    """One row per combination: its parameters and its lowest destabilizing V0 (NaN if none)."""
+    first = data["V0"].where((data["direction"] == "destabilizing") & np.isfinite(data["V0"]))
+    out = data[names].assign(first=first.to_numpy())
+    return out.groupby(names, sort=True, as_index=False)["first"].min()
+
+
+def _chart_regions(
+    fig: Figure, ax: Any, data: pd.DataFrame, names: list[str], x: str, y: str, sampled: bool
+) -> None:
+    """The first shimmy speed over parameters ``x`` and ``y``."""
+    from matplotlib import colormaps
+    from matplotlib.patches import Patch
+
+    others = [n for n in names if n not in (x, y)]
+    varying = [n for n in others if data[n].nunique() > 1]
+    if varying and not sampled:
+        raise ConfigError(
+            f"chart: {', '.join(varying)} {'varies' if len(varying) == 1 else 'vary'} too; over "
+            f"{x} and {y} the chart must have one value of each other parameter. Filter the "
+            f"chart, or plot against one parameter (x = {x!r} alone)"
+        )
+    first = _first_shimmy(data, names)
+    xs, ys, vs = (first[c].to_numpy() for c in (x, y, "first"))
+    shimmy = np.isfinite(vs)
+    cmap = colormaps["viridis"].with_extremes(bad=_NO_SHIMMY_COLOUR)
+    ux, uy = np.unique(xs), np.unique(ys)
+    full_grid = not sampled and len(first) == ux.size * uy.size
+    mappable = None
+    if full_grid:
+        grid = np.full((uy.size, ux.size), np.nan)
+        grid[np.searchsorted(uy, ys), np.searchsorted(ux, xs)] = vs
+        mesh = ax.pcolormesh(
+            _cell_edges(ux), _cell_edges(uy), np.ma.masked_invalid(grid), cmap=cmap,
+            shading="flat", edgecolors="white", linewidth=0.5,
+        )  # fmt: skip
+        if shimmy.any():
+            mappable = mesh
+    else:
+        if (~shimmy).any():
+            ax.scatter(
+                xs[~shimmy], ys[~shimmy], color=_NO_SHIMMY_COLOUR, s=22, marker="o",
+                edgecolors="0.5", linewidths=0.4, zorder=3,
+            )  # fmt: skip
+        if shimmy.any():
+            mappable = ax.scatter(
+                xs[shimmy], ys[shimmy], c=vs[shimmy], cmap=cmap, s=22, marker="o",
+                edgecolors="none", zorder=4,
+            )  # fmt: skip
+    if mappable is not None:
+        bar = fig.colorbar(mappable, ax=ax)
+        bar.set_label("first shimmy speed V0")
+    if (~shimmy).any():
+        ax.legend(
+            handles=[Patch(color=_NO_SHIMMY_COLOUR, label="no shimmy in range")],
+            loc="lower left", bbox_to_anchor=(0.0, 1.01), borderaxespad=0.0, frameon=False,
+            fontsize="small",
+        )  # fmt: skip
+    ax.set_xlabel(_plain(x))
+    ax.set_ylabel(_plain(y))
+    if varying:
+        ax.set_title(f"{len(first)} samples", fontsize="medium")
+
+
+def _cell_edges(centres: np.ndarray) -> np.ndarray:
+    """Cell edges around sorted, unique centres: midway between them, half a step outside."""
+    if centres.size == 1:
+        half = 0.5 * abs(centres[0]) or 0.5
+        return np.array([centres[0] - half, centres[0] + half])
+    mid = 0.5 * (centres[:-1] + centres[1:])
+    return np.concatenate(
+        [[centres[0] - (mid[0] - centres[0])], mid, [centres[-1] + (centres[-1] - mid[-1])]]
+    )

@@ -27,7 +27,7 @@ import numpy as np
 
 from shimmy_cli.checkpoint import Checkpoint
 from shimmy_cli.config import METHODS, ShimmyConfig, did_you_mean
-from shimmy_cli.errors import ConfigError, SolverError
+from shimmy_cli.errors import ConfigError, ShimmyError, SolverError
 from shimmy_cli.harmonic_balance import harmonic_balance
 from shimmy_cli.linear import critical_speeds, neutral_mode_count, stability_margin
 from shimmy_cli.model import ShimmyModel
@@ -93,6 +93,7 @@ class SweepPlan:
     velocity_unit: str | None = None
     velocity_factor: float = 1.0
     batch_points: int = BATCH_POINTS
+    scheduler: str | None = None
     shooting: ShootingSettings = field(default_factory=ShootingSettings)
     damper_scaling: bool = True
     search_range: tuple[float, float] = (0.0, 1.0)
@@ -182,6 +183,7 @@ def plan_sweep(
     methods: list[str] | None = None,
     source: str = "<config>",
     memory_limit: int | None = None,
+    scheduler: str | None = None,
 ) -> SweepPlan:
     """Check a config's ``[sweep]`` and ``[time_domain]`` tables against the model.
 
@@ -251,6 +253,7 @@ def plan_sweep(
         initial_state=initial,
         velocity_unit=unit,
         batch_points=td.batch_points,
+        scheduler=scheduler if scheduler is not None else config.executor.scheduler(),
         velocity_factor=velocity_factor(unit, config.units.length) if unit else 1.0,
         shooting=shooting,
         damper_scaling=td.damper_scaling,
@@ -543,6 +546,40 @@ def initial_states(
     return x0
 
 
+def dask_client(address: str) -> Any:
+    """A ``dask.distributed`` client of the cluster at ``address`` (e.g. tcp://host:8786)."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ConfigError(
+            "a Dask scheduler needs dask.distributed: pip install 'shimmy[dask]'"
+        ) from None
+    try:
+        return Client(address, timeout="10s", set_as_default=False)
+    except OSError as exc:
+        raise ShimmyError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+
+
+def _run_dask(jobs: dict[int, tuple[Any, ...]], address: str, store: Callable[..., None]) -> None:
+    """Send the same batches the local pool runs to a Dask cluster; a batch whose worker dies
+    is retried (Dask reschedules it), and results stream back as they finish."""
+    from distributed import as_completed as dask_completed
+
+    client = dask_client(address)
+    futures: list[Any] = []
+    try:
+        keys = list(jobs)
+        futures = client.map(_time_domain_batch, [jobs[k] for k in keys], pure=False, retries=3)
+        index = {f.key: k for f, k in zip(futures, keys, strict=True)}
+        for fut in dask_completed(futures, loop=client.loop):
+            store(index[fut.key], fut.result())
+    except BaseException:
+        client.cancel(futures)  # on an interrupt the cluster stops the rest too
+        raise
+    finally:
+        client.close()
+
+
 def _run_pool(jobs: dict[int, tuple[Any, ...]], processes: int, store: Callable[..., None]) -> None:
     """Run batches in a process pool; on an interrupt stop the workers at once (finished
     batches are already stored), and turn a dead worker into a clear error."""
@@ -635,7 +672,9 @@ def _time_domain_rows(
     jobs = {
         k: (model, v[batches[k]], cd[batches[k]], x0[batches[k]], plan.time_domain) for k in todo
     }
-    if pool_size(plan, workers, len(todo)) == 1:
+    if plan.scheduler is not None and todo:
+        _run_dask(jobs, plan.scheduler, store)
+    elif pool_size(plan, workers, len(todo)) == 1:
         for k in todo:
             store(k, _time_domain_batch(jobs[k]))
     elif todo:
@@ -678,6 +717,7 @@ def run_study(
     source: str = "<config>",
     progress: ProgressCallback | None = None,
     checkpoint: Callable[[int, ShimmyModel, SweepPlan], Checkpoint | None] | None = None,
+    scheduler: str | None = None,
 ) -> pd.DataFrame:
     """The sweep of every parameter combination, in one table with a column per parameter.
 
@@ -686,7 +726,7 @@ def run_study(
     import pandas as pd
 
     frames = []
-    plans = [plan_sweep(config, m, methods, source) for m in models]
+    plans = [plan_sweep(config, m, methods, source, scheduler=scheduler) for m in models]
     total = sum(p.n_points * len(p.methods) for p in plans)
     done = 0
     for i, (model, plan, row) in enumerate(zip(models, plans, values, strict=True)):
