@@ -277,6 +277,73 @@ def case_flops(quick: bool) -> list[dict]:
     return [dict(case="peak", method="dgemm, 1 thread", gflops=2 * n**3 / wall / 1e9)]
 
 
+def case_dask(quick: bool) -> list[dict]:
+    """Case 3's time domain through a local Dask cluster (2 worker processes) against the pool."""
+    import dataclasses
+
+    from distributed import LocalCluster
+
+    from shimmy_cli.sweep import run_sweep
+
+    n = 1000 if quick else 10000
+    model, plan = sweep_plan(n, [CD], ["time_domain"])
+    rows = []
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+        dashboard_address=None, silence_logs=50,
+    ) as cluster:  # fmt: skip
+        for label, p, workers in (
+            ("local pool", plan, 2),
+            (
+                "dask LocalCluster",
+                dataclasses.replace(plan, scheduler=cluster.scheduler_address),
+                2,
+            ),
+        ):
+            start = time.perf_counter()
+            frame = run_sweep(model, p, workers=workers)
+            wall = time.perf_counter() - start
+            rows.append(
+                dict(
+                    case="8 engines", method=f"time_domain, {label}", points=n, workers=workers,
+                    wall_s=wall, points_per_s=n / wall, accuracy=None, ns_per_period_point=None,
+                    peak_mb=peak_mb(), not_ok=int((frame.status != "ok").sum()),
+                )
+            )  # fmt: skip
+    rows[1]["overhead_vs_pool"] = rows[1]["wall_s"] / rows[0]["wall_s"]
+    return rows
+
+
+def case_monte_carlo(quick: bool) -> list[dict]:
+    """Critical speeds of Monte Carlo samples (stability chart), per sample."""
+    from shimmy_cli.config import parse_config
+    from shimmy_cli.critical_speed import stability_chart
+    from shimmy_cli.study import models_for, parameter_sets
+
+    n = 100 if quick else 2000
+    base = (ROOT / "configs" / "nose_gear.toml").read_text().split("[sweep]")[0]
+    text = base + (
+        "[sweep]\nvelocity = [300.0]\n[sweep.samples]\n"
+        f"n = {n}\nseed = 1\n[sweep.samples.parameters]\n"
+        'mechanical_trail = { distribution = "normal", mean = 3.0, std = 0.2 }\n'
+        'pivot_stiffness = { distribution = "uniform", low = 2.2e6, high = 2.8e6 }\n'
+    )
+    cfg = parse_config(text, source="benchmark")
+    sets = parameter_sets(cfg)
+    start = time.perf_counter()
+    models = models_for(cfg, sets)
+    chart = stability_chart(models, sets.names, sets.values, (1.0, 1e4))
+    wall = time.perf_counter() - start
+    return [
+        dict(
+            case="9 Monte Carlo", method="critical speeds of samples", points=n, workers=1,
+            wall_s=wall, points_per_s=n / wall, accuracy=None, ns_per_period_point=None,
+            peak_mb=peak_mb(), crossings=len(chart),
+            extrapolated_100k_s=wall / n * 100000,
+        )
+    ]  # fmt: skip
+
+
 CASES = {
     "baseline": case_baseline,
     "td_1k": case_td_1k,
@@ -285,6 +352,8 @@ CASES = {
     "analytic": case_analytic,
     "shooting": case_shooting,
     "startup": case_startup,
+    "dask": case_dask,
+    "monte_carlo": case_monte_carlo,
     "flops": case_flops,
 }
 
