@@ -51,7 +51,7 @@ SUFFIXES = {".toml": "TOML", ".yaml": "YAML", ".yml": "YAML"}
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
-Matrix = list[list[float]]
+Matrix = list[list[float | str]]  # a state-space entry may be an expression of parameters
 
 
 class _Strict(BaseModel):
@@ -78,12 +78,15 @@ class StateSpaceParameters(_Strict):
     """Generic model ``M x' + (K0 + V K1) x + C_d d sgn(x_m) x_m^2 = 0``, Eq. (2)-(3)."""
 
     kind: Literal["state-space"]
+    parameters: dict[str, float] = Field(
+        default_factory=dict, description="named scalars the matrix entries may use"
+    )
     states: list[str] = Field(min_length=1, description="names of the state variables")
     mass: Matrix = Field(description="M, n x n, invertible")
     stiffness: Matrix = Field(description="K0, n x n")
     stiffness_velocity: Matrix = Field(description="K1, n x n")
     damper_state: str = Field(description="x_m, the state the damper acts on (a name of states)")
-    damper_vector: list[float] = Field(description="d / C_d, n entries")
+    damper_vector: list[float | str] = Field(description="d / C_d, n entries")
     damper_coefficient: Positive = Field(description="C_d")
     output_state: str | None = Field(
         default=None, description="state that headlines tables (default: damper_state)"
@@ -108,6 +111,17 @@ class StateSpaceParameters(_Strict):
             raise ValueError(
                 f"expected a {n} x {n} matrix (one row and column per state), got {shape}"
             )
+        for i, row in enumerate(value):
+            for j, entry in enumerate(row):
+                _check_entry(entry, info.data.get("parameters", {}), f"[{i}][{j}]")
+        return value
+
+    @field_validator("parameters")
+    @classmethod
+    def _identifiers(cls, value: dict[str, float]) -> dict[str, float]:
+        bad = [k for k in value if not k.isidentifier()]
+        if bad:
+            raise ValueError(f"parameter names must be identifiers (letters, digits, _): {bad}")
         return value
 
     @field_validator("damper_vector")
@@ -116,7 +130,21 @@ class StateSpaceParameters(_Strict):
         n = len(info.data.get("states") or [])
         if n and len(value) != n:
             raise ValueError(f"expected {n} entries (one per state), got {len(value)}")
+        for i, entry in enumerate(value):
+            _check_entry(entry, info.data.get("parameters", {}), f"[{i}]")
         return value
+
+    def resolved(self, key: str) -> list:
+        """The matrix (or vector) ``key`` with every expression evaluated."""
+        from shimmy_cli.expressions import evaluate
+
+        def value(entry: float | str) -> float:
+            return evaluate(entry, self.parameters) if isinstance(entry, str) else float(entry)
+
+        data = getattr(self, key)
+        if data and isinstance(data[0], list):
+            return [[value(e) for e in row] for row in data]
+        return [value(e) for e in data]
 
     @field_validator("damper_state", "output_state")
     @classmethod
@@ -127,6 +155,20 @@ class StateSpaceParameters(_Strict):
                 f"{value!r} is not one of the states {states}{did_you_mean(value, states)}"
             )
         return value
+
+
+def _check_entry(entry: float | str, parameters: dict[str, float], where: str) -> None:
+    """An expression entry must parse and name only known parameters."""
+    if not isinstance(entry, str):
+        return
+    from shimmy_cli.expressions import ExpressionError, evaluate
+
+    try:
+        evaluate(entry, parameters)
+    except ExpressionError as exc:
+        hint = did_you_mean(exc.name, parameters) if exc.name else ""
+        known = f" (parameters: {', '.join(parameters) or 'none; add [model.parameters]'})"
+        raise ValueError(f"entry {where}: {exc}{hint}{known if exc.name else ''}") from None
 
 
 class CriticalSpeedSettings(_Strict):

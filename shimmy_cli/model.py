@@ -186,10 +186,10 @@ def build_model(parameters: NoseGearParameters | StateSpaceParameters) -> Shimmy
     states = tuple(parameters.states)
     output = parameters.output_state or parameters.damper_state
     return ShimmyModel(
-        np.array(parameters.mass, dtype=float),
-        np.array(parameters.stiffness, dtype=float),
-        np.array(parameters.stiffness_velocity, dtype=float),
-        np.array(parameters.damper_vector, dtype=float),
+        np.array(parameters.resolved("mass"), dtype=float),
+        np.array(parameters.resolved("stiffness"), dtype=float),
+        np.array(parameters.resolved("stiffness_velocity"), dtype=float),
+        np.array(parameters.resolved("damper_vector"), dtype=float),
         damper_state=states.index(parameters.damper_state),
         damper_coefficient=parameters.damper_coefficient,
         states=states,

@@ -3,7 +3,8 @@
 
 Each parameter combination is its own model: the config's ``[model]`` table with the values
 substituted and validated again, then built into matrices as usual. For the nose-gear model
-any physical parameter may vary; for a state-space model, ``damper_coefficient``.
+any physical parameter may vary; for a state-space model, ``damper_coefficient`` and the
+named scalars of ``[model.parameters]`` that its matrix entries are expressions of.
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ def varying_parameters(config: ShimmyConfig) -> tuple[str, ...]:
     fields = type(config.model).model_fields
     if config.model.kind == "nose-gear":
         return tuple(k for k in fields if k != "kind")
-    return ("damper_coefficient",)
+    return ("damper_coefficient", *config.model.parameters)
 
 
 def parameter_sets(config: ShimmyConfig, source: str = "<config>") -> ParameterSets | None:
@@ -100,8 +101,13 @@ def models_for(
     models = []
     for i, row in enumerate(sets.values):
         values = dict(zip(sets.names, map(float, row), strict=True))
+        update = dict(values)
+        if config.model.kind == "state-space":  # named parameters live in [model.parameters]
+            named = {k: v for k, v in values.items() if k in base["parameters"]}
+            update = {k: v for k, v in values.items() if k not in named}
+            update["parameters"] = {**base["parameters"], **named}
         try:
-            params = type(config.model).model_validate({**base, **values})
+            params = type(config.model).model_validate({**base, **update})
             models.append(build_model(params))
         except (ValidationError, ModelError) as exc:
             detail = (
