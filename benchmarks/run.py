@@ -320,7 +320,7 @@ def case_monte_carlo(quick: bool) -> list[dict]:
     from shimmy_cli.critical_speed import stability_chart
     from shimmy_cli.study import models_for, parameter_sets
 
-    n = 100 if quick else 2000
+    n = 1000 if quick else 100000
     base = (ROOT / "configs" / "nose_gear.toml").read_text().split("[sweep]")[0]
     text = base + (
         "[sweep]\nvelocity = [300.0]\n[sweep.samples]\n"
@@ -332,14 +332,15 @@ def case_monte_carlo(quick: bool) -> list[dict]:
     sets = parameter_sets(cfg)
     start = time.perf_counter()
     models = models_for(cfg, sets)
-    chart = stability_chart(models, sets.names, sets.values, (1.0, 1e4))
+    # 201 + 201 bracketing velocities (critical_speed.grid_points = 201): the chart's cost is
+    # the batched eigen-solves of every sample on that grid
+    chart = stability_chart(models, sets.names, sets.values, (1.0, 1e4), grid_points=201)
     wall = time.perf_counter() - start
     return [
         dict(
             case="9 Monte Carlo", method="critical speeds of samples", points=n, workers=1,
             wall_s=wall, points_per_s=n / wall, accuracy=None, ns_per_period_point=None,
             peak_mb=peak_mb(), crossings=len(chart),
-            extrapolated_100k_s=wall / n * 100000,
         )
     ]  # fmt: skip
 

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from shimmy_cli.errors import SolverError
-from shimmy_cli.linear import Crossing, critical_speeds
+from shimmy_cli.linear import Crossing, critical_speeds, critical_speeds_batch
 from shimmy_cli.model import ShimmyModel
 from shimmy_cli.perturbation import multiple_scales
 
@@ -157,11 +157,10 @@ def stability_chart(
     import pandas as pd
 
     rows = []
-    for model, row in zip(models, values, strict=True):
+    every = critical_speeds_batch(models, velocity_range, grid_points)  # all models at once
+    for model, row, crossings in zip(models, values, every, strict=True):
         params = dict(zip(names, map(float, row), strict=True))
-        found = [
-            crossing_record(model, c) for c in critical_speeds(model, velocity_range, grid_points)
-        ]
+        found = [crossing_record(model, c) for c in crossings]
         if not found:
             rows.append({**params, "crossing": 0, "V0": np.nan, "omega0": np.nan, "frequency_hz": np.nan,
                          "kind": "none", "direction": None, "criticality": None, "cycle_side": None})  # fmt: skip

@@ -20,6 +20,7 @@ __all__ = [
     "NEUTRAL_TOLERANCE",
     "Crossing",
     "critical_speeds",
+    "critical_speeds_batch",
     "eigenvalues",
     "neutral_mode_count",
     "stability_margin",
@@ -142,3 +143,84 @@ def critical_speeds(
             )
         )
     return crossings
+
+
+def critical_speeds_batch(
+    models: list[ShimmyModel],
+    velocity_range: tuple[float, float],
+    grid_points: int = 2001,
+    chunk_eigensolves: int = 2_000_000,
+) -> list[list[Crossing]]:
+    """:func:`critical_speeds` of many models of one size at once (a study's combinations).
+
+    The same grid brackets every model's crossings in batched eigen-solves (``chunk_eigensolves``
+    matrices at a time, to bound memory); the brackets of all models are then refined together
+    by bisection to full precision. Results agree with :func:`critical_speeds` to rounding.
+    """
+    if not models:
+        return []
+    n = models[0].n_states
+    if any(m.n_states != n for m in models):
+        return [critical_speeds(m, velocity_range, grid_points) for m in models]
+    lo, hi = float(velocity_range[0]), float(velocity_range[1])
+    if not (0 <= lo < hi and np.isfinite(hi)):
+        raise ValueError(f"velocity_range must satisfy 0 <= low < high, got {velocity_range}")
+    grid = np.linspace(lo, hi, grid_points)
+    if lo > 0:
+        grid = np.union1d(grid, np.geomspace(lo, hi, grid_points))
+    minv = np.stack([m.mass_inverse for m in models])
+    k0 = np.stack([m.stiffness for m in models])
+    k1 = np.stack([m.stiffness_velocity for m in models])
+
+    def spectra(rows: np.ndarray, v: np.ndarray) -> np.ndarray:
+        # eigenvalues of A = -M^-1 (K0 + V K1), rows x velocities
+        a = -minv[rows, None] @ (k0[rows, None] + v[..., None, None] * k1[rows, None])
+        return np.linalg.eigvals(a)
+
+    def margin(s: np.ndarray, neutral: np.ndarray) -> np.ndarray:
+        real = s.real.copy()
+        if neutral.any():
+            rank = np.argsort(np.argsort(np.abs(s), axis=-1), axis=-1)
+            real[rank < neutral[..., None]] = -np.inf
+        return real.max(axis=-1)
+
+    per_chunk = max(1, chunk_eigensolves // grid.size)
+    neutral = np.zeros(len(models), dtype=int)
+    unstable = np.zeros((len(models), grid.size), dtype=bool)
+    for start in range(0, len(models), per_chunk):
+        rows = np.arange(start, min(start + per_chunk, len(models)))
+        s = spectra(rows, np.broadcast_to(grid, (rows.size, grid.size)))
+        mag = np.abs(s)
+        neutral[rows] = (
+            (mag <= NEUTRAL_TOLERANCE * mag.max(axis=-1, keepdims=True)).sum(axis=-1).min(axis=-1)
+        )
+        unstable[rows] = margin(s, np.broadcast_to(neutral[rows, None], (rows.size, grid.size))) > 0
+    model_of, left = np.nonzero(unstable[:, :-1] != unstable[:, 1:])
+    a, b = grid[left], grid[left + 1]
+    rising = unstable[model_of, left + 1]  # unstable at b: the margin goes - to +
+    for _ in range(64):  # halvings: the bracket falls below rounding of V
+        mid = 0.5 * (a + b)
+        up = margin(spectra(model_of, mid[:, None])[:, 0], neutral[model_of]) > 0
+        go_left = up == rising  # the sign at mid matches b's: the root is in [a, mid]
+        b = np.where(go_left, mid, b)
+        a = np.where(go_left, a, mid)
+    v0 = 0.5 * (a + b)
+    s = spectra(model_of, v0[:, None])[:, 0]
+    out: list[list[Crossing]] = [[] for _ in models]
+    for k, i in enumerate(model_of):
+        sk = s[k]
+        if neutral[i]:
+            sk = sk[np.argsort(np.abs(sk))[neutral[i] :]]
+        scale = max(np.abs(sk).max(), 1.0)
+        lead = sk[sk.real >= sk.real.max() - 1e-9 * scale]
+        omega = float(lead.imag.max())
+        hopf = omega > 1e-9 * scale
+        out[i].append(
+            Crossing(
+                V0=float(v0[k]),
+                omega0=omega if hopf else 0.0,
+                kind="hopf" if hopf else "divergence",
+                direction="destabilizing" if rising[k] else "restabilizing",
+            )
+        )
+    return out

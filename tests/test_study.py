@@ -163,3 +163,25 @@ def test_state_space_studies_vary_the_damper_only(tmp_path):
     )
     r = runner.invoke(app, ["critical-speed", str(path)])
     assert r.exit_code == 2 and "(damper_coefficient)" in r.stderr
+
+
+def test_batched_critical_speeds_equal_one_model_at_a_time():
+    from shimmy_cli.config import parse_config
+    from shimmy_cli.linear import critical_speeds, critical_speeds_batch
+    from shimmy_cli.study import models_for, parameter_sets
+
+    text = BASE + (
+        "[sweep]\nvelocity = [300.0]\n[sweep.samples]\nn = 60\nseed = 3\n[sweep.samples.parameters]\n"
+        'mechanical_trail = { distribution = "uniform", low = -2.0, high = 8.0 }\n'
+        'pivot_damping = { distribution = "uniform", low = 100.0, high = 20000.0 }\n'
+    )
+    cfg = parse_config(text, source="x")
+    models = models_for(cfg, parameter_sets(cfg))
+    batch = critical_speeds_batch(models, (1.0, 1e4), 301)
+    for model, got in zip(models, batch, strict=True):
+        want = critical_speeds(model, (1.0, 1e4), 301)
+        assert [(c.kind, c.direction) for c in got] == [(c.kind, c.direction) for c in want]
+        np.testing.assert_allclose([c.V0 for c in got], [c.V0 for c in want], rtol=1e-12)
+        np.testing.assert_allclose([c.omega0 for c in got], [c.omega0 for c in want], rtol=1e-9)
+    # the sample spans models with and without crossings
+    assert sum(len(c) for c in batch) > 20 and len({len(c) for c in batch}) >= 2
