@@ -619,16 +619,22 @@ def validate(
     def work() -> tuple[Any, ...]:
         from shimmy_cli.config import load_config
         from shimmy_cli.model import build_model
+        from shimmy_cli.study import models_for, parameter_sets
         from shimmy_cli.sweep import default_workers, estimate_run_time, plan_sweep
 
         cfg = load_config(config)
         model = build_model(cfg.model)
+        sets = parameter_sets(cfg, str(config))
+        if sets is not None:
+            models_for(cfg, sets, str(config))  # every combination must give a valid model
         plan = plan_sweep(cfg, model, source=str(config)) if cfg.sweep is not None else None
         n_workers = workers or default_workers()
         estimate = estimate_run_time(model, plan, n_workers) if plan is not None else None
-        return cfg, model, plan, n_workers, estimate
+        if estimate is not None and sets is not None:
+            estimate *= len(sets)  # the combinations run one after another
+        return cfg, model, plan, n_workers, estimate, sets
 
-    cfg, model, plan, n_workers, estimate = _guarded(debug, work)
+    cfg, model, plan, n_workers, estimate, sets = _guarded(debug, work)
     import numpy as np
 
     with np.printoptions(precision=6, suppress=False, linewidth=100):
@@ -644,9 +650,13 @@ def validate(
         lines.append("no [sweep] table: `shimmy critical-speed` runs, `shimmy sweep` needs one")
     else:
         v = plan.velocities
+        study = ""
+        if sets is not None:
+            kind = "samples" if sets.sampled else "combinations"
+            study = f" x {len(sets)} {kind} of {', '.join(sets.names)}"
         lines.append(
             f"sweep: {v.size} velocities in [{v.min():g}, {v.max():g}] x "
-            f"{plan.damper_coefficients.size} C_d = {plan.n_points} points; methods "
+            f"{plan.damper_coefficients.size} C_d{study} = {plan.n_points * (len(sets) if sets else 1)} points; methods "
             f"{', '.join(plan.methods)}; estimated {estimate:.2g} s with {n_workers} worker"
             f"{'s' if n_workers > 1 else ''} (a rough guide)"
         )
