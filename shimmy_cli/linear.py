@@ -22,6 +22,8 @@ __all__ = [
     "critical_speeds",
     "critical_speeds_batch",
     "eigenvalues",
+    "margin_of",
+    "neutral_counts",
     "neutral_mode_count",
     "stability_margin",
 ]
@@ -63,10 +65,27 @@ def eigenvalues(model: ShimmyModel, velocities: float | np.ndarray) -> np.ndarra
 NEUTRAL_TOLERANCE = 1e-10
 
 
+def neutral_counts(s: np.ndarray) -> np.ndarray:
+    """Per spectrum (last axis = eigenvalues), how many eigenvalues are ~0; the minimum over
+    the velocities (the next-to-last axis) is the number of modes neutral at every one."""
+    mag = np.abs(s)
+    return (mag <= NEUTRAL_TOLERANCE * mag.max(axis=-1, keepdims=True)).sum(axis=-1).min(axis=-1)
+
+
 def neutral_mode_count(model: ShimmyModel, velocities: np.ndarray) -> int:
     """How many eigenvalues stay at 0 (within ``NEUTRAL_TOLERANCE``) at every velocity."""
-    s = np.abs(np.linalg.eigvals(model.state_matrix(np.atleast_1d(velocities))))
-    return int((s <= NEUTRAL_TOLERANCE * s.max(axis=-1, keepdims=True)).sum(axis=-1).min())
+    return int(neutral_counts(np.linalg.eigvals(model.state_matrix(np.atleast_1d(velocities)))))
+
+
+def margin_of(s: np.ndarray, neutral: int | np.ndarray = 0) -> np.ndarray:
+    """Largest real part of spectra ``s`` (eigenvalues on the last axis), leaving out the
+    ``neutral`` eigenvalues nearest 0 (an int, or one count per spectrum)."""
+    real = s.real.copy()
+    neutral = np.asarray(neutral)
+    if neutral.any():
+        rank = np.argsort(np.argsort(np.abs(s), axis=-1), axis=-1)
+        real[rank < neutral[..., None]] = -np.inf
+    return real.max(axis=-1)
 
 
 def stability_margin(
@@ -77,12 +96,7 @@ def stability_margin(
     ``neutral`` eigenvalues nearest 0 (modes neutral over the whole range, from
     :func:`neutral_mode_count`) are left out.
     """
-    s = np.linalg.eigvals(model.state_matrix(velocities))
-    if neutral:
-        drop = np.argsort(np.abs(s), axis=-1)[..., :neutral]
-        s = s.copy()
-        np.put_along_axis(s, drop, -np.inf, axis=-1)
-    return s.real.max(axis=-1)
+    return margin_of(np.linalg.eigvals(model.state_matrix(velocities)), neutral)
 
 
 def critical_speeds(
@@ -110,12 +124,7 @@ def critical_speeds(
     list of Crossing
         In increasing V0; empty if the range holds no crossing.
     """
-    lo, hi = float(velocity_range[0]), float(velocity_range[1])
-    if not (0 <= lo < hi and np.isfinite(hi)):
-        raise ValueError(f"velocity_range must satisfy 0 <= low < high, got {velocity_range}")
-    grid = np.linspace(lo, hi, grid_points)
-    if lo > 0:
-        grid = np.union1d(grid, np.geomspace(lo, hi, grid_points))
+    grid = _bracketing_grid(velocity_range, grid_points)
     neutral = neutral_mode_count(model, grid)
     margin = stability_margin(model, grid, neutral)
     unstable = margin > 0
@@ -126,23 +135,34 @@ def critical_speeds(
             lambda v: float(stability_margin(model, v, neutral)),
             a, b, xtol=1e-13 * max(b, 1.0), rtol=1e-15,
         )  # fmt: skip
-        s = eigenvalues(model, v0)
-        if neutral:
-            s = s[np.argsort(np.abs(s))[neutral:]]
-        scale = max(np.abs(s).max(), 1.0)
-        # At V0 the crossing eigenvalue (or pair) has the largest real part.
-        lead = s[s.real >= s.real.max() - 1e-9 * scale]
-        omega = float(lead.imag.max())
-        hopf = omega > 1e-9 * scale
-        crossings.append(
-            Crossing(
-                V0=float(v0),
-                omega0=omega if hopf else 0.0,
-                kind="hopf" if hopf else "divergence",
-                direction="destabilizing" if unstable[i + 1] else "restabilizing",
-            )
-        )
+        crossings.append(_crossing(eigenvalues(model, v0), neutral, v0, bool(unstable[i + 1])))
     return crossings
+
+
+def _bracketing_grid(velocity_range: tuple[float, float], grid_points: int) -> np.ndarray:
+    """Velocities spaced linearly and geometrically together, so both ends are resolved."""
+    lo, hi = float(velocity_range[0]), float(velocity_range[1])
+    if not (0 <= lo < hi and np.isfinite(hi)):
+        raise ValueError(f"velocity_range must satisfy 0 <= low < high, got {velocity_range}")
+    grid = np.linspace(lo, hi, grid_points)
+    return np.union1d(grid, np.geomspace(lo, hi, grid_points)) if lo > 0 else grid
+
+
+def _crossing(s: np.ndarray, neutral: int, v0: float, rising: bool) -> Crossing:
+    """The crossing at V0 from the spectrum there: Hopf if the leading eigenvalue is complex."""
+    if neutral:
+        s = s[np.argsort(np.abs(s))[neutral:]]
+    scale = max(np.abs(s).max(), 1.0)
+    # At V0 the crossing eigenvalue (or pair) has the largest real part.
+    lead = s[s.real >= s.real.max() - 1e-9 * scale]
+    omega = float(lead.imag.max())
+    hopf = omega > 1e-9 * scale
+    return Crossing(
+        V0=float(v0),
+        omega0=omega if hopf else 0.0,
+        kind="hopf" if hopf else "divergence",
+        direction="destabilizing" if rising else "restabilizing",
+    )
 
 
 def critical_speeds_batch(
@@ -162,12 +182,7 @@ def critical_speeds_batch(
     n = models[0].n_states
     if any(m.n_states != n for m in models):
         return [critical_speeds(m, velocity_range, grid_points) for m in models]
-    lo, hi = float(velocity_range[0]), float(velocity_range[1])
-    if not (0 <= lo < hi and np.isfinite(hi)):
-        raise ValueError(f"velocity_range must satisfy 0 <= low < high, got {velocity_range}")
-    grid = np.linspace(lo, hi, grid_points)
-    if lo > 0:
-        grid = np.union1d(grid, np.geomspace(lo, hi, grid_points))
+    grid = _bracketing_grid(velocity_range, grid_points)
     minv = np.stack([m.mass_inverse for m in models])
     k0 = np.stack([m.stiffness for m in models])
     k1 = np.stack([m.stiffness_velocity for m in models])
@@ -177,30 +192,20 @@ def critical_speeds_batch(
         a = -minv[rows, None] @ (k0[rows, None] + v[..., None, None] * k1[rows, None])
         return np.linalg.eigvals(a)
 
-    def margin(s: np.ndarray, neutral: np.ndarray) -> np.ndarray:
-        real = s.real.copy()
-        if neutral.any():
-            rank = np.argsort(np.argsort(np.abs(s), axis=-1), axis=-1)
-            real[rank < neutral[..., None]] = -np.inf
-        return real.max(axis=-1)
-
     per_chunk = max(1, chunk_eigensolves // grid.size)
     neutral = np.zeros(len(models), dtype=int)
     unstable = np.zeros((len(models), grid.size), dtype=bool)
     for start in range(0, len(models), per_chunk):
         rows = np.arange(start, min(start + per_chunk, len(models)))
         s = spectra(rows, np.broadcast_to(grid, (rows.size, grid.size)))
-        mag = np.abs(s)
-        neutral[rows] = (
-            (mag <= NEUTRAL_TOLERANCE * mag.max(axis=-1, keepdims=True)).sum(axis=-1).min(axis=-1)
-        )
-        unstable[rows] = margin(s, np.broadcast_to(neutral[rows, None], (rows.size, grid.size))) > 0
+        neutral[rows] = neutral_counts(s)
+        unstable[rows] = margin_of(s, neutral[rows, None]) > 0
     model_of, left = np.nonzero(unstable[:, :-1] != unstable[:, 1:])
     a, b = grid[left], grid[left + 1]
     rising = unstable[model_of, left + 1]  # unstable at b: the margin goes - to +
     for _ in range(64):  # halvings: the bracket falls below rounding of V
         mid = 0.5 * (a + b)
-        up = margin(spectra(model_of, mid[:, None])[:, 0], neutral[model_of]) > 0
+        up = margin_of(spectra(model_of, mid[:, None])[:, 0], neutral[model_of]) > 0
         go_left = up == rising  # the sign at mid matches b's: the root is in [a, mid]
         b = np.where(go_left, mid, b)
         a = np.where(go_left, a, mid)
@@ -208,19 +213,5 @@ def critical_speeds_batch(
     s = spectra(model_of, v0[:, None])[:, 0]
     out: list[list[Crossing]] = [[] for _ in models]
     for k, i in enumerate(model_of):
-        sk = s[k]
-        if neutral[i]:
-            sk = sk[np.argsort(np.abs(sk))[neutral[i] :]]
-        scale = max(np.abs(sk).max(), 1.0)
-        lead = sk[sk.real >= sk.real.max() - 1e-9 * scale]
-        omega = float(lead.imag.max())
-        hopf = omega > 1e-9 * scale
-        out[i].append(
-            Crossing(
-                V0=float(v0[k]),
-                omega0=omega if hopf else 0.0,
-                kind="hopf" if hopf else "divergence",
-                direction="destabilizing" if rising[k] else "restabilizing",
-            )
-        )
+        out[i].append(_crossing(s[k], int(neutral[i]), v0[k], bool(rising[k])))
     return out

@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from shimmy_cli.errors import ConfigError, ModelError
-from shimmy_cli.linear import neutral_mode_count
+from shimmy_cli.linear import margin_of, neutral_mode_count
 from shimmy_cli.model import ShimmyModel
 
 __all__ = [
@@ -110,10 +110,8 @@ def _linear_scales(a: np.ndarray, m: int, neutral: int = 0) -> dict[str, np.ndar
     shape = shape / ref[:, None]
     shape[shape < _PARTICIPATION * shape.max(axis=1, keepdims=True)] = np.nan  # not in the mode
     # growth rate of the equilibrium, modes neutral over the batch (free coordinates) left out
-    near_zero = np.argsort(np.abs(s), axis=-1)[..., :neutral]
-    real = s.real.copy()
-    np.put_along_axis(real, near_zero, -np.inf, axis=-1)
-    return {"omega": omega, "radius": radius, "growth": real.max(axis=-1), "shape": shape.T}
+    growth = margin_of(s, neutral)
+    return {"omega": omega, "radius": radius, "growth": growth, "shape": shape.T}
 
 
 #: Bias allowed in an amplitude from the integrator's own numerical damping (see below).
