@@ -11,15 +11,14 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from shimmy_cli import __version__
+from shimmy_cli.atomic import atomic_path
 from shimmy_cli.errors import ConfigError
 
 __all__ = ["Checkpoint", "partial_directory", "sweep_key"]
@@ -133,7 +132,5 @@ class Checkpoint:
     @staticmethod
     def _write(path: Path, write: Any) -> None:
         """Atomically: ``write(file)`` into a temporary file, then rename it to ``path``."""
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-        with os.fdopen(fd, "wb") as fh:
+        with atomic_path(path, "checkpoint") as tmp, open(tmp, "wb") as fh:
             write(fh)
-        os.replace(tmp, path)

@@ -79,6 +79,11 @@ def _guarded(debug: bool, work: Callable[[], T], interrupts: bool = True) -> T:
     except Exception as exc:
         if debug:
             raise
+        interrupt = _interrupt_behind(exc)
+        if interrupt is not None:  # a library's clean-up failed while Ctrl-C unwound through it
+            if not interrupts:
+                raise interrupt from None
+            raise _fail("interrupted; nothing was written", 130) from None
         raise _fail(
             f"internal error: {type(exc).__name__}: {exc} (run with --debug for the traceback)", 1
         ) from None
@@ -407,6 +412,17 @@ def _fold_text(fold: Any) -> str:
     return f"a stable and an unstable cycle meet between V = {lo:g} and {hi:g}"
 
 
+def _interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt an exception was raised while handling, if any."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return exc
+        seen.add(id(exc))
+        exc = exc.__context__
+    return None
+
+
 class _Terminated(KeyboardInterrupt):
     """SIGTERM, raised in the main thread so that a sweep stops as on Ctrl-C (exit 143)."""
 
@@ -572,9 +588,6 @@ def init(
     """Write a commented starter config (the paper's example) that `shimmy sweep` runs as is."""
 
     def work() -> Path:
-        import os
-        import tempfile
-
         from shimmy_cli.config import did_you_mean
         from shimmy_cli.errors import ConfigError
         from shimmy_cli.starter import STARTERS
@@ -593,11 +606,10 @@ def init(
         parent = output.parent if str(output.parent) else Path(".")
         if not parent.is_dir():
             raise ConfigError(f"{output}: output directory {str(parent)!r} does not exist")
-        fd, tmp = tempfile.mkstemp(prefix=f".{output.name}.", dir=parent)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(STARTERS[kind])
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, output)
+        from shimmy_cli.atomic import atomic_path
+
+        with atomic_path(output, "starter config") as tmp:
+            tmp.write_text(STARTERS[kind], encoding="utf-8")
         return output
 
     written = _guarded(debug, work)

@@ -19,16 +19,15 @@ caller's pyplot backend or figures.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from shimmy_cli.atomic import atomic_path
 from shimmy_cli.config import METHODS, did_you_mean
-from shimmy_cli.errors import ConfigError, ShimmyError
+from shimmy_cli.errors import ConfigError
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -694,29 +693,13 @@ def _check_output(path: str | Path) -> tuple[Path, str]:
 
 def _save(fig: Figure, path: Path, fmt: str) -> Path:
     """Write ``fig`` atomically: a temporary file in the same directory, then a rename."""
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as exc:
-        raise ShimmyError(f"{path}: could not write the figure ({exc.strerror or exc})") from None
-    os.close(fd)
-    try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; the figure gets the usual mode
-        import matplotlib
+    import matplotlib
 
-        with matplotlib.rc_context({"svg.hashsalt": "shimmy"}):  # stable SVG element ids
-            fig.savefig(
-                tmp, format=fmt, dpi=PNG_DPI, metadata=_FILE_METADATA[fmt], facecolor="white"
-            )
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise ShimmyError(f"{path}: could not write the figure ({exc.strerror or exc})") from None
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with (
+        atomic_path(path, "figure") as tmp,
+        matplotlib.rc_context({"svg.hashsalt": "shimmy"}),  # stable SVG element ids
+    ):
+        fig.savefig(tmp, format=fmt, dpi=PNG_DPI, metadata=_FILE_METADATA[fmt], facecolor="white")
     return path
 
 

@@ -1,18 +1,18 @@
 """Table output: Parquet (with provenance metadata) or CSV, always written atomically.
 
 The table goes to a temporary file in the destination directory, which is then renamed over
-the destination: a reader never sees a half-written table, and an interrupted run leaves
-the previous file (or none) in place.
+the destination (:mod:`shimmy_cli.atomic`): a reader never sees a half-written table, and an
+interrupted run leaves the previous file (or none) in place.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from shimmy_cli.atomic import atomic_path
 from shimmy_cli.errors import ConfigError, ShimmyError
 
 if TYPE_CHECKING:
@@ -56,50 +56,25 @@ def write_table(frame: pd.DataFrame, path: str | Path, fmt: str, metadata: dict[
     the same columns.
     """
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    try:
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; the table gets the usual mode
-        if fmt == "parquet":
-            import pyarrow as pa
-            import pyarrow.parquet as pq
+    with atomic_path(path, "table") as tmp:
+        try:
+            if fmt == "parquet":
+                import pyarrow as pa
+                import pyarrow.parquet as pq
 
-            table = pa.Table.from_pandas(frame, preserve_index=False)
-            meta = dict(table.schema.metadata or {})
-            meta[METADATA_KEY] = json.dumps(metadata, default=str).encode()
-            pq.write_table(table.replace_schema_metadata(meta), tmp)
-        else:
-            frame.to_csv(tmp, index=False)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-        _fsync_directory(path.parent)
-    except OSError as exc:
-        raise ShimmyError(f"{path}: could not write the table ({exc.strerror or exc})") from None
-    except Exception as exc:  # pyarrow's own errors, e.g. a column it cannot encode
-        raise ShimmyError(
-            f"{path}: could not write the table ({type(exc).__name__}: {exc})"
-        ) from None
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+                table = pa.Table.from_pandas(frame, preserve_index=False)
+                meta = dict(table.schema.metadata or {})
+                meta[METADATA_KEY] = json.dumps(metadata, default=str).encode()
+                pq.write_table(table.replace_schema_metadata(meta), tmp)
+            else:
+                frame.to_csv(tmp, index=False)
+        except OSError:
+            raise
+        except Exception as exc:  # pyarrow's own errors, e.g. a column it cannot encode
+            raise ShimmyError(
+                f"{path}: could not write the table ({type(exc).__name__}: {exc})"
+            ) from None
     return path
-
-
-def _fsync_directory(directory: Path) -> None:
-    """Make the rename itself durable (POSIX); a no-op where directories cannot be opened."""
-    try:
-        fd = os.open(directory or ".", os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 def read_metadata(path: str | Path) -> dict[str, Any]:

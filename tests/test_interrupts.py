@@ -177,3 +177,21 @@ def test_ctrl_c_while_loading_exits_130(monkeypatch):
     r = CliRunner().invoke(app, ["critical-speed", str(CONFIGS / "nose_gear.toml")])
     assert r.exit_code == 130
     assert r.stderr == "error: interrupted; nothing was written\n"
+
+
+def test_an_error_raised_while_ctrl_c_unwinds_is_still_an_interrupt():
+    import typer
+
+    from shimmy_cli.cli import _guarded
+
+    def work():
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise ValueError("seek of closed file") from None  # a library's failed clean-up
+
+    with pytest.raises(typer.Exit) as caught:
+        _guarded(False, work)
+    assert caught.value.exit_code == 130
+    with pytest.raises(KeyboardInterrupt):
+        _guarded(False, work, interrupts=False)

@@ -1,0 +1,123 @@
+"""Atomic file output: write a temporary file beside the destination, then rename it over.
+
+Every file shimmy writes (tables, checkpoints, figures, starter configs) goes through
+:func:`atomic_path`, so a reader never sees a half-written file and an interrupted run leaves
+the previous file (or none) in place. Ctrl-C and SIGTERM that arrive while a file is being
+written are held until it is complete (or removed), then take effect as usual.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import tempfile
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+from shimmy_cli.errors import ShimmyError
+
+__all__ = ["atomic_path", "signals_deferred"]
+
+_DEFERRED = tuple(s for s in (signal.SIGINT, getattr(signal, "SIGTERM", None)) if s is not None)
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM for the duration of the block, then deliver them.
+
+    Python runs signal handlers in the main thread between bytecodes, so a KeyboardInterrupt
+    could otherwise land inside a library's half-finished write; outside the main thread
+    (where handlers cannot be changed) the block runs unguarded.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = {s: signal.getsignal(s) for s in _DEFERRED}
+    for s in _DEFERRED:
+        signal.signal(s, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        for signum in dict.fromkeys(caught):
+            handler = previous[signum]
+            if callable(handler):
+                handler(signum, None)
+            elif handler == signal.SIG_DFL:
+                os.kill(os.getpid(), signum)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, what: str = "file", mode: int | None = None) -> Iterator[Path]:
+    """A temporary path to write ``path``'s content to; renamed over ``path`` on success.
+
+    Parameters
+    ----------
+    path : str or Path
+        The destination; its directory must exist.
+    what : str
+        What the file is, for the error message (``"table"``, ``"figure"``).
+    mode : int, optional
+        File mode; default: 0o666 less the umask, as ``open`` would give.
+
+    Raises
+    ------
+    ShimmyError
+        The file could not be written (full disk, permissions, ...); nothing is left behind.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> target = pathlib.Path(tempfile.mkdtemp()) / "out.txt"
+    >>> with atomic_path(target, "note") as tmp:
+    ...     _ = tmp.write_text("hello")
+    >>> target.read_text()
+    'hello'
+    """
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    with signals_deferred():
+        try:
+            fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
+        except OSError as exc:
+            raise ShimmyError(
+                f"{path}: could not write the {what} ({exc.strerror or exc})"
+            ) from None
+        os.close(fd)
+        tmp = Path(name)
+        try:
+            if mode is None:
+                umask = os.umask(0)
+                os.umask(umask)
+                mode = 0o666 & ~umask
+            os.chmod(tmp, mode)  # mkstemp makes 0600
+            yield tmp
+            with open(tmp, "rb+") as fh:
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+            _fsync_directory(parent)
+        except OSError as exc:
+            raise ShimmyError(
+                f"{path}: could not write the {what} ({exc.strerror or exc})"
+            ) from None
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+
+
+def _fsync_directory(directory: Path) -> None:
+    """Make the rename itself durable (POSIX); a no-op where directories cannot be opened."""
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
