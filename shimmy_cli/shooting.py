@@ -105,37 +105,54 @@ class PeriodicOrbits:
 
 
 def _flow(
-    at: np.ndarray, bt: np.ndarray, x0: np.ndarray, h: np.ndarray, m: int, steps: int
+    a0: np.ndarray,
+    a1: np.ndarray,
+    vel: np.ndarray,
+    b: np.ndarray,
+    x0: np.ndarray,
+    h: np.ndarray,
+    m: int,
+    steps: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """RK4 over ``steps`` steps for the orbit and its variational equations, batch layout.
 
-    The orbit and Phi travel as one array Y = [x | Phi] of shape (n, n + 1, P), so that each
-    stage is one batched product A Y. Returns x(end) (n, P), Phi(end) (n, n, P), x'(end), and
-    the samples and slopes of x (steps + 1, n, P).
+    The orbit and Phi travel as one array Y = [x | Phi] of shape (n, n + 1, P), and
+    A(V) = A0 + V A1 (Eq. 3), so each stage is two shared matrix products over the whole
+    batch, A0 Y + V (A1 Y), rather than P small ones. Returns x(end) (n, P), Phi(end)
+    (n, n, P), x'(end), and the samples and slopes of x (steps + 1, n, P).
     """
     n, p = x0.shape
     y = np.empty((n, n + 1, p))
     y[:, 0], y[:, 1:] = x0, np.eye(n)[:, :, None]
-    b3 = bt[:, None, :]
+    b3 = b[:, None, None]
 
     def rhs(y: np.ndarray) -> np.ndarray:
         # d/dt [x | Phi] = A [x | Phi] + b [sgn(x_m) x_m^2 | 2 |x_m| Phi_m]
         w = np.abs(y[m, 0]) * y[m]
         w[1:] *= 2.0
-        return np.einsum("ijp,jkp->ikp", at, y) + b3 * w[None]
+        flat = y.reshape(n, -1)
+        out = (a1 @ flat).reshape(y.shape)
+        out *= vel
+        out += (a0 @ flat).reshape(y.shape)
+        out += b3 * w
+        return out
 
     xs = np.empty((steps + 1, n, p))
     fs = np.empty((steps + 1, n, p))
     xs[0] = x0
-    half = (0.5 * h)[None, None, :]
-    full, sixth = h[None, None, :], (h / 6.0)[None, None, :]
+    half, full, sixth = 0.5 * h, h, h / 6.0
     for k in range(steps):
         k1 = rhs(y)
         fs[k] = k1[:, 0]
         k2 = rhs(y + half * k1)
         k3 = rhs(y + half * k2)
         k4 = rhs(y + full * k3)
-        y = y + sixth * (k1 + 2.0 * (k2 + k3) + k4)
+        k2 += k3
+        k2 *= 2.0
+        k2 += k1
+        k2 += k4
+        k2 *= sixth
+        y = y + k2
         xs[k + 1] = y[:, 0]
     f_end = rhs(y)[:, 0]
     fs[steps] = f_end
@@ -183,9 +200,9 @@ def shoot(
     x0 = np.array(initial_state, dtype=float).reshape(p, n).T.copy()  # (n, P)
     x0[m] = 0.0
     t = np.array(period, dtype=float).reshape(p).copy()
-    at = np.ascontiguousarray(np.transpose(model.state_matrix(vel), (1, 2, 0)))
+    a0 = -model.mass_inverse @ model.stiffness  # A(V) = A0 + V A1
+    a1 = -model.mass_inverse @ model.stiffness_velocity
     b = -cd * (model.mass_inverse @ model.damper_vector)
-    bt = np.ascontiguousarray(np.broadcast_to(b[:, None], (n, p)))
     size0 = np.abs(x0).max(axis=0)
 
     done = np.zeros(p, dtype=bool)
@@ -213,7 +230,7 @@ def shoot(
             ids = active[sel]
             with np.errstate(over="ignore", invalid="ignore"):
                 xe, ph, fe, xs, fs = _flow(
-                    at[:, :, ids], bt[:, ids], x0[:, ids], 0.5 * t[ids] / steps, m, steps
+                    a0, a1, vel[ids], b, x0[:, ids], 0.5 * t[ids] / steps, m, steps
                 )
             x_end[:, sel], phi[:, :, sel], f_end[:, sel] = xe, ph, fe
             samples[int(g)] = (sel, xs, fs, 0.5 * t[ids] / steps)
@@ -423,44 +440,42 @@ def periodic_orbits(
     return orbits.take(order), [(lo, hi) for lo, hi, _ in folds]
 
 
-def _by_velocity(kept: PeriodicOrbits) -> dict[int, np.ndarray]:
-    """Amplitudes of the kept orbits, grouped by velocity index."""
-    groups: dict[int, list[np.ndarray]] = {}
-    for i, amp in zip(kept.velocity_index.tolist(), kept.amplitude, strict=True):
-        groups.setdefault(i, []).append(amp)
-    return {i: np.array(a) for i, a in groups.items()}
+def _by_velocity(kept: PeriodicOrbits, n_v: int) -> np.ndarray:
+    """Amplitudes of the kept orbits grouped by velocity index, (n_v, most per velocity, n),
+    NaN-padded."""
+    idx = kept.velocity_index
+    order = np.argsort(idx, kind="stable")
+    counts = np.bincount(idx, minlength=n_v)
+    rank = np.arange(order.size) - np.repeat(np.cumsum(counts) - counts, counts)
+    padded = np.full((n_v, max(int(counts.max(initial=0)), 1), kept.amplitude.shape[1]), np.nan)
+    padded[idx[order], rank] = kept.amplitude[order]
+    return padded
 
 
-def _similar(amplitudes: np.ndarray | None, amplitude: np.ndarray, rel: float) -> bool:
-    if amplitudes is None:
-        return False
-    close = np.abs(amplitudes - amplitude) <= rel * np.abs(amplitude) + 1e-300
-    return bool(np.any(np.all(close, axis=1)))
+def _similar(padded: np.ndarray, at: np.ndarray, amplitude: np.ndarray, rel: float) -> np.ndarray:
+    """Whether velocity ``at[i]`` holds an orbit whose every amplitude is within ``rel`` of
+    ``amplitude[i]``."""
+    others = padded[at]  # (K, most per velocity, n); NaN padding compares False
+    close = np.abs(others - amplitude[:, None]) <= rel * np.abs(amplitude)[:, None] + 1e-300
+    return np.all(close, axis=2).any(axis=1)
 
 
 def _continuation_seeds(kept: PeriodicOrbits, n_v: int) -> np.ndarray:
     """(target velocity index, source orbit) pairs: neighbours of each orbit that lack one
     of about its amplitude."""
-    groups = _by_velocity(kept)
-    pairs = [
-        (j, src)
-        for src, i in enumerate(kept.velocity_index.tolist())
-        for j in (i - 1, i + 1)
-        if 0 <= j < n_v and not _similar(groups.get(j), kept.amplitude[src], 0.2)
-    ]
-    return np.array(pairs, dtype=int).reshape(-1, 2)
+    source = np.repeat(np.arange(kept.velocity_index.size), 2)
+    target = np.repeat(kept.velocity_index, 2) + np.tile([-1, 1], kept.velocity_index.size)
+    inside = (target >= 0) & (target < n_v)
+    source, target = source[inside], target[inside]
+    lack = ~_similar(_by_velocity(kept, n_v), target, kept.amplitude[source], 0.2)
+    return np.stack([target[lack], source[lack]], axis=1).astype(int)
 
 
 def _matches(kept: PeriodicOrbits, trial: PeriodicOrbits) -> np.ndarray:
     """Which converged trials repeat an orbit already kept (same velocity, same amplitude)."""
-    groups = _by_velocity(kept)
-    return np.array(
-        [
-            bool(c) and _similar(groups.get(int(i)), a, 1e-6)
-            for c, i, a in zip(trial.converged, trial.velocity_index, trial.amplitude, strict=True)
-        ],
-        dtype=bool,
-    )
+    n_v = int(max(kept.velocity_index.max(initial=-1), trial.velocity_index.max(initial=-1))) + 1
+    padded = _by_velocity(kept, n_v)
+    return trial.converged & _similar(padded, trial.velocity_index, trial.amplitude, 1e-6)
 
 
 def _dedupe(kept: PeriodicOrbits) -> PeriodicOrbits:

@@ -287,7 +287,6 @@ def _run_group(
         **point,
         "id": np.arange(p),
         "x": np.ascontiguousarray(x0),
-        "dx": np.zeros_like(x0),
         "t0": np.zeros(p),
         "size0": size0,
         "window_time": window_time,
@@ -298,21 +297,16 @@ def _run_group(
         "envelope": np.full((n, p), np.nan),
         "decaying": np.zeros(p, dtype=bool),
     }
-    state["dx"] = _rhs(state["a"], state["b"], state["x"], m)
-    buf = np.empty((steps + 1, n, p))
-    dbuf = np.empty((steps + 1, n, p))
+    state.update(_rk4_coefficients(state["a"], state["b"], state["h"], m))
     window = 0
     while state["id"].size:
         window += 1
-        size = state["id"].size
-        buf, dbuf = buf[:, :, :size], dbuf[:, :, :size]
-        buf[0], dbuf[0] = state["x"], state["dx"]
-        x, at, bt, h = state["x"], state["a"], state["b"], state["h"]
+        buf = np.empty((steps + 1, n, state["id"].size))  # contiguous: a view would stride
+        buf[0] = state["x"]
+        at, bt, h = state["a"], state["b"], state["h"]
         with np.errstate(over="ignore", invalid="ignore"):  # a diverging point may overflow
-            for k in range(steps):
-                x = _rk4_step(at, bt, x, h, m, dbuf[k])
-                buf[k + 1] = x
-            dbuf[-1] = _rhs(at, bt, x, m)
+            x = _rk4_steps(state, buf, m)
+            dbuf = _rhs_samples(at, bt, buf, m)
         # inf and NaN of diverging points are expected in what follows
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             cycles, period = _last_cycles(buf, dbuf, m, state["t0"], h)  # (3, n, P), (P,)
@@ -332,12 +326,72 @@ def _run_group(
         omega[ids[ok]] = 2 * np.pi / period[done][ok]
 
         state.update(
-            x=x, dx=dbuf[-1].copy(), t0=t_end, envelope=envelope, decaying=decaying,
+            x=x, t0=t_end, envelope=envelope, decaying=decaying,
             history=np.stack([state["history"][1], cycles[2]]),
         )  # fmt: skip
         keep = ~done
         state = {key: value[..., keep] for key, value in state.items()}
     return {"amplitude": amplitude, "omega": omega, "status": status, "simulated_time": sim_time}
+
+
+def _rk4_coefficients(
+    at: np.ndarray, bt: np.ndarray, h: np.ndarray, m: int
+) -> dict[str, np.ndarray]:
+    """Classical RK4 for x' = A x + b g(x_m), g(s) = sgn(s) s^2, folded into per-point matrices.
+
+    The nonlinearity is one scalar per stage, so with H = hA and c = hb a step is
+    x+ = P(H) x + sum_i w_i g(s_i), P = I + H + H^2/2 + H^3/6 + H^4/24, where each stage's
+    s_i is a fixed row times x plus earlier g's. One step is then two small contractions and
+    a dozen operations on (P,) arrays instead of four full right-hand sides: the batch is
+    dispatch-bound, so fewer numpy calls is what makes it faster. Layout (n, n, P), (n, P).
+    """
+    n = bt.shape[0]
+    hh = np.moveaxis(at * h, -1, 0)  # H, (P, n, n)
+    c = (bt * h).T[:, :, None]  # c = h b, (P, n, 1)
+    eye = np.broadcast_to(np.eye(n), hh.shape)
+    h2 = hh @ hh
+    h3 = h2 @ hh
+    prop = eye + hh + h2 / 2 + h3 / 6 + (h3 @ hh) / 24
+    hc, h2c, h3c = hh @ c, h2 @ c, h3 @ c
+    w = np.concatenate(
+        [(c + hc + h2c / 2 + h3c / 4) / 6, (2 * c + hc + h2c / 2) / 6, (2 * c + hc) / 6, c / 6],
+        axis=2,
+    )  # (P, n, 4): weights of g(s_1) ... g(s_4)
+    rows = np.stack([eye, eye + hh / 2, eye + hh / 2 + h2 / 4, eye + hh + h2 / 2 + h3 / 4], axis=1)[
+        :, :, m, :
+    ]  # (P, 4, n): s_i = rows_i . x + ...
+    ec, ehc, eh2c = c[:, m, 0], hc[:, m, 0], h2c[:, m, 0]
+    return {
+        "step": np.ascontiguousarray(np.moveaxis(np.concatenate([prop, w], axis=2), 0, -1)),
+        "rows": np.ascontiguousarray(np.moveaxis(rows, 0, -1)),  # (4, n, P)
+        "sigma": np.stack([ec / 2, ehc / 4, ec / 2, eh2c / 4, ehc / 2, ec]),  # (6, P)
+    }
+
+
+def _rk4_steps(coef: dict[str, np.ndarray], buf: np.ndarray, m: int) -> np.ndarray:
+    """RK4 from ``buf[0]`` over ``len(buf) - 1`` steps, every step written to ``buf``."""
+    step, rows, (s21, s31, s32, s41, s42, s43) = coef["step"], coef["rows"], coef["sigma"]
+    n, p = buf.shape[1:]
+    z = np.empty((n + 4, p))  # [x; g(s_1); ...; g(s_4)]
+    g1, g2, g3, g4 = z[n], z[n + 1], z[n + 2], z[n + 3]
+    for k in range(buf.shape[0] - 1):
+        z[:n] = buf[k]
+        q = np.einsum("rjp,jp->rp", rows, buf[k])
+        np.multiply(q[0], np.abs(q[0]), out=g1)
+        s = q[1] + s21 * g1
+        np.multiply(s, np.abs(s), out=g2)
+        s = q[2] + s31 * g1 + s32 * g2
+        np.multiply(s, np.abs(s), out=g3)
+        s = q[3] + s41 * g1 + s42 * g2 + s43 * g3
+        np.multiply(s, np.abs(s), out=g4)
+        np.einsum("ijp,jp->ip", step, z, out=buf[k + 1])
+    return buf[-1].copy()
+
+
+def _rhs_samples(at: np.ndarray, bt: np.ndarray, xs: np.ndarray, m: int) -> np.ndarray:
+    """x' at every sample of ``xs`` (k, n, P) in one pass."""
+    xm = xs[:, m]
+    return np.einsum("ijp,kjp->kip", at, xs) + bt[None] * (xm * np.abs(xm))[:, None]
 
 
 def _rhs(at: np.ndarray, bt: np.ndarray, y: np.ndarray, m: int) -> np.ndarray:
@@ -400,51 +454,51 @@ def _last_cycles(
     A cycle runs from one upward zero crossing of x_m to the next; its amplitude per state is
     half of (highest peak - lowest trough) on the cubic Hermite interpolant (error O(h^4),
     far below rtol). Row 0 of ``buf`` is at time t0. NaN where the window holds fewer than
-    four crossings.
+    four crossings. Only the few crossing intervals are refined, and each cycle's extremes
+    are one segmented reduction: this runs once per window over every sample of the batch.
     """
+    k, n, p = dbuf.shape[0] - 1, buf.shape[1], buf.shape[2]
     top, bottom = hermite_extrema(buf, dbuf, h)  # one row per step interval
     xm = buf[:, m, :]
-    lo, hi = xm[:-1], xm[1:]
-    up = (lo < 0) & (hi >= 0)
-    count = np.cumsum(up, axis=0)
-    total = count[-1]
+    up = (xm[:-1] < 0) & (xm[1:] >= 0)
+    total = up.sum(axis=0)
+    rows, cols = np.nonzero(up.T)  # by point, then in time: crossing j of point c
+    number = np.arange(rows.size) - np.searchsorted(rows, rows)  # 0-based crossing number
+    lo, hi = xm[cols, rows], xm[cols + 1, rows]
+    hp = h[rows]
+    g0, g1 = hp * dbuf[cols, m, rows], hp * dbuf[cols + 1, m, rows]
     with np.errstate(divide="ignore", invalid="ignore"):
         # the crossing: linear guess, then one Newton step on the cubic Hermite interpolant
         s = -lo / (hi - lo)
-        g0, g1 = h * dbuf[:-1, m, :], h * dbuf[1:, m, :]
         s2, s3 = s * s, s * s * s
-        p = (
-            (2 * s3 - 3 * s2 + 1) * lo
-            + (s3 - 2 * s2 + s) * g0
-            + (3 * s2 - 2 * s3) * hi
-            + (s3 - s2) * g1
-        )
-        dp = (
-            (6 * s2 - 6 * s) * lo
-            + (3 * s2 - 4 * s + 1) * g0
-            + (6 * s - 6 * s2) * hi
-            + (3 * s2 - 2 * s) * g1
-        )
-        s = np.where(up, np.clip(s - p / dp, 0.0, 1.0), s)
-        times = t0 + (np.arange(lo.shape[0])[:, None] + s) * h
-
-    def crossing_time(k: np.ndarray) -> np.ndarray:
-        hit = up & (count == k)
-        return np.take_along_axis(times, hit.argmax(axis=0)[None], axis=0)[0]
-
-    period = (crossing_time(total) - crossing_time(total - 3)) / 3.0
-    cycle_id = count - up  # crossings strictly before each interval
-    amps = np.empty((3, *buf.shape[1:]))
-    for i, q in enumerate((total - 3, total - 2, total - 1)):
-        # widen by one interval each side: an extremum of another state can sit on the boundary
-        own = cycle_id == q
-        member = own.copy()
-        member[1:] |= own[:-1]
-        member[:-1] |= own[1:]
-        hi_ = np.where(member[:, None, :], top, -np.inf).max(axis=0)
-        lo_ = np.where(member[:, None, :], bottom, np.inf).min(axis=0)
-        amps[i] = 0.5 * (hi_ - lo_)
+        val = (2 * s3 - 3 * s2 + 1) * lo + (s3 - 2 * s2 + s) * g0
+        val += (3 * s2 - 2 * s3) * hi + (s3 - s2) * g1
+        slope = (6 * s2 - 6 * s) * lo + (3 * s2 - 4 * s + 1) * g0
+        slope += (6 * s - 6 * s2) * hi + (3 * s2 - 2 * s) * g1
+        s = np.clip(s - val / slope, 0.0, 1.0)
+    last = np.full((5, p), -1)  # interval index of the last five crossings, oldest first
+    times = np.full((5, p), np.nan)
+    slot = number - (total[rows] - 5)
+    keep = slot >= 0
+    last[slot[keep], rows[keep]] = cols[keep]
+    times[slot[keep], rows[keep]] = (t0[rows] + (cols + s) * hp)[keep]
+    period = (times[4] - times[1]) / 3.0
     short = total < 4
+    # cycle q runs over intervals (c_q, c_q+1], widened by one interval on each side
+    starts = np.clip(last[1:4], 0, k - 1)
+    ends = np.clip(last[2:5] + 2, 1, k)
+    starts[:, short], ends[:, short] = 0, 1
+    flat_top = np.moveaxis(top, 0, -1).reshape(n, p * k)
+    flat_bottom = np.moveaxis(bottom, 0, -1).reshape(n, p * k)
+    flat_top = np.concatenate([flat_top, flat_top[:, :1]], axis=1)  # room for the last end
+    flat_bottom = np.concatenate([flat_bottom, flat_bottom[:, :1]], axis=1)
+    offset = np.arange(p) * k
+    amps = np.empty((3, n, p))
+    for i in range(3):
+        bounds = np.stack([offset + starts[i], offset + ends[i]], axis=1).ravel()
+        high = np.maximum.reduceat(flat_top, bounds, axis=1)[:, ::2]
+        low = np.minimum.reduceat(flat_bottom, bounds, axis=1)[:, ::2]
+        amps[i] = 0.5 * (high - low)
     amps[:, :, short] = np.nan
     period[short] = np.nan
     return amps, period

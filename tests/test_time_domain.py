@@ -154,3 +154,68 @@ def test_other_damper_coefficients_against_dop853(paper_model, velocity, cd, t_s
     assert r.status[0] == "ok"
     np.testing.assert_allclose(r.amplitude[0], ref, rtol=1e-3)
     assert r.omega[0] == pytest.approx(omega_ref, rel=1e-4)
+
+
+def classic_rk4(a: np.ndarray, b: np.ndarray, x: np.ndarray, h: float, m: int) -> np.ndarray:
+    """One textbook RK4 step of x' = A x + b sgn(x_m) x_m^2 for a single point."""
+
+    def f(y):
+        return a @ y + b * (np.sign(y[m]) * y[m] ** 2)
+
+    k1 = f(x)
+    k2 = f(x + h / 2 * k1)
+    k3 = f(x + h / 2 * k2)
+    k4 = f(x + h * k3)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+@pytest.mark.parametrize("n, m", [(3, 0), (4, 2), (2, 1)])
+def test_folded_rk4_equals_the_textbook_step(n, m):
+    from shimmy_cli.time_domain import _rk4_coefficients, _rk4_steps
+
+    rng = np.random.default_rng(n)
+    p, steps = 7, 5
+    a = rng.normal(size=(p, n, n))
+    b = rng.normal(size=(p, n))
+    h = rng.uniform(0.01, 0.3, p)
+    x0 = 0.3 * rng.normal(size=(p, n))  # small enough that the quadratic term stays tame
+    coef = _rk4_coefficients(np.moveaxis(a, 0, -1).copy(), b.T.copy(), h, m)
+    buf = np.empty((steps + 1, n, p))
+    buf[0] = x0.T
+    end = _rk4_steps(coef, buf, m)
+    for i in range(p):
+        x = x0[i]
+        for k in range(steps):
+            x = classic_rk4(a[i], b[i], x, h[i], m)
+            np.testing.assert_allclose(buf[k + 1, :, i], x, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(end[:, i], x, rtol=1e-12, atol=1e-12)
+
+
+def test_last_cycles_of_known_signals():
+    """Three cycles of x_m = A sin(w t) with growing amplitude, another state phase-shifted."""
+    from shimmy_cli.time_domain import _last_cycles
+
+    w = np.array([2.0, 3.0, 5.0])
+    p, k = w.size, 400
+    t0 = np.array([0.3, 0.0, 1.1])
+    h = 5.5 * 2 * np.pi / w / k  # 5.5 periods in the window
+    t = t0 + np.arange(k + 1)[:, None] * h  # (k + 1, P)
+    grow = 1 + 0.01 * (t - t0)  # slow growth: each cycle a little bigger
+    x = np.stack([grow * np.sin(w * t), 2 * grow * np.cos(w * t + 0.4)], axis=1)
+    dx = np.stack(
+        [0.01 * np.sin(w * t) + grow * w * np.cos(w * t),
+         2 * (0.01 * np.cos(w * t + 0.4) - grow * w * np.sin(w * t + 0.4))],
+        axis=1,
+    )  # fmt: skip
+    amps, period = _last_cycles(x, dx, 0, t0, h)
+    np.testing.assert_allclose(period, 2 * np.pi / w, rtol=1e-6)
+    # the upward crossings of sin(w t): t = 2 pi j / w; cycle q holds the peak at (2 pi q + pi/2) / w
+    last = np.floor(t[-1] * w / (2 * np.pi))
+    for i, q in enumerate((last - 3, last - 2, last - 1)):
+        peak_t = (2 * np.pi * q + np.pi / 2) / w
+        trough_t = (2 * np.pi * q + 3 * np.pi / 2) / w
+        expected = 0.5 * ((1 + 0.01 * (peak_t - t0)) + (1 + 0.01 * (trough_t - t0)))
+        np.testing.assert_allclose(amps[i, 0], expected, rtol=2e-4)
+        assert np.all(amps[i, 1] > 1.9 * amps[i, 0])  # the second state's larger cycle
+    few = _last_cycles(x[:60], dx[:60], 0, t0, h)  # under one period: no whole cycles
+    assert np.all(np.isnan(few[0])) and np.all(np.isnan(few[1]))
