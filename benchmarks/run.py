@@ -222,6 +222,8 @@ def case_shooting(quick: bool) -> list[dict]:
     from shimmy_cli.sweep import run_sweep
 
     rows = []
+    warm_model, warm_plan = sweep_plan(4, [CD], ["shooting"])
+    run_sweep(warm_model, warm_plan)  # first calls into numpy's kernels, as in the time domain
     for n in (200, 1000) if quick else (1000, 10000):
         model, plan = sweep_plan(n, [CD], ["shooting"])
         start = time.perf_counter()
@@ -361,9 +363,12 @@ CASES = {
 
 # --------------------------------------------------------------------------- driver
 
-#: flops of one RK4 step of x' = A x + b sgn(x_m) x_m^2 for n = 3: four right-hand sides of
-#: 15 (A x) + 2 (x_m |x_m|) + 6 (b g, add) = 23, three stage updates of 6, the final update 12.
-FLOPS_PER_STEP = 4 * 23 + 3 * 6 + 12
+#: flops of one RK4 step of x' = A x + b sgn(x_m) x_m^2 for n = 3 as shimmy folds it
+#: (time_domain._rk4_coefficients): the four stage rows times x, 4 x 3 products and 4 x 2 sums;
+#: the four g(s) = s |s|, one product each; the earlier stages' g in s_2..s_4, 1 + 2 + 3
+#: products and as many sums; x+ = [P(hA) | W] [x; g], 3 x 7 products and 3 x 6 sums.
+#: (The textbook step, four full right-hand sides and stage updates, needs 122.)
+FLOPS_PER_STEP = (12 + 8) + 4 + 2 * (1 + 2 + 3) + (21 + 18)
 
 
 def run_child(name: str, quick: bool) -> None:

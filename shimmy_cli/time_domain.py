@@ -303,10 +303,10 @@ def _run_group(
         window += 1
         buf = np.empty((steps + 1, n, state["id"].size))  # contiguous: a view would stride
         buf[0] = state["x"]
-        at, bt, h = state["a"], state["b"], state["h"]
+        dbuf = np.empty_like(buf)
+        h = state["h"]
         with np.errstate(over="ignore", invalid="ignore"):  # a diverging point may overflow
-            x = _rk4_steps(state, buf, m)
-            dbuf = _rhs_samples(at, bt, buf, m)
+            x = _rk4_steps(state, buf, dbuf, m)
         # inf and NaN of diverging points are expected in what follows
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             cycles, period = _last_cycles(buf, dbuf, m, state["t0"], h)  # (3, n, P), (P,)
@@ -357,41 +357,47 @@ def _rk4_coefficients(
         [(c + hc + h2c / 2 + h3c / 4) / 6, (2 * c + hc + h2c / 2) / 6, (2 * c + hc) / 6, c / 6],
         axis=2,
     )  # (P, n, 4): weights of g(s_1) ... g(s_4)
-    rows = np.stack([eye, eye + hh / 2, eye + hh / 2 + h2 / 4, eye + hh + h2 / 2 + h3 / 4], axis=1)[
-        :, :, m, :
-    ]  # (P, 4, n): s_i = rows_i . x + ...
+    stages = [eye, eye + hh / 2, eye + hh / 2 + h2 / 4, eye + hh + h2 / 2 + h3 / 4]
+    rows = np.stack(stages, axis=1)[:, :, m, :]  # (P, 4, n): s_i = rows_i . x + ...
+    rows = np.concatenate([rows, np.moveaxis(at, -1, 0)], axis=1)  # and A x, for the slope
     ec, ehc, eh2c = c[:, m, 0], hc[:, m, 0], h2c[:, m, 0]
     return {
         "step": np.ascontiguousarray(np.moveaxis(np.concatenate([prop, w], axis=2), 0, -1)),
-        "rows": np.ascontiguousarray(np.moveaxis(rows, 0, -1)),  # (4, n, P)
-        "sigma": np.stack([ec / 2, ehc / 4, ec / 2, eh2c / 4, ehc / 2, ec]),  # (6, P)
+        "rows": np.ascontiguousarray(np.moveaxis(rows, 0, -1)),  # (4 + n, n, P)
+        # weights of g1 in s_2, s_3, s_4; of g2 in s_3, s_4; of g3 in s_4 (6, P)
+        "sigma": np.stack([ec / 2, ehc / 4, eh2c / 4, ec / 2, ehc / 2, ec]),
     }
 
 
-def _rk4_steps(coef: dict[str, np.ndarray], buf: np.ndarray, m: int) -> np.ndarray:
-    """RK4 from ``buf[0]`` over ``len(buf) - 1`` steps, every step written to ``buf``."""
-    step, rows, (s21, s31, s32, s41, s42, s43) = coef["step"], coef["rows"], coef["sigma"]
+def _rk4_steps(
+    coef: dict[str, np.ndarray], buf: np.ndarray, slopes: np.ndarray, m: int
+) -> np.ndarray:
+    """RK4 from ``buf[0]`` over ``len(buf) - 1`` steps, every step's state written to ``buf``
+    and x' at it to ``slopes``."""
+    step, rows, bt, sigma = coef["step"], coef["rows"], coef["b"], coef["sigma"]
+    first, second, third = sigma[0:3], sigma[3:5], sigma[5]  # weights of g1, g2, g3
     n, p = buf.shape[1:]
+    # views made once: at this batch size a step costs its numpy calls, not its arithmetic
     z = np.empty((n + 4, p))  # [x; g(s_1); ...; g(s_4)]
-    g1, g2, g3, g4 = z[n], z[n + 1], z[n + 2], z[n + 3]
+    x, g1, g2, g3, g4 = z[:n], z[n], z[n + 1], z[n + 2], z[n + 3]
+    q = np.empty((rows.shape[0], p))  # s_1, then s_2..s_4 less the later stages' terms, A x
+    s1, rest, s2, later, s3, s4, ax = q[0], q[1:4], q[1], q[2:4], q[2], q[3], q[4:]
+    multiply, absolute, einsum = np.multiply, np.abs, np.einsum
     for k in range(buf.shape[0] - 1):
-        z[:n] = buf[k]
-        q = np.einsum("rjp,jp->rp", rows, buf[k])
-        np.multiply(q[0], np.abs(q[0]), out=g1)
-        s = q[1] + s21 * g1
-        np.multiply(s, np.abs(s), out=g2)
-        s = q[2] + s31 * g1 + s32 * g2
-        np.multiply(s, np.abs(s), out=g3)
-        s = q[3] + s41 * g1 + s42 * g2 + s43 * g3
-        np.multiply(s, np.abs(s), out=g4)
-        np.einsum("ijp,jp->ip", step, z, out=buf[k + 1])
+        x[...] = buf[k]
+        einsum("rjp,jp->rp", rows, x, out=q)
+        multiply(s1, absolute(s1), out=g1)
+        slope = multiply(bt, g1, out=slopes[k])
+        slope += ax  # x' = A x + b g(x_m): RK4's first stage
+        rest += first * g1
+        multiply(s2, absolute(s2), out=g2)
+        later += second * g2
+        multiply(s3, absolute(s3), out=g3)
+        s4 += third * g3
+        multiply(s4, absolute(s4), out=g4)
+        einsum("ijp,jp->ip", step, z, out=buf[k + 1])
+    slopes[-1] = _rhs(coef["a"], bt, buf[-1], m)
     return buf[-1].copy()
-
-
-def _rhs_samples(at: np.ndarray, bt: np.ndarray, xs: np.ndarray, m: int) -> np.ndarray:
-    """x' at every sample of ``xs`` (k, n, P) in one pass."""
-    xm = xs[:, m]
-    return np.einsum("ijp,kjp->kip", at, xs) + bt[None] * (xm * np.abs(xm))[:, None]
 
 
 def _rhs(at: np.ndarray, bt: np.ndarray, y: np.ndarray, m: int) -> np.ndarray:

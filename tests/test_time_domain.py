@@ -182,12 +182,17 @@ def test_folded_rk4_equals_the_textbook_step(n, m):
     coef = _rk4_coefficients(np.moveaxis(a, 0, -1).copy(), b.T.copy(), h, m)
     buf = np.empty((steps + 1, n, p))
     buf[0] = x0.T
-    end = _rk4_steps(coef, buf, m)
+    coef["a"], coef["b"] = np.moveaxis(a, 0, -1).copy(), b.T.copy()
+    slopes = np.empty_like(buf)
+    end = _rk4_steps(coef, buf, slopes, m)
     for i in range(p):
         x = x0[i]
-        for k in range(steps):
-            x = classic_rk4(a[i], b[i], x, h[i], m)
-            np.testing.assert_allclose(buf[k + 1, :, i], x, rtol=1e-12, atol=1e-12)
+        for k in range(steps + 1):
+            slope = a[i] @ x + b[i] * (np.sign(x[m]) * x[m] ** 2)
+            np.testing.assert_allclose(slopes[k, :, i], slope, rtol=1e-12, atol=1e-12)
+            if k < steps:
+                x = classic_rk4(a[i], b[i], x, h[i], m)
+                np.testing.assert_allclose(buf[k + 1, :, i], x, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(end[:, i], x, rtol=1e-12, atol=1e-12)
 
 
@@ -196,7 +201,7 @@ def test_last_cycles_of_known_signals():
     from shimmy_cli.time_domain import _last_cycles
 
     w = np.array([2.0, 3.0, 5.0])
-    p, k = w.size, 400
+    k = 400
     t0 = np.array([0.3, 0.0, 1.1])
     h = 5.5 * 2 * np.pi / w / k  # 5.5 periods in the window
     t = t0 + np.arange(k + 1)[:, None] * h  # (k + 1, P)
