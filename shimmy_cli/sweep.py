@@ -33,7 +33,12 @@ from shimmy_cli.linear import critical_speeds, neutral_mode_count, stability_mar
 from shimmy_cli.model import ShimmyModel
 from shimmy_cli.perturbation import limit_cycle_amplitude, limit_cycle_frequency, multiple_scales
 from shimmy_cli.shooting import ShootingSettings, periodic_orbits
-from shimmy_cli.time_domain import TimeDomainSettings, integrate_to_cycle, steps_for_accuracy
+from shimmy_cli.time_domain import (
+    TimeDomainSettings,
+    integrate_to_cycle,
+    step_groups,
+    steps_for_accuracy,
+)
 from shimmy_cli.units import velocity_column, velocity_factor
 
 if TYPE_CHECKING:
@@ -649,8 +654,7 @@ def _time_domain_rows(
     amplitude = np.full((v.size, model.n_states), np.nan)
     omega, sim_time, periods = (np.full(v.size, np.nan) for _ in range(3))
     status = np.full(v.size, "not_converged", dtype=object)
-    size = plan.batch_points
-    batches = [np.arange(i, min(i + size, v.size)) for i in range(0, v.size, size)]
+    batches = time_domain_batches(model, v, plan)
 
     def points(k: int) -> np.ndarray:
         return np.stack([v[batches[k]], cd[batches[k]]], axis=1)
@@ -698,6 +702,24 @@ def _time_domain_rows(
         model, "time_domain", v_all, cd_all, amplitude, omega, stability, status,
         simulated_time=sim_time, periods=periods, extra={"reason": reason},
     )  # fmt: skip
+
+
+def time_domain_batches(
+    model: ShimmyModel, velocity: np.ndarray, plan: SweepPlan
+) -> list[np.ndarray]:
+    """Point indices of each time-domain batch: at most ``batch_points`` points of one step
+    group (:func:`~shimmy_cli.time_domain.step_groups`), the finest-stepped groups first.
+
+    A batch runs as long as its slowest point, and groups within a batch run one after the
+    other; batching by group lets the pool run them side by side, longest first.
+    """
+    groups = step_groups(model, velocity, plan.time_domain)
+    size = plan.batch_points
+    batches = []
+    for g in np.unique(groups)[::-1]:
+        members = np.flatnonzero(groups == g)
+        batches += [members[i : i + size] for i in range(0, members.size, size)]
+    return batches
 
 
 def _time_domain_batch(job: tuple[Any, ...]) -> tuple[np.ndarray, ...]:

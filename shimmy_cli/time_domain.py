@@ -35,6 +35,7 @@ __all__ = [
     "TimeDomainSettings",
     "hermite_extrema",
     "integrate_to_cycle",
+    "step_groups",
     "steps_for_accuracy",
     "time_history",
 ]
@@ -134,6 +135,37 @@ def steps_for_accuracy(
     return np.clip(np.nan_to_num(needed, nan=minimum, posinf=64 * minimum), minimum, 64 * minimum)
 
 
+def _step_plan(
+    model: ShimmyModel, vel: np.ndarray, settings: TimeDomainSettings
+) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """A(V), the linear scales, the RK4 step and the window group of every point."""
+    a = model.state_matrix(vel)  # (P, n, n)
+    lin = _linear_scales(a, model.damper_state, neutral_mode_count(model, vel))
+    # the bias may use the settling tolerance: together they stay well inside 0.1 %
+    steps = steps_for_accuracy(
+        lin["omega"], lin["growth"], settings.steps_per_period, settings.rtol
+    )
+    dt = 2 * np.pi / (lin["omega"] * steps)
+    dt = np.minimum(dt, 1.5 / np.maximum(lin["radius"], 1e-300))  # RK4 stays accurate and stable
+    # Points that need a finer step (near V0, or a fast mode) take more steps per window.
+    steps_needed = 2 * np.pi / (lin["omega"] * dt) / settings.steps_per_period
+    group = np.maximum(np.ceil(np.log2(steps_needed * (1 - 1e-12))), 0).astype(int)
+    return a, lin, dt, group
+
+
+def step_groups(
+    model: ShimmyModel, velocity: np.ndarray, settings: TimeDomainSettings | None = None
+) -> np.ndarray:
+    """The window group of every velocity: group g integrates windows of 2^g times
+    ``steps_per_period * window_periods`` steps (g > 0 near V0, where the step must shrink).
+
+    :func:`integrate_to_cycle` runs its groups one after the other, so a sweep that batches
+    points by group lets a process pool run them side by side.
+    """
+    vel = np.atleast_1d(np.asarray(velocity, dtype=float))
+    return _step_plan(model, vel, settings or TimeDomainSettings())[3]
+
+
 def integrate_to_cycle(
     model: ShimmyModel,
     velocity: np.ndarray,
@@ -168,17 +200,7 @@ def integrate_to_cycle(
     if not np.all(np.isfinite(x0)) or not np.all(np.abs(x0).max(axis=1) > 0):
         raise ModelError("the initial state must be finite and not all zero", key="initial_state")
 
-    a = model.state_matrix(vel)  # (P, n, n)
-    lin = _linear_scales(a, model.damper_state, neutral_mode_count(model, vel))
-    # the bias may use the settling tolerance: together they stay well inside 0.1 %
-    steps = steps_for_accuracy(
-        lin["omega"], lin["growth"], settings.steps_per_period, settings.rtol
-    )
-    dt = 2 * np.pi / (lin["omega"] * steps)
-    dt = np.minimum(dt, 1.5 / np.maximum(lin["radius"], 1e-300))  # RK4 stays accurate and stable
-    # Points that need a finer step (near V0, or a fast mode) take more steps per window.
-    steps_needed = 2 * np.pi / (lin["omega"] * dt) / settings.steps_per_period
-    group = np.maximum(np.ceil(np.log2(steps_needed * (1 - 1e-12))), 0).astype(int)
+    a, lin, dt, group = _step_plan(model, vel, settings)
     b = -cd[:, None] * (model.mass_inverse @ model.damper_vector)[None, :]  # (P, n)
 
     out = {
@@ -329,8 +351,9 @@ def _run_group(
             x=x, t0=t_end, envelope=envelope, decaying=decaying,
             history=np.stack([state["history"][1], cycles[2]]),
         )  # fmt: skip
-        keep = ~done
-        state = {key: value[..., keep] for key, value in state.items()}
+        if done.any():  # C order again: a masked copy is laid out for the mask's axis
+            keep = ~done
+            state = {key: np.ascontiguousarray(value[..., keep]) for key, value in state.items()}
     return {"amplitude": amplitude, "omega": omega, "status": status, "simulated_time": sim_time}
 
 
@@ -464,7 +487,6 @@ def _last_cycles(
     are one segmented reduction: this runs once per window over every sample of the batch.
     """
     k, n, p = dbuf.shape[0] - 1, buf.shape[1], buf.shape[2]
-    top, bottom = hermite_extrema(buf, dbuf, h)  # one row per step interval
     xm = buf[:, m, :]
     up = (xm[:-1] < 0) & (xm[1:] >= 0)
     total = up.sum(axis=0)
@@ -490,23 +512,29 @@ def _last_cycles(
     times[slot[keep], rows[keep]] = (t0[rows] + (cols + s) * hp)[keep]
     period = (times[4] - times[1]) / 3.0
     short = total < 4
-    # cycle q runs over intervals (c_q, c_q+1], widened by one interval on each side
+    amps = np.full((3, n, p), np.nan)
+    period[short] = np.nan
+    if short.all():
+        return amps, period
+    # cycle q runs over intervals (c_q, c_q+1], widened by one interval on each side; only
+    # the window's tail from the earliest such start is interpolated
     starts = np.clip(last[1:4], 0, k - 1)
     ends = np.clip(last[2:5] + 2, 1, k)
-    starts[:, short], ends[:, short] = 0, 1
+    tail = int(starts[0, ~short].min())
+    starts[:, short], ends[:, short] = tail, tail + 1
+    starts, ends, k = starts - tail, ends - tail, k - tail
+    top, bottom = hermite_extrema(buf[tail:], dbuf[tail:], h)  # one row per step interval
     flat_top = np.moveaxis(top, 0, -1).reshape(n, p * k)
     flat_bottom = np.moveaxis(bottom, 0, -1).reshape(n, p * k)
     flat_top = np.concatenate([flat_top, flat_top[:, :1]], axis=1)  # room for the last end
     flat_bottom = np.concatenate([flat_bottom, flat_bottom[:, :1]], axis=1)
     offset = np.arange(p) * k
-    amps = np.empty((3, n, p))
     for i in range(3):
         bounds = np.stack([offset + starts[i], offset + ends[i]], axis=1).ravel()
         high = np.maximum.reduceat(flat_top, bounds, axis=1)[:, ::2]
         low = np.minimum.reduceat(flat_bottom, bounds, axis=1)[:, ::2]
         amps[i] = 0.5 * (high - low)
     amps[:, :, short] = np.nan
-    period[short] = np.nan
     return amps, period
 
 

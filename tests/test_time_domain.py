@@ -224,3 +224,10 @@ def test_last_cycles_of_known_signals():
         assert np.all(amps[i, 1] > 1.9 * amps[i, 0])  # the second state's larger cycle
     few = _last_cycles(x[:60], dx[:60], 0, t0, h)  # under one period: no whole cycles
     assert np.all(np.isnan(few[0])) and np.all(np.isnan(few[1]))
+    # a point without crossings beside the others leaves their cycles as they were
+    flat = np.concatenate([x, np.full((k + 1, 2, 1), 0.5)], axis=2)
+    dflat = np.concatenate([dx, np.zeros((k + 1, 2, 1))], axis=2)
+    mixed, mixed_period = _last_cycles(flat, dflat, 0, np.append(t0, 0.0), np.append(h, h[0]))
+    np.testing.assert_array_equal(mixed[:, :, :-1], amps)
+    np.testing.assert_array_equal(mixed_period[:-1], period)
+    assert np.all(np.isnan(mixed[:, :, -1])) and np.isnan(mixed_period[-1])
