@@ -282,7 +282,7 @@ def pool_size(plan: SweepPlan, workers: int, batches: int | None = None) -> int:
 
 #: Points per second per process of each method on the bundled example, from
 #: benchmarks/README.md (2 cores, 2026-12): the basis of :func:`estimate_run_time`.
-RATES = {"perturbation": 4e5, "harmonic_balance": 6e4, "time_domain": 2.5e3, "shooting": 6e3}
+RATES = {"perturbation": 5e5, "harmonic_balance": 8e4, "time_domain": 6e3, "shooting": 2.5e4}
 
 
 def estimate_run_time(model: ShimmyModel, plan: SweepPlan, workers: int = 1) -> float:
@@ -311,9 +311,9 @@ def estimate_run_time(model: ShimmyModel, plan: SweepPlan, workers: int = 1) -> 
                 / td.steps_per_period
             )
             repeat = 1 if plan.damper_scaling else plan.damper_coefficients.size
-            # the bulk at the benchmark's ~1e5 point-periods per second and process, and
-            # the slowest point alone at ~1 ms per period (per-call cost)
-            total += repeat * work.sum() / 1e5 / pool_size(plan, workers) + work.max() * 1e-3
+            # the bulk at the benchmark's ~3e5 point-periods per second and process, and
+            # the slowest point alone at ~0.4 ms per period (per-call cost)
+            total += repeat * work.sum() / 3e5 / pool_size(plan, workers) + work.max() * 4e-4
         else:
             total += n_v / RATES[method]
     return total
