@@ -243,8 +243,7 @@ def sweep(
     import time
 
     def work() -> tuple[Any, ...]:
-        from shimmy_cli.config import METHODS, did_you_mean, load_config
-        from shimmy_cli.errors import ConfigError
+        from shimmy_cli.config import check_methods, load_config
         from shimmy_cli.model import build_model
         from shimmy_cli.sweep import default_workers, plan_sweep
         from shimmy_cli.table import resolve_output
@@ -252,18 +251,10 @@ def sweep(
         cfg = load_config(config)
         out, out_fmt = resolve_output(output or Path(config.stem + ".parquet"), fmt)
         chosen = (
-            list(dict.fromkeys(m.strip() for m in methods.split(",") if m.strip()))
+            check_methods((m.strip() for m in methods.split(",") if m.strip()), "--methods")
             if methods is not None
             else None
         )
-        expected = f"expected any of {', '.join(METHODS)}"
-        if chosen is not None and not chosen:
-            raise ConfigError(f"--methods: give at least one method; {expected}")
-        for name in chosen or []:
-            if name not in METHODS:
-                raise ConfigError(
-                    f"--methods: unknown method {name!r}; {expected}{did_you_mean(name, METHODS)}"
-                )
         from shimmy_cli.study import models_for, parameter_sets
 
         sets = parameter_sets(cfg, str(config))

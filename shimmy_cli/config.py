@@ -597,6 +597,26 @@ def did_you_mean(word: str, choices: typing.Iterable[str]) -> str:
     return f"; did you mean {close[0]!r}?" if close else ""
 
 
+def check_methods(names: typing.Iterable[str], where: str) -> list[str]:
+    """``names`` without repeats, each one of :data:`METHODS`.
+
+    Raises
+    ------
+    ConfigError
+        None given, or an unknown name; the message starts with ``where`` (a key or option).
+    """
+    chosen = list(dict.fromkeys(names))
+    expected = f"expected any of {', '.join(METHODS)}"
+    if not chosen:
+        raise ConfigError(f"{where}: give at least one method; {expected}")
+    for name in chosen:
+        if name not in METHODS:
+            raise ConfigError(
+                f"{where}: unknown method {name!r}; {expected}{did_you_mean(name, METHODS)}"
+            )
+    return chosen
+
+
 def _resolve(loc: tuple[Any, ...]) -> tuple[type[BaseModel] | None, list[str]]:
     """Walk an error location through the schema: the model class there and the shown path."""
     cls: type[BaseModel] | None = ShimmyConfig

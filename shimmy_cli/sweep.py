@@ -26,7 +26,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from shimmy_cli.checkpoint import Checkpoint
-from shimmy_cli.config import METHODS, ShimmyConfig, did_you_mean
+from shimmy_cli.config import (
+    METHODS,
+    ShimmyConfig,
+    TimeDomainOptions,
+    check_methods,
+    did_you_mean,
+)
 from shimmy_cli.errors import ConfigError, ShimmyError, SolverError
 from shimmy_cli.harmonic_balance import harmonic_balance
 from shimmy_cli.linear import critical_speeds, neutral_mode_count, stability_margin
@@ -57,8 +63,9 @@ __all__ = [
     "time_domain_settings",
 ]
 
-#: Points per time-domain batch: large enough to amortize numpy's per-call cost.
-BATCH_POINTS = 512
+#: Points per time-domain batch (the config's default): large enough to amortize numpy's
+#: per-call cost.
+BATCH_POINTS: int = TimeDomainOptions.model_fields["batch_points"].default
 #: Default initial state: this much in the output state, the rest at rest.
 DEFAULT_KICK = 1e-3
 #: Bytes per table cell and per time-domain point, for the memory estimate.
@@ -204,13 +211,7 @@ def plan_sweep(
             "  [sweep]\n  velocity = { start = 150.0, stop = 1500.0, num = 60 }"
         )
     sweep = config.sweep
-    chosen = list(sweep.methods if methods is None else methods)
-    for name in chosen:
-        if name not in METHODS:
-            raise ConfigError(
-                f"unknown method {name!r}; expected any of {', '.join(METHODS)}"
-                f"{did_you_mean(name, METHODS)}"
-            )
+    chosen = check_methods(sweep.methods if methods is None else methods, "methods")
     n_v = sweep.velocity.count()
     cds = sweep.damper_coefficient or [model.damper_coefficient]
     n_points = n_v * len(cds)

@@ -441,3 +441,16 @@ def test_default_output_is_config_stem_in_current_directory(tmp_path, monkeypatc
     assert snapshot(tmp_path) - before == {"my_gear.parquet"}
     assert result.stderr.endswith("\nwrote 18 rows to my_gear.parquet\n"), result.stderr
     assert len(pq.read_table(tmp_path / "my_gear.parquet")) == 18
+
+
+def test_library_callers_get_the_same_method_check():
+    from shimmy_cli.config import parse_config
+    from shimmy_cli.errors import ConfigError
+    from shimmy_cli.model import build_model
+    from shimmy_cli.sweep import plan_sweep
+
+    cfg = parse_config(NOSE_TOML, source="nose_gear.toml")
+    with pytest.raises(ConfigError, match=r"^methods: unknown method 'shoting'; .*'shooting'\?$"):
+        plan_sweep(cfg, build_model(cfg.model), ["perturbation", "shoting"])
+    with pytest.raises(ConfigError, match=r"^methods: give at least one method"):
+        plan_sweep(cfg, build_model(cfg.model), [])
