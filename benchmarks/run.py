@@ -171,9 +171,36 @@ def time_domain_case(
     )  # fmt: skip
 
 
+def loosest_rtol(n_v: int, quick: bool) -> float:
+    """shimmy's loosest settling tolerance that still gives 0.1 % amplitudes: the footing the
+    baseline is measured on. The reference runs as long as the default (tightest) run needed."""
+    from shimmy_cli.sweep import run_sweep
+
+    model, plan = sweep_plan(n_v, [CD], ["time_domain"])
+    first = run_sweep(model, plan)
+    v, t_settle = first.V.to_numpy(), first.simulated_time.to_numpy()
+    pick = np.unique(np.linspace(0, v.size - 1, 3 if quick else 8).round().astype(int))
+    ref = reference(model, v[pick], t_settle[pick])
+    for rtol in (1e-2, 3e-3, 1e-3, 3e-4):
+        model, plan = sweep_plan(n_v, [CD], ["time_domain"], f"rtol = {rtol}")
+        amp = run_sweep(model, plan).filter(like="amp_").to_numpy()[pick]
+        if np.max(np.abs(amp / ref - 1)) <= 1e-3:
+            return rtol
+    return 1e-4  # the default
+
+
 def case_td_1k(quick: bool) -> list[dict]:
     n = 200 if quick else 1000
-    return [time_domain_case("2 time domain, distinct V", n, [CD], w, quick) for w in (1, 2)]
+    label = "2 time domain, distinct V"
+    rows = [time_domain_case(label, n, [CD], w, quick) for w in (1, 2)]
+    # at equal footing with the baseline: the loosest tolerance that still gives 0.1 %
+    rtol = loosest_rtol(n, quick)
+    for w in (1, 2):
+        row = time_domain_case(label, n, [CD], w, quick, f"rtol = {rtol}")
+        row["method"] = f"time_domain, rtol={rtol:g} (loosest at 0.1 %)"
+        row["rtol"] = rtol
+        rows.append(row)
+    return rows
 
 
 def case_td_10k(quick: bool) -> list[dict]:
