@@ -14,4 +14,4 @@ Heavy modules (numpy, scipy) are imported by the submodules, not here, so that
 ``shimmy --version`` starts fast.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
