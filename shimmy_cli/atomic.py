@@ -35,8 +35,9 @@ def signals_deferred() -> Iterator[None]:
         yield
         return
     caught: list[int] = []
-    previous = {s: signal.getsignal(s) for s in _DEFERRED}
-    for s in _DEFERRED:
+    # a handler installed outside Python reads as None and could not be put back: leave it
+    previous = {s: h for s in _DEFERRED if (h := signal.getsignal(s)) is not None}
+    for s in previous:
         signal.signal(s, lambda signum, frame: caught.append(signum))
     try:
         yield

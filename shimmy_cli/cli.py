@@ -365,7 +365,7 @@ def sweep(
     if not quiet:
         from shimmy_cli.sweep import pool_size
 
-        used = pool_size(plan, n_workers)
+        used = pool_size(model, plan, n_workers)
         where = f"{used} worker processes" if used > 1 else "in-process"
         if plan.scheduler is not None and "time_domain" in plan.methods:
             where = f"time domain on the Dask cluster at {plan.scheduler}"

@@ -269,15 +269,14 @@ def plan_sweep(
     )
 
 
-def pool_size(plan: SweepPlan, workers: int, batches: int | None = None) -> int:
+def pool_size(model: ShimmyModel, plan: SweepPlan, workers: int, batches: int | None = None) -> int:
     """Processes the time domain will really use: 1 (in-process) for one worker or one batch.
 
     ``batches`` is the number of batches left to run (all of the plan's by default)."""
     if "time_domain" not in plan.methods:
         return 1
     if batches is None:
-        points = plan.velocities.size if plan.damper_scaling else plan.n_points
-        batches = -(-points // plan.batch_points)
+        batches = len(time_domain_batches(model, _time_domain_velocities(model, plan)[0], plan))
     return 1 if workers <= 1 or batches <= 1 else min(workers, batches)
 
 
@@ -314,7 +313,7 @@ def estimate_run_time(model: ShimmyModel, plan: SweepPlan, workers: int = 1) -> 
             repeat = 1 if plan.damper_scaling else plan.damper_coefficients.size
             # the bulk at the benchmark's ~3e5 point-periods per second and process, and
             # the slowest point alone at ~0.4 ms per period (per-call cost)
-            total += repeat * work.sum() / 3e5 / pool_size(plan, workers) + work.max() * 4e-4
+            total += repeat * work.sum() / 3e5 / pool_size(model, plan, workers) + work.max() * 4e-4
         else:
             total += n_v / RATES[method]
     return total
@@ -645,12 +644,8 @@ def _time_domain_rows(
     checkpoint: Checkpoint | None = None,
 ) -> dict[str, Any]:
     v_all, cd_all = _grid(plan)
-    if plan.damper_scaling:
-        # x(t) solves the equations with C_d iff x(t) C_d / C_d' solves them with C_d': one run per V
-        v, cd = plan.velocities, np.full(plan.velocities.size, model.damper_coefficient)
-        weight = plan.damper_coefficients.size
-    else:
-        v, cd, weight = v_all, cd_all, 1
+    v, cd = _time_domain_velocities(model, plan)
+    weight = plan.damper_coefficients.size if plan.damper_scaling else 1
     x0 = initial_states(model, plan.initial_state, v, cd)
     amplitude = np.full((v.size, model.n_states), np.nan)
     omega, sim_time, periods = (np.full(v.size, np.nan) for _ in range(3))
@@ -679,11 +674,11 @@ def _time_domain_rows(
     }
     if plan.scheduler is not None and todo:
         _run_dask(jobs, plan.scheduler, store)
-    elif pool_size(plan, workers, len(todo)) == 1:
+    elif pool_size(model, plan, workers, len(todo)) == 1:
         for k in todo:
             store(k, _time_domain_batch(jobs[k]))
     elif todo:
-        _run_pool(jobs, pool_size(plan, workers, len(todo)), store)
+        _run_pool(jobs, pool_size(model, plan, workers, len(todo)), store)
 
     if plan.damper_scaling:
         # expand the per-V results to the grid, C_d slowest
@@ -703,6 +698,14 @@ def _time_domain_rows(
         model, "time_domain", v_all, cd_all, amplitude, omega, stability, status,
         simulated_time=sim_time, periods=periods, extra={"reason": reason},
     )  # fmt: skip
+
+
+def _time_domain_velocities(model: ShimmyModel, plan: SweepPlan) -> tuple[np.ndarray, np.ndarray]:
+    """(V, C_d) of the points the time domain integrates."""
+    if plan.damper_scaling:
+        # x(t) solves the equations with C_d iff x(t) C_d / C_d' solves them with C_d': one run per V
+        return plan.velocities, np.full(plan.velocities.size, model.damper_coefficient)
+    return _grid(plan)
 
 
 def time_domain_batches(

@@ -273,16 +273,12 @@ def time_history(
     h = duration / n_steps
     at = np.ascontiguousarray(np.transpose(a, (1, 2, 0)))
     bt = (-cd * (model.mass_inverse @ model.damper_vector))[:, None]
-    x = np.asarray(initial_state, dtype=float).reshape(-1, 1).copy()
-    out = np.empty((n_steps + 1, model.n_states))
-    out[0] = x[:, 0]
-    slope = np.empty_like(x)
-    hh = np.array([h])
+    coef = {"a": at, "b": bt, **_rk4_coefficients(at, bt, np.array([h]), model.damper_state)}
+    buf = np.empty((n_steps + 1, model.n_states, 1))
+    buf[0, :, 0] = np.asarray(initial_state, dtype=float).reshape(-1)
     with np.errstate(over="ignore", invalid="ignore"):
-        for k in range(n_steps):
-            x = _rk4_step(at, bt, x, hh, model.damper_state, slope)
-            out[k + 1] = x[:, 0]
-    return np.linspace(0.0, duration, n_steps + 1), out
+        _rk4_steps(coef, buf, None, model.damper_state)  # the sweep's stepper
+    return np.linspace(0.0, duration, n_steps + 1), buf[:, :, 0]
 
 
 def _run_group(
@@ -393,10 +389,10 @@ def _rk4_coefficients(
 
 
 def _rk4_steps(
-    coef: dict[str, np.ndarray], buf: np.ndarray, slopes: np.ndarray, m: int
+    coef: dict[str, np.ndarray], buf: np.ndarray, slopes: np.ndarray | None, m: int
 ) -> np.ndarray:
     """RK4 from ``buf[0]`` over ``len(buf) - 1`` steps, every step's state written to ``buf``
-    and x' at it to ``slopes``."""
+    and x' at it to ``slopes`` (unless None)."""
     step, rows, bt, sigma = coef["step"], coef["rows"], coef["b"], coef["sigma"]
     first, second, third = sigma[0:3], sigma[3:5], sigma[5]  # weights of g1, g2, g3
     n, p = buf.shape[1:]
@@ -406,11 +402,12 @@ def _rk4_steps(
     q = np.empty((rows.shape[0], p))  # s_1, then s_2..s_4 less the later stages' terms, A x
     s1, rest, s2, later, s3, s4, ax = q[0], q[1:4], q[1], q[2:4], q[2], q[3], q[4:]
     multiply, absolute, einsum = np.multiply, np.abs, np.einsum
+    scratch = np.empty((n, p))
     for k in range(buf.shape[0] - 1):
         x[...] = buf[k]
         einsum("rjp,jp->rp", rows, x, out=q)
         multiply(s1, absolute(s1), out=g1)
-        slope = multiply(bt, g1, out=slopes[k])
+        slope = multiply(bt, g1, out=scratch if slopes is None else slopes[k])
         slope += ax  # x' = A x + b g(x_m): RK4's first stage
         rest += first * g1
         multiply(s2, absolute(s2), out=g2)
@@ -419,7 +416,8 @@ def _rk4_steps(
         s4 += third * g3
         multiply(s4, absolute(s4), out=g4)
         einsum("ijp,jp->ip", step, z, out=buf[k + 1])
-    slopes[-1] = _rhs(coef["a"], bt, buf[-1], m)
+    if slopes is not None:
+        slopes[-1] = _rhs(coef["a"], bt, buf[-1], m)
     return buf[-1].copy()
 
 
@@ -427,18 +425,6 @@ def _rhs(at: np.ndarray, bt: np.ndarray, y: np.ndarray, m: int) -> np.ndarray:
     """x' = A x + b sgn(x_m) x_m^2 for the whole batch, layout (n, P)."""
     ym = y[m]
     return np.einsum("ijp,jp->ip", at, y) + bt * (ym * np.abs(ym))
-
-
-def _rk4_step(
-    at: np.ndarray, bt: np.ndarray, x: np.ndarray, h: np.ndarray, m: int, slope: np.ndarray
-) -> np.ndarray:
-    """One classical Runge-Kutta step; x'(t) at the step's start is written to ``slope``."""
-    k1 = _rhs(at, bt, x, m)
-    slope[...] = k1
-    k2 = _rhs(at, bt, x + (0.5 * h) * k1, m)
-    k3 = _rhs(at, bt, x + (0.5 * h) * k2, m)
-    k4 = _rhs(at, bt, x + h * k3, m)
-    return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
 
 def hermite_extrema(y: np.ndarray, dy: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

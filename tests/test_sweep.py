@@ -109,7 +109,7 @@ def test_workers_do_not_change_the_table():
         "velocity = { start = 300.0, stop = 1500.0, num = 24 }\nmethods = ['time_domain']",
         "batch_points = 5",  # 5 batches, so the pool is used
     )
-    assert sweep_module.pool_size(plan, 2) == 2
+    assert sweep_module.pool_size(model, plan, 2) == 2
     one = run_sweep(model, plan, workers=1)
     two = run_sweep(model, plan, workers=2)
     pd.testing.assert_frame_equal(one, two)
