@@ -197,7 +197,7 @@ def case_td_1k(quick: bool) -> list[dict]:
     rtol = loosest_rtol(n, quick)
     for w in (1, 2):
         row = time_domain_case(label, n, [CD], w, quick, f"rtol = {rtol}")
-        row["method"] = f"time_domain, rtol={rtol:g} (loosest at 0.1 %)"
+        row["method"] = f"time_domain, rtol={rtol:g} (loosest 0.1 %)"
         row["rtol"] = rtol
         rows.append(row)
     return rows
