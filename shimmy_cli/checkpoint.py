@@ -33,20 +33,22 @@ def partial_directory(output: str | Path) -> Path:
 
 
 def sweep_key(model: Any, plan: Any) -> str:
-    """A hash of everything a sweep's result depends on."""
+    """A hash of everything a sweep's result depends on; ``model`` may be a list of models
+    (a study's combinations, integrated together)."""
+    models = list(model) if isinstance(model, (list, tuple)) else [model]
     h = hashlib.sha256()
-    for array in (
-        model.mass, model.stiffness, model.stiffness_velocity, model.damper_vector,
-        plan.velocities, plan.damper_coefficients,
-    ):  # fmt: skip
+    arrays = [plan.velocities, plan.damper_coefficients]
+    for mo in models:
+        arrays += [mo.mass, mo.stiffness, mo.stiffness_velocity, mo.damper_vector]
+    for array in arrays:
         data = np.ascontiguousarray(array, dtype=float)
         h.update(repr(data.shape).encode())  # so that [1, 2] + [3] differs from [1] + [2, 3]
         h.update(data.tobytes())
     initial = plan.initial_state
     settings = {
         "version": __version__,
-        "states": list(model.states),
-        "damper": [model.damper_state, model.damper_coefficient, model.output_state],
+        "states": list(models[0].states),
+        "damper": [[mo.damper_state, mo.damper_coefficient, mo.output_state] for mo in models],
         "methods": list(plan.methods),
         "time_domain": plan.time_domain.as_dict(),
         "initial_state": initial if isinstance(initial, str) else [float(x) for x in initial],

@@ -272,18 +272,11 @@ def sweep(
     model = models[0]
 
     def open_checkpoints() -> Any:
-        import shutil
 
         from shimmy_cli.checkpoint import Checkpoint, partial_directory, sweep_key
 
         partial = partial_directory(out)
-        if sets is None:
-            return partial, Checkpoint(partial, sweep_key(model, plan), resume)
-        if not resume and partial.exists():
-            shutil.rmtree(partial)
-        return partial, lambda i, m, p: Checkpoint(
-            partial / f"set_{i:06d}", sweep_key(m, p), resume
-        )
+        return partial, Checkpoint(partial, sweep_key(models, plan), resume)
 
     partial, checkpoint = (
         _guarded(debug, open_checkpoints) if "time_domain" in plan.methods else (None, None)
@@ -365,7 +358,7 @@ def sweep(
     if not quiet:
         from shimmy_cli.sweep import pool_size
 
-        used = pool_size(model, plan, n_workers)
+        used = pool_size(models, plan, n_workers)
         where = f"{used} worker processes" if used > 1 else "in-process"
         if plan.scheduler is not None and "time_domain" in plan.methods:
             where = f"time domain on the Dask cluster at {plan.scheduler}"

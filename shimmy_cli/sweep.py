@@ -41,7 +41,7 @@ from shimmy_cli.perturbation import limit_cycle_amplitude, limit_cycle_frequency
 from shimmy_cli.shooting import ShootingSettings, periodic_orbits
 from shimmy_cli.time_domain import (
     TimeDomainSettings,
-    integrate_to_cycle,
+    integrate_points,
     step_groups,
     steps_for_accuracy,
 )
@@ -269,14 +269,22 @@ def plan_sweep(
     )
 
 
-def pool_size(model: ShimmyModel, plan: SweepPlan, workers: int, batches: int | None = None) -> int:
+def pool_size(
+    model: ShimmyModel | list[ShimmyModel],
+    plan: SweepPlan,
+    workers: int,
+    batches: int | None = None,
+) -> int:
     """Processes the time domain will really use: 1 (in-process) for one worker or one batch.
 
-    ``batches`` is the number of batches left to run (all of the plan's by default)."""
+    ``model`` may be a study's list of models; ``batches`` is the number of batches left to
+    run (all of the plan's by default)."""
     if "time_domain" not in plan.methods:
         return 1
     if batches is None:
-        batches = len(time_domain_batches(model, _time_domain_velocities(model, plan)[0], plan))
+        models = model if isinstance(model, list) else [model]
+        a = np.concatenate([mo.state_matrix(_time_domain_velocities(mo, plan)[0]) for mo in models])
+        batches = len(time_domain_batches(a, models[0].damper_state, plan))
     return 1 if workers <= 1 or batches <= 1 else min(workers, batches)
 
 
@@ -335,12 +343,15 @@ def run_sweep(
     workers: int = 1,
     progress: ProgressCallback | None = None,
     checkpoint: Checkpoint | None = None,
+    time_domain: dict[str, Any] | None = None,
 ) -> pd.DataFrame:
     """Run every method of ``plan`` over its grid; returns a pandas DataFrame.
 
     ``progress(done, total)`` is called as grid points finish (time domain) or as a whole
     method finishes (the analytic methods). With a ``checkpoint``, finished time-domain
     batches are saved as they come and batches saved by an earlier run are reused.
+    ``time_domain``: the time-domain rows, already integrated (a study runs every
+    combination's points together).
     """
     import pandas as pd
 
@@ -366,6 +377,8 @@ def run_sweep(
             rows, folds = _shooting_rows(model, plan)
             parts.append(rows)
             tick(plan.n_points)
+        elif time_domain is not None:
+            parts.append(time_domain)
         else:
             parts.append(_time_domain_rows(model, plan, workers, tick, checkpoint))
     frame = pd.concat([pd.DataFrame(p) for p in parts], ignore_index=True)
@@ -643,24 +656,57 @@ def _time_domain_rows(
     tick: Callable[[int], None],
     checkpoint: Checkpoint | None = None,
 ) -> dict[str, Any]:
-    v_all, cd_all = _grid(plan)
-    v, cd = _time_domain_velocities(model, plan)
-    weight = plan.damper_coefficients.size if plan.damper_scaling else 1
-    x0 = initial_states(model, plan.initial_state, v, cd)
-    amplitude = np.full((v.size, model.n_states), np.nan)
+    return _time_domain_study([model], [plan], workers, tick, checkpoint)[0]
+
+
+def _time_domain_study(
+    models: list[ShimmyModel],
+    plans: list[SweepPlan],
+    workers: int,
+    tick: Callable[[int], None],
+    checkpoint: Checkpoint | None = None,
+) -> list[dict[str, Any]]:
+    """Time-domain rows of every model (a study's combinations, or one sweep's model), their
+    points integrated together in shared batches: a combination of ten velocities alone
+    would leave a batch nearly empty, and a batch costs per step whatever it holds."""
+    plan = plans[0]  # one config: the settings, grid kind and scaling are the same for all
+    pairs = list(zip(models, plans, strict=True))
+    parts = [_time_domain_velocities(mo, pl) for mo, pl in pairs]
+    sizes = [vv.size for vv, _ in parts]
+    owner = np.repeat(np.arange(len(models)), sizes)
+    v = np.concatenate([vv for vv, _ in parts])
+    cd = np.concatenate([cc for _, cc in parts])
+    x0 = np.concatenate(
+        [
+            initial_states(mo, pl.initial_state, vv, cc)
+            for (mo, pl), (vv, cc) in zip(pairs, parts, strict=True)
+        ]
+    )
+    a = np.concatenate([mo.state_matrix(vv) for (mo, _), (vv, _) in zip(pairs, parts, strict=True)])
+    direction = [mo.mass_inverse @ mo.damper_vector for mo in models]
+    b = -cd[:, None] * np.repeat(np.array(direction), sizes, axis=0)
+    neutral = np.repeat(
+        [neutral_mode_count(mo, vv) for mo, (vv, _) in zip(models, parts, strict=True)], sizes
+    )
+    m, n = models[0].damper_state, models[0].n_states
+    # grid points a time-domain point stands for (all C_d of its velocity, with the scaling)
+    weight = np.repeat(
+        [pl.damper_coefficients.size if pl.damper_scaling else 1 for pl in plans], sizes
+    )
+    amplitude = np.full((v.size, n), np.nan)
     omega, sim_time, periods = (np.full(v.size, np.nan) for _ in range(3))
     status = np.full(v.size, "not_converged", dtype=object)
-    batches = time_domain_batches(model, v, plan)
+    batches = time_domain_batches(a, m, plan, neutral)
 
     def points(k: int) -> np.ndarray:
-        return np.stack([v[batches[k]], cd[batches[k]]], axis=1)
+        return np.stack([owner[batches[k]], v[batches[k]], cd[batches[k]]], axis=1)
 
     def store(k: int, out: tuple[np.ndarray, ...], fresh: bool = True) -> None:
-        b = batches[k]
-        amplitude[b], omega[b], status[b], sim_time[b], periods[b] = out
+        i = batches[k]
+        amplitude[i], omega[i], status[i], sim_time[i], periods[i] = out
         if fresh and checkpoint is not None:
             checkpoint.save(k, points(k), out)
-        tick(b.size * weight)
+        tick(int(weight[i].sum()))
 
     todo = []
     for k in range(len(batches)):
@@ -669,35 +715,24 @@ def _time_domain_rows(
             todo.append(k)
         else:
             store(k, saved, fresh=False)
-    jobs = {
-        k: (model, v[batches[k]], cd[batches[k]], x0[batches[k]], plan.time_domain) for k in todo
-    }
+
+    def job(i: np.ndarray) -> tuple[Any, ...]:
+        return a[i], b[i], m, x0[i], plan.time_domain, neutral[i]
+
+    jobs = {k: job(batches[k]) for k in todo}
+    processes = pool_size(models[0], plan, workers, len(todo))
     if plan.scheduler is not None and todo:
         _run_dask(jobs, plan.scheduler, store)
-    elif pool_size(model, plan, workers, len(todo)) == 1:
+    elif processes == 1:
         for k in todo:
             store(k, _time_domain_batch(jobs[k]))
     elif todo:
-        _run_pool(jobs, pool_size(model, plan, workers, len(todo)), store)
-
-    if plan.damper_scaling:
-        # expand the per-V results to the grid, C_d slowest
-        n_c = plan.damper_coefficients.size
-        scale = np.repeat(model.damper_coefficient / plan.damper_coefficients, v.size)
-        amplitude = np.tile(amplitude, (n_c, 1)) * scale[:, None]
-        omega, sim_time, periods, status = (
-            np.tile(a, n_c) for a in (omega, sim_time, periods, status)
-        )
-    stability = np.where(status == "ok", "stable", None).astype(object)
-    reasons = {
-        "diverged": "the state grew past the divergence limit or overflowed",
-        "not_converged": f"did not settle within max_periods = {plan.time_domain.max_periods:g}",
-    }
-    reason = np.array([reasons.get(s) for s in status], dtype=object)
-    return _rows(
-        model, "time_domain", v_all, cd_all, amplitude, omega, stability, status,
-        simulated_time=sim_time, periods=periods, extra={"reason": reason},
-    )  # fmt: skip
+        _run_pool(jobs, processes, store)
+    results = (amplitude, omega, status, sim_time, periods)
+    return [
+        _time_domain_table(mo, pl, *(x[owner == j] for x in results))
+        for j, (mo, pl) in enumerate(pairs)
+    ]
 
 
 def _time_domain_velocities(model: ShimmyModel, plan: SweepPlan) -> tuple[np.ndarray, np.ndarray]:
@@ -708,8 +743,39 @@ def _time_domain_velocities(model: ShimmyModel, plan: SweepPlan) -> tuple[np.nda
     return _grid(plan)
 
 
+def _time_domain_table(
+    model: ShimmyModel,
+    plan: SweepPlan,
+    amplitude: np.ndarray,
+    omega: np.ndarray,
+    status: np.ndarray,
+    sim_time: np.ndarray,
+    periods: np.ndarray,
+) -> dict[str, Any]:
+    """One model's time-domain rows from its integrated points."""
+    v_all, cd_all = _grid(plan)
+    if plan.damper_scaling:
+        # expand the per-V results to the grid, C_d slowest
+        n_c = plan.damper_coefficients.size
+        scale = np.repeat(model.damper_coefficient / plan.damper_coefficients, plan.velocities.size)
+        amplitude = np.tile(amplitude, (n_c, 1)) * scale[:, None]
+        omega, sim_time, periods, status = (
+            np.tile(x, n_c) for x in (omega, sim_time, periods, status)
+        )
+    stability = np.where(status == "ok", "stable", None).astype(object)
+    reasons = {
+        "diverged": "the state grew past the divergence limit or overflowed",
+        "not_converged": f"did not settle within max_periods = {plan.time_domain.max_periods:g}",
+    }
+    reason = np.array([reasons.get(x) for x in status], dtype=object)
+    return _rows(
+        model, "time_domain", v_all, cd_all, amplitude, omega, stability, status,
+        simulated_time=sim_time, periods=periods, extra={"reason": reason},
+    )  # fmt: skip
+
+
 def time_domain_batches(
-    model: ShimmyModel, velocity: np.ndarray, plan: SweepPlan
+    state_matrices: np.ndarray, damper_state: int, plan: SweepPlan, neutral: int | np.ndarray = 0
 ) -> list[np.ndarray]:
     """Point indices of each time-domain batch: at most ``batch_points`` points of one step
     group (:func:`~shimmy_cli.time_domain.step_groups`), the finest-stepped groups first.
@@ -717,7 +783,7 @@ def time_domain_batches(
     A batch runs as long as its slowest point, and groups within a batch run one after the
     other; batching by group lets the pool run them side by side, longest first.
     """
-    groups = step_groups(model, velocity, plan.time_domain)
+    groups = step_groups(state_matrices, damper_state, plan.time_domain, neutral)
     size = plan.batch_points
     batches = []
     for g in np.unique(groups)[::-1]:
@@ -728,8 +794,7 @@ def time_domain_batches(
 
 def _time_domain_batch(job: tuple[Any, ...]) -> tuple[np.ndarray, ...]:
     """Worker: integrate one batch (top level, so a spawned worker can unpickle it too)."""
-    model, v, cd, x0, settings = job
-    r = integrate_to_cycle(model, v, cd, x0, settings)
+    r = integrate_points(*job)
     return r.amplitude, r.omega, r.status.astype(object), r.simulated_time, r.periods
 
 
@@ -742,12 +807,15 @@ def run_study(
     methods: list[str] | None = None,
     source: str = "<config>",
     progress: ProgressCallback | None = None,
-    checkpoint: Callable[[int, ShimmyModel, SweepPlan], Checkpoint | None] | None = None,
+    checkpoint: Checkpoint | None = None,
     scheduler: str | None = None,
 ) -> pd.DataFrame:
     """The sweep of every parameter combination, in one table with a column per parameter.
 
-    ``checkpoint(i, model, plan)`` gives combination i's checkpoint (or None).
+    The time-domain points of all combinations are integrated together, in shared batches
+    (``checkpoint`` keeps those, keyed by :func:`~shimmy_cli.checkpoint.sweep_key` of all
+    the models); the other methods run combination by combination, each vectorized over
+    its grid.
     """
     import pandas as pd
 
@@ -755,20 +823,37 @@ def run_study(
     plans = [plan_sweep(config, m, methods, source, scheduler=scheduler) for m in models]
     total = sum(p.n_points * len(p.methods) for p in plans)
     done = 0
-    for i, (model, plan, row) in enumerate(zip(models, plans, values, strict=True)):
 
-        def tick(n: int, _total: int, offset: int = done) -> None:
-            if progress is not None:
-                progress(offset + n, total)
+    def advance(n: int) -> None:
+        nonlocal done
+        done += n
+        if progress is not None:
+            progress(done, total)
 
-        cp = checkpoint(i, model, plan) if checkpoint is not None else None
-        frame = run_sweep(model, plan, workers, tick, cp)
+    rows = (
+        _time_domain_study(models, plans, workers, advance, checkpoint)
+        if "time_domain" in plans[0].methods
+        else [None] * len(models)
+    )
+    for model, plan, row, td in zip(models, plans, values, rows, strict=True):
+        frame = run_sweep(model, plan, workers, _increments(advance), time_domain=td)
         for j, name in enumerate(names):
             frame.insert(j, name, float(row[j]))
         params = dict(zip(names, map(float, row), strict=True))
         folds = [{"parameters": params, "between": list(f)} for f in frame.attrs.get("folds", [])]
         frames.append((frame, folds))
-        done += plan.n_points * len(plan.methods)
     table = pd.concat([f for f, _ in frames], ignore_index=True)
     table.attrs["folds"] = [fold for _, folds in frames for fold in folds]
     return table
+
+
+def _increments(advance: Callable[[int], None]) -> ProgressCallback:
+    """A progress callback of one sweep (cumulative counts) that advances a study's total."""
+    seen = 0
+
+    def progress(done: int, _total: int) -> None:
+        nonlocal seen
+        advance(done - seen)
+        seen = done
+
+    return progress

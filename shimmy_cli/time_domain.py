@@ -34,6 +34,7 @@ __all__ = [
     "TimeDomainResult",
     "TimeDomainSettings",
     "hermite_extrema",
+    "integrate_points",
     "integrate_to_cycle",
     "step_groups",
     "steps_for_accuracy",
@@ -136,11 +137,10 @@ def steps_for_accuracy(
 
 
 def _step_plan(
-    model: ShimmyModel, vel: np.ndarray, settings: TimeDomainSettings
-) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray, np.ndarray]:
-    """A(V), the linear scales, the RK4 step and the window group of every point."""
-    a = model.state_matrix(vel)  # (P, n, n)
-    lin = _linear_scales(a, model.damper_state, neutral_mode_count(model, vel))
+    a: np.ndarray, m: int, settings: TimeDomainSettings, neutral: int | np.ndarray = 0
+) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """The linear scales, the RK4 step and the window group of every point of A (P, n, n)."""
+    lin = _linear_scales(a, m, neutral)
     # the bias may use the settling tolerance: together they stay well inside 0.1 %
     steps = steps_for_accuracy(
         lin["omega"], lin["growth"], settings.steps_per_period, settings.rtol
@@ -150,20 +150,22 @@ def _step_plan(
     # Points that need a finer step (near V0, or a fast mode) take more steps per window.
     steps_needed = 2 * np.pi / (lin["omega"] * dt) / settings.steps_per_period
     group = np.maximum(np.ceil(np.log2(steps_needed * (1 - 1e-12))), 0).astype(int)
-    return a, lin, dt, group
+    return lin, dt, group
 
 
 def step_groups(
-    model: ShimmyModel, velocity: np.ndarray, settings: TimeDomainSettings | None = None
+    state_matrices: np.ndarray,
+    damper_state: int,
+    settings: TimeDomainSettings | None = None,
+    neutral: int | np.ndarray = 0,
 ) -> np.ndarray:
-    """The window group of every velocity: group g integrates windows of 2^g times
+    """The window group of every point: group g integrates windows of 2^g times
     ``steps_per_period * window_periods`` steps (g > 0 near V0, where the step must shrink).
 
-    :func:`integrate_to_cycle` runs its groups one after the other, so a sweep that batches
+    :func:`integrate_points` runs its groups one after the other, so a sweep that batches
     points by group lets a process pool run them side by side.
     """
-    vel = np.atleast_1d(np.asarray(velocity, dtype=float))
-    return _step_plan(model, vel, settings or TimeDomainSettings())[3]
+    return _step_plan(state_matrices, damper_state, settings or TimeDomainSettings(), neutral)[2]
 
 
 def integrate_to_cycle(
@@ -190,18 +192,52 @@ def integrate_to_cycle(
         In the order of the points given. A point's result depends on the other points of
         its batch only through rounding (numpy's kernels may sum in another order).
     """
-    settings = settings or TimeDomainSettings()
     vel = np.atleast_1d(np.asarray(velocity, dtype=float))
     cd = np.broadcast_to(np.asarray(damper_coefficient, dtype=float), vel.shape)
-    n, p = model.n_states, vel.size
-    x0 = np.broadcast_to(np.asarray(initial_state, dtype=float), (p, n))
     if not np.all(np.isfinite(cd) & (cd > 0)):
         raise ModelError("C_d must be finite and > 0 at every point", key="damper_coefficient")
+    b = -cd[:, None] * (model.mass_inverse @ model.damper_vector)[None, :]  # (P, n)
+    return integrate_points(
+        model.state_matrix(vel), b, model.damper_state, initial_state, settings,
+        neutral_mode_count(model, vel),
+    )  # fmt: skip
+
+
+def integrate_points(
+    state_matrices: np.ndarray,
+    damper_vectors: np.ndarray,
+    damper_state: int,
+    initial_state: np.ndarray,
+    settings: TimeDomainSettings | None = None,
+    neutral: int | np.ndarray = 0,
+) -> TimeDomainResult:
+    """:func:`integrate_to_cycle` for points that each carry their own matrices, so that one
+    batch can hold points of different models (a parameter study).
+
+    Parameters
+    ----------
+    state_matrices : (P, n, n) array
+        A = -M^-1 (K0 + V K1) of every point (Eq. 3).
+    damper_vectors : (P, n) array
+        b = -C_d M^-1 d of every point: x' = A x + b sgn(x_m) x_m^2.
+    damper_state : int
+        m, the state in the damper.
+    initial_state : (P, n) or (n,) array
+        x(0) of every point, not all zero.
+    settings : TimeDomainSettings, optional
+    neutral : int or (P,) int array
+        Eigenvalues that stay at 0 over the point's model's velocities (free coordinates),
+        left out of the growth rate.
+    """
+    settings = settings or TimeDomainSettings()
+    a = np.asarray(state_matrices, dtype=float)
+    b = np.asarray(damper_vectors, dtype=float)
+    p, n = b.shape
+    m = damper_state
+    x0 = np.broadcast_to(np.asarray(initial_state, dtype=float), (p, n))
     if not np.all(np.isfinite(x0)) or not np.all(np.abs(x0).max(axis=1) > 0):
         raise ModelError("the initial state must be finite and not all zero", key="initial_state")
-
-    a, lin, dt, group = _step_plan(model, vel, settings)
-    b = -cd[:, None] * (model.mass_inverse @ model.damper_vector)[None, :]  # (P, n)
+    lin, dt, group = _step_plan(a, m, settings, neutral)
 
     out = {
         "amplitude": np.full((p, n), np.nan),
@@ -216,7 +252,7 @@ def integrate_to_cycle(
         point["a"] = np.ascontiguousarray(np.transpose(a[i], (1, 2, 0)))  # (n, n, P)
         point["b"] = np.ascontiguousarray(b[i].T)
         point["h"] = dt[i]
-        result = _run_group(point, x0[i].T, model.damper_state, window_steps * 2**g, settings)
+        result = _run_group(point, x0[i].T, m, window_steps * 2**g, settings)
         for key, value in result.items():
             out[key][i] = value
     period = 2 * np.pi / np.where(np.isfinite(out["omega"]), out["omega"], lin["omega"])

@@ -10,6 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from shimmy_cli.cli import app
+from shimmy_cli.errors import ConfigError
 from tests.conftest import CONFIGS, PAPER, paper_constants
 
 BASE = (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]
@@ -185,3 +186,46 @@ def test_batched_critical_speeds_equal_one_model_at_a_time():
         np.testing.assert_allclose([c.omega0 for c in got], [c.omega0 for c in want], rtol=1e-9)
     # the sample spans models with and without crossings
     assert sum(len(c) for c in batch) > 20 and len({len(c) for c in batch}) >= 2
+
+
+def test_study_time_domain_is_each_combination_swept_alone_and_resumes(tmp_path):
+    """The combinations' points share batches; each still gets its own model's answer, and an
+    interrupted study resumes from its kept batches to the same table."""
+    from shimmy_cli.checkpoint import Checkpoint, sweep_key
+    from shimmy_cli.config import parse_config
+    from shimmy_cli.study import models_for, parameter_sets
+    from shimmy_cli.sweep import plan_sweep, run_study, run_sweep
+
+    text = (
+        BASE + "[sweep]\nvelocity = [300.0, 600.0, 1200.0]\nmethods = ['time_domain']\n"
+        "damper_coefficient = [2268.0, 4536.0]\n"
+        "[sweep.parameters]\nmechanical_trail = [2.0, 2.5, 3.0, 3.5]\n"
+        "[time_domain]\nbatch_points = 4\n"
+    )
+    cfg = parse_config(text, source="study.toml")
+    sets = parameter_sets(cfg)
+    models = models_for(cfg, sets)
+    study = run_study(cfg, models, sets.names, sets.values)
+    for model, trail in zip(models, sets.values[:, 0], strict=True):
+        alone = run_sweep(model, plan_sweep(cfg, model))
+        mine = study[study.mechanical_trail == trail].drop(columns="mechanical_trail")
+        pd.testing.assert_frame_equal(mine.reset_index(drop=True), alone, rtol=1e-10)
+
+    plan = plan_sweep(cfg, models[0])
+    directory = tmp_path / "partial"
+    seen = []
+
+    def stop_after_two_batches(done, total):
+        seen.append(done)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(cfg, models, sets.names, sets.values, progress=stop_after_two_batches,
+                  checkpoint=Checkpoint(directory, sweep_key(models, plan)))  # fmt: skip
+    kept = Checkpoint(directory, sweep_key(models, plan), resume=True)
+    assert kept.resumed == 2
+    resumed = run_study(cfg, models, sets.names, sets.values, checkpoint=kept)
+    pd.testing.assert_frame_equal(resumed, study)
+    with pytest.raises(ConfigError, match="another config or other settings"):
+        Checkpoint(directory, sweep_key(models[:3], plan), resume=True)
