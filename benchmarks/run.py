@@ -374,6 +374,53 @@ def case_monte_carlo(quick: bool) -> list[dict]:
     ]  # fmt: skip
 
 
+def case_study_time_domain(quick: bool) -> list[dict]:
+    """Time domain of a Monte Carlo study: all combinations in shared batches (run_study)
+    against one sweep per combination, the same work measured in the same run."""
+    from shimmy_cli.config import parse_config
+    from shimmy_cli.study import models_for, parameter_sets
+    from shimmy_cli.sweep import plan_sweep, run_study, run_sweep
+
+    n = 50 if quick else 1000
+    base = (ROOT / "configs" / "nose_gear.toml").read_text().split("[sweep]")[0]
+    text = base + (
+        "[sweep]\nvelocity = { start = 300.0, stop = 1500.0, num = 10 }\n"
+        "methods = ['time_domain']\n"
+        f"[sweep.samples]\nn = {n}\nseed = 1\n[sweep.samples.parameters]\n"
+        'mechanical_trail = { distribution = "normal", mean = 3.0, std = 0.2 }\n'
+    )
+    cfg = parse_config(text, source="benchmark")
+    sets = parameter_sets(cfg)
+    models = models_for(cfg, sets)
+    points = n * 10
+    rows = []
+    start = time.perf_counter()
+    for model in models:  # what a study did before its points shared batches
+        run_sweep(model, plan_sweep(cfg, model))
+    alone = time.perf_counter() - start
+    for workers in (1, 2):
+        start = time.perf_counter()
+        run_study(cfg, models, sets.names, sets.values, workers=workers)
+        wall = time.perf_counter() - start
+        rows.append(
+            dict(
+                case="10 study", method=f"time_domain, {n} samples x 10 V, shared batches",
+                points=points, workers=workers, wall_s=wall, points_per_s=points / wall,
+                accuracy=None, ns_per_period_point=None, peak_mb=peak_mb(),
+                one_sweep_per_sample_s=alone,
+            )
+        )  # fmt: skip
+    rows.insert(
+        0,
+        dict(
+            case="10 study", method=f"time_domain, {n} samples x 10 V, one sweep each",
+            points=points, workers=1, wall_s=alone, points_per_s=points / alone,
+            accuracy=None, ns_per_period_point=None, peak_mb=peak_mb(),
+        ),
+    )  # fmt: skip
+    return rows
+
+
 CASES = {
     "baseline": case_baseline,
     "td_1k": case_td_1k,
@@ -384,6 +431,7 @@ CASES = {
     "startup": case_startup,
     "dask": case_dask,
     "monte_carlo": case_monte_carlo,
+    "study_td": case_study_time_domain,
     "flops": case_flops,
 }
 

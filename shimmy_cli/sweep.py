@@ -343,18 +343,29 @@ def run_sweep(
     workers: int = 1,
     progress: ProgressCallback | None = None,
     checkpoint: Checkpoint | None = None,
-    time_domain: dict[str, Any] | None = None,
 ) -> pd.DataFrame:
     """Run every method of ``plan`` over its grid; returns a pandas DataFrame.
 
     ``progress(done, total)`` is called as grid points finish (time domain) or as a whole
     method finishes (the analytic methods). With a ``checkpoint``, finished time-domain
     batches are saved as they come and batches saved by an earlier run are reused.
-    ``time_domain``: the time-domain rows, already integrated (a study runs every
-    combination's points together).
     """
-    import pandas as pd
+    rows, folds = _sweep_rows(model, plan, workers, progress, checkpoint)
+    return _sweep_frame(model, plan, rows, folds)
 
+
+def _sweep_rows(
+    model: ShimmyModel,
+    plan: SweepPlan,
+    workers: int = 1,
+    progress: ProgressCallback | None = None,
+    checkpoint: Checkpoint | None = None,
+    time_domain: dict[str, Any] | None = None,
+) -> tuple[dict[str, np.ndarray], list[tuple[float, float]]]:
+    """Every method's rows, as one dict of columns, and the folds shooting found.
+
+    ``time_domain``: the time-domain rows, already integrated (a study runs every
+    combination's points together)."""
     total = plan.n_points * len(plan.methods)
     done = 0
     parts = []
@@ -381,17 +392,40 @@ def run_sweep(
             parts.append(time_domain)
         else:
             parts.append(_time_domain_rows(model, plan, workers, tick, checkpoint))
-    frame = pd.concat([pd.DataFrame(p) for p in parts], ignore_index=True)
+    return _concat_columns(parts), (folds if "shooting" in plan.methods else [])
+
+
+def _concat_columns(parts: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """Row dicts with the same columns, one after the other."""
+    return {key: np.concatenate([np.asarray(p[key]) for p in parts]) for key in parts[0]}
+
+
+def _sweep_frame(
+    model: ShimmyModel,
+    plan: SweepPlan,
+    rows: dict[str, np.ndarray],
+    folds: list[Any],
+    leading: tuple[str, ...] = (),
+) -> pd.DataFrame:
+    """The table from row columns: sorted by ``leading`` columns (a study's parameters, in
+    the order of its combinations, as ``_combination``), then method, C_d, V and branch."""
+    import pandas as pd
+
+    frame = pd.DataFrame(rows)
     frame["newton_iterations"] = frame["newton_iterations"].astype("Int64")
     frame["method"] = pd.Categorical(frame["method"], categories=list(METHODS))
-    frame = frame.sort_values(["method", "Cd", "V", "branch"], kind="stable", ignore_index=True)
+    order = ["_combination"] if leading else []
+    frame = frame.sort_values(
+        [*order, "method", "Cd", "V", "branch"], kind="stable", ignore_index=True
+    )
     frame["method"] = frame["method"].astype(str)
     for col in ("stability", "reason"):
         frame[col] = frame[col].astype(object).where(frame[col].notna(), None)
-    frame = frame[table_columns(model)]
+    frame = frame[[*leading, *table_columns(model)]]
     if plan.velocity_unit is not None:
-        frame.insert(1, velocity_column(plan.velocity_unit), frame["V"] / plan.velocity_factor)
-    frame.attrs["folds"] = folds if "shooting" in plan.methods else []
+        at = len(leading) + 1
+        frame.insert(at, velocity_column(plan.velocity_unit), frame["V"] / plan.velocity_factor)
+    frame.attrs["folds"] = folds
     return frame
 
 
@@ -817,9 +851,6 @@ def run_study(
     the models); the other methods run combination by combination, each vectorized over
     its grid.
     """
-    import pandas as pd
-
-    frames = []
     plans = [plan_sweep(config, m, methods, source, scheduler=scheduler) for m in models]
     total = sum(p.n_points * len(p.methods) for p in plans)
     done = 0
@@ -835,16 +866,20 @@ def run_study(
         if "time_domain" in plans[0].methods
         else [None] * len(models)
     )
-    for model, plan, row, td in zip(models, plans, values, rows, strict=True):
-        frame = run_sweep(model, plan, workers, _increments(advance), time_domain=td)
-        for j, name in enumerate(names):
-            frame.insert(j, name, float(row[j]))
+    parts, folds = [], []
+    for i, (model, plan, row, td) in enumerate(zip(models, plans, values, rows, strict=True)):
+        columns, found = _sweep_rows(model, plan, workers, _increments(advance), None, td)
+        k = columns["V"].size
         params = dict(zip(names, map(float, row), strict=True))
-        folds = [{"parameters": params, "between": list(f)} for f in frame.attrs.get("folds", [])]
-        frames.append((frame, folds))
-    table = pd.concat([f for f, _ in frames], ignore_index=True)
-    table.attrs["folds"] = [fold for _, folds in frames for fold in folds]
-    return table
+        parts.append(
+            {
+                "_combination": np.full(k, i),
+                **{n: np.full(k, x) for n, x in params.items()},
+                **columns,
+            }
+        )
+        folds += [{"parameters": params, "between": list(f)} for f in found]
+    return _sweep_frame(models[0], plans[0], _concat_columns(parts), folds, tuple(names))
 
 
 def _increments(advance: Callable[[int], None]) -> ProgressCallback:
