@@ -404,7 +404,7 @@ def case_study_time_domain(quick: bool) -> list[dict]:
         wall = time.perf_counter() - start
         rows.append(
             dict(
-                case="10 study", method=f"time_domain, {n} samples x 10 V, shared batches",
+                case=f"10 study, {n} x 10 V", method="time_domain, shared batches",
                 points=points, workers=workers, wall_s=wall, points_per_s=points / wall,
                 accuracy=None, ns_per_period_point=None, peak_mb=peak_mb(),
                 one_sweep_per_sample_s=alone,
@@ -413,7 +413,7 @@ def case_study_time_domain(quick: bool) -> list[dict]:
     rows.insert(
         0,
         dict(
-            case="10 study", method=f"time_domain, {n} samples x 10 V, one sweep each",
+            case=f"10 study, {n} x 10 V", method="time_domain, one sweep per sample",
             points=points, workers=1, wall_s=alone, points_per_s=points / alone,
             accuracy=None, ns_per_period_point=None, peak_mb=peak_mb(),
         ),
@@ -455,27 +455,9 @@ def fmt(x, spec: str) -> str:
     return "-" if x is None else format(x, spec)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="small grids, for a smoke run")
-    parser.add_argument("--case", choices=list(CASES), help=argparse.SUPPRESS)
-    parser.add_argument("--json", type=Path, default=None, help="where to write the rows")
-    args = parser.parse_args()
-    if args.case:
-        run_child(args.case, args.quick)
-        return
-    out = args.json or (
-        ROOT / "benchmarks" / ("results-quick.json" if args.quick else "results.json")
-    )
-    rows: list[dict] = []
-    for name in CASES:
-        env = dict(os.environ)
-        if name == "flops":
-            env.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-        cmd = [sys.executable, __file__, "--case", name] + (["--quick"] if args.quick else [])
-        done = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env, cwd=ROOT)
-        rows += json.loads(done.stdout.strip().splitlines()[-1])
-        print(f"ran {name}", file=sys.stderr)
+def table_lines(rows: list[dict]) -> tuple[list[str], float]:
+    """The printed table of ``rows`` (ratios to the baseline filled in) and the arithmetic
+    limit in ns per simulated period per point."""
     base = next(r for r in rows if r["case"] == "1 baseline")
     peak = next(r for r in rows if r["case"] == "peak")["gflops"]
     for r in rows:
@@ -497,6 +479,31 @@ def main() -> None:
         f"\npeak {peak:.2f} GFLOP/s on one core (dgemm); RK4 needs {FLOPS_PER_STEP} flops per step, "
         f"32 steps per period: arithmetic limit {limit_ns:.0f} ns per simulated period per point"
     )
+    return lines, limit_ns
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small grids, for a smoke run")
+    parser.add_argument("--case", choices=list(CASES), help=argparse.SUPPRESS)
+    parser.add_argument("--json", type=Path, default=None, help="where to write the rows")
+    args = parser.parse_args()
+    if args.case:
+        run_child(args.case, args.quick)
+        return
+    out = args.json or (
+        ROOT / "benchmarks" / ("results-quick.json" if args.quick else "results.json")
+    )
+    rows: list[dict] = []
+    for name in CASES:
+        env = dict(os.environ)
+        if name == "flops":
+            env.update(OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+        cmd = [sys.executable, __file__, "--case", name] + (["--quick"] if args.quick else [])
+        done = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env, cwd=ROOT)
+        rows += json.loads(done.stdout.strip().splitlines()[-1])
+        print(f"ran {name}", file=sys.stderr)
+    lines, limit_ns = table_lines(rows)
     print("\n".join(lines))
     meta = dict(
         date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), quick=args.quick,
