@@ -35,7 +35,13 @@ from shimmy_cli.config import (
 )
 from shimmy_cli.errors import ConfigError, ShimmyError, SolverError
 from shimmy_cli.harmonic_balance import harmonic_balance
-from shimmy_cli.linear import critical_speeds, neutral_mode_count, stability_margin
+from shimmy_cli.linear import (
+    Crossing,
+    critical_speeds,
+    critical_speeds_batch,
+    neutral_mode_count,
+    stability_margin,
+)
 from shimmy_cli.model import ShimmyModel
 from shimmy_cli.perturbation import limit_cycle_amplitude, limit_cycle_frequency, multiple_scales
 from shimmy_cli.shooting import ShootingSettings, periodic_orbits
@@ -361,11 +367,12 @@ def _sweep_rows(
     progress: ProgressCallback | None = None,
     checkpoint: Checkpoint | None = None,
     time_domain: dict[str, Any] | None = None,
+    crossings: list[Crossing] | None = None,
 ) -> tuple[dict[str, np.ndarray], list[tuple[float, float]]]:
     """Every method's rows, as one dict of columns, and the folds shooting found.
 
-    ``time_domain``: the time-domain rows, already integrated (a study runs every
-    combination's points together)."""
+    ``time_domain`` and ``crossings``: the time-domain rows and the model's stability
+    crossings, if already found (a study finds every combination's together)."""
     total = plan.n_points * len(plan.methods)
     done = 0
     parts = []
@@ -379,7 +386,7 @@ def _sweep_rows(
 
     for method in plan.methods:
         if method == "perturbation":
-            parts.append(_perturbation_rows(model, plan))
+            parts.append(_perturbation_rows(model, plan, crossings))
             tick(plan.n_points)
         elif method == "harmonic_balance":
             parts.append(_harmonic_balance_rows(model, plan))
@@ -484,14 +491,18 @@ def _without_cycle(
     return status, amplitude
 
 
-def _perturbation_rows(model: ShimmyModel, plan: SweepPlan) -> dict[str, Any]:
+def _perturbation_rows(
+    model: ShimmyModel, plan: SweepPlan, crossings: list[Crossing] | None = None
+) -> dict[str, Any]:
+    """Multiple-scales rows; ``crossings``: the model's, if already found (a study finds
+    every combination's together)."""
     v, cd = _grid(plan)
     status, amplitude = _without_cycle(model, v, plan.neutral_modes)
     omega = np.full(v.size, np.nan)
     stability = np.full(v.size, None, dtype=object)
-    hopf = [
-        c for c in critical_speeds(model, plan.search_range, plan.grid_points) if c.kind == "hopf"
-    ]
+    if crossings is None:
+        crossings = critical_speeds(model, plan.search_range, plan.grid_points)
+    hopf = [c for c in crossings if c.kind == "hopf"]
     if hopf:
         # each point takes the multiple-scales result of the nearest Hopf point
         nearest = np.abs(v[:, None] - np.array([c.V0 for c in hopf])[None, :]).argmin(axis=1)
@@ -866,9 +877,16 @@ def run_study(
         if "time_domain" in plans[0].methods
         else [None] * len(models)
     )
+    crossings = (
+        critical_speeds_batch(models, plans[0].search_range, plans[0].grid_points)
+        if "perturbation" in plans[0].methods
+        else [None] * len(models)
+    )
     parts, folds = [], []
-    for i, (model, plan, row, td) in enumerate(zip(models, plans, values, rows, strict=True)):
-        columns, found = _sweep_rows(model, plan, workers, _increments(advance), None, td)
+    for i, (model, plan, row, td, cr) in enumerate(
+        zip(models, plans, values, rows, crossings, strict=True)
+    ):
+        columns, found = _sweep_rows(model, plan, workers, _increments(advance), None, td, cr)
         k = columns["V"].size
         params = dict(zip(names, map(float, row), strict=True))
         parts.append(

@@ -188,16 +188,17 @@ def test_batched_critical_speeds_equal_one_model_at_a_time():
     assert sum(len(c) for c in batch) > 20 and len({len(c) for c in batch}) >= 2
 
 
-def test_study_time_domain_is_each_combination_swept_alone_and_resumes(tmp_path):
-    """The combinations' points share batches; each still gets its own model's answer, and an
-    interrupted study resumes from its kept batches to the same table."""
+def test_study_is_each_combination_swept_alone_and_resumes(tmp_path):
+    """The combinations share time-domain batches and one batch of critical speeds; each still
+    gets its own model's answer, and an interrupted study resumes to the same table."""
     from shimmy_cli.checkpoint import Checkpoint, sweep_key
     from shimmy_cli.config import parse_config
     from shimmy_cli.study import models_for, parameter_sets
     from shimmy_cli.sweep import plan_sweep, run_study, run_sweep
 
     text = (
-        BASE + "[sweep]\nvelocity = [300.0, 600.0, 1200.0]\nmethods = ['time_domain']\n"
+        BASE
+        + "[sweep]\nvelocity = [300.0, 600.0, 1200.0]\nmethods = ['perturbation', 'time_domain']\n"
         "damper_coefficient = [2268.0, 4536.0]\n"
         "[sweep.parameters]\nmechanical_trail = [2.0, 2.5, 3.0, 3.5]\n"
         "[time_domain]\nbatch_points = 4\n"
