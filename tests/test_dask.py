@@ -58,6 +58,24 @@ def test_dask_table_equals_the_local_pool(tmp_path, cluster, study):
     pd.testing.assert_frame_equal(pd.read_parquet(out), local)
 
 
+def test_a_parameter_study_on_dask_equals_the_local_pool(tmp_path, cluster):
+    """A study's shared batches mix combinations; on the cluster they give the same table."""
+    config = tmp_path / "study.toml"
+    config.write_text(
+        BASE + "[sweep]\nvelocity = { start = 300.0, stop = 1500.0, num = 8 }\n"
+        "methods = ['time_domain']\n[sweep.parameters]\nmechanical_trail = [2.0, 2.5, 3.0]\n"
+        "[time_domain]\nbatch_points = 5\n"
+    )
+    local, remote = tmp_path / "local.parquet", tmp_path / "dask.parquet"
+    cmd = [sys.executable, "-m", "shimmy_cli", "sweep", str(config), "-q", "--workers", "2"]
+    subprocess.run([*cmd, "-o", str(local)], check=True, capture_output=True)
+    r = subprocess.run(
+        run(config, remote, cluster.scheduler_address), capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    pd.testing.assert_frame_equal(pd.read_parquet(remote), pd.read_parquet(local))
+
+
 def test_a_killed_dask_worker_is_survived(tmp_path, cluster, study):
     config, local = study
     out = tmp_path / "dask.parquet"

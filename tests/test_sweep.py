@@ -115,6 +115,27 @@ def test_workers_do_not_change_the_table():
     pd.testing.assert_frame_equal(one, two)
 
 
+def test_batches_hold_one_step_group_each_and_the_pool_counts_them():
+    """Near V0 the step is refined (a higher group); such points get batches of their own,
+    run first, and two batches mean two processes even when the points would fit in one."""
+    from shimmy_cli.sweep import time_domain_batches
+    from shimmy_cli.time_domain import step_groups
+
+    _, model, plan = make(
+        "velocity = { start = 200.0, stop = 1500.0, num = 30 }\nmethods = ['time_domain']"
+    )
+    a = model.state_matrix(plan.velocities)
+    groups = step_groups(a, model.damper_state, plan.time_domain)
+    assert groups.max() > groups.min()  # V = 200 is 4 in/s above V0: finer steps there
+    batches = time_domain_batches(a, model.damper_state, plan)
+    assert sorted(np.concatenate(batches).tolist()) == list(range(30))
+    assert [len(set(groups[b])) for b in batches] == [1] * len(batches)
+    assert groups[batches[0][0]] == groups.max()
+    assert (
+        sweep_module.pool_size(model, plan, 2) == 2 and sweep_module.pool_size(model, plan, 1) == 1
+    )
+
+
 def test_parquet_and_csv_round_trip(tmp_path):
     _, model, plan = make("velocity = [150.0, 400.0, 800.0]")
     frame = run_sweep(model, plan)
