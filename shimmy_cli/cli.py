@@ -272,7 +272,6 @@ def sweep(
     model = models[0]
 
     def open_checkpoints() -> Any:
-
         from shimmy_cli.checkpoint import Checkpoint, partial_directory, sweep_key
 
         partial = partial_directory(out)
@@ -356,9 +355,7 @@ def sweep(
         shutil.rmtree(partial, ignore_errors=True)
     failed = int(frame.status.isin(["not_converged", "diverged"]).sum())
     if not quiet:
-        from shimmy_cli.sweep import pool_size
-
-        used = pool_size(models, plan, n_workers)
+        used = frame.attrs.get("processes", 1)
         where = f"{used} worker processes" if used > 1 else "in-process"
         if plan.scheduler is not None and "time_domain" in plan.methods:
             where = f"time domain on the Dask cluster at {plan.scheduler}"

@@ -275,22 +275,15 @@ def plan_sweep(
     )
 
 
-def pool_size(
-    model: ShimmyModel | list[ShimmyModel],
-    plan: SweepPlan,
-    workers: int,
-    batches: int | None = None,
-) -> int:
+def pool_size(model: ShimmyModel, plan: SweepPlan, workers: int, batches: int | None = None) -> int:
     """Processes the time domain will really use: 1 (in-process) for one worker or one batch.
 
-    ``model`` may be a study's list of models; ``batches`` is the number of batches left to
-    run (all of the plan's by default)."""
+    ``batches`` is the number of batches left to run (all of the plan's by default)."""
     if "time_domain" not in plan.methods:
         return 1
     if batches is None:
-        models = model if isinstance(model, list) else [model]
-        a = np.concatenate([mo.state_matrix(_time_domain_velocities(mo, plan)[0]) for mo in models])
-        batches = len(time_domain_batches(a, models[0].damper_state, plan))
+        a = model.state_matrix(_time_domain_velocities(model, plan)[0])
+        batches = len(time_domain_batches(a, model.damper_state, plan))
     return 1 if workers <= 1 or batches <= 1 else min(workers, batches)
 
 
@@ -356,49 +349,75 @@ def run_sweep(
     method finishes (the analytic methods). With a ``checkpoint``, finished time-domain
     batches are saved as they come and batches saved by an earlier run are reused.
     """
-    rows, folds = _sweep_rows(model, plan, workers, progress, checkpoint)
-    return _sweep_frame(model, plan, rows, folds)
+    results, processes = _run_models([model], [plan], workers, progress, checkpoint)
+    columns, folds = results[0]
+    frame = _sweep_frame(model, plan, columns, folds)
+    frame.attrs["processes"] = processes
+    return frame
 
 
-def _sweep_rows(
-    model: ShimmyModel,
-    plan: SweepPlan,
-    workers: int = 1,
-    progress: ProgressCallback | None = None,
-    checkpoint: Checkpoint | None = None,
-    time_domain: dict[str, Any] | None = None,
-    crossings: list[Crossing] | None = None,
-) -> tuple[dict[str, np.ndarray], list[tuple[float, float]]]:
-    """Every method's rows, as one dict of columns, and the folds shooting found.
-
-    ``time_domain`` and ``crossings``: the time-domain rows and the model's stability
-    crossings, if already found (a study finds every combination's together)."""
-    total = plan.n_points * len(plan.methods)
+def _run_models(
+    models: list[ShimmyModel],
+    plans: list[SweepPlan],
+    workers: int,
+    progress: ProgressCallback | None,
+    checkpoint: Checkpoint | None,
+) -> tuple[list[tuple[dict[str, np.ndarray], list[Any]]], int]:
+    """Every method over every model's grid: each model's row columns and folds, and the
+    processes the time domain used. The time-domain points of all models are integrated
+    together, and a study's crossings are found in one batched search."""
+    total = sum(p.n_points * len(p.methods) for p in plans)
     done = 0
-    parts = []
-    folds: list[tuple[float, float]] = []
 
-    def tick(n: int) -> None:
+    def advance(n: int) -> None:
         nonlocal done
         done += n
         if progress is not None:
             progress(done, total)
 
+    methods = plans[0].methods
+    time_domain, processes = (
+        _time_domain_study(models, plans, workers, advance, checkpoint)
+        if "time_domain" in methods
+        else ([None] * len(models), 1)
+    )
+    crossings = (
+        critical_speeds_batch(models, plans[0].search_range, plans[0].grid_points)
+        if "perturbation" in methods and len(models) > 1
+        else [None] * len(models)
+    )
+    results = [
+        _sweep_rows(model, plan, advance, td, cr)
+        for model, plan, td, cr in zip(models, plans, time_domain, crossings, strict=True)
+    ]
+    return results, processes
+
+
+def _sweep_rows(
+    model: ShimmyModel,
+    plan: SweepPlan,
+    advance: Callable[[int], None],
+    time_domain: dict[str, Any] | None = None,
+    crossings: list[Crossing] | None = None,
+) -> tuple[dict[str, np.ndarray], list[tuple[float, float]]]:
+    """Every method's rows, as one dict of columns, and the folds shooting found.
+
+    ``time_domain``: the time-domain rows, already integrated; ``crossings``: the model's
+    stability crossings, if already found. ``advance(n)`` is told of each method's points."""
+    parts = []
+    folds: list[tuple[float, float]] = []
     for method in plan.methods:
         if method == "perturbation":
             parts.append(_perturbation_rows(model, plan, crossings))
-            tick(plan.n_points)
         elif method == "harmonic_balance":
             parts.append(_harmonic_balance_rows(model, plan))
-            tick(plan.n_points)
         elif method == "shooting":
             rows, folds = _shooting_rows(model, plan)
             parts.append(rows)
-            tick(plan.n_points)
-        elif time_domain is not None:
-            parts.append(time_domain)
         else:
-            parts.append(_time_domain_rows(model, plan, workers, tick, checkpoint))
+            parts.append(time_domain)
+            continue  # its points were counted as its batches finished
+        advance(plan.n_points)
     return _concat_columns(parts), (folds if "shooting" in plan.methods else [])
 
 
@@ -694,26 +713,17 @@ def _worker_init() -> None:
             os._exit(1)
 
 
-def _time_domain_rows(
-    model: ShimmyModel,
-    plan: SweepPlan,
-    workers: int,
-    tick: Callable[[int], None],
-    checkpoint: Checkpoint | None = None,
-) -> dict[str, Any]:
-    return _time_domain_study([model], [plan], workers, tick, checkpoint)[0]
-
-
 def _time_domain_study(
     models: list[ShimmyModel],
     plans: list[SweepPlan],
     workers: int,
     tick: Callable[[int], None],
     checkpoint: Checkpoint | None = None,
-) -> list[dict[str, Any]]:
+) -> tuple[list[dict[str, Any]], int]:
     """Time-domain rows of every model (a study's combinations, or one sweep's model), their
-    points integrated together in shared batches: a combination of ten velocities alone
-    would leave a batch nearly empty, and a batch costs per step whatever it holds."""
+    points integrated together in shared batches (a combination of ten velocities alone
+    would leave a batch nearly empty, and a batch costs per step whatever it holds), and
+    the processes that ran them."""
     plan = plans[0]  # one config: the settings, grid kind and scaling are the same for all
     pairs = list(zip(models, plans, strict=True))
     parts = [_time_domain_velocities(mo, pl) for mo, pl in pairs]
@@ -774,10 +784,11 @@ def _time_domain_study(
     elif todo:
         _run_pool(jobs, processes, store)
     results = (amplitude, omega, status, sim_time, periods)
-    return [
+    tables = [
         _time_domain_table(mo, pl, *(x[owner == j] for x in results))
         for j, (mo, pl) in enumerate(pairs)
     ]
+    return tables, processes
 
 
 def _time_domain_velocities(model: ShimmyModel, plan: SweepPlan) -> tuple[np.ndarray, np.ndarray]:
@@ -863,30 +874,9 @@ def run_study(
     its grid.
     """
     plans = [plan_sweep(config, m, methods, source, scheduler=scheduler) for m in models]
-    total = sum(p.n_points * len(p.methods) for p in plans)
-    done = 0
-
-    def advance(n: int) -> None:
-        nonlocal done
-        done += n
-        if progress is not None:
-            progress(done, total)
-
-    rows = (
-        _time_domain_study(models, plans, workers, advance, checkpoint)
-        if "time_domain" in plans[0].methods
-        else [None] * len(models)
-    )
-    crossings = (
-        critical_speeds_batch(models, plans[0].search_range, plans[0].grid_points)
-        if "perturbation" in plans[0].methods
-        else [None] * len(models)
-    )
+    results, processes = _run_models(models, plans, workers, progress, checkpoint)
     parts, folds = [], []
-    for i, (model, plan, row, td, cr) in enumerate(
-        zip(models, plans, values, rows, crossings, strict=True)
-    ):
-        columns, found = _sweep_rows(model, plan, workers, _increments(advance), None, td, cr)
+    for i, (row, (columns, found)) in enumerate(zip(values, results, strict=True)):
         k = columns["V"].size
         params = dict(zip(names, map(float, row), strict=True))
         parts.append(
@@ -897,16 +887,6 @@ def run_study(
             }
         )
         folds += [{"parameters": params, "between": list(f)} for f in found]
-    return _sweep_frame(models[0], plans[0], _concat_columns(parts), folds, tuple(names))
-
-
-def _increments(advance: Callable[[int], None]) -> ProgressCallback:
-    """A progress callback of one sweep (cumulative counts) that advances a study's total."""
-    seen = 0
-
-    def progress(done: int, _total: int) -> None:
-        nonlocal seen
-        advance(done - seen)
-        seen = done
-
-    return progress
+    frame = _sweep_frame(models[0], plans[0], _concat_columns(parts), folds, tuple(names))
+    frame.attrs["processes"] = processes
+    return frame
