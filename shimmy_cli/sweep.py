@@ -688,11 +688,16 @@ def _run_pool(jobs: dict[int, tuple[Any, ...]], processes: int, store: Callable[
 def _stop(pool: ProcessPoolExecutor) -> None:
     # shutdown(cancel_futures) drops the queue but waits for running batches: end them too
     processes = list(getattr(pool, "_processes", {}).values())
+    manager = getattr(pool, "_executor_manager_thread", None)
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
         process.kill()  # SIGKILL: a worker told to stop mid-batch has nothing worth saying
     for process in processes:
         process.join(timeout=5)
+    if manager is not None:
+        # its clean-up closes a pipe that the interpreter's exit hook may write to: let it
+        # finish first (CPython 3.11 races there and prints a traceback)
+        manager.join(timeout=5)
 
 
 def _worker_init() -> None:
