@@ -37,10 +37,9 @@ V_RANGE = (250.0, 2000.0)
 
 
 def paper_model():
-    from shimmy_cli.config import load_config
-    from shimmy_cli.model import build_model
+    from shimmy_cli.models.build import load_model
 
-    return build_model(load_config(ROOT / "configs" / "nose_gear.toml").model)
+    return load_model(ROOT / "configs" / "nose_gear.toml")[1]
 
 
 def velocities(n: int) -> np.ndarray:
@@ -91,9 +90,9 @@ def accuracy(
 
 
 def sweep_plan(n_v: int, cds: list[float], methods: list[str], td: str = ""):
-    from shimmy_cli.config import parse_config
-    from shimmy_cli.model import build_model
-    from shimmy_cli.sweep import plan_sweep
+    from shimmy_cli.io.config import parse_config
+    from shimmy_cli.models.build import build_model
+    from shimmy_cli.studies.sweep import plan_sweep
 
     base = (ROOT / "configs" / "nose_gear.toml").read_text().split("[sweep]")[0]
     text = (
@@ -111,7 +110,7 @@ def sweep_plan(n_v: int, cds: list[float], methods: list[str], td: str = ""):
 
 def case_baseline(quick: bool) -> list[dict]:
     """One solve_ivp (RK45, Python RHS) per point, at the loosest tolerance giving 0.1 %."""
-    from shimmy_cli.time_domain import integrate_to_cycle
+    from shimmy_cli.solvers.time_domain import integrate_to_cycle
 
     model = paper_model()
     n = 4 if quick else 24
@@ -148,7 +147,7 @@ def case_baseline(quick: bool) -> list[dict]:
 def time_domain_case(
     label: str, n_v: int, cds: list[float], workers: int, quick: bool, td: str = ""
 ):
-    from shimmy_cli.sweep import run_sweep
+    from shimmy_cli.studies.sweep import run_sweep
 
     model, plan = sweep_plan(n_v, cds, ["time_domain"], td)
     warm_model, warm_plan = sweep_plan(4, cds[:1], ["time_domain"], td)
@@ -174,7 +173,7 @@ def time_domain_case(
 def loosest_rtol(n_v: int, quick: bool) -> float:
     """shimmy's loosest settling tolerance that still gives 0.1 % amplitudes: the footing the
     baseline is measured on. The reference runs as long as the default (tightest) run needed."""
-    from shimmy_cli.sweep import run_sweep
+    from shimmy_cli.studies.sweep import run_sweep
 
     model, plan = sweep_plan(n_v, [CD], ["time_domain"])
     first = run_sweep(model, plan)
@@ -222,7 +221,7 @@ def case_grid(quick: bool) -> list[dict]:
 
 
 def case_analytic(quick: bool) -> list[dict]:
-    from shimmy_cli.sweep import run_sweep
+    from shimmy_cli.studies.sweep import run_sweep
 
     n = 10000 if quick else 100000
     rows = []
@@ -246,7 +245,7 @@ def case_analytic(quick: bool) -> list[dict]:
 
 
 def case_shooting(quick: bool) -> list[dict]:
-    from shimmy_cli.sweep import run_sweep
+    from shimmy_cli.studies.sweep import run_sweep
 
     rows = []
     warm_model, warm_plan = sweep_plan(4, [CD], ["shooting"])
@@ -312,7 +311,7 @@ def case_dask(quick: bool) -> list[dict]:
 
     from distributed import LocalCluster
 
-    from shimmy_cli.sweep import run_sweep
+    from shimmy_cli.studies.sweep import run_sweep
 
     n = 1000 if quick else 10000
     model, plan = sweep_plan(n, [CD], ["time_domain"])
@@ -345,9 +344,9 @@ def case_dask(quick: bool) -> list[dict]:
 
 def case_monte_carlo(quick: bool) -> list[dict]:
     """Critical speeds of Monte Carlo samples (stability chart), per sample."""
-    from shimmy_cli.config import parse_config
-    from shimmy_cli.critical_speed import stability_chart
-    from shimmy_cli.study import models_for, parameter_sets
+    from shimmy_cli.io.config import parse_config
+    from shimmy_cli.studies.critical_speed import stability_chart
+    from shimmy_cli.studies.parameters import models_for, parameter_sets
 
     n = 1000 if quick else 100000
     base = (ROOT / "configs" / "nose_gear.toml").read_text().split("[sweep]")[0]
@@ -377,9 +376,9 @@ def case_monte_carlo(quick: bool) -> list[dict]:
 def case_study_time_domain(quick: bool) -> list[dict]:
     """Time domain of a Monte Carlo study: all combinations in shared batches (run_study)
     against one sweep per combination, the same work measured in the same run."""
-    from shimmy_cli.config import parse_config
-    from shimmy_cli.study import models_for, parameter_sets
-    from shimmy_cli.sweep import plan_sweep, run_study, run_sweep
+    from shimmy_cli.io.config import parse_config
+    from shimmy_cli.studies.parameters import models_for, parameter_sets
+    from shimmy_cli.studies.sweep import plan_sweep, run_study, run_sweep
 
     n = 50 if quick else 1000
     base = (ROOT / "configs" / "nose_gear.toml").read_text().split("[sweep]")[0]

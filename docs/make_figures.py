@@ -13,10 +13,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from shimmy_cli.config import load_config
-from shimmy_cli.model import build_model
+from shimmy_cli.models.build import load_model
 from shimmy_cli.plotting import plot_amplitudes
-from shimmy_cli.sweep import default_workers, plan_sweep, run_sweep
+from shimmy_cli.studies.sweep import default_workers, plan_sweep, run_sweep
 
 DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
@@ -25,8 +24,7 @@ ROOT = DOCS.parent
 def amplitude_vs_velocity(out: Path = DOCS / "amplitude_vs_velocity.png") -> Path:
     """Sweep the paper's nose gear and plot amplitude against V (the paper's Fig. 4/5)."""
     config_path = ROOT / "configs" / "nose_gear.toml"
-    cfg = load_config(config_path)
-    model = build_model(cfg.model)
+    cfg, model = load_model(config_path)
     plan = plan_sweep(cfg, model, source=str(config_path))
     frame = run_sweep(model, plan, workers=default_workers())
     metadata = {"config": cfg.model_dump(mode="json"), "methods": list(plan.methods)}

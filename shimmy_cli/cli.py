@@ -117,14 +117,13 @@ def critical_speed(
     every combination and crossing."""
 
     def work() -> Any:
-        from shimmy_cli.config import load_config
-        from shimmy_cli.critical_speed import critical_speed_report, stability_chart
         from shimmy_cli.errors import ConfigError
-        from shimmy_cli.model import build_model
-        from shimmy_cli.study import models_for, parameter_sets
-        from shimmy_cli.table import resolve_output, write_table
+        from shimmy_cli.io.table import resolve_output, write_table
+        from shimmy_cli.models.build import load_model
+        from shimmy_cli.studies.critical_speed import critical_speed_report, stability_chart
+        from shimmy_cli.studies.parameters import models_for, parameter_sets
 
-        cfg = load_config(config)
+        cfg, model = load_model(config)
         settings = cfg.critical_speed
         vrange = tuple(settings.velocity_range)
         sets = parameter_sets(cfg, str(config))
@@ -134,9 +133,7 @@ def critical_speed(
                     "-o: a stability chart needs [sweep.parameters] or [sweep.samples]; "
                     "without them use --json"
                 )
-            report = critical_speed_report(
-                build_model(cfg.model), vrange, settings.grid_points, verify
-            )
+            report = critical_speed_report(model, vrange, settings.grid_points, verify)
             return {"config": str(config), "name": cfg.name, "model": cfg.model.kind, **report}
         target = resolve_output(output) if output is not None else None
         models = models_for(cfg, sets, str(config))
@@ -243,27 +240,25 @@ def sweep(
     import time
 
     def work() -> tuple[Any, ...]:
-        from shimmy_cli.config import check_methods, load_config
-        from shimmy_cli.model import build_model
-        from shimmy_cli.sweep import default_workers, plan_sweep
-        from shimmy_cli.table import resolve_output
+        from shimmy_cli.io.config import check_methods
+        from shimmy_cli.io.table import resolve_output
+        from shimmy_cli.models.build import load_model
+        from shimmy_cli.studies.sweep import default_workers, plan_sweep
 
-        cfg = load_config(config)
+        cfg, model = load_model(config)
         out, out_fmt = resolve_output(output or Path(config.stem + ".parquet"), fmt)
         chosen = (
             check_methods((m.strip() for m in methods.split(",") if m.strip()), "--methods")
             if methods is not None
             else None
         )
-        from shimmy_cli.study import models_for, parameter_sets
+        from shimmy_cli.studies.parameters import models_for, parameter_sets
 
         sets = parameter_sets(cfg, str(config))
-        models = (
-            models_for(cfg, sets, str(config)) if sets is not None else [build_model(cfg.model)]
-        )
+        models = models_for(cfg, sets, str(config)) if sets is not None else [model]
         plan = plan_sweep(cfg, models[0], chosen, source=str(config), scheduler=scheduler)
         if plan.scheduler is not None and "time_domain" in plan.methods:
-            from shimmy_cli.sweep import dask_client
+            from shimmy_cli.studies.sweep import dask_client
 
             dask_client(plan.scheduler).close()  # reachable, and dask installed: say so now
         return cfg, models, sets, chosen, plan, out, out_fmt, workers or default_workers()
@@ -272,7 +267,7 @@ def sweep(
     model = models[0]
 
     def open_checkpoints() -> Any:
-        from shimmy_cli.checkpoint import Checkpoint, partial_directory, sweep_key
+        from shimmy_cli.io.checkpoint import Checkpoint, partial_directory, sweep_key
 
         partial = partial_directory(out)
         return partial, Checkpoint(partial, sweep_key(models, plan), resume)
@@ -290,7 +285,7 @@ def sweep(
         with _ProgressReporter(quiet, plan.n_points * len(plan.methods)) as progress:
 
             def run() -> Any:
-                from shimmy_cli.sweep import run_study, run_sweep
+                from shimmy_cli.studies.sweep import run_study, run_sweep
 
                 if sets is None:
                     return run_sweep(model, plan, n_workers, progress, checkpoint)
@@ -326,7 +321,7 @@ def sweep(
         import numpy
         import scipy
 
-        from shimmy_cli.table import write_table
+        from shimmy_cli.io.table import write_table
 
         metadata = {
             "shimmy_version": __version__,
@@ -483,15 +478,17 @@ def simulate(
     def work() -> tuple[Any, ...]:
         import numpy as np
 
-        from shimmy_cli.config import load_config
         from shimmy_cli.errors import ConfigError
-        from shimmy_cli.model import build_model
-        from shimmy_cli.sweep import initial_states, resolve_initial_state, time_domain_settings
-        from shimmy_cli.table import resolve_output
-        from shimmy_cli.time_domain import integrate_to_cycle, time_history
+        from shimmy_cli.io.table import resolve_output
+        from shimmy_cli.models.build import load_model
+        from shimmy_cli.solvers.time_domain import integrate_to_cycle, time_history
+        from shimmy_cli.studies.sweep import (
+            initial_states,
+            resolve_initial_state,
+            time_domain_settings,
+        )
 
-        cfg = load_config(config)
-        model = build_model(cfg.model)
+        cfg, model = load_model(config)
         c_d = model.damper_coefficient if cd is None else cd
         if not (np.isfinite(velocity) and velocity >= 0):
             raise ConfigError(f"--velocity: expected a finite velocity >= 0, got {velocity}")
@@ -522,7 +519,7 @@ def simulate(
     def save() -> None:
         import pandas as pd
 
-        from shimmy_cli.table import write_table
+        from shimmy_cli.io.table import write_table
 
         if out is not None:
             frame = pd.DataFrame({"t": t, **{s: x[:, i] for i, s in enumerate(model.states)}})
@@ -569,9 +566,9 @@ def init(
     """Write a commented starter config (the paper's example) that `shimmy sweep` runs as is."""
 
     def work() -> Path:
-        from shimmy_cli.config import did_you_mean
         from shimmy_cli.errors import ConfigError
-        from shimmy_cli.starter import STARTERS
+        from shimmy_cli.io.config import did_you_mean
+        from shimmy_cli.io.starter import STARTERS
 
         if kind not in STARTERS:
             raise ConfigError(
@@ -587,7 +584,7 @@ def init(
         parent = output.parent if str(output.parent) else Path(".")
         if not parent.is_dir():
             raise ConfigError(f"{output}: output directory {str(parent)!r} does not exist")
-        from shimmy_cli.atomic import atomic_path
+        from shimmy_cli.io.atomic import atomic_path
 
         with atomic_path(output, "starter config") as tmp:
             tmp.write_text(STARTERS[kind], encoding="utf-8")
@@ -610,13 +607,11 @@ def validate(
     """Check a config; print the model's matrices, the grid and a run-time estimate."""
 
     def work() -> tuple[Any, ...]:
-        from shimmy_cli.config import load_config
-        from shimmy_cli.model import build_model
-        from shimmy_cli.study import models_for, parameter_sets
-        from shimmy_cli.sweep import default_workers, estimate_run_time, plan_sweep
+        from shimmy_cli.models.build import load_model
+        from shimmy_cli.studies.parameters import models_for, parameter_sets
+        from shimmy_cli.studies.sweep import default_workers, estimate_run_time, plan_sweep
 
-        cfg = load_config(config)
-        model = build_model(cfg.model)
+        cfg, model = load_model(config)
         sets = parameter_sets(cfg, str(config))
         if sets is not None:
             models_for(cfg, sets, str(config))  # every combination must give a valid model
@@ -685,8 +680,8 @@ def plot_table(
         import pandas as pd
 
         from shimmy_cli.errors import ConfigError
+        from shimmy_cli.io.table import read_metadata
         from shimmy_cli.plotting import plot_amplitudes
-        from shimmy_cli.table import read_metadata
 
         if not table.is_file():
             raise ConfigError(f"{table}: table not found")

@@ -1,6 +1,6 @@
 """Figures: amplitude against taxi velocity from a sweep table, and time histories.
 
-:func:`plot_amplitudes` draws the paper's Fig. 4/5 from a table of :func:`~shimmy_cli.sweep.run_sweep`
+:func:`plot_amplitudes` draws the paper's Fig. 4/5 from a table of :func:`~shimmy_cli.studies.sweep.run_sweep`
 (one line style per method, one colour per C_d, unstable cycles dashed, the critical speeds
 dotted); :func:`plot_history` draws a time history with its phase portrait. Both write PNG,
 SVG or PDF (from the suffix) atomically: the figure goes to a temporary file in the
@@ -9,7 +9,7 @@ nothing (or the previous file) at the path.
 
 :func:`amplitude_figure` and :func:`history_figure` build the same figures without writing
 them, to inspect or to save elsewhere. :func:`plot_chart` (and :func:`chart_figure`) draws a
-stability chart of :func:`~shimmy_cli.critical_speed.stability_chart`: the critical speeds
+stability chart of :func:`~shimmy_cli.studies.critical_speed.stability_chart`: the critical speeds
 against one parameter, or the first shimmy speed over two.
 
 matplotlib is imported only inside these functions, and only its object-oriented API with
@@ -25,15 +25,15 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from shimmy_cli.atomic import atomic_path
-from shimmy_cli.config import METHODS, did_you_mean
 from shimmy_cli.errors import ConfigError
+from shimmy_cli.io.atomic import atomic_path
+from shimmy_cli.io.config import METHODS, did_you_mean
 
 if TYPE_CHECKING:
     import pandas as pd
     from matplotlib.figure import Figure
 
-    from shimmy_cli.config import ShimmyConfig
+    from shimmy_cli.io.config import ShimmyConfig
 
 __all__ = [
     "FIGURE_FORMATS",
@@ -94,14 +94,14 @@ def plot_amplitudes(
     Parameters
     ----------
     frame : pandas.DataFrame
-        A sweep table (:func:`shimmy_cli.sweep.run_sweep`, or one read back from Parquet or
+        A sweep table (:func:`shimmy_cli.studies.sweep.run_sweep`, or one read back from Parquet or
         CSV) with at least the columns ``V``, ``Cd``, ``method``, ``status``, ``stability``
         and ``amp_<state>``.
     path : str or Path
         Output file; the format comes from the suffix: ``.png``, ``.svg`` or ``.pdf``. Its
         directory must exist. Written atomically.
     metadata : dict, optional
-        The table's metadata (:func:`shimmy_cli.table.read_metadata`). Its ``config`` gives
+        The table's metadata (:func:`shimmy_cli.io.table.read_metadata`). Its ``config`` gives
         the default state, the title (the config's ``name``) and the critical speeds, which
         are marked as dotted vertical lines. Without it (or with an empty dict) neither is
         drawn.
@@ -287,8 +287,8 @@ def amplitude_figure(
         )  # fmt: skip
 
     if config is not None:
-        from shimmy_cli.linear import critical_speeds
-        from shimmy_cli.model import build_model
+        from shimmy_cli.models.build import build_model
+        from shimmy_cli.solvers.linear import critical_speeds
 
         crossings = critical_speeds(
             build_model(config.model),
@@ -375,17 +375,17 @@ def _config_from_metadata(metadata: dict[str, Any] | None) -> ShimmyConfig | Non
         return None
     if not isinstance(metadata, dict):
         raise ConfigError(
-            f"metadata: expected a dict (from shimmy_cli.table.read_metadata), "
+            f"metadata: expected a dict (from shimmy_cli.io.table.read_metadata), "
             f"got {type(metadata).__name__}"
         )
     if "config" not in metadata:
         raise ConfigError(
             "metadata: no 'config' key; expected the metadata of a shimmy sweep table "
-            "(shimmy_cli.table.read_metadata), or pass metadata=None"
+            "(shimmy_cli.io.table.read_metadata), or pass metadata=None"
         )
     from pydantic import ValidationError
 
-    from shimmy_cli.config import ShimmyConfig
+    from shimmy_cli.io.config import ShimmyConfig
 
     try:
         return ShimmyConfig.model_validate(metadata["config"])
@@ -504,7 +504,7 @@ def plot_history(
         Times, increasing, at least two.
     states : (k, n) or (n, k) array
         The states at each time: one column per state, as
-        :func:`shimmy_cli.time_domain.time_history` returns them, or one row per state.
+        :func:`shimmy_cli.solvers.time_domain.time_history` returns them, or one row per state.
     names : list of str
         The n state names, unique.
     path : str or Path
@@ -732,7 +732,7 @@ def plot_chart(
     Parameters
     ----------
     chart : pandas.DataFrame
-        A chart of :func:`shimmy_cli.critical_speed.stability_chart` (or one read back from
+        A chart of :func:`shimmy_cli.studies.critical_speed.stability_chart` (or one read back from
         Parquet or CSV): the parameter columns, then ``crossing``, ``V0``, ``kind``,
         ``direction``, ``criticality`` (and the others it has).
     path : str or Path
@@ -740,7 +740,7 @@ def plot_chart(
         atomically.
     parameters : list of str
         The chart's parameter columns (the metadata's ``parameters``,
-        :func:`shimmy_cli.table.read_metadata`).
+        :func:`shimmy_cli.io.table.read_metadata`).
     x : str, optional
         The parameter on the horizontal axis. Default: the only parameter, or the first of
         two (then ``y`` is the second). Needed with more than two parameters.

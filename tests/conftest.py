@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
-from shimmy_cli.model import ShimmyModel, nose_gear_model
+from shimmy_cli.models.nose_gear import nose_gear_model
+from shimmy_cli.models.system import ShimmyModel
 
 # CI replays the same examples every run (a red CI must be reproducible); locally they vary.
 settings.register_profile("ci", derandomize=True, database=None)

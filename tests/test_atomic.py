@@ -9,8 +9,8 @@ import stat
 import numpy as np
 import pytest
 
-from shimmy_cli.atomic import atomic_path, signals_deferred
 from shimmy_cli.errors import ShimmyError
+from shimmy_cli.io.atomic import atomic_path, signals_deferred
 
 
 def test_sigint_during_a_write_lands_after_the_file_is_complete(tmp_path):

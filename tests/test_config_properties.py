@@ -13,7 +13,8 @@ import yaml
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from shimmy_cli.config import (
+from shimmy_cli.errors import ConfigError
+from shimmy_cli.io.config import (
     CriticalSpeedSettings,
     NoseGearParameters,
     ShimmyConfig,
@@ -23,7 +24,6 @@ from shimmy_cli.config import (
     VelocityGrid,
     parse_config,
 )
-from shimmy_cli.errors import ConfigError
 from tests.conftest import CONFIGS
 
 NOSE_TOML = (CONFIGS / "nose_gear.toml").read_text(encoding="utf-8")

@@ -8,10 +8,10 @@ import pytest
 from typer.testing import CliRunner
 
 from shimmy_cli.cli import app
-from shimmy_cli.config import parse_config
-from shimmy_cli.model import build_model
-from shimmy_cli.sweep import plan_sweep, run_sweep
-from shimmy_cli.units import VELOCITY_UNITS, velocity_column, velocity_factor
+from shimmy_cli.io.config import parse_config
+from shimmy_cli.io.units import VELOCITY_UNITS, velocity_column, velocity_factor
+from shimmy_cli.models.build import build_model
+from shimmy_cli.studies.sweep import plan_sweep, run_sweep
 from tests.conftest import CONFIGS
 
 runner = CliRunner()

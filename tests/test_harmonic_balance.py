@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shimmy_cli.harmonic_balance import EQUIVALENT_DAMPING_FACTOR, harmonic_balance
-from shimmy_cli.model import ShimmyModel
+from shimmy_cli.models.system import ShimmyModel
+from shimmy_cli.solvers.harmonic_balance import EQUIVALENT_DAMPING_FACTOR, harmonic_balance
 from tests.conftest import paper_matrices, reference_amplitude
 
 

@@ -124,7 +124,7 @@ def test_a_dead_worker_fails_the_batch_clearly(tmp_path, study):
 
 
 def test_full_disk_leaves_no_table(tmp_path, monkeypatch):
-    import shimmy_cli.table as table
+    import shimmy_cli.io.table as table
 
     config = tmp_path / "gear.toml"
     config.write_text(BASE + "[sweep]\nvelocity = [150.0, 600.0]\nmethods = ['harmonic_balance']\n")
@@ -141,7 +141,7 @@ def test_full_disk_leaves_no_table(tmp_path, monkeypatch):
 
 
 def test_unwritable_directory_is_refused_before_work(tmp_path, monkeypatch):
-    import shimmy_cli.table as table
+    import shimmy_cli.io.table as table
 
     config = tmp_path / "gear.toml"
     config.write_text(BASE + "[sweep]\nvelocity = [150.0, 600.0]\n")
@@ -168,12 +168,12 @@ def test_strict_fails_on_diverged_points(tmp_path):
 
 
 def test_ctrl_c_while_loading_exits_130(monkeypatch):
-    import shimmy_cli.config as config_module
+    import shimmy_cli.models.build as build_module
 
     def interrupted(path):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(config_module, "load_config", interrupted)
+    monkeypatch.setattr(build_module, "load_config", interrupted)
     r = CliRunner().invoke(app, ["critical-speed", str(CONFIGS / "nose_gear.toml")])
     assert r.exit_code == 130
     assert r.stderr == "error: interrupted; nothing was written\n"

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.linalg import eigvals
 
-from shimmy_cli.linear import critical_speeds, eigenvalues, stability_margin
-from shimmy_cli.model import ShimmyModel
+from shimmy_cli.models.system import ShimmyModel
+from shimmy_cli.solvers.linear import critical_speeds, eigenvalues, stability_margin
 from tests.conftest import paper_matrices
 
 

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shimmy_cli.linear import critical_speeds
-from shimmy_cli.perturbation import multiple_scales
+from shimmy_cli.solvers.linear import critical_speeds
+from shimmy_cli.solvers.perturbation import multiple_scales
 from tests.conftest import PAPER, paper_constants, paper_matrices
 
 I = PAPER["inertia"]  # noqa: E741 - the paper's symbol

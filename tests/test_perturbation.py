@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from shimmy_cli.harmonic_balance import harmonic_balance
-from shimmy_cli.linear import critical_speeds, eigenvalues
-from shimmy_cli.perturbation import (
+from shimmy_cli.solvers.harmonic_balance import harmonic_balance
+from shimmy_cli.solvers.linear import critical_speeds, eigenvalues
+from shimmy_cli.solvers.perturbation import (
     first_harmonic_coefficient,
     limit_cycle_amplitude,
     limit_cycle_frequency,

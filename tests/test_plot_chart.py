@@ -6,11 +6,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from shimmy_cli.config import parse_config
-from shimmy_cli.critical_speed import stability_chart
 from shimmy_cli.errors import ConfigError
+from shimmy_cli.io.config import parse_config
 from shimmy_cli.plotting import chart_figure, plot_chart
-from shimmy_cli.study import models_for, parameter_sets
+from shimmy_cli.studies.critical_speed import stability_chart
+from shimmy_cli.studies.parameters import models_for, parameter_sets
 from tests.conftest import CONFIGS
 
 BASE = (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]

@@ -10,18 +10,18 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from shimmy_cli.config import ShimmyConfig, load_config, parse_config
 from shimmy_cli.errors import ConfigError
-from shimmy_cli.linear import critical_speeds
-from shimmy_cli.model import build_model
+from shimmy_cli.io.config import ShimmyConfig, load_config, parse_config
+from shimmy_cli.io.table import read_metadata, write_table
+from shimmy_cli.models.build import build_model
 from shimmy_cli.plotting import (
     amplitude_figure,
     history_figure,
     plot_amplitudes,
     plot_history,
 )
-from shimmy_cli.sweep import plan_sweep, run_sweep
-from shimmy_cli.table import read_metadata, write_table
+from shimmy_cli.solvers.linear import critical_speeds
+from shimmy_cli.studies.sweep import plan_sweep, run_sweep
 from tests.conftest import CONFIGS
 
 BASE = (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]
@@ -437,7 +437,7 @@ def test_history_phase_choice_and_layout():
 
 
 def test_history_of_a_real_run(tmp_path, paper_model):
-    from shimmy_cli.time_domain import time_history
+    from shimmy_cli.solvers.time_domain import time_history
 
     x0 = np.zeros(paper_model.n_states)
     x0[paper_model.output_state] = 1e-2

@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-import shimmy_cli.shooting as shooting_module
-from shimmy_cli.config import load_config
-from shimmy_cli.harmonic_balance import harmonic_balance
-from shimmy_cli.model import ShimmyModel, build_model
-from shimmy_cli.shooting import ShootingSettings, periodic_orbits, shoot
-from shimmy_cli.time_domain import integrate_to_cycle
+import shimmy_cli.solvers.shooting as shooting_module
+from shimmy_cli.io.config import load_config
+from shimmy_cli.models.build import build_model
+from shimmy_cli.models.system import ShimmyModel
+from shimmy_cli.solvers.harmonic_balance import harmonic_balance
+from shimmy_cli.solvers.shooting import ShootingSettings, periodic_orbits, shoot
+from shimmy_cli.solvers.time_domain import integrate_to_cycle
 from tests.conftest import CONFIGS, PAPER
 
 
@@ -156,8 +157,8 @@ def test_failure_is_reported_with_its_reason(paper_model):
 
 
 def test_sweep_shooting_rows_scale_with_damper_and_match_time_domain(tmp_path):
-    from shimmy_cli.config import parse_config
-    from shimmy_cli.sweep import plan_sweep, run_sweep
+    from shimmy_cli.io.config import parse_config
+    from shimmy_cli.studies.sweep import plan_sweep, run_sweep
 
     base = (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]
     cfg = parse_config(
@@ -180,7 +181,7 @@ def test_subcritical_sweep_reports_the_fold(tmp_path):
     from typer.testing import CliRunner
 
     from shimmy_cli.cli import app
-    from shimmy_cli.table import read_metadata
+    from shimmy_cli.io.table import read_metadata
 
     out = tmp_path / "sub.parquet"
     result = CliRunner().invoke(
@@ -217,8 +218,8 @@ def test_critical_speed_verify(config, criticality):
 
 
 def test_sweep_branches_are_ranks_within_each_velocity():
-    from shimmy_cli.config import parse_config
-    from shimmy_cli.sweep import plan_sweep, run_sweep
+    from shimmy_cli.io.config import parse_config
+    from shimmy_cli.studies.sweep import plan_sweep, run_sweep
 
     text = (CONFIGS / "subcritical.toml").read_text().split("[sweep]")[0]
     cfg = parse_config(

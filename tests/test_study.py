@@ -167,9 +167,9 @@ def test_state_space_studies_vary_the_damper_only(tmp_path):
 
 
 def test_batched_critical_speeds_equal_one_model_at_a_time():
-    from shimmy_cli.config import parse_config
-    from shimmy_cli.linear import critical_speeds, critical_speeds_batch
-    from shimmy_cli.study import models_for, parameter_sets
+    from shimmy_cli.io.config import parse_config
+    from shimmy_cli.solvers.linear import critical_speeds, critical_speeds_batch
+    from shimmy_cli.studies.parameters import models_for, parameter_sets
 
     text = BASE + (
         "[sweep]\nvelocity = [300.0]\n[sweep.samples]\nn = 60\nseed = 3\n[sweep.samples.parameters]\n"
@@ -191,10 +191,10 @@ def test_batched_critical_speeds_equal_one_model_at_a_time():
 def test_study_is_each_combination_swept_alone_and_resumes(tmp_path):
     """The combinations share time-domain batches and one batch of critical speeds; each still
     gets its own model's answer, and an interrupted study resumes to the same table."""
-    from shimmy_cli.checkpoint import Checkpoint, sweep_key
-    from shimmy_cli.config import parse_config
-    from shimmy_cli.study import models_for, parameter_sets
-    from shimmy_cli.sweep import plan_sweep, run_study, run_sweep
+    from shimmy_cli.io.checkpoint import Checkpoint, sweep_key
+    from shimmy_cli.io.config import parse_config
+    from shimmy_cli.studies.parameters import models_for, parameter_sets
+    from shimmy_cli.studies.sweep import plan_sweep, run_study, run_sweep
 
     text = (
         BASE

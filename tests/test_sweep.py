@@ -6,12 +6,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from shimmy_cli import sweep as sweep_module
-from shimmy_cli.config import parse_config
-from shimmy_cli.linear import critical_speeds
-from shimmy_cli.model import build_model
-from shimmy_cli.sweep import plan_sweep, run_sweep
-from shimmy_cli.table import read_metadata, write_table
+from shimmy_cli.studies import sweep as sweep_module
+from shimmy_cli.io.config import parse_config
+from shimmy_cli.io.table import read_metadata, write_table
+from shimmy_cli.models.build import build_model
+from shimmy_cli.solvers.linear import critical_speeds
+from shimmy_cli.studies.sweep import plan_sweep, run_sweep
 from tests.conftest import CONFIGS
 
 BASE = (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]
@@ -118,8 +118,8 @@ def test_workers_do_not_change_the_table():
 def test_batches_hold_one_step_group_each_and_the_pool_counts_them():
     """Near V0 the step is refined (a higher group); such points get batches of their own,
     run first, and two batches mean two processes even when the points would fit in one."""
-    from shimmy_cli.sweep import time_domain_batches
-    from shimmy_cli.time_domain import step_groups
+    from shimmy_cli.solvers.time_domain import step_groups
+    from shimmy_cli.studies.sweep import time_domain_batches
 
     _, model, plan = make(
         "velocity = { start = 200.0, stop = 1500.0, num = 30 }\nmethods = ['time_domain']"

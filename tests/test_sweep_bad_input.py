@@ -361,14 +361,14 @@ def test_output_is_a_directory(tmp_path, name, options):
 
 
 def test_grid_too_large_for_memory(tmp_path, monkeypatch):
-    import shimmy_cli.sweep
-    from shimmy_cli.config import VelocityGrid
+    import shimmy_cli.studies.sweep
+    from shimmy_cli.io.config import VelocityGrid
 
     def never(self):
         raise AssertionError("the grid was built")
 
     # 16 GiB available: the limit is half of it; the grid must never be materialized
-    monkeypatch.setattr(shimmy_cli.sweep, "_available_memory", lambda: 16 * 1024**3)
+    monkeypatch.setattr(shimmy_cli.studies.sweep, "_available_memory", lambda: 16 * 1024**3)
     monkeypatch.setattr(VelocityGrid, "velocities", never)
     text = tiny("velocity = [300.0]", "velocity = { start = 1.0, stop = 2.0, num = 10000000000 }")
     r = run(tmp_path, text)
@@ -444,10 +444,10 @@ def test_default_output_is_config_stem_in_current_directory(tmp_path, monkeypatc
 
 
 def test_library_callers_get_the_same_method_check():
-    from shimmy_cli.config import parse_config
     from shimmy_cli.errors import ConfigError
-    from shimmy_cli.model import build_model
-    from shimmy_cli.sweep import plan_sweep
+    from shimmy_cli.io.config import parse_config
+    from shimmy_cli.models.build import build_model
+    from shimmy_cli.studies.sweep import plan_sweep
 
     cfg = parse_config(NOSE_TOML, source="nose_gear.toml")
     with pytest.raises(ConfigError, match=r"^methods: unknown method 'shoting'; .*'shooting'\?$"):

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from shimmy_cli.errors import ModelError
-from shimmy_cli.harmonic_balance import harmonic_balance
-from shimmy_cli.model import ShimmyModel
-from shimmy_cli.time_domain import TimeDomainSettings, integrate_to_cycle
+from shimmy_cli.models.system import ShimmyModel
+from shimmy_cli.solvers.harmonic_balance import harmonic_balance
+from shimmy_cli.solvers.time_domain import TimeDomainSettings, integrate_to_cycle
 from tests.conftest import PAPER, paper_matrices, reference_amplitude
 
 CD = PAPER["damper_coefficient"]
@@ -171,7 +171,7 @@ def classic_rk4(a: np.ndarray, b: np.ndarray, x: np.ndarray, h: float, m: int) -
 
 @pytest.mark.parametrize("n, m", [(3, 0), (4, 2), (2, 1)])
 def test_folded_rk4_equals_the_textbook_step(n, m):
-    from shimmy_cli.time_domain import _rk4_coefficients, _rk4_steps
+    from shimmy_cli.solvers.time_domain import _rk4_coefficients, _rk4_steps
 
     rng = np.random.default_rng(n)
     p, steps = 7, 5
@@ -198,7 +198,7 @@ def test_folded_rk4_equals_the_textbook_step(n, m):
 
 def test_last_cycles_of_known_signals():
     """Three cycles of x_m = A sin(w t) with growing amplitude, another state phase-shifted."""
-    from shimmy_cli.time_domain import _last_cycles
+    from shimmy_cli.solvers.time_domain import _last_cycles
 
     w = np.array([2.0, 3.0, 5.0])
     k = 400

@@ -14,7 +14,7 @@ from typing import Literal
 import numpy as np
 from scipy.optimize import brentq
 
-from shimmy_cli.model import ShimmyModel
+from shimmy_cli.models.system import ShimmyModel
 
 __all__ = [
     "NEUTRAL_TOLERANCE",

@@ -26,8 +26,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from shimmy_cli.errors import ConfigError, ModelError
-from shimmy_cli.linear import margin_of, neutral_mode_count
-from shimmy_cli.model import ShimmyModel
+from shimmy_cli.models.system import ShimmyModel
+from shimmy_cli.solvers.linear import margin_of, neutral_mode_count
 
 __all__ = [
     "STATUSES",

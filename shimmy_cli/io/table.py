@@ -1,7 +1,7 @@
 """Table output: Parquet (with provenance metadata) or CSV, always written atomically.
 
 The table goes to a temporary file in the destination directory, which is then renamed over
-the destination (:mod:`shimmy_cli.atomic`): a reader never sees a half-written table, and an
+the destination (:mod:`shimmy_cli.io.atomic`): a reader never sees a half-written table, and an
 interrupted run leaves the previous file (or none) in place.
 """
 
@@ -12,8 +12,8 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from shimmy_cli.atomic import atomic_path
 from shimmy_cli.errors import ConfigError, ShimmyError
+from shimmy_cli.io.atomic import atomic_path
 
 if TYPE_CHECKING:
     import pandas as pd

@@ -15,9 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import ValidationError
 
-from shimmy_cli.config import ShimmyConfig, did_you_mean
 from shimmy_cli.errors import ConfigError, ModelError
-from shimmy_cli.model import ShimmyModel, build_model
+from shimmy_cli.io.config import ShimmyConfig, did_you_mean
+from shimmy_cli.models.build import build_model
+from shimmy_cli.models.system import ShimmyModel
 
 __all__ = ["ParameterSets", "models_for", "parameter_sets", "varying_parameters"]
 

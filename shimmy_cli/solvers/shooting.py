@@ -25,10 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from shimmy_cli.errors import ModelError
-from shimmy_cli.harmonic_balance import harmonic_balance
-from shimmy_cli.linear import neutral_mode_count, stability_margin
-from shimmy_cli.model import ShimmyModel
-from shimmy_cli.time_domain import hermite_extrema, steps_for_accuracy
+from shimmy_cli.models.system import ShimmyModel
+from shimmy_cli.solvers.harmonic_balance import harmonic_balance
+from shimmy_cli.solvers.linear import neutral_mode_count, stability_margin
+from shimmy_cli.solvers.time_domain import hermite_extrema, steps_for_accuracy
 
 __all__ = ["PeriodicOrbits", "ShootingSettings", "periodic_orbits", "shoot"]
 

@@ -8,9 +8,9 @@ from typing import Any
 import numpy as np
 
 from shimmy_cli.errors import SolverError
-from shimmy_cli.linear import Crossing, critical_speeds, critical_speeds_batch
-from shimmy_cli.model import ShimmyModel
-from shimmy_cli.perturbation import multiple_scales
+from shimmy_cli.models.system import ShimmyModel
+from shimmy_cli.solvers.linear import Crossing, critical_speeds, critical_speeds_batch
+from shimmy_cli.solvers.perturbation import multiple_scales
 
 __all__ = ["critical_speed_report", "crossing_record", "stability_chart", "verify_crossing"]
 
@@ -70,8 +70,8 @@ def verify_crossing(model: ShimmyModel, record: dict[str, Any]) -> dict[str, Any
     point); otherwise the velocity used, the orbit's amplitudes, the first-order prediction,
     the largest nontrivial Floquet multiplier, the stability, and ``agrees``.
     """
-    from shimmy_cli.perturbation import limit_cycle_amplitude
-    from shimmy_cli.shooting import periodic_orbits
+    from shimmy_cli.solvers.perturbation import limit_cycle_amplitude
+    from shimmy_cli.solvers.shooting import periodic_orbits
 
     if record["criticality"] is None:
         return None

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from shimmy_cli.errors import ModelError
-from shimmy_cli.linear import NEUTRAL_TOLERANCE
-from shimmy_cli.model import ShimmyModel
+from shimmy_cli.models.system import ShimmyModel
+from shimmy_cli.solvers.linear import NEUTRAL_TOLERANCE
 
 __all__ = ["EQUIVALENT_DAMPING_FACTOR", "HarmonicBalanceCycles", "harmonic_balance"]
 
@@ -134,7 +134,7 @@ def harmonic_balance(
 
     Examples
     --------
-    >>> from shimmy_cli.model import nose_gear_model
+    >>> from shimmy_cli.models.nose_gear import nose_gear_model
     >>> m = nose_gear_model(189.0, 2268.0, 2.4741e6, 6861.4, 10.24, 3.0, 5.75, 6.72, 2268.0)
     >>> hb = harmonic_balance(m, [150.0, 600.0])
     >>> hb.velocity.tolist(), bool(hb.stable[0])   # no cycle below V0 ~ 196

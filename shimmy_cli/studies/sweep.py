@@ -25,33 +25,37 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from shimmy_cli.checkpoint import Checkpoint
-from shimmy_cli.config import (
+from shimmy_cli.errors import ConfigError, ShimmyError, SolverError
+from shimmy_cli.io.checkpoint import Checkpoint
+from shimmy_cli.io.config import (
     METHODS,
     ShimmyConfig,
     TimeDomainOptions,
     check_methods,
     did_you_mean,
 )
-from shimmy_cli.errors import ConfigError, ShimmyError, SolverError
-from shimmy_cli.harmonic_balance import harmonic_balance
-from shimmy_cli.linear import (
+from shimmy_cli.io.units import velocity_column, velocity_factor
+from shimmy_cli.models.system import ShimmyModel
+from shimmy_cli.solvers.harmonic_balance import harmonic_balance
+from shimmy_cli.solvers.linear import (
     Crossing,
     critical_speeds,
     critical_speeds_batch,
     neutral_mode_count,
     stability_margin,
 )
-from shimmy_cli.model import ShimmyModel
-from shimmy_cli.perturbation import limit_cycle_amplitude, limit_cycle_frequency, multiple_scales
-from shimmy_cli.shooting import ShootingSettings, periodic_orbits
-from shimmy_cli.time_domain import (
+from shimmy_cli.solvers.perturbation import (
+    limit_cycle_amplitude,
+    limit_cycle_frequency,
+    multiple_scales,
+)
+from shimmy_cli.solvers.shooting import ShootingSettings, periodic_orbits
+from shimmy_cli.solvers.time_domain import (
     TimeDomainSettings,
     integrate_points,
     step_groups,
     steps_for_accuracy,
 )
-from shimmy_cli.units import velocity_column, velocity_factor
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -839,7 +843,7 @@ def time_domain_batches(
     state_matrices: np.ndarray, damper_state: int, plan: SweepPlan, neutral: int | np.ndarray = 0
 ) -> list[np.ndarray]:
     """Point indices of each time-domain batch: at most ``batch_points`` points of one step
-    group (:func:`~shimmy_cli.time_domain.step_groups`), the finest-stepped groups first.
+    group (:func:`~shimmy_cli.solvers.time_domain.step_groups`), the finest-stepped groups first.
 
     A batch runs as long as its slowest point, and groups within a batch run one after the
     other; batching by group lets the pool run them side by side, longest first.
@@ -874,7 +878,7 @@ def run_study(
     """The sweep of every parameter combination, in one table with a column per parameter.
 
     The time-domain points of all combinations are integrated together, in shared batches
-    (``checkpoint`` keeps those, keyed by :func:`~shimmy_cli.checkpoint.sweep_key` of all
+    (``checkpoint`` keeps those, keyed by :func:`~shimmy_cli.io.checkpoint.sweep_key` of all
     the models); the other methods run combination by combination, each vectorized over
     its grid.
     """

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from shimmy_cli.errors import ModelError, SolverError
-from shimmy_cli.linear import Crossing
-from shimmy_cli.model import ShimmyModel
+from shimmy_cli.models.system import ShimmyModel
+from shimmy_cli.solvers.linear import Crossing
 
 __all__ = [
     "MultipleScalesResult",
@@ -107,7 +107,7 @@ def multiple_scales(model: ShimmyModel, crossing: Crossing) -> MultipleScalesRes
     ----------
     model : ShimmyModel
     crossing : Crossing
-        A ``kind == "hopf"`` crossing from :func:`shimmy_cli.linear.critical_speeds`.
+        A ``kind == "hopf"`` crossing from :func:`shimmy_cli.solvers.linear.critical_speeds`.
 
     Returns
     -------

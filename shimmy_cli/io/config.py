@@ -25,7 +25,7 @@ from pydantic import (
     model_validator,
 )
 
-from shimmy_cli.errors import ConfigError, ModelError
+from shimmy_cli.errors import ConfigError
 
 __all__ = [
     "METHODS",
@@ -487,7 +487,8 @@ def load_config(path: str | Path) -> ShimmyConfig:
     Returns
     -------
     ShimmyConfig
-        The validated configuration; its model is known to build (invertible mass matrix).
+        The validated configuration. Whether its model builds (an invertible mass matrix,
+        say) is the next stage's check: :func:`shimmy_cli.models.build.load_model`.
 
     Raises
     ------
@@ -518,7 +519,6 @@ def parse_config(text: str, fmt: str = "TOML", source: str = "<config>") -> Shim
     except ValidationError as exc:
         lines = [_describe(err, data) for err in exc.errors() if not _other_union_member(err)]
         raise ConfigError(f"{source}: invalid configuration:\n" + "\n".join(lines)) from None
-    _check_model_builds(config, source)
     return config
 
 
@@ -549,29 +549,6 @@ def _parse_text_unguarded(text: str, fmt: str, source: str) -> dict[str, Any]:
             f"{source}: expected a mapping of keys at the top level, got {type(data).__name__}"
         )
     return data
-
-
-def _check_model_builds(config: ShimmyConfig, source: str) -> None:
-    from shimmy_cli.model import build_model
-
-    try:
-        build_model(config.model)
-    except ModelError as exc:
-        key = f"model.{exc.key}" if getattr(exc, "key", None) else "model"
-        message = str(exc)
-        derived = _NOSE_GEAR_INPUTS.get(exc.key or "")
-        if config.model.kind == "nose-gear" and derived:
-            # a nose gear has no matrix keys: name the parameters the bad matrix is built from
-            key, message = "model", f"{exc} (the {exc.key} matrix is built from {derived})"
-        raise ConfigError(f"{source}: invalid configuration:\n  - {key}: {message}") from None
-
-
-_NOSE_GEAR_INPUTS = {
-    "mass": "inertia, pivot_damping, relaxation_length",
-    "stiffness": "pivot_stiffness, tire_lateral_stiffness, relaxation_length, "
-    "mechanical_trail, pneumatic_trail, contact_half_length",
-    "stiffness_velocity": "mechanical_trail, relaxation_length, contact_half_length",
-}
 
 
 # --------------------------------------------------------------------------- messages

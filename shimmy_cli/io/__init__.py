@@ -1,0 +1,1 @@
+"""Reading and writing: configs, tables, checkpoints, atomic files, units."""

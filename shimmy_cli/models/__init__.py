@@ -1,0 +1,1 @@
+"""Models: the matrices and nonlinear elements of the equations of motion."""

@@ -1,0 +1,1 @@
+"""Solvers: linear stability, multiple scales, harmonic balance, time domain, shooting."""

@@ -1,0 +1,1 @@
+"""Studies: sweeps over velocity, damper and parameters, critical speeds and charts."""
