@@ -28,9 +28,11 @@ from pydantic import (
 from shimmy_cli.errors import ConfigError
 
 __all__ = [
+    "LAW_PARAMETERS",
     "METHODS",
     "CriticalSpeedSettings",
     "Distribution",
+    "ElementParameters",
     "ExecutorSettings",
     "NoseGearParameters",
     "ParameterGrid",
@@ -59,6 +61,102 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
 
 
+LAW_NAMES = (
+    "quadratic_damper", "power_damper", "coulomb", "freeplay", "cubic", "saturation", "expression",
+)  # fmt: skip
+#: The parameters of each force law (``shimmy_cli.models.elements.LAWS``), optional ones last.
+LAW_PARAMETERS: dict[str, tuple[str, ...]] = {
+    "quadratic_damper": ("coefficient",),
+    "power_damper": ("coefficient", "exponent", "regularization"),
+    "coulomb": ("force", "regularization"),
+    "freeplay": ("stiffness", "gap"),
+    "cubic": ("coefficient",),
+    "saturation": ("force", "stiffness"),
+    "expression": ("expression",),
+}
+_OPTIONAL_LAW_PARAMETERS = {"power_damper": ("regularization",)}
+
+
+class ElementParameters(_Strict):
+    """One nonlinear element, ``d f(c . x)``: a ``[[model.elements]]`` table."""
+
+    name: str = Field(description="unique; studies address its parameters as name.parameter")
+    law: Literal[
+        "quadratic_damper", "power_damper", "coulomb", "freeplay", "cubic", "saturation",
+        "expression",
+    ] = Field(description="the force law f")  # fmt: skip
+    input: str | list[float] = Field(description="c: a state name, or one number per state")
+    output: list[float] | None = Field(
+        default=None,
+        description="d: one number per state, where the force enters (nose-gear: the torque "
+        "equation by default)",
+    )
+    coefficient: float | None = Field(default=None, description="C (dampers), k3 (cubic)")
+    exponent: Annotated[float, Field(gt=0)] | None = Field(default=None, description="p > 0")
+    force: Annotated[float, Field(gt=0)] | None = Field(default=None, description="F > 0")
+    regularization: Annotated[float, Field(gt=0)] | None = Field(
+        default=None, description="s_reg > 0, the input scale of the regularization"
+    )
+    stiffness: Annotated[float, Field(gt=0)] | None = Field(default=None, description="k > 0")
+    gap: Annotated[float, Field(ge=0)] | None = Field(default=None, description="delta >= 0")
+    expression: str | None = Field(
+        default=None, description="f(s) as an expression of s and [model.parameters] names"
+    )
+
+    @field_validator("name")
+    @classmethod
+    def _identifier(cls, value: str) -> str:
+        if not value.isidentifier():
+            raise ValueError(f"{_short(value)} is not a name (letters, digits and _)")
+        return value
+
+    @model_validator(mode="after")
+    def _law_parameters(self) -> ElementParameters:
+        takes = LAW_PARAMETERS[self.law]
+        optional = _OPTIONAL_LAW_PARAMETERS.get(self.law, ())
+        given = [k for k in _ALL_LAW_PARAMETERS if getattr(self, k) is not None]
+        extra = [k for k in given if k not in takes]
+        if extra:
+            raise ValueError(
+                f"law {self.law!r} takes {' and '.join(takes)}; {', '.join(extra)} "
+                f"{'is' if len(extra) == 1 else 'are'} not among its parameters"
+            )
+        missing = [k for k in takes if k not in given and k not in optional]
+        if missing:
+            raise ValueError(f"law {self.law!r} needs {' and '.join(missing)}")
+        if self.law in ("quadratic_damper", "power_damper") and not self.coefficient > 0:
+            raise ValueError(f"a damper's coefficient must be > 0, got {self.coefficient:g}")
+        if self.law == "cubic" and self.coefficient == 0:
+            raise ValueError("a cubic coefficient of 0 is no element; leave the element out")
+        return self
+
+    def law_values(self) -> dict[str, float | str]:
+        """The law's parameters that are set."""
+        return {
+            k: getattr(self, k) for k in LAW_PARAMETERS[self.law] if getattr(self, k) is not None
+        }
+
+
+_ALL_LAW_PARAMETERS = (
+    "coefficient", "exponent", "force", "regularization", "stiffness", "gap", "expression",
+)  # fmt: skip
+
+
+class FrictionParameters(_Strict):
+    """A Coulomb friction torque F sgn(theta_dot), regularized as F tanh(theta_dot / s_reg)."""
+
+    force: Positive = Field(description="F, the friction torque")
+    regularization: Positive = Field(description="s_reg, rad/s: the rate below which it is viscous")
+
+
+def _unique_elements(elements: list[ElementParameters]) -> list[ElementParameters]:
+    names = [e.name for e in elements]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise ValueError(f"element names must be unique, repeated: {', '.join(dupes)}")
+    return elements
+
+
 class NoseGearParameters(_Strict):
     """Pivoted nose gear with a stretched-string tire, Eq. (35)-(41). Any consistent units."""
 
@@ -71,7 +169,24 @@ class NoseGearParameters(_Strict):
     mechanical_trail: float = Field(description="L_m, mechanical trail")
     pneumatic_trail: float = Field(description="L_n, pneumatic trail")
     contact_half_length: NonNegative = Field(description="h, half-length of the contact patch")
-    damper_coefficient: Positive = Field(description="C_d, velocity-squared damper coefficient")
+    damper_coefficient: Positive | None = Field(
+        default=None, description="C_d, velocity-squared damper coefficient"
+    )
+    pivot_freeplay: NonNegative | None = Field(
+        default=None, description="a dead band of +/- this angle in the pivot spring, rad"
+    )
+    swivel_friction: FrictionParameters | None = Field(
+        default=None,
+        description="{ force = F, regularization = s_reg }: Coulomb torque on theta_dot",
+    )
+    elements: list[ElementParameters] = Field(
+        default_factory=list, description="further nonlinear elements"
+    )
+    swept_damper: str | None = Field(
+        default=None, description="the element whose coefficient is the sweep's C_d axis"
+    )
+
+    _elements_unique = field_validator("elements")(_unique_elements)
 
 
 class StateSpaceParameters(_Strict):
@@ -85,12 +200,41 @@ class StateSpaceParameters(_Strict):
     mass: Matrix = Field(description="M, n x n, invertible")
     stiffness: Matrix = Field(description="K0, n x n")
     stiffness_velocity: Matrix = Field(description="K1, n x n")
-    damper_state: str = Field(description="x_m, the state the damper acts on (a name of states)")
-    damper_vector: list[float | str] = Field(description="d / C_d, n entries")
-    damper_coefficient: Positive = Field(description="C_d")
+    damper_state: str | None = Field(
+        default=None, description="x_m, the state the damper acts on (a name of states)"
+    )
+    damper_vector: list[float | str] | None = Field(default=None, description="d / C_d, n entries")
+    damper_coefficient: Positive | None = Field(default=None, description="C_d")
     output_state: str | None = Field(
         default=None, description="state that headlines tables (default: damper_state)"
     )
+    elements: list[ElementParameters] = Field(
+        default_factory=list, description="further nonlinear elements"
+    )
+    swept_damper: str | None = Field(
+        default=None, description="the element whose coefficient is the sweep's C_d axis"
+    )
+
+    _elements_unique = field_validator("elements")(_unique_elements)
+
+    @model_validator(mode="after")
+    def _damper_keys(self) -> StateSpaceParameters:
+        keys = ("damper_state", "damper_vector", "damper_coefficient")
+        given = [k for k in keys if getattr(self, k) is not None]
+        if given and len(given) < 3:
+            missing = [k for k in keys if k not in given]
+            raise ValueError(
+                f"the velocity-squared damper needs damper_state, damper_vector and "
+                f"damper_coefficient together; missing {', '.join(missing)}"
+            )
+        if not given and not self.elements:
+            raise ValueError(
+                "no nonlinear element: give damper_state, damper_vector and damper_coefficient "
+                "(the paper's damper) or [[model.elements]]"
+            )
+        if self.output_state is None and self.damper_state is None:
+            raise ValueError("output_state: missing required key (the state that headlines tables)")
+        return self
 
     @field_validator("states")
     @classmethod
@@ -126,8 +270,10 @@ class StateSpaceParameters(_Strict):
 
     @field_validator("damper_vector")
     @classmethod
-    def _length(cls, value: list[float], info: Any) -> list[float]:
+    def _length(cls, value: list[float] | None, info: Any) -> list[float] | None:
         n = len(info.data.get("states") or [])
+        if value is None:
+            return value
         if n and len(value) != n:
             raise ValueError(f"expected {n} entries (one per state), got {len(value)}")
         for i, entry in enumerate(value):
@@ -142,6 +288,8 @@ class StateSpaceParameters(_Strict):
             return evaluate(entry, self.parameters) if isinstance(entry, str) else float(entry)
 
         data = getattr(self, key)
+        if data is None:
+            return None
         if data and isinstance(data[0], list):
             return [[value(e) for e in row] for row in data]
         return [value(e) for e in data]
