@@ -49,7 +49,7 @@ def test_range_from_zero_and_narrow_brackets(paper_model):
 
 def divergence_model() -> ShimmyModel:
     """x' = -(1 - V / 100) x, y' = -2 y: a real eigenvalue crosses zero at V = 100."""
-    return ShimmyModel(
+    return ShimmyModel.from_damper(
         np.eye(2),
         np.diag([1.0, 2.0]),
         np.diag([-0.01, 0.0]),
@@ -82,7 +82,7 @@ def test_a_neutral_coordinate_changes_nothing(paper_model):
     mass, k0, k1 = (np.zeros((n + 1, n + 1)) for _ in range(3))
     mass[:n, :n], k0[:n, :n] = paper_model.mass, paper_model.stiffness
     k1[:n, :n], mass[n, n] = paper_model.stiffness_velocity, 1.0
-    free = ShimmyModel(
+    free = ShimmyModel.from_damper(
         mass, k0, k1, np.append(paper_model.damper_vector, 0.0), 0, 2268.0,
         (*paper_model.states, "z"), 1,
     )  # fmt: skip

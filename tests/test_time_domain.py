@@ -88,7 +88,7 @@ def test_unsettled_point_is_not_converged(paper_model):
 
 def reversed_damper(model: ShimmyModel) -> ShimmyModel:
     """The paper's gear with the damper force reversed: it feeds the shimmy mode (gamma_R < 0)."""
-    return ShimmyModel(
+    return ShimmyModel.from_damper(
         model.mass, model.stiffness, model.stiffness_velocity, -model.damper_vector,
         model.damper_state, model.damper_coefficient, model.states, model.output_state,
     )  # fmt: skip
@@ -116,7 +116,7 @@ def with_bystander(model: ShimmyModel) -> ShimmyModel:
     mass, k0, k1 = (grow.copy() for _ in range(3))
     mass[:n, :n], k0[:n, :n], k1[:n, :n] = model.mass, model.stiffness, model.stiffness_velocity
     mass[n, n], k0[n, n] = 1.0, 1.0
-    return ShimmyModel(
+    return ShimmyModel.from_damper(
         mass, k0, k1, np.append(model.damper_vector, 0.0), model.damper_state,
         model.damper_coefficient, (*model.states, "z"), model.output_state,
     )  # fmt: skip
@@ -133,7 +133,9 @@ def test_state_outside_the_mode_does_not_block_settling(paper_model):
 
 def test_model_without_oscillation_decays_to_rest():
     # x' = -(1 - V / 100) x - x |x|: no oscillatory mode at all; below V = 100 it decays
-    model = ShimmyModel(np.eye(1), np.eye(1), -0.01 * np.eye(1), np.ones(1), 0, 1.0, ("x",), 0)
+    model = ShimmyModel.from_damper(
+        np.eye(1), np.eye(1), -0.01 * np.eye(1), np.ones(1), 0, 1.0, ("x",), 0
+    )
     r = integrate_to_cycle(model, np.array([50.0]), np.array([1.0]), np.array([0.5]))
     assert r.status[0] == "no_cycle"
     assert r.amplitude[0, 0] == 0.0
@@ -156,12 +158,8 @@ def test_other_damper_coefficients_against_dop853(paper_model, velocity, cd, t_s
     assert r.omega[0] == pytest.approx(omega_ref, rel=1e-4)
 
 
-def classic_rk4(a: np.ndarray, b: np.ndarray, x: np.ndarray, h: float, m: int) -> np.ndarray:
-    """One textbook RK4 step of x' = A x + b sgn(x_m) x_m^2 for a single point."""
-
-    def f(y):
-        return a @ y + b * (np.sign(y[m]) * y[m] ** 2)
-
+def classic_rk4(f, x: np.ndarray, h: float) -> np.ndarray:
+    """One textbook RK4 step of x' = f(x) for a single point."""
     k1 = f(x)
     k2 = f(x + h / 2 * k1)
     k3 = f(x + h / 2 * k2)
@@ -169,29 +167,60 @@ def classic_rk4(a: np.ndarray, b: np.ndarray, x: np.ndarray, h: float, m: int) -
     return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
+# (laws, parameters) of the elements of each case: the paper's damper alone, and three laws
+ELEMENT_CASES = {
+    "quadratic": [("quadratic_damper", {"coefficient": 1.0})],
+    "three": [
+        ("quadratic_damper", {"coefficient": 1.0}),
+        ("cubic", {"coefficient": 1.0}),
+        ("saturation", {"force": 1.0, "stiffness": 2.0}),
+    ],
+}
+
+
+@pytest.mark.parametrize("case", list(ELEMENT_CASES))
 @pytest.mark.parametrize("n, m", [(3, 0), (4, 2), (2, 1)])
-def test_folded_rk4_equals_the_textbook_step(n, m):
+def test_folded_rk4_equals_the_textbook_step(n, m, case):
+    from shimmy_cli.models.batch import ElementBatch
+    from shimmy_cli.models.elements import LAWS
     from shimmy_cli.solvers.time_domain import _rk4_coefficients, _rk4_steps
 
     rng = np.random.default_rng(n)
     p, steps = 7, 5
+    laws = ELEMENT_CASES[case]
+    e = len(laws)
     a = rng.normal(size=(p, n, n))
-    b = rng.normal(size=(p, n))
-    h = rng.uniform(0.01, 0.3, p)
-    x0 = 0.3 * rng.normal(size=(p, n))  # small enough that the quadratic term stays tame
-    coef = _rk4_coefficients(np.moveaxis(a, 0, -1).copy(), b.T.copy(), h, m)
+    b = rng.normal(size=(p, e, n)) / e  # with the cubic, a large b would blow up in 5 steps
+    inputs = np.vstack([np.eye(n)[m], rng.normal(size=(e - 1, n))])
+    h = rng.uniform(0.01, 0.3 / e, p)
+    x0 = (0.3 if e == 1 else 0.1) * rng.normal(size=(p, n))  # the nonlinear terms stay tame
+    elements = ElementBatch(
+        inputs, b, tuple(law for law, _ in laws),
+        tuple({k: np.full(p, v) for k, v in q.items()} for _, q in laws),
+        (None,) * e, (None,) * e,
+    )  # fmt: skip
+    at, bt = np.moveaxis(a, 0, -1).copy(), np.ascontiguousarray(np.transpose(b, (2, 1, 0)))
+    coef = _rk4_coefficients(at, bt, h, inputs)
+    coef["a"], coef["b"] = at, bt
+    for j, (_, q) in enumerate(laws):
+        for k, v in q.items():
+            coef[f"law{j}:{k}"] = np.full(p, v)
     buf = np.empty((steps + 1, n, p))
     buf[0] = x0.T
-    coef["a"], coef["b"] = np.moveaxis(a, 0, -1).copy(), b.T.copy()
     slopes = np.empty_like(buf)
-    end = _rk4_steps(coef, buf, slopes, m)
+    end = _rk4_steps(coef, buf, slopes, elements)
     for i in range(p):
+
+        def f(y, i=i):
+            s = inputs @ y
+            g = [LAWS[law].unit(s[j], q) for j, (law, q) in enumerate(laws)]
+            return a[i] @ y + sum(b[i, j] * g[j] for j in range(e))
+
         x = x0[i]
         for k in range(steps + 1):
-            slope = a[i] @ x + b[i] * (np.sign(x[m]) * x[m] ** 2)
-            np.testing.assert_allclose(slopes[k, :, i], slope, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(slopes[k, :, i], f(x), rtol=1e-12, atol=1e-12)
             if k < steps:
-                x = classic_rk4(a[i], b[i], x, h[i], m)
+                x = classic_rk4(f, x, h[i])
                 np.testing.assert_allclose(buf[k + 1, :, i], x, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(end[:, i], x, rtol=1e-12, atol=1e-12)
 

@@ -109,6 +109,41 @@ class ShimmyModel:
         k_lin.setflags(write=False)
         object.__setattr__(self, "linear_stiffness", k_lin)
 
+    @classmethod
+    def from_damper(
+        cls,
+        mass: np.ndarray,
+        stiffness: np.ndarray,
+        stiffness_velocity: np.ndarray,
+        damper_vector: np.ndarray,
+        damper_state: int,
+        damper_coefficient: float,
+        states: tuple[str, ...],
+        output_state: int,
+        kind: str = "state-space",
+    ) -> ShimmyModel:
+        """The paper's form, Eq. (2): ``M x' + (K0 + V K1) x + C_d d_hat sgn(x_m) x_m^2 = 0``,
+        its damper the ``quadratic_damper`` element ``damper`` (and the C_d axis)."""
+        n = len(states)
+        if not 0 <= damper_state < n:
+            raise ModelError(f"index {damper_state} is not a state", key="damper_state")
+        cd = float(damper_coefficient)
+        if not (np.isfinite(cd) and cd > 0):
+            raise ModelError("C_d must be a finite number > 0", key="damper_coefficient")
+        d = np.array(damper_vector, dtype=float).reshape(-1)
+        if d.shape != (n,):
+            raise ModelError(f"expected {n} entries, got {d.size}", key="damper_vector")
+        if not np.any(d):
+            raise ModelError(
+                "the damper vector is all zeros: the damper acts nowhere", key="damper_vector"
+            )
+        damper = Element(
+            "damper", "quadratic_damper", {"coefficient": cd}, np.eye(n)[damper_state], d
+        )
+        return cls(
+            mass, stiffness, stiffness_velocity, (damper,), tuple(states), output_state, kind, 0
+        )
+
     @property
     def n_states(self) -> int:
         return len(self.states)
@@ -186,6 +221,13 @@ class ShimmyModel:
         if self.swept_damper is None:
             return None
         return self.elements[self.swept_damper].gain
+
+    @property
+    def damper_vector(self) -> np.ndarray:
+        """d_hat = d / C_d of the swept damper (Eq. 2)."""
+        if self.swept_damper is None:
+            raise ModelError("the model has no swept damper", key="damper")
+        return self.elements[self.swept_damper].output
 
     def with_damper_coefficient(self, damper_coefficient: float) -> ShimmyModel:
         """The same model with another C_d."""

@@ -1,6 +1,7 @@
 """Linear stability: eigenvalues of Eq. (14) over velocity and the critical speeds V0.
 
-The linear system (d = 0) is ``M x' + (K0 + V K1) x = 0``; its eigenvalues s solve
+The linearization at rest is ``M x' + (K0 + V K1 + sum_j f_j'(0) d_j c_j^T) x = 0`` (K0 below includes
+the elements' slopes at rest, :attr:`ShimmyModel.linear_stiffness`); its eigenvalues s solve
 ``(s M + K0 + V K1) u = 0`` (Eq. 14 with s = i Omega_0 at the boundary). A crossing of the
 stability boundary is a Hopf point when a complex pair crosses (a limit cycle is born there)
 and a divergence when a real eigenvalue crosses zero (no limit cycle).
@@ -184,7 +185,7 @@ def critical_speeds_batch(
         return [critical_speeds(m, velocity_range, grid_points) for m in models]
     grid = _bracketing_grid(velocity_range, grid_points)
     minv = np.stack([m.mass_inverse for m in models])
-    k0 = np.stack([m.stiffness for m in models])
+    k0 = np.stack([m.linear_stiffness for m in models])  # the linearization at rest
     k1 = np.stack([m.stiffness_velocity for m in models])
 
     def spectra(rows: np.ndarray, v: np.ndarray) -> np.ndarray:

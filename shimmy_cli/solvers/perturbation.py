@@ -10,25 +10,41 @@ with ``b = beta / V1 = v.K1 u / alpha`` (Eq. 21), ``gamma = v.F(1) / alpha`` (Eq
 ``alpha = v.M u`` (Eq. 23). The cycle ``a* = -(V - V0) b_R / gamma_R`` exists where a* > 0
 and is stable iff gamma_R > 0, whichever way the linear system crosses (the paper's case is
 b_R < 0 above V0).
+
+With any nonlinear elements (the generalized Eq. 2) the first harmonic of each element on the
+mode shape, projected with v, gives an amplitude-dependent coefficient in place of gamma a:
+
+    da/dt   = -(V - V0) b_R a - Re Gamma(a) a
+    dpsi/dt = Omega0 - (V - V0) b_I - Im Gamma(a)
+    Gamma(a) = sum_j (v . d_j) (c_j . u) [N_j(2 a |c_j . u|) - f_j'(0)] / alpha
+
+(N_j the describing function; f_j'(0) is in the linearization already). For the quadratic
+damper N(S) = (8 / 3 pi) C S and Gamma(a) = gamma a: Eq. (22)-(33) exactly. Cycles solve
+Re Gamma(a) = -b_R (V - V0), so V(a) = V0 - Re Gamma(a) / b_R is explicit: every root is
+found by scanning a, each stable iff d Re Gamma / da > 0 there, and a fold of that curve
+near V0 is a predicted fold of cycles.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from shimmy_cli.errors import ModelError, SolverError
+from shimmy_cli.models.elements import Element
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.linear import Crossing
 
 __all__ = [
     "MultipleScalesResult",
+    "PerturbationCycles",
     "first_harmonic_coefficient",
     "limit_cycle_amplitude",
     "limit_cycle_frequency",
     "multiple_scales",
     "multiple_scales_coefficients",
+    "perturbation_cycles",
 ]
 
 # Eq. (16) in closed form: the first Fourier coefficient of sgn(q) q^2 for q = 2|u| cos(psi + arg u)
@@ -72,6 +88,36 @@ class MultipleScalesResult:
     states: tuple[str, ...]
     u_scaled_by: str | None
     v_scaled_by: str | None
+    elements: tuple[Element, ...] = field(default=(), repr=False)
+    output_state: int = 0
+
+    @property
+    def quadratic(self) -> bool:
+        """Whether every element is homogeneous of degree 2 (the paper's case): then
+        Gamma(a) = gamma a and the cycle's amplitude is linear in V - V0."""
+        return all(e.degree == 2.0 for e in self.elements)
+
+    def element_coefficients(self, a: float | np.ndarray) -> np.ndarray:
+        """Each element's part of Gamma(a), shape (E,) + a.shape (complex)."""
+        a = np.asarray(a, dtype=float)
+        out = np.zeros((len(self.elements), *a.shape), dtype=complex)
+        for j, e in enumerate(self.elements):
+            cu = complex(e.input @ self.u)
+            weight = complex(self.v @ e.output) * cu / self.alpha
+            if weight == 0:
+                continue
+            with np.errstate(all="ignore"):
+                n = e.describing(2.0 * a * abs(cu)) - e.slope_at_rest
+            out[j] = weight * np.where(a > 0, n, 0.0)
+        return out
+
+    def nonlinear_coefficient(self, a: float | np.ndarray) -> np.ndarray:
+        """Gamma(a): the elements' first harmonic on the mode, projected, per unit a."""
+        return self.element_coefficients(a).sum(axis=0)
+
+    def output_amplitude(self, a: float | np.ndarray) -> np.ndarray:
+        """The output state's amplitude 2 a |u_out| for the amplitude parameter a."""
+        return 2.0 * np.asarray(a) * abs(self.u[self.output_state])
 
     @property
     def growth_rate_slope(self) -> float:
@@ -80,8 +126,13 @@ class MultipleScalesResult:
 
     @property
     def criticality(self) -> str:
-        """``supercritical`` (gamma_R > 0, stable cycle) or ``subcritical`` (unstable cycle)."""
-        return "supercritical" if self.gamma.real > 0 else "subcritical"
+        """``supercritical`` (the small cycle is stable: gamma_R > 0, or generally Re Gamma > 0
+        at the smallest amplitude where it is not 0) or ``subcritical``."""
+        if self.quadratic:
+            return "supercritical" if self.gamma.real > 0 else "subcritical"
+        g = self.nonlinear_coefficient(_amplitude_grid(self)).real
+        lead = g[np.flatnonzero(np.abs(g) > 1e-9 * np.abs(g).max(initial=0.0))[:1]]
+        return "supercritical" if lead.size and lead[0] > 0 else "subcritical"
 
     @property
     def cycle_side(self) -> str:
@@ -129,6 +180,19 @@ def multiple_scales(model: ShimmyModel, crossing: Crossing) -> MultipleScalesRes
     return multiple_scales_coefficients(model, v0, omega0, u, v, u_by, v_by)
 
 
+def _quadratic_gamma(model: ShimmyModel, u: np.ndarray, v: np.ndarray, alpha: complex) -> complex:
+    """gamma of Eq. (22) from the degree-2 elements: sum_j v . F_j(1) / alpha, Eq. (16)."""
+    gamma = 0j
+    for e in model.elements:
+        if e.degree == 2.0:
+            # the law is k sgn(s) s^2 in effect (N(S) = (8 / 3 pi) k S), so Eq. (16) holds
+            k = e.gain if e.law == "quadratic_damper" else float(e.describing(1.0)) * 3 * np.pi / 8
+            cu = complex(e.input @ u)
+            f1 = first_harmonic_coefficient(cu) * (k * e.output)  # Eq. (16)
+            gamma += complex(v @ f1) / alpha  # Eq. (22)
+    return gamma
+
+
 def multiple_scales_coefficients(
     model: ShimmyModel,
     V0: float,
@@ -146,9 +210,9 @@ def multiple_scales_coefficients(
     v = np.asarray(v, dtype=complex)
     alpha = complex(v @ model.mass @ u)  # Eq. (23)
     b = complex(v @ model.stiffness_velocity @ u) / alpha  # Eq. (21), beta / V1
-    f1 = first_harmonic_coefficient(u[model.damper_state]) * model.damper_force_vector  # Eq. (16)
-    gamma = complex(v @ f1) / alpha  # Eq. (22)
-    if abs(gamma.real) <= 1e-12 * abs(gamma) or abs(b.real) <= 1e-12 * abs(b):
+    gamma = _quadratic_gamma(model, u, v, alpha)
+    quadratic = all(e.degree == 2.0 for e in model.elements)
+    if abs(b.real) <= 1e-12 * abs(b) or (quadratic and abs(gamma.real) <= 1e-12 * abs(gamma)):
         raise SolverError(
             f"degenerate Hopf point at V0 = {V0:g}: gamma_R or beta_R vanishes, so the "
             "first-order amplitude is undefined"
@@ -165,6 +229,8 @@ def multiple_scales_coefficients(
         states=model.states,
         u_scaled_by=None if u_scaled_by is None else model.states[u_scaled_by],
         v_scaled_by=None if v_scaled_by is None else model.states[v_scaled_by],
+        elements=model.elements,
+        output_state=model.output_state,
     )
 
 
@@ -206,3 +272,109 @@ def limit_cycle_frequency(result: MultipleScalesResult, velocity: float | np.nda
     """Cycle frequency Omega (rad/s), Eq. (33): ``Omega0 + (V - V0) (b_R gamma_I / gamma_R - b_I)``."""
     v = np.asarray(velocity, dtype=float)
     return result.omega0 + (v - result.V0) * result.frequency_slope
+
+
+@dataclass(frozen=True)
+class PerturbationCycles:
+    """First-order cycles at each velocity (0, 1 or several), from :func:`perturbation_cycles`.
+
+    Attributes
+    ----------
+    velocity_index : (k,) int array
+    velocity : (k,) array
+    a : (k,) array
+        The amplitude parameter: x = 2 a Re(u e^{i psi}).
+    amplitude : (k, n) array
+        2 a |u_k|, half of peak-to-peak, model units.
+    omega : (k,) array
+        Omega0 - (V - V0) b_I - Im Gamma(a), rad/s.
+    stable : (k,) bool array
+        d Re Gamma / da > 0 at the cycle.
+    converged : (k,) bool array
+        All True (a root of an explicit equation).
+    damper_coefficient : float
+    """
+
+    velocity_index: np.ndarray
+    velocity: np.ndarray
+    a: np.ndarray
+    amplitude: np.ndarray
+    omega: np.ndarray
+    stable: np.ndarray
+    converged: np.ndarray
+    damper_coefficient: float
+
+
+#: Points per decade of the amplitude scan of :func:`perturbation_cycles`.
+_SCAN_PER_DECADE = 24
+
+
+def _amplitude_grid(result: MultipleScalesResult) -> np.ndarray:
+    """The scanned values of a: 18 decades around the elements' own scales (in a units)."""
+    scales = []
+    for e in result.elements:
+        cu = abs(complex(e.input @ result.u))
+        if e.scale and cu > 0:
+            scales.append(e.scale / (2.0 * cu))
+    centre = float(np.exp(np.mean(np.log(scales)))) if scales else 1.0
+    lo = min([*scales, centre]) * 1e-6
+    hi = max([*scales, centre]) * 1e6
+    count = int(np.ceil(np.log10(hi / lo) * _SCAN_PER_DECADE)) + 1
+    return np.geomspace(lo, hi, count)
+
+
+def perturbation_cycles(
+    result: MultipleScalesResult, velocity: float | np.ndarray
+) -> PerturbationCycles:
+    """Every first-order cycle at each velocity: the roots a > 0 of Re Gamma(a) = -b_R (V - V0).
+
+    For the paper's case (every element of degree 2) the one root is Eq. (27); otherwise the
+    explicit curve V(a) = V0 - Re Gamma(a) / b_R is scanned over many decades of a and each
+    crossing refined by bisection, so several cycles (a fold near V0) are all found. Two
+    roots closer than the scan's spacing (10 % in a) can be missed.
+    """
+    vel = np.atleast_1d(np.asarray(velocity, dtype=float))
+    b = result.beta_per_velocity
+    n = result.u.size
+    if result.quadratic:
+        amp = limit_cycle_amplitude(result, vel)
+        has = amp.max(axis=1) > 0
+        idx = np.flatnonzero(has)
+        a = -(vel[idx] - result.V0) * b.real / result.gamma.real
+        return PerturbationCycles(
+            idx, vel[idx], a, amp[idx], limit_cycle_frequency(result, vel[idx]),
+            np.full(idx.size, result.gamma.real > 0), np.ones(idx.size, dtype=bool),
+            result.damper_coefficient,
+        )  # fmt: skip
+    grid = _amplitude_grid(result)
+    g = result.nonlinear_coefficient(grid).real
+    h = g[None, :] + b.real * (vel[:, None] - result.V0)  # (nV, na): H(a) = 0 at a cycle
+    sign = np.signbit(h)
+    rows, cols = np.nonzero(sign[:, :-1] != sign[:, 1:])
+    lo, hi = grid[cols], grid[cols + 1]
+    h_lo = h[rows, cols]
+    for _ in range(60):  # bisection in log a, vectorized over every bracket
+        mid = np.sqrt(lo * hi)
+        h_mid = result.nonlinear_coefficient(mid).real + b.real * (vel[rows] - result.V0)
+        same = np.signbit(h_mid) == np.signbit(h_lo)
+        lo, h_lo = np.where(same, mid, lo), np.where(same, h_mid, h_lo)
+        hi = np.where(same, hi, mid)
+    a = np.sqrt(lo * hi)
+    gamma = result.nonlinear_coefficient(a)
+    step = 1e-6
+    slope = (
+        result.nonlinear_coefficient(a * (1 + step)).real
+        - result.nonlinear_coefficient(a * (1 - step)).real
+    )
+    order = np.lexsort((a, rows))
+    rows, a, gamma, slope = rows[order], a[order], gamma[order], slope[order]
+    return PerturbationCycles(
+        velocity_index=rows,
+        velocity=vel[rows],
+        a=a,
+        amplitude=2.0 * a[:, None] * np.abs(result.u)[None, :n],
+        omega=result.omega0 - (vel[rows] - result.V0) * b.imag - gamma.imag,
+        stable=slope > 0,
+        converged=np.ones(rows.size, dtype=bool),
+        damper_coefficient=result.damper_coefficient,
+    )

@@ -1,10 +1,11 @@
 """Time-domain integration of the full nonlinear equations, a whole batch of points at once.
 
-``M x' + (K0 + V K1) x + C_d d_hat sgn(x_m) x_m^2 = 0`` is integrated as
-``x' = A x + b sgn(x_m) x_m^2`` by the classical Runge-Kutta method with a fixed step per point
-(a set number of steps per period of the shimmy mode, capped by the fastest eigenvalue). The
-state of the batch is one array of shape (states, points): every step is a few numpy
-operations over the whole batch, never a Python loop over points.
+``M x' + (K0 + V K1) x + sum_j d_j f_j(c_j . x) = 0`` is integrated as
+``x' = A x + sum_j B_j unit_j(c_j . x)`` (B_j = -gain_j M^-1 d_j; the paper's case is
+``x' = A x + b sgn(x_m) x_m^2``) by the classical Runge-Kutta method with a fixed step per
+point (a set number of steps per period of the shimmy mode, capped by the fastest
+eigenvalue). The state of the batch is one array of shape (states, points): every step is a
+few numpy operations over the whole batch, never a Python loop over points.
 
 The run is cut into windows of a few periods. In each window the amplitudes of the last three
 whole cycles (between upward zero crossings of x_m; peaks on the cubic Hermite interpolant of
@@ -26,6 +27,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from shimmy_cli.errors import ConfigError, ModelError
+from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.linear import margin_of, neutral_mode_count
 
@@ -116,6 +118,10 @@ def _linear_scales(a: np.ndarray, m: int, neutral: int = 0) -> dict[str, np.ndar
     return {"omega": omega, "radius": radius, "growth": growth, "shape": shape.T}
 
 
+from shimmy_cli.models.elements import LAWS  # noqa: E402
+
+_QUADRATIC = LAWS["quadratic_damper"].unit
+
 #: Bias allowed in an amplitude from the integrator's own numerical damping (see below).
 DISCRETIZATION_TOLERANCE = 2e-5
 
@@ -137,10 +143,18 @@ def steps_for_accuracy(
 
 
 def _step_plan(
-    a: np.ndarray, m: int, settings: TimeDomainSettings, neutral: int | np.ndarray = 0
+    a: np.ndarray,
+    m: int,
+    settings: TimeDomainSettings,
+    neutral: int | np.ndarray = 0,
+    raw: np.ndarray | None = None,
 ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
-    """The linear scales, the RK4 step and the window group of every point of A (P, n, n)."""
+    """The linear scales, the RK4 step and the window group of every point of A (P, n, n),
+    the linearization at rest; ``raw``, the matrices without the elements, if they differ
+    (an element's stiffness or damping at rest), also bounds the step."""
     lin = _linear_scales(a, m, neutral)
+    if raw is not None:
+        lin["radius"] = np.maximum(lin["radius"], np.abs(np.linalg.eigvals(raw)).max(axis=-1))
     # the bias may use the settling tolerance: together they stay well inside 0.1 %
     steps = steps_for_accuracy(
         lin["omega"], lin["growth"], settings.steps_per_period, settings.rtol
@@ -158,6 +172,7 @@ def step_groups(
     damper_state: int,
     settings: TimeDomainSettings | None = None,
     neutral: int | np.ndarray = 0,
+    raw_matrices: np.ndarray | None = None,
 ) -> np.ndarray:
     """The window group of every point: group g integrates windows of 2^g times
     ``steps_per_period * window_periods`` steps (g > 0 near V0, where the step must shrink).
@@ -165,13 +180,14 @@ def step_groups(
     :func:`integrate_points` runs its groups one after the other, so a sweep that batches
     points by group lets a process pool run them side by side.
     """
-    return _step_plan(state_matrices, damper_state, settings or TimeDomainSettings(), neutral)[2]
+    settings = settings or TimeDomainSettings()
+    return _step_plan(state_matrices, damper_state, settings, neutral, raw_matrices)[2]
 
 
 def integrate_to_cycle(
     model: ShimmyModel,
     velocity: np.ndarray,
-    damper_coefficient: np.ndarray,
+    damper_coefficient: np.ndarray | None,
     initial_state: np.ndarray,
     settings: TimeDomainSettings | None = None,
 ) -> TimeDomainResult:
@@ -180,8 +196,10 @@ def integrate_to_cycle(
     Parameters
     ----------
     model : ShimmyModel
-    velocity, damper_coefficient : (P,) arrays
-        V and C_d (> 0) of every point.
+    velocity : (P,) array
+        V of every point.
+    damper_coefficient : (P,) array or None
+        C_d (> 0) of the swept damper at every point; None: the model's own.
     initial_state : (P, n) or (n,) array
         x(0) of every point, not all zero.
     settings : TimeDomainSettings, optional
@@ -193,23 +211,26 @@ def integrate_to_cycle(
         its batch only through rounding (numpy's kernels may sum in another order).
     """
     vel = np.atleast_1d(np.asarray(velocity, dtype=float))
-    cd = np.broadcast_to(np.asarray(damper_coefficient, dtype=float), vel.shape)
-    if not np.all(np.isfinite(cd) & (cd > 0)):
-        raise ModelError("C_d must be finite and > 0 at every point", key="damper_coefficient")
-    b = -cd[:, None] * (model.mass_inverse @ model.damper_vector)[None, :]  # (P, n)
+    cd = None
+    if damper_coefficient is not None:
+        cd = np.broadcast_to(np.asarray(damper_coefficient, dtype=float), vel.shape)
+        if not np.all(np.isfinite(cd) & (cd > 0)):
+            raise ModelError("C_d must be finite and > 0 at every point", key="damper_coefficient")
+    elements = ElementBatch.from_model(model, vel.size, cd)
     return integrate_points(
-        model.state_matrix(vel), b, model.damper_state, initial_state, settings,
-        neutral_mode_count(model, vel),
+        model.state_matrix(vel), elements, model.phase_state, initial_state, settings,
+        neutral_mode_count(model, vel), model.raw_state_matrix(vel),
     )  # fmt: skip
 
 
 def integrate_points(
     state_matrices: np.ndarray,
-    damper_vectors: np.ndarray,
-    damper_state: int,
+    elements: ElementBatch,
+    phase_state: int,
     initial_state: np.ndarray,
     settings: TimeDomainSettings | None = None,
     neutral: int | np.ndarray = 0,
+    raw_matrices: np.ndarray | None = None,
 ) -> TimeDomainResult:
     """:func:`integrate_to_cycle` for points that each carry their own matrices, so that one
     batch can hold points of different models (a parameter study).
@@ -217,27 +238,31 @@ def integrate_points(
     Parameters
     ----------
     state_matrices : (P, n, n) array
-        A = -M^-1 (K0 + V K1) of every point (Eq. 3).
-    damper_vectors : (P, n) array
-        b = -C_d M^-1 d of every point: x' = A x + b sgn(x_m) x_m^2.
-    damper_state : int
-        m, the state in the damper.
+        A = -M^-1 K(V) of every point's linearization at rest (Eq. 3).
+    elements : ElementBatch
+        The elements of every point: x' = A_raw x + sum_j B_j unit_j(c_j . x).
+    phase_state : int
+        m, the state whose upward zero crossings delimit cycles.
     initial_state : (P, n) or (n,) array
         x(0) of every point, not all zero.
     settings : TimeDomainSettings, optional
     neutral : int or (P,) int array
         Eigenvalues that stay at 0 over the point's model's velocities (free coordinates),
         left out of the growth rate.
+    raw_matrices : (P, n, n) array, optional
+        -M^-1 (K0 + V K1) without the elements, when the elements have slopes at rest (else
+        the same as ``state_matrices``).
     """
     settings = settings or TimeDomainSettings()
     a = np.asarray(state_matrices, dtype=float)
-    b = np.asarray(damper_vectors, dtype=float)
-    p, n = b.shape
-    m = damper_state
+    raw = a if raw_matrices is None else np.asarray(raw_matrices, dtype=float)
+    differs = raw is not a and not np.array_equal(raw, a)
+    p, n = a.shape[0], a.shape[1]
+    m = phase_state
     x0 = np.broadcast_to(np.asarray(initial_state, dtype=float), (p, n))
     if not np.all(np.isfinite(x0)) or not np.all(np.abs(x0).max(axis=1) > 0):
         raise ModelError("the initial state must be finite and not all zero", key="initial_state")
-    lin, dt, group = _step_plan(a, m, settings, neutral)
+    lin, dt, group = _step_plan(a, m, settings, neutral, raw if differs else None)
 
     out = {
         "amplitude": np.full((p, n), np.nan),
@@ -249,10 +274,14 @@ def integrate_points(
     for g in np.unique(group):
         i = np.flatnonzero(group == g)
         point = {key: value[..., i] for key, value in lin.items()}
-        point["a"] = np.ascontiguousarray(np.transpose(a[i], (1, 2, 0)))  # (n, n, P)
-        point["b"] = np.ascontiguousarray(b[i].T)
+        point["a"] = np.ascontiguousarray(np.transpose(raw[i], (1, 2, 0)))  # (n, n, P)
+        part = elements.take(i)
+        point["b"] = np.ascontiguousarray(np.transpose(part.directions, (2, 1, 0)))  # (n, E, P)
+        for j, values in enumerate(part.parameters):
+            for key, value in values.items():
+                point[f"law{j}:{key}"] = value
         point["h"] = dt[i]
-        result = _run_group(point, x0[i].T, m, window_steps * 2**g, settings)
+        result = _run_group(point, x0[i].T, part, m, window_steps * 2**g, settings)
         for key, value in result.items():
             out[key][i] = value
     period = 2 * np.pi / np.where(np.isfinite(out["omega"]), out["omega"], lin["omega"])
@@ -268,7 +297,7 @@ def integrate_points(
 def time_history(
     model: ShimmyModel,
     velocity: float,
-    damper_coefficient: float,
+    damper_coefficient: float | None,
     initial_state: np.ndarray,
     duration: float,
     steps_per_period: int = 64,
@@ -278,8 +307,10 @@ def time_history(
     Parameters
     ----------
     model : ShimmyModel
-    velocity, damper_coefficient : float
-        V and C_d (> 0).
+    velocity : float
+        V.
+    damper_coefficient : float or None
+        C_d (> 0) of the swept damper; None: the model's own.
     initial_state : (n,) array
     duration : float
         Simulated time, s (> 0).
@@ -291,15 +322,21 @@ def time_history(
     t : (k,) array
     x : (k, n) array
     """
-    cd = float(damper_coefficient)
-    if not (np.isfinite(cd) and cd > 0):
-        raise ModelError(f"C_d must be finite and > 0, got {cd}", key="damper_coefficient")
+    cd = None
+    if damper_coefficient is not None:
+        cd = float(damper_coefficient)
+        if not (np.isfinite(cd) and cd > 0):
+            raise ModelError(f"C_d must be finite and > 0, got {cd}", key="damper_coefficient")
     if not (np.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be > 0, got {duration}")
-    a = model.state_matrix(np.array([float(velocity)]))
-    lin = _linear_scales(a, model.damper_state, neutral_mode_count(model, np.array([velocity])))
+    v = np.array([float(velocity)])
+    a = model.state_matrix(v)
+    raw = model.raw_state_matrix(v)
+    m = model.phase_state
+    lin = _linear_scales(a, m, neutral_mode_count(model, v))
+    radius = max(lin["radius"][0], float(np.abs(np.linalg.eigvals(raw[0])).max()))
     steps = steps_for_accuracy(lin["omega"], lin["growth"], steps_per_period)
-    h = float(min(2 * np.pi / (lin["omega"][0] * steps[0]), 1.5 / max(lin["radius"][0], 1e-300)))
+    h = float(min(2 * np.pi / (lin["omega"][0] * steps[0]), 1.5 / max(radius, 1e-300)))
     n_steps = max(int(np.ceil(duration / h)), 1)
     if n_steps > _MAX_HISTORY_STEPS:
         raise ConfigError(
@@ -307,18 +344,29 @@ def time_history(
             f"{_MAX_HISTORY_STEPS:,} (about {_MAX_HISTORY_STEPS * h:.3g} s here)"
         )
     h = duration / n_steps
-    at = np.ascontiguousarray(np.transpose(a, (1, 2, 0)))
-    bt = (-cd * (model.mass_inverse @ model.damper_vector))[:, None]
-    coef = {"a": at, "b": bt, **_rk4_coefficients(at, bt, np.array([h]), model.damper_state)}
+    elements = ElementBatch.from_model(model, 1, None if cd is None else np.array([cd]))
+    point = {
+        "a": np.ascontiguousarray(np.transpose(raw, (1, 2, 0))),
+        "b": np.ascontiguousarray(np.transpose(elements.directions, (2, 1, 0))),
+    }
+    for j, values in enumerate(elements.parameters):
+        for key, value in values.items():
+            point[f"law{j}:{key}"] = value
+    coef = {**point, **_rk4_coefficients(point["a"], point["b"], np.array([h]), elements.inputs)}
     buf = np.empty((n_steps + 1, model.n_states, 1))
     buf[0, :, 0] = np.asarray(initial_state, dtype=float).reshape(-1)
     with np.errstate(over="ignore", invalid="ignore"):
-        _rk4_steps(coef, buf, None, model.damper_state)  # the sweep's stepper
+        _rk4_steps(coef, buf, None, elements)  # the sweep's stepper
     return np.linspace(0.0, duration, n_steps + 1), buf[:, :, 0]
 
 
 def _run_group(
-    point: dict[str, np.ndarray], x0: np.ndarray, m: int, steps: int, settings: TimeDomainSettings
+    point: dict[str, np.ndarray],
+    x0: np.ndarray,
+    elements: ElementBatch,
+    m: int,
+    steps: int,
+    settings: TimeDomainSettings,
 ) -> dict[str, np.ndarray]:
     """Integrate one group of points sharing the number of steps per window.
 
@@ -332,8 +380,9 @@ def _run_group(
     sim_time = np.zeros(p)
 
     shape = point["shape"]
-    # amplitude scale at which the damper force |b| x_m^2 matches the linear forces |A| x
-    a_ref = np.linalg.norm(point["a"], axis=(0, 1)) / np.linalg.norm(point["b"], axis=0)
+    # amplitude scale at which the elements' forces (|b| x_m^2 for the paper's damper) match
+    # the linear forces |A| x
+    a_ref = elements.reference_amplitude(np.linalg.norm(point["a"], axis=(0, 1)))
     size0 = np.nanmax(np.abs(x0) / shape, axis=0)
     window_time = steps * point["h"]
     period_est = 2 * np.pi / point["omega"]
@@ -351,7 +400,7 @@ def _run_group(
         "envelope": np.full((n, p), np.nan),
         "decaying": np.zeros(p, dtype=bool),
     }
-    state.update(_rk4_coefficients(state["a"], state["b"], state["h"], m))
+    state.update(_rk4_coefficients(state["a"], state["b"], state["h"], elements.inputs))
     window = 0
     while state["id"].size:
         window += 1
@@ -360,7 +409,7 @@ def _run_group(
         dbuf = np.empty_like(buf)
         h = state["h"]
         with np.errstate(over="ignore", invalid="ignore"):  # a diverging point may overflow
-            x = _rk4_steps(state, buf, dbuf, m)
+            x = _rk4_steps(state, buf, dbuf, elements)
         # inf and NaN of diverging points are expected in what follows
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             cycles, period = _last_cycles(buf, dbuf, m, state["t0"], h)  # (3, n, P), (P,)
@@ -390,19 +439,20 @@ def _run_group(
 
 
 def _rk4_coefficients(
-    at: np.ndarray, bt: np.ndarray, h: np.ndarray, m: int
+    at: np.ndarray, bt: np.ndarray, h: np.ndarray, inputs: np.ndarray
 ) -> dict[str, np.ndarray]:
-    """Classical RK4 for x' = A x + b g(x_m), g(s) = sgn(s) s^2, folded into per-point matrices.
+    """Classical RK4 for x' = A x + sum_j b_j g_j(c_j . x), folded into per-point matrices.
 
-    The nonlinearity is one scalar per stage, so with H = hA and c = hb a step is
-    x+ = P(H) x + sum_i w_i g(s_i), P = I + H + H^2/2 + H^3/6 + H^4/24, where each stage's
-    s_i is a fixed row times x plus earlier g's. One step is then two small contractions and
-    a dozen operations on (P,) arrays instead of four full right-hand sides: the batch is
-    dispatch-bound, so fewer numpy calls is what makes it faster. Layout (n, n, P), (n, P).
+    The nonlinearity is one scalar per element and stage, so with H = hA and C_j = h b_j a
+    step is x+ = P(H) x + sum_i W_i g(s_i), P = I + H + H^2/2 + H^3/6 + H^4/24, where each
+    stage's inputs s_i are fixed rows times x plus earlier g's. One step is then two small
+    contractions and a dozen operations on (E, P) arrays instead of four full right-hand
+    sides: the batch is dispatch-bound, so fewer numpy calls is what makes it faster.
+    Layout: A (n, n, P), b (n, E, P), c (E, n).
     """
     n = bt.shape[0]
     hh = np.moveaxis(at * h, -1, 0)  # H, (P, n, n)
-    c = (bt * h).T[:, :, None]  # c = h b, (P, n, 1)
+    c = np.moveaxis(bt * h, -1, 0)  # C = h b, (P, n, E)
     eye = np.broadcast_to(np.eye(n), hh.shape)
     h2 = hh @ hh
     h3 = h2 @ hh
@@ -411,56 +461,119 @@ def _rk4_coefficients(
     w = np.concatenate(
         [(c + hc + h2c / 2 + h3c / 4) / 6, (2 * c + hc + h2c / 2) / 6, (2 * c + hc) / 6, c / 6],
         axis=2,
-    )  # (P, n, 4): weights of g(s_1) ... g(s_4)
+    )  # (P, n, 4E): weights of g(s_1) ... g(s_4)
     stages = [eye, eye + hh / 2, eye + hh / 2 + h2 / 4, eye + hh + h2 / 2 + h3 / 4]
-    rows = np.stack(stages, axis=1)[:, :, m, :]  # (P, 4, n): s_i = rows_i . x + ...
+    rows = np.concatenate([inputs @ s for s in stages], axis=1)  # (P, 4E, n): s_i = rows_i . x
     rows = np.concatenate([rows, np.moveaxis(at, -1, 0)], axis=1)  # and A x, for the slope
-    ec, ehc, eh2c = c[:, m, 0], hc[:, m, 0], h2c[:, m, 0]
+    ec, ehc, eh2c = inputs @ c, inputs @ hc, inputs @ h2c  # (P, E, E): c_j . C_l ...
+    # weights of g1 in s_2, s_3, s_4; of g2 in s_3, s_4; of g3 in s_4 (6, E, E, P)
+    sigma = np.stack([ec / 2, ehc / 4, eh2c / 4, ec / 2, ehc / 2, ec])
     return {
         "step": np.ascontiguousarray(np.moveaxis(np.concatenate([prop, w], axis=2), 0, -1)),
-        "rows": np.ascontiguousarray(np.moveaxis(rows, 0, -1)),  # (4 + n, n, P)
-        # weights of g1 in s_2, s_3, s_4; of g2 in s_3, s_4; of g3 in s_4 (6, P)
-        "sigma": np.stack([ec / 2, ehc / 4, eh2c / 4, ec / 2, ehc / 2, ec]),
+        "rows": np.ascontiguousarray(np.moveaxis(rows, 0, -1)),  # (4E + n, n, P)
+        "sigma": np.ascontiguousarray(np.moveaxis(sigma, 1, -1)),
     }
 
 
+def _law_into(
+    laws: list, params: list[dict[str, np.ndarray]], s: np.ndarray, out: np.ndarray
+) -> None:
+    """g_j(s_j) of every element into ``out`` (E, P); the paper's damper without temporaries."""
+    for j, (unit, _) in enumerate(laws):
+        if unit is _QUADRATIC:
+            np.multiply(s[j], np.abs(s[j]), out=out[j])
+        else:
+            out[j] = unit(s[j], params[j])
+
+
 def _rk4_steps(
-    coef: dict[str, np.ndarray], buf: np.ndarray, slopes: np.ndarray | None, m: int
+    coef: dict[str, np.ndarray], buf: np.ndarray, slopes: np.ndarray | None, elements: ElementBatch
 ) -> np.ndarray:
     """RK4 from ``buf[0]`` over ``len(buf) - 1`` steps, every step's state written to ``buf``
     and x' at it to ``slopes`` (unless None)."""
     step, rows, bt, sigma = coef["step"], coef["rows"], coef["b"], coef["sigma"]
-    first, second, third = sigma[0:3], sigma[3:5], sigma[5]  # weights of g1, g2, g3
+    e = elements.count
     n, p = buf.shape[1:]
+    laws = elements.unit_laws()
+    params = [
+        {k.split(":", 1)[1]: v for k, v in coef.items() if k.startswith(f"law{j}:")}
+        for j in range(e)
+    ]
     # views made once: at this batch size a step costs its numpy calls, not its arithmetic
-    z = np.empty((n + 4, p))  # [x; g(s_1); ...; g(s_4)]
-    x, g1, g2, g3, g4 = z[:n], z[n], z[n + 1], z[n + 2], z[n + 3]
+    z = np.empty((n + 4 * e, p))  # [x; g(s_1); ...; g(s_4)]
+    x, g1, g2, g3, g4 = (z[:n], *(z[n + k * e : n + (k + 1) * e] for k in range(4)))
     q = np.empty((rows.shape[0], p))  # s_1, then s_2..s_4 less the later stages' terms, A x
-    s1, rest, s2, later, s3, s4, ax = q[0], q[1:4], q[1], q[2:4], q[2], q[3], q[4:]
-    multiply, absolute, einsum = np.multiply, np.abs, np.einsum
+    s1, rest, s2, later, s3, s4, ax = (
+        q[:e], q[e : 4 * e], q[e : 2 * e], q[2 * e : 4 * e], q[2 * e : 3 * e], q[3 * e : 4 * e],
+        q[4 * e :],
+    )  # fmt: skip
+    multiply, einsum = np.multiply, np.einsum
     scratch = np.empty((n, p))
-    for k in range(buf.shape[0] - 1):
-        x[...] = buf[k]
-        einsum("rjp,jp->rp", rows, x, out=q)
-        multiply(s1, absolute(s1), out=g1)
-        slope = multiply(bt, g1, out=scratch if slopes is None else slopes[k])
-        slope += ax  # x' = A x + b g(x_m): RK4's first stage
-        rest += first * g1
-        multiply(s2, absolute(s2), out=g2)
-        later += second * g2
-        multiply(s3, absolute(s3), out=g3)
-        s4 += third * g3
-        multiply(s4, absolute(s4), out=g4)
-        einsum("ijp,jp->ip", step, z, out=buf[k + 1])
+    if e == 1:  # one element: the weights are scalars per point, broadcasting suffices
+        first, second, third = sigma[0:3, 0, 0], sigma[3:5, 0, 0], sigma[5, 0, 0]
+        b1 = bt[:, 0]
+        unit = laws[0][0]
+        quadratic = unit is _QUADRATIC
+        absolute = np.abs
+        p0 = params[0]
+        for k in range(buf.shape[0] - 1):
+            x[...] = buf[k]
+            einsum("rjp,jp->rp", rows, x, out=q)
+            if quadratic:
+                multiply(s1, absolute(s1), out=g1)
+            else:
+                g1[0] = unit(s1[0], p0)
+            slope = multiply(b1, g1, out=scratch if slopes is None else slopes[k])
+            slope += ax  # x' = A x + b g(x_m): RK4's first stage
+            rest += first * g1
+            if quadratic:
+                multiply(s2, absolute(s2), out=g2)
+            else:
+                g2[0] = unit(s2[0], p0)
+            later += second * g2
+            if quadratic:
+                multiply(s3, absolute(s3), out=g3)
+            else:
+                g3[0] = unit(s3[0], p0)
+            s4 += third * g3
+            if quadratic:
+                multiply(s4, absolute(s4), out=g4)
+            else:
+                g4[0] = unit(s4[0], p0)
+            einsum("ijp,jp->ip", step, z, out=buf[k + 1])
+    else:
+        first, second, third = sigma[0:3], sigma[3:5], sigma[5]  # (3, E, E, P) ...
+        for k in range(buf.shape[0] - 1):
+            x[...] = buf[k]
+            einsum("rjp,jp->rp", rows, x, out=q)
+            _law_into(laws, params, s1, g1)
+            slope = einsum("ijp,jp->ip", bt, g1, out=scratch if slopes is None else slopes[k])
+            slope += ax
+            rest += einsum("kjlp,lp->kjp", first, g1).reshape(3 * e, p)
+            _law_into(laws, params, s2, g2)
+            later += einsum("kjlp,lp->kjp", second, g2).reshape(2 * e, p)
+            _law_into(laws, params, s3, g3)
+            s4 += einsum("jlp,lp->jp", third, g3)
+            _law_into(laws, params, s4, g4)
+            einsum("ijp,jp->ip", step, z, out=buf[k + 1])
     if slopes is not None:
-        slopes[-1] = _rhs(coef["a"], bt, buf[-1], m)
+        slopes[-1] = _rhs(coef["a"], bt, buf[-1], elements.inputs, laws, params)
     return buf[-1].copy()
 
 
-def _rhs(at: np.ndarray, bt: np.ndarray, y: np.ndarray, m: int) -> np.ndarray:
-    """x' = A x + b sgn(x_m) x_m^2 for the whole batch, layout (n, P)."""
-    ym = y[m]
-    return np.einsum("ijp,jp->ip", at, y) + bt * (ym * np.abs(ym))
+def _rhs(
+    at: np.ndarray,
+    bt: np.ndarray,
+    y: np.ndarray,
+    inputs: np.ndarray,
+    laws: list,
+    params: list[dict[str, np.ndarray]],
+) -> np.ndarray:
+    """x' = A x + sum_j b_j g_j(c_j . x) for the whole batch, layout (n, P)."""
+    s = inputs @ y
+    g = np.empty_like(s)
+    _law_into(laws, params, s, g)
+    return np.einsum("ijp,jp->ip", at, y) + np.einsum("ijp,jp->ip", bt, g)
 
 
 def hermite_extrema(y: np.ndarray, dy: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
