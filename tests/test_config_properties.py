@@ -225,7 +225,7 @@ def test_mutated_config_raises_only_config_error(data):
 def test_unmutated_base_config_parses():
     config = parse_config(yaml.safe_dump(BASE), "YAML", SOURCE)
     assert config.model.kind == "nose-gear"
-    assert config.model.model_dump() == {
+    assert config.model.model_dump(exclude_unset=True) == {
         "kind": "nose-gear",
         **{k: v for k, v in BASE["model"].items() if k != "kind"},
     }

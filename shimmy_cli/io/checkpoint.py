@@ -39,7 +39,7 @@ def sweep_key(model: Any, plan: Any) -> str:
     h = hashlib.sha256()
     arrays = [plan.velocities, plan.damper_coefficients]
     for mo in models:
-        arrays += [mo.mass, mo.stiffness, mo.stiffness_velocity, mo.damper_vector]
+        arrays += [mo.mass, mo.stiffness, mo.stiffness_velocity]
     for array in arrays:
         data = np.ascontiguousarray(array, dtype=float)
         h.update(repr(data.shape).encode())  # so that [1, 2] + [3] differs from [1] + [2, 3]
@@ -48,7 +48,7 @@ def sweep_key(model: Any, plan: Any) -> str:
     settings = {
         "version": __version__,
         "states": list(models[0].states),
-        "damper": [[mo.damper_state, mo.damper_coefficient, mo.output_state] for mo in models],
+        "elements": [[mo.describe(), mo.phase_state] for mo in models],
         "methods": list(plan.methods),
         "time_domain": plan.time_domain.as_dict(),
         "initial_state": initial if isinstance(initial, str) else [float(x) for x in initial],
@@ -109,7 +109,7 @@ class Checkpoint:
         if not path.exists():
             return None
         with np.load(path, allow_pickle=False) as data:
-            if not np.array_equal(data["points"], points):
+            if not np.array_equal(data["points"], points, equal_nan=True):
                 raise ConfigError(
                     f"{path}: this batch was computed for other grid points; run without "
                     "--resume to start again"

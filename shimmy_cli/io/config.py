@@ -747,9 +747,13 @@ def _resolve(loc: tuple[Any, ...]) -> tuple[type[BaseModel] | None, list[str]]:
     cls: type[BaseModel] | None = ShimmyConfig
     shown: list[str] = []
     items = list(loc)
+    through_list = False
     while items:
         key = items.pop(0)
         shown.append(str(key))
+        if isinstance(key, int) and through_list:
+            through_list = False  # an item of a list of tables: the table's class stays
+            continue
         field = cls.model_fields.get(key) if cls is not None and isinstance(key, str) else None
         if field is None:
             cls = None
@@ -759,6 +763,7 @@ def _resolve(loc: tuple[Any, ...]) -> tuple[type[BaseModel] | None, list[str]]:
         models = [m for m in members if isinstance(m, type) and issubclass(m, BaseModel)]
         if len(models) == 1:
             cls = models[0]
+            through_list = typing.get_origin(field.annotation) is list
         elif len(models) > 1 and items:
             tag = items.pop(0)  # discriminated union: the tag is in the location, not the file
             cls = next(

@@ -65,6 +65,16 @@ class ElementBatch:
     def count(self) -> int:
         return self.inputs.shape[0]
 
+    @property
+    def kinked(self) -> bool:
+        """Whether a law's slope jumps somewhere (freeplay with a gap, a regularized power)."""
+        for law, q in zip(self.laws, self.parameters, strict=True):
+            if law == "freeplay" and np.any(q["gap"] > 0):
+                return True
+            if law == "power_damper" and "regularization" in q:
+                return True
+        return False
+
     @classmethod
     def from_model(
         cls, model: ShimmyModel, points: int, damper_coefficient: np.ndarray | None = None

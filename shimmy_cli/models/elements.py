@@ -66,6 +66,7 @@ class Law:
     kinks : callable params -> |s| values where f' jumps (quadrature splits there)
     degree : callable params -> p if f is homogeneous of degree p, else None
     scale : callable params -> an amplitude of s at which the law changes character, or None
+    limit : callable params -> N(S) / gain as S -> infinity where finite, else None
     """
 
     name: str
@@ -77,6 +78,7 @@ class Law:
     kinks: Callable[[Params], tuple[float, ...]] = lambda p: ()
     degree: Callable[[Params], float | None] = lambda p: None
     scale: Callable[[Params], float | None] = lambda p: None
+    limit: Callable[[Params], float | None] = lambda p: None
     optional: tuple[str, ...] = ()
     description: str = ""
 
@@ -149,6 +151,9 @@ LAWS: dict[str, Law] = {
             kinks=lambda q: (q["regularization"],) if q.get("regularization") else (),
             degree=lambda q: None if q.get("regularization") else q["exponent"],
             scale=lambda q: q.get("regularization"),
+            limit=lambda q: (
+                {True: 0.0, False: None}[q["exponent"] < 1] if q["exponent"] != 1 else 1.0
+            ),
             optional=("regularization",),
             description="C sgn(s) |s|^p; p = 1 linear, 2 quadratic, 1.5 orifice-like",
         ),
@@ -160,6 +165,7 @@ LAWS: dict[str, Law] = {
             lambda s, q: _tanh_slope(s / q["regularization"]) / q["regularization"],
             None,
             scale=lambda q: q["regularization"],
+            limit=lambda q: 0.0,
             description="F sgn(s), regularized as F tanh(s / s_reg)",
         ),
         Law(
@@ -167,11 +173,13 @@ LAWS: dict[str, Law] = {
             ("stiffness", "gap"),
             "stiffness",
             _freeplay_unit,
-            lambda s, q: (np.abs(s) > q["gap"]).astype(float),
+            # without a gap the law is the plain spring, slope k at rest too
+            lambda s, q: ((np.abs(s) > q["gap"]) | (q["gap"] == 0)).astype(float),
             _freeplay_describing,
             kinks=lambda q: (q["gap"],) if q["gap"] > 0 else (),
             degree=lambda q: 1.0 if q["gap"] == 0 else None,
             scale=lambda q: q["gap"] or None,
+            limit=lambda q: 1.0,
             description="k (s - delta sgn(s)) outside a dead band |s| <= delta, 0 inside",
         ),
         Law(
@@ -192,6 +200,7 @@ LAWS: dict[str, Law] = {
             lambda s, q: _tanh_slope(q["stiffness"] * s / q["force"]) * q["stiffness"] / q["force"],
             None,
             scale=lambda q: q["force"] / q["stiffness"],
+            limit=lambda q: 0.0,
             description="F_max tanh(k s / F_max): slope k at rest, saturating at F_max",
         ),
         Law(
@@ -218,6 +227,8 @@ def _tanh_sinh(step: float = 1.0 / 24.0, reach: float = 3.2) -> tuple[Array, Arr
 
 
 _NODES, _WEIGHTS = _tanh_sinh()
+#: s / S where the quadrature splits its interval, besides the kinks.
+_DECADES = (1e-1, 1e-2, 1e-3, 1e-4)
 
 
 def describing_function_quadrature(
@@ -226,7 +237,8 @@ def describing_function_quadrature(
     """N(S) of an odd law by quadrature: ``(4 / (pi S)) int_0^{pi/2} f(S cos theta) cos theta``.
 
     The interval is split where ``S cos theta`` meets a kink of the law, so each piece is
-    smooth; each piece is integrated by the tanh-sinh rule (about 150 points).
+    smooth, and where s / S passes 1e-1 ... 1e-4, so that a law acting only at small s stays
+    resolved at large S; each piece is integrated by the tanh-sinh rule (about 150 points).
 
     Parameters
     ----------
@@ -239,12 +251,13 @@ def describing_function_quadrature(
     """
     big_s = np.asarray(amplitude, dtype=float)
     flat = np.abs(big_s.reshape(-1))
-    # breakpoints in theta: 0, arccos(kink / S) for each kink below S, pi / 2
-    cuts = [np.zeros_like(flat)]
-    for kink in sorted(kinks, reverse=True):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cuts.append(np.where(flat > kink, np.arccos(np.clip(kink / flat, 0.0, 1.0)), 0.0))
-    cuts.append(np.full_like(flat, 0.5 * pi))
+    # breakpoints in theta: 0, arccos(kink / S) for each kink below S, and where s / S falls
+    # through each decade (a law that acts only at small s is then resolved at large S), pi/2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratios = [np.clip(k / flat, 0.0, 1.0) for k in kinks]
+    ratios += [np.full_like(flat, r) for r in _DECADES]
+    ratios = np.sort(np.stack(ratios), axis=0)[::-1] if ratios else np.zeros((0, flat.size))
+    cuts = [np.zeros_like(flat), *np.arccos(ratios), np.full_like(flat, 0.5 * pi)]
     total = np.zeros_like(flat)
     for lo, hi in itertools.pairwise(cuts):
         half = 0.5 * (hi - lo)
@@ -377,6 +390,12 @@ class Element:
         return self.spec.degree(self._values)
 
     @property
+    def large_amplitude_gain(self) -> float | None:
+        """lim N(S) as S -> infinity, where finite (freeplay: k; Coulomb, saturation: 0)."""
+        limit = self.spec.limit(self._values)
+        return None if limit is None else self.gain * limit
+
+    @property
     def scale(self) -> float | None:
         """An amplitude of s where the law changes character (a gap, s_reg, F / k)."""
         return self.spec.scale(self._values)
@@ -407,8 +426,9 @@ class Element:
         shown = repr(text) if len(text) <= 60 else repr(text[:57] + "...")
         if not both[:31].any():
             raise ModelError(f"{shown} is not finite for |s| <= 1", key=key)
-        scale = np.maximum(np.abs(f_pos), np.abs(f_neg))
-        bad = both & (np.abs(f_pos + f_neg) > 1e-9 * scale + 1e-300)
+        with np.errstate(all="ignore"):
+            scale = np.maximum(np.abs(f_pos), np.abs(f_neg))
+            bad = both & (np.abs(f_pos + f_neg) > 1e-9 * scale + 1e-300)
         if bad.any():
             at = float(s[np.argmax(bad)])
             raise ModelError(

@@ -159,6 +159,27 @@ class ShimmyModel:
         """A(V) = -M^-1 K(V) of the linearization at rest: near x = 0, x' = A x."""
         return -self.mass_inverse @ self.stiffness_at(velocity)
 
+    @property
+    def large_amplitude_stiffness(self) -> np.ndarray:
+        """K0 + sum_j N_j(inf) d_j c_j^T, each element at its describing gain for very large
+        amplitudes where that is finite (else at its slope at rest): the linear system a
+        large cycle sees (freeplay: the whole spring; friction and saturation: nothing)."""
+        k = self.stiffness.copy()
+        for e in self.elements:
+            gain = e.large_amplitude_gain
+            gain = e.slope_at_rest if gain is None else gain
+            if gain:
+                k += gain * np.outer(e.output, e.input)
+        return k
+
+    def large_amplitude_state_matrix(self, velocity: float | np.ndarray) -> np.ndarray | None:
+        """-M^-1 (K(V) at large amplitude), or None where it is the linearization at rest."""
+        k = self.large_amplitude_stiffness
+        if np.array_equal(k, self.linear_stiffness):
+            return None
+        v = np.asarray(velocity, dtype=float)[..., None, None]
+        return -self.mass_inverse @ (k + v * self.stiffness_velocity)
+
     def raw_state_matrix(self, velocity: float | np.ndarray) -> np.ndarray:
         """-M^-1 (K0 + V K1), the linear part without the elements: the full equations are
         x' = this x - M^-1 sum_j d_j f_j(c_j . x)."""

@@ -1,17 +1,19 @@
 """Periodic orbits directly: batched shooting with Floquet stability and continuation in V.
 
-A periodic orbit of ``x' = f(x) = A x + b sgn(x_m) x_m^2`` is a start x(0) and a period T
+A periodic orbit of ``x' = f(x) = A x + sum_j B_j g_j(c_j . x)`` (the paper's case
+``A x + b sgn(x_m) x_m^2``) is a start x(0) and a period T
 with ``phi_T(x(0)) = x(0)``. The vector field is odd, f(-x) = -f(x), and the shimmy cycles are
 symmetric: x(t + T/2) = -x(t). So the problem is solved over half a period,
 ``R = phi_{T/2}(x0) + x0 = 0``, with the phase condition x_m(0) = 0: the unknowns are the other
 n - 1 states and T. Newton's method needs ``Phi = d phi_{T/2} / d x0`` (the variational
-equations ``Phi' = J Phi``, ``J = A + 2 |x_m| b e_m^T``, integrated with the orbit) and
+equations ``Phi' = J Phi``, ``J = A + sum_j g_j'(c_j . x) B_j c_j^T``, for the paper's damper
+``A + 2 |x_m| b e_m^T``, integrated with the orbit; a law's slope is one-sided at a kink) and
 ``d phi_{T/2} / dT = x'(T/2) / 2``. Every point's Newton iteration advances together: one RK4
 pass over the whole batch per iteration, a fixed number of steps per period, so that the zero
 crossings of x_m (t = 0 and T/2) fall on step boundaries, where the kink of sgn(x) x^2 does
 no harm.
 
-J(-x) = J(x), so the monodromy matrix is Phi^2 and the Floquet multipliers are the squares of
+Every law is odd, so J(-x) = J(x) and the monodromy matrix is Phi^2 and the Floquet multipliers are the squares of
 Phi's eigenvalues: one is 1 (the orbit's own direction; its distance from 1 is reported as a
 check), and the orbit is stable when every other one lies inside the unit circle. Unstable
 orbits, which forward integration can never reach, are found as readily as stable ones.
@@ -24,7 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shimmy_cli.errors import ModelError
+from shimmy_cli.errors import ModelError, SolverError
+from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.harmonic_balance import harmonic_balance
 from shimmy_cli.solvers.linear import neutral_mode_count, stability_margin
@@ -108,10 +111,9 @@ def _flow(
     a0: np.ndarray,
     a1: np.ndarray,
     vel: np.ndarray,
-    b: np.ndarray,
+    elements: ElementBatch,
     x0: np.ndarray,
     h: np.ndarray,
-    m: int,
     steps: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """RK4 over ``steps`` steps for the orbit and its variational equations, batch layout.
@@ -124,17 +126,30 @@ def _flow(
     n, p = x0.shape
     y = np.empty((n, n + 1, p))
     y[:, 0], y[:, 1:] = x0, np.eye(n)[:, :, None]
-    b3 = b[:, None, None]
+    laws = elements.unit_laws()
+    directions = [elements.directions[0, j][:, None, None] for j in range(elements.count)]
+    params = [{k: v[0] for k, v in q.items()} for q in elements.parameters]
+    inputs = elements.inputs
+    unit_rows = [np.flatnonzero(c) for c in inputs]
+    plain = [r.size == 1 and inputs[j, r[0]] == 1.0 for j, r in enumerate(unit_rows)]
+    quadratic = [law == "quadratic_damper" for law in elements.laws]
 
     def rhs(y: np.ndarray) -> np.ndarray:
-        # d/dt [x | Phi] = A [x | Phi] + b [sgn(x_m) x_m^2 | 2 |x_m| Phi_m]
-        w = np.abs(y[m, 0]) * y[m]
-        w[1:] *= 2.0
+        # d/dt [x | Phi] = A [x | Phi] + sum_j B_j [g_j(s_j) | g_j'(s_j) c_j . Phi]
         flat = y.reshape(n, -1)
         out = (a1 @ flat).reshape(y.shape)
         out *= vel
         out += (a0 @ flat).reshape(y.shape)
-        out += b3 * w
+        for j, (unit, slope) in enumerate(laws):
+            s = y[unit_rows[j][0]] if plain[j] else np.tensordot(inputs[j], y, axes=(0, 0))
+            if quadratic[j]:  # the paper's damper: [|x_m| x_m | 2 |x_m| Phi_m]
+                w = np.abs(s[0]) * s
+                w[1:] *= 2.0
+            else:
+                w = np.empty_like(s)
+                w[0] = unit(s[0], params[j])
+                w[1:] = slope(s[0], params[j]) * s[1:]
+            out += directions[j] * w
         return out
 
     xs = np.empty((steps + 1, n, p))
@@ -190,19 +205,25 @@ def shoot(
         Entry i belongs to guess i; ``converged`` says which ones Newton solved.
     """
     settings = settings or ShootingSettings()
-    cd = model.damper_coefficient if damper_coefficient is None else float(damper_coefficient)
-    if not (np.isfinite(cd) and cd > 0):
-        raise ModelError(f"C_d must be finite and > 0, got {cd}", key="damper_coefficient")
+    model = _at_damper_coefficient(model, damper_coefficient)
+    cd = model.damper_coefficient
     if settings.steps_per_period % 2:
         raise ValueError("steps_per_period must be even (a zero crossing at T/2)")
     vel = np.atleast_1d(np.asarray(velocity, dtype=float))
-    p, n, m = vel.size, model.n_states, model.damper_state
+    p, n, m = vel.size, model.n_states, model.phase_state
     x0 = np.array(initial_state, dtype=float).reshape(p, n).T.copy()  # (n, P)
     x0[m] = 0.0
     t = np.array(period, dtype=float).reshape(p).copy()
-    a0 = -model.mass_inverse @ model.stiffness  # A(V) = A0 + V A1
+    if p == 0:  # no guesses: no orbits, and nothing to reduce over
+        empty = np.zeros(0)
+        return _orbits(
+            vel, x0.T, t, np.zeros((0, n)), np.zeros((0, n), dtype=complex),
+            empty.astype(bool), empty.astype(int), np.full(0, None, dtype=object), cd,
+            velocity_index,
+        )  # fmt: skip
+    a0 = -model.mass_inverse @ model.stiffness  # A(V) = A0 + V A1, the elements apart
     a1 = -model.mass_inverse @ model.stiffness_velocity
-    b = -cd * (model.mass_inverse @ model.damper_vector)
+    elements = ElementBatch.from_model(model, 1)
     size0 = np.abs(x0).max(axis=0)
 
     done = np.zeros(p, dtype=bool)
@@ -230,7 +251,7 @@ def shoot(
             ids = active[sel]
             with np.errstate(over="ignore", invalid="ignore"):
                 xe, ph, fe, xs, fs = _flow(
-                    a0, a1, vel[ids], b, x0[:, ids], 0.5 * t[ids] / steps, m, steps
+                    a0, a1, vel[ids], elements, x0[:, ids], 0.5 * t[ids] / steps, steps
                 )
             x_end[:, sel], phi[:, :, sel], f_end[:, sel] = xe, ph, fe
             samples[int(g)] = (sel, xs, fs, 0.5 * t[ids] / steps)
@@ -295,6 +316,16 @@ def shoot(
     )
 
 
+def _at_damper_coefficient(model: ShimmyModel, damper_coefficient: float | None) -> ShimmyModel:
+    """The model with the swept damper at ``damper_coefficient`` (None: as it is)."""
+    if damper_coefficient is None or damper_coefficient == model.damper_coefficient:
+        return model
+    cd = float(damper_coefficient)
+    if not (np.isfinite(cd) and cd > 0):
+        raise ModelError(f"C_d must be finite and > 0, got {cd}", key="damper_coefficient")
+    return model.with_damper_coefficient(cd)
+
+
 def _orbits(
     vel: np.ndarray,
     x0: np.ndarray,
@@ -304,7 +335,7 @@ def _orbits(
     converged: np.ndarray,
     iterations: np.ndarray,
     reason: np.ndarray,
-    cd: float,
+    cd: float | None,
     velocity_index: np.ndarray | None,
     neutral: int = 0,
 ) -> PeriodicOrbits:
@@ -338,7 +369,7 @@ def _orbits(
         converged=converged,
         newton_iterations=iterations,
         reason=reason,
-        damper_coefficient=cd,
+        damper_coefficient=np.nan if cd is None else cd,
     )
 
 
@@ -381,17 +412,20 @@ def periodic_orbits(
         Velocity intervals holding a fold.
     """
     settings = settings or ShootingSettings()
-    cd = model.damper_coefficient if damper_coefficient is None else float(damper_coefficient)
+    model = _at_damper_coefficient(model, damper_coefficient)
     vel = np.atleast_1d(np.asarray(velocities, dtype=float))
     if np.any(np.diff(vel) < 0):
         raise ValueError("velocities must be sorted for continuation")
-    hb = harmonic_balance(model, vel, cd)
-    guess_x = hb.mode_shape.imag  # x_m = 0 and rising at t = 0
-    found = shoot(
-        model, hb.velocity, guess_x, 2 * np.pi / hb.omega, cd, settings, hb.velocity_index
-    )
+    hb = harmonic_balance(model, vel)
+    index, guess_x, guess_t = _multiple_scales_seeds(model, vel, np.unique(hb.velocity_index))
+    index = np.concatenate([hb.velocity_index, index])
+    guess_x = np.concatenate([hb.mode_shape.imag, guess_x])  # x_m = 0 and rising at t = 0
+    guess_t = np.concatenate([2 * np.pi / hb.omega, guess_t])
+    found = shoot(model, vel[index], guess_x, guess_t, None, settings, index)
     kept = found.take(np.flatnonzero(found.converged))
-    failed = [found.take(np.flatnonzero(~found.converged))]
+    # a first-order guess that fails proves nothing where harmonic balance saw no cycle
+    from_hb = np.arange(found.velocity.size) < hb.velocity.size
+    failed = [found.take(np.flatnonzero(~found.converged & from_hb))]
     tried: set[tuple[int, int]] = set()  # (target velocity, source orbit's velocity and rank)
     for _ in range(settings.continuation_passes):
         seeds = _continuation_seeds(kept, vel.size)
@@ -406,14 +440,9 @@ def periodic_orbits(
             break
         target, source = seeds[:, 0], seeds[:, 1]
         trial = shoot(
-            model,
-            vel[target],
-            kept.initial_state[source],
-            kept.period[source],
-            cd,
-            settings,
-            target,
-        )
+            model, vel[target], kept.initial_state[source], kept.period[source], None,
+            settings, target,
+        )  # fmt: skip
         new = trial.converged & ~_matches(kept, trial)
         if not new.any():
             break
@@ -438,6 +467,38 @@ def periodic_orbits(
     orbits = _concat([kept, failures])
     order = np.lexsort((~orbits.converged, orbits.velocity_index))  # by velocity, found first
     return orbits.take(order), [(lo, hi) for lo, hi, _ in folds]
+
+
+def _multiple_scales_seeds(
+    model: ShimmyModel, vel: np.ndarray, seeded: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Guesses from the first-order cycles of every Hopf point (Eq. 27, or the roots of the
+    generalized amplitude equation) at the velocities harmonic balance left without one:
+    (velocity index, x(0) with x_m(0) = 0 rising, period)."""
+    from shimmy_cli.solvers.linear import critical_speeds
+    from shimmy_cli.solvers.perturbation import multiple_scales, perturbation_cycles
+
+    n, m = model.n_states, model.phase_state
+    empty = (np.zeros(0, dtype=int), np.zeros((0, n)), np.zeros(0))
+    todo = np.setdiff1d(np.arange(vel.size), seeded)
+    if todo.size == 0 or vel.size == 0:
+        return empty
+    lo, hi = float(vel.min()), float(vel.max())
+    parts = []
+    for crossing in critical_speeds(model, (0.5 * lo, 2.0 * hi + 1e-9), grid_points=201):
+        if crossing.kind != "hopf":
+            continue
+        try:
+            ms = multiple_scales(model, crossing)
+        except SolverError:
+            continue
+        cycles = perturbation_cycles(ms, vel[todo])
+        phase = abs(ms.u[m]) / ms.u[m] if abs(ms.u[m]) > 0 else 1.0
+        shape = 2.0 * cycles.a[:, None] * (ms.u * phase)[None, :]
+        parts.append((todo[cycles.velocity_index], shape.imag, 2 * np.pi / cycles.omega))
+    if not parts:
+        return empty
+    return tuple(np.concatenate(x) for x in zip(*parts, strict=True))
 
 
 def _by_velocity(kept: PeriodicOrbits, n_v: int) -> np.ndarray:

@@ -122,6 +122,10 @@ from shimmy_cli.models.elements import LAWS  # noqa: E402
 
 _QUADRATIC = LAWS["quadratic_damper"].unit
 
+#: Times more steps per period for a law with a kink (freeplay's dead band): RK4 loses
+#: orders where the slope jumps, and at 32 steps the cycle amplitude jitters by ~1e-3.
+KINK_REFINEMENT = 4
+
 #: Bias allowed in an amplitude from the integrator's own numerical damping (see below).
 DISCRETIZATION_TOLERANCE = 2e-5
 
@@ -148,18 +152,29 @@ def _step_plan(
     settings: TimeDomainSettings,
     neutral: int | np.ndarray = 0,
     raw: np.ndarray | None = None,
+    large: np.ndarray | None = None,
+    kinked: bool = False,
 ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
     """The linear scales, the RK4 step and the window group of every point of A (P, n, n),
     the linearization at rest; ``raw``, the matrices without the elements, if they differ
-    (an element's stiffness or damping at rest), also bounds the step."""
+    (an element's stiffness or damping at rest), also bounds the step, and ``large``, the
+    linear system of large amplitudes (freeplay's spring), bounds both: the step resolves
+    the faster of the two shimmy modes, a window holds whole cycles of the slower."""
     lin = _linear_scales(a, m, neutral)
-    if raw is not None:
-        lin["radius"] = np.maximum(lin["radius"], np.abs(np.linalg.eigvals(raw)).max(axis=-1))
-    # the bias may use the settling tolerance: together they stay well inside 0.1 %
-    steps = steps_for_accuracy(
-        lin["omega"], lin["growth"], settings.steps_per_period, settings.rtol
-    )
-    dt = 2 * np.pi / (lin["omega"] * steps)
+    lin["omega_step"] = lin["omega"]
+    for other in (raw, large):
+        if other is not None:
+            radius = np.abs(np.linalg.eigvals(other)).max(axis=-1)
+            lin["radius"] = np.maximum(lin["radius"], radius)
+    if large is not None:
+        omega = _linear_scales(large, m, neutral)["omega"]
+        lin["omega_step"] = np.maximum(lin["omega"], omega)
+        lin["omega"] = np.minimum(lin["omega"], omega)
+    # the bias may use the settling tolerance: together they stay well inside 0.1 %; a law
+    # with a kink (freeplay) costs RK4 an order at each crossing, so it takes finer steps
+    minimum = settings.steps_per_period * (KINK_REFINEMENT if kinked else 1)
+    steps = steps_for_accuracy(lin["omega"], lin["growth"], minimum, settings.rtol)
+    dt = 2 * np.pi / (lin.pop("omega_step") * steps)
     dt = np.minimum(dt, 1.5 / np.maximum(lin["radius"], 1e-300))  # RK4 stays accurate and stable
     # Points that need a finer step (near V0, or a fast mode) take more steps per window.
     steps_needed = 2 * np.pi / (lin["omega"] * dt) / settings.steps_per_period
@@ -173,6 +188,8 @@ def step_groups(
     settings: TimeDomainSettings | None = None,
     neutral: int | np.ndarray = 0,
     raw_matrices: np.ndarray | None = None,
+    large_matrices: np.ndarray | None = None,
+    kinked: bool = False,
 ) -> np.ndarray:
     """The window group of every point: group g integrates windows of 2^g times
     ``steps_per_period * window_periods`` steps (g > 0 near V0, where the step must shrink).
@@ -181,7 +198,9 @@ def step_groups(
     points by group lets a process pool run them side by side.
     """
     settings = settings or TimeDomainSettings()
-    return _step_plan(state_matrices, damper_state, settings, neutral, raw_matrices)[2]
+    return _step_plan(
+        state_matrices, damper_state, settings, neutral, raw_matrices, large_matrices, kinked
+    )[2]
 
 
 def integrate_to_cycle(
@@ -220,6 +239,7 @@ def integrate_to_cycle(
     return integrate_points(
         model.state_matrix(vel), elements, model.phase_state, initial_state, settings,
         neutral_mode_count(model, vel), model.raw_state_matrix(vel),
+        model.large_amplitude_state_matrix(vel),
     )  # fmt: skip
 
 
@@ -231,6 +251,7 @@ def integrate_points(
     settings: TimeDomainSettings | None = None,
     neutral: int | np.ndarray = 0,
     raw_matrices: np.ndarray | None = None,
+    large_matrices: np.ndarray | None = None,
 ) -> TimeDomainResult:
     """:func:`integrate_to_cycle` for points that each carry their own matrices, so that one
     batch can hold points of different models (a parameter study).
@@ -252,6 +273,10 @@ def integrate_points(
     raw_matrices : (P, n, n) array, optional
         -M^-1 (K0 + V K1) without the elements, when the elements have slopes at rest (else
         the same as ``state_matrices``).
+    large_matrices : (P, n, n) array, optional
+        The linear system large amplitudes see
+        (:meth:`~shimmy_cli.models.system.ShimmyModel.large_amplitude_state_matrix`), where
+        it differs from the one at rest.
     """
     settings = settings or TimeDomainSettings()
     a = np.asarray(state_matrices, dtype=float)
@@ -262,7 +287,10 @@ def integrate_points(
     x0 = np.broadcast_to(np.asarray(initial_state, dtype=float), (p, n))
     if not np.all(np.isfinite(x0)) or not np.all(np.abs(x0).max(axis=1) > 0):
         raise ModelError("the initial state must be finite and not all zero", key="initial_state")
-    lin, dt, group = _step_plan(a, m, settings, neutral, raw if differs else None)
+    large = None if large_matrices is None else np.asarray(large_matrices, dtype=float)
+    lin, dt, group = _step_plan(
+        a, m, settings, neutral, raw if differs else None, large, elements.kinked
+    )
 
     out = {
         "amplitude": np.full((p, n), np.nan),
@@ -333,10 +361,17 @@ def time_history(
     a = model.state_matrix(v)
     raw = model.raw_state_matrix(v)
     m = model.phase_state
+    large = model.large_amplitude_state_matrix(v)
     lin = _linear_scales(a, m, neutral_mode_count(model, v))
     radius = max(lin["radius"][0], float(np.abs(np.linalg.eigvals(raw[0])).max()))
-    steps = steps_for_accuracy(lin["omega"], lin["growth"], steps_per_period)
-    h = float(min(2 * np.pi / (lin["omega"][0] * steps[0]), 1.5 / max(radius, 1e-300)))
+    omega = lin["omega"]
+    if large is not None:
+        omega = np.maximum(omega, _linear_scales(large, m)["omega"])
+        radius = max(radius, float(np.abs(np.linalg.eigvals(large[0])).max()))
+    elements = ElementBatch.from_model(model, 1, None if cd is None else np.array([cd]))
+    minimum = steps_per_period * (KINK_REFINEMENT if elements.kinked else 1)
+    steps = steps_for_accuracy(omega, lin["growth"], minimum)
+    h = float(min(2 * np.pi / (omega[0] * steps[0]), 1.5 / max(radius, 1e-300)))
     n_steps = max(int(np.ceil(duration / h)), 1)
     if n_steps > _MAX_HISTORY_STEPS:
         raise ConfigError(
@@ -344,7 +379,6 @@ def time_history(
             f"{_MAX_HISTORY_STEPS:,} (about {_MAX_HISTORY_STEPS * h:.3g} s here)"
         )
     h = duration / n_steps
-    elements = ElementBatch.from_model(model, 1, None if cd is None else np.array([cd]))
     point = {
         "a": np.ascontiguousarray(np.transpose(raw, (1, 2, 0))),
         "b": np.ascontiguousarray(np.transpose(elements.directions, (2, 1, 0))),

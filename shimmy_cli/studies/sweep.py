@@ -20,7 +20,7 @@ import sys
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -35,6 +35,7 @@ from shimmy_cli.io.config import (
     did_you_mean,
 )
 from shimmy_cli.io.units import velocity_column, velocity_factor
+from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.harmonic_balance import harmonic_balance
 from shimmy_cli.solvers.linear import (
@@ -48,6 +49,7 @@ from shimmy_cli.solvers.perturbation import (
     limit_cycle_amplitude,
     limit_cycle_frequency,
     multiple_scales,
+    perturbation_cycles,
 )
 from shimmy_cli.solvers.shooting import ShootingSettings, periodic_orbits
 from shimmy_cli.solvers.time_domain import (
@@ -223,7 +225,15 @@ def plan_sweep(
     sweep = config.sweep
     chosen = check_methods(sweep.methods if methods is None else methods, "methods")
     n_v = sweep.velocity.count()
-    cds = sweep.damper_coefficient or [model.damper_coefficient]
+    if model.swept_damper is None and sweep.damper_coefficient:
+        raise ConfigError(
+            f"{source}: invalid configuration:\n  - sweep.damper_coefficient: the model has no "
+            "damper to sweep (no damper_coefficient, and no quadratic_damper element or "
+            "[model] swept_damper)"
+        )
+    cds = sweep.damper_coefficient or [
+        np.nan if model.damper_coefficient is None else model.damper_coefficient
+    ]
     n_points = n_v * len(cds)
     rows = n_points * len(chosen)
     cells = rows * (model.n_states + 10)
@@ -272,7 +282,8 @@ def plan_sweep(
         scheduler=scheduler if scheduler is not None else config.executor.scheduler(),
         velocity_factor=velocity_factor(unit, config.units.length) if unit else 1.0,
         shooting=shooting,
-        damper_scaling=td.damper_scaling,
+        # x(t) C_d / C_d' solves Eq. (2) with C_d' only if the damper is the one nonlinearity
+        damper_scaling=td.damper_scaling and model.only_swept_damper,
         search_range=search,
         grid_points=config.critical_speed.grid_points,
         neutral_modes=neutral_mode_count(model, np.linspace(*search, 64)),
@@ -287,7 +298,7 @@ def pool_size(model: ShimmyModel, plan: SweepPlan, workers: int, batches: int | 
         return 1
     if batches is None:
         a = model.state_matrix(_time_domain_velocities(model, plan)[0])
-        batches = len(time_domain_batches(a, model.damper_state, plan))
+        batches = len(time_domain_batches(a, model.phase_state, plan))
     return 1 if workers <= 1 or batches <= 1 else min(workers, batches)
 
 
@@ -519,6 +530,8 @@ def _perturbation_rows(
 ) -> dict[str, Any]:
     """Multiple-scales rows; ``crossings``: the model's, if already found (a study finds
     every combination's together)."""
+    if not model.only_swept_damper:
+        return _per_damper_coefficient(model, plan, "perturbation", crossings)
     v, cd = _grid(plan)
     status, amplitude = _without_cycle(model, v, plan.neutral_modes)
     omega = np.full(v.size, np.nan)
@@ -544,6 +557,65 @@ def _perturbation_rows(
             stability[idx] = "stable" if r.criticality == "supercritical" else "unstable"
             status[idx] = "ok"
     return _rows(model, "perturbation", v, cd, amplitude, omega, stability, status)
+
+
+def _per_damper_coefficient(
+    model: ShimmyModel, plan: SweepPlan, method: str, crossings: list[Crossing] | None = None
+) -> dict[str, Any]:
+    """Rows of a model whose amplitudes do not scale as 1 / C_d (more elements than the
+    damper): the method runs again at every C_d of the grid."""
+    parts = []
+    for cd in plan.damper_coefficients:
+        at = model if np.isnan(cd) else model.with_damper_coefficient(float(cd))
+        one = replace(plan, damper_coefficients=np.array([cd]))
+        if method == "perturbation":
+            parts.append(_cycle_rows(at, one, method, _perturbation_cycles(at, one, crossings)))
+        elif method == "harmonic_balance":
+            parts.append(_cycle_rows(at, one, method, harmonic_balance(at, one.velocities)))
+        else:
+            parts.append(_shooting_rows(at, one))
+    if method == "shooting":
+        return _concat_columns([r for r, _ in parts]), [f for _, fs in parts for f in fs]
+    return _concat_columns(parts)
+
+
+def _perturbation_cycles(
+    model: ShimmyModel, plan: SweepPlan, crossings: list[Crossing] | None
+) -> Any:
+    """Every first-order cycle at the plan's velocities, each velocity from its nearest
+    Hopf point; a degenerate Hopf point's velocities get a ``not_converged`` entry."""
+    from types import SimpleNamespace
+
+    v = plan.velocities
+    if crossings is None:
+        crossings = critical_speeds(model, plan.search_range, plan.grid_points)
+    hopf = [c for c in crossings if c.kind == "hopf"]
+    parts = []
+    if hopf:
+        nearest = np.abs(v[:, None] - np.array([c.V0 for c in hopf])[None, :]).argmin(axis=1)
+        for j, crossing in enumerate(hopf):
+            sel = np.flatnonzero(nearest == j)
+            try:
+                cycles = perturbation_cycles(multiple_scales(model, crossing), v[sel])
+            except SolverError:  # a degenerate Hopf point fails its own points, not the sweep
+                k = sel.size
+                parts.append((sel, np.full((k, model.n_states), np.nan), np.full(k, np.nan),
+                              np.zeros(k, dtype=bool), np.zeros(k, dtype=bool)))  # fmt: skip
+                continue
+            parts.append((sel[cycles.velocity_index], cycles.amplitude, cycles.omega,
+                          cycles.stable, cycles.converged))  # fmt: skip
+    if not parts:
+        parts = [(np.zeros(0, dtype=int), np.zeros((0, model.n_states)), np.zeros(0),
+                  np.zeros(0, dtype=bool), np.zeros(0, dtype=bool))]  # fmt: skip
+    index, amplitude, omega, stable, converged = (
+        np.concatenate(x) for x in zip(*parts, strict=True)
+    )
+    order = np.lexsort((amplitude[:, model.phase_state], index))
+    return SimpleNamespace(
+        velocity_index=index[order], velocity=v[index[order]], amplitude=amplitude[order],
+        omega=omega[order], stable=stable[order], converged=converged[order],
+        damper_coefficient=model.damper_coefficient,
+    )  # fmt: skip
 
 
 def _cycle_rows(
@@ -583,7 +655,12 @@ def _cycle_rows(
     v = np.concatenate([cycles.velocity, empty_v])
     amplitude = np.concatenate([np.where(ok[:, None], cycles.amplitude, np.nan), empty_amplitude])
     n_c, k = plan.damper_coefficients.size, v.size
-    scale = np.repeat(cycles.damper_coefficient / plan.damper_coefficients, k)
+    # exactly 1 / C_d (Eq. 2) for the damper alone; else the plan holds the model's C_d only
+    scale = (
+        np.repeat(cycles.damper_coefficient / plan.damper_coefficients, k)
+        if n_c > 1 or not np.isnan(plan.damper_coefficients[0])
+        else np.ones(k)
+    )
     tiled = {key: np.tile(values, n_c) for key, values in block.items()}
     base = ("omega", "stability", "status", "branch")
     return _rows(
@@ -595,12 +672,16 @@ def _cycle_rows(
 
 
 def _harmonic_balance_rows(model: ShimmyModel, plan: SweepPlan) -> dict[str, Any]:
+    if not model.only_swept_damper:
+        return _per_damper_coefficient(model, plan, "harmonic_balance")
     hb = harmonic_balance(model, plan.velocities)  # C_d only scales the amplitudes
     return _cycle_rows(model, plan, "harmonic_balance", hb)
 
 
 def _shooting_rows(model: ShimmyModel, plan: SweepPlan) -> tuple[dict[str, Any], list]:
     """Periodic orbits by shooting at the model's C_d, scaled exactly to every C_d."""
+    if not model.only_swept_damper and plan.damper_coefficients.size > 1:
+        return _per_damper_coefficient(model, plan, "shooting")
     orbits, folds = periodic_orbits(model, plan.velocities, settings=plan.shooting)
     extra = {
         "floquet_max": orbits.floquet_max,
@@ -620,6 +701,21 @@ def initial_states(
         return np.broadcast_to(initial_state, (v.size, model.n_states)).copy()
     x0 = np.zeros((v.size, model.n_states))
     x0[:, model.output_state] = DEFAULT_KICK
+    if not model.only_swept_damper:  # no exact scaling in C_d: harmonic balance at each C_d
+        for c in np.unique(cd[~np.isnan(cd)]) if np.any(~np.isnan(cd)) else [np.nan]:
+            sel = np.flatnonzero(cd == c) if not np.isnan(c) else np.arange(v.size)
+            at = model if np.isnan(c) else model.with_damper_coefficient(float(c))
+            x0[sel] = _harmonic_balance_starts(at, v[sel], x0[sel])
+        return x0
+    return _harmonic_balance_starts(model, v, x0, cd)
+
+
+def _harmonic_balance_starts(
+    model: ShimmyModel, v: np.ndarray, x0: np.ndarray, cd: np.ndarray | None = None
+) -> np.ndarray:
+    """``x0`` with each point on its largest stable harmonic-balance cycle where there is one,
+    scaled to the point's C_d ``cd`` exactly (Eq. 2, the damper alone) if given."""
+    x0 = x0.copy()
     unique_v, where = np.unique(v, return_inverse=True)
     hb = harmonic_balance(model, unique_v)
     start = {}
@@ -628,7 +724,7 @@ def initial_states(
             start[int(hb.velocity_index[k])] = hb.mode_shape[k].real
     for k, i in enumerate(where):
         if int(i) in start:
-            x0[k] = start[int(i)] * hb.damper_coefficient / cd[k]
+            x0[k] = start[int(i)] if cd is None else start[int(i)] * hb.damper_coefficient / cd[k]
     return x0
 
 
@@ -747,12 +843,30 @@ def _time_domain_study(
         ]
     )
     a = np.concatenate([mo.state_matrix(vv) for (mo, _), (vv, _) in zip(pairs, parts, strict=True)])
-    direction = [mo.mass_inverse @ mo.damper_vector for mo in models]
-    b = -cd[:, None] * np.repeat(np.array(direction), sizes, axis=0)
+    raw = np.concatenate(
+        [mo.raw_state_matrix(vv) for (mo, _), (vv, _) in zip(pairs, parts, strict=True)]
+    )
+    element_parts = [
+        ElementBatch.from_model(mo, vv.size, None if mo.swept_damper is None else cc)
+        for mo, (vv, cc) in zip(models, parts, strict=True)
+    ]
+    # points integrate together when their laws, input rows and expressions are the same
+    signatures = [e.signature() for e in element_parts]
+    kinds = {s: k for k, s in enumerate(dict.fromkeys(signatures))}
+    kind = np.repeat([kinds[s] for s in signatures], sizes)
+    families = {
+        k: ElementBatch.concatenate([e for e, s in zip(element_parts, signatures, strict=True)
+                                     if kinds[s] == k])
+        for k in kinds.values()
+    }  # fmt: skip
+    # each point's row in its family's batch
+    row_in_family = np.zeros(v.size, dtype=int)
+    for k in kinds.values():
+        row_in_family[kind == k] = np.arange(int((kind == k).sum()))
     neutral = np.repeat(
         [neutral_mode_count(mo, vv) for mo, (vv, _) in zip(models, parts, strict=True)], sizes
     )
-    m, n = models[0].damper_state, models[0].n_states
+    m, n = models[0].phase_state, models[0].n_states
     # grid points a time-domain point stands for (all C_d of its velocity, with the scaling)
     weight = np.repeat(
         [pl.damper_coefficients.size if pl.damper_scaling else 1 for pl in plans], sizes
@@ -760,7 +874,7 @@ def _time_domain_study(
     amplitude = np.full((v.size, n), np.nan)
     omega, sim_time, periods = (np.full(v.size, np.nan) for _ in range(3))
     status = np.full(v.size, "not_converged", dtype=object)
-    batches = time_domain_batches(a, m, plan, neutral)
+    batches = time_domain_batches(a, m, plan, neutral, raw, kind)
 
     def points(k: int) -> np.ndarray:
         return np.stack([owner[batches[k]], v[batches[k]], cd[batches[k]]], axis=1)
@@ -781,7 +895,8 @@ def _time_domain_study(
             store(k, saved, fresh=False)
 
     def job(i: np.ndarray) -> tuple[Any, ...]:
-        return a[i], b[i], m, x0[i], plan.time_domain, neutral[i]
+        elements = families[int(kind[i[0]])].take(row_in_family[i])
+        return a[i], elements, m, x0[i], plan.time_domain, neutral[i], raw[i]
 
     jobs = {k: job(batches[k]) for k in todo}
     processes = pool_size(models[0], plan, workers, len(todo))
@@ -840,20 +955,28 @@ def _time_domain_table(
 
 
 def time_domain_batches(
-    state_matrices: np.ndarray, damper_state: int, plan: SweepPlan, neutral: int | np.ndarray = 0
+    state_matrices: np.ndarray,
+    phase_state: int,
+    plan: SweepPlan,
+    neutral: int | np.ndarray = 0,
+    raw_matrices: np.ndarray | None = None,
+    family: np.ndarray | None = None,
 ) -> list[np.ndarray]:
     """Point indices of each time-domain batch: at most ``batch_points`` points of one step
-    group (:func:`~shimmy_cli.solvers.time_domain.step_groups`), the finest-stepped groups first.
+    group (:func:`~shimmy_cli.solvers.time_domain.step_groups`), the finest-stepped groups first,
+    and of one ``family`` (points whose elements share laws and input rows).
 
     A batch runs as long as its slowest point, and groups within a batch run one after the
     other; batching by group lets the pool run them side by side, longest first.
     """
-    groups = step_groups(state_matrices, damper_state, plan.time_domain, neutral)
+    groups = step_groups(state_matrices, phase_state, plan.time_domain, neutral, raw_matrices)
+    family = np.zeros(groups.size, dtype=int) if family is None else family
     size = plan.batch_points
     batches = []
     for g in np.unique(groups)[::-1]:
-        members = np.flatnonzero(groups == g)
-        batches += [members[i : i + size] for i in range(0, members.size, size)]
+        for f in np.unique(family):
+            members = np.flatnonzero((groups == g) & (family == f))
+            batches += [members[i : i + size] for i in range(0, members.size, size)]
     return batches
 
 
