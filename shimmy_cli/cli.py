@@ -761,6 +761,18 @@ def _print_crossings(report: dict[str, Any]) -> None:
                 ),
             )
         )
+    several = len(report.get("elements", [])) > 1 or not report.get("inverse_damper_scaling", True)
+    if several:
+        for k, element in enumerate(report["elements"]):
+            rows.append(
+                (
+                    f"gamma of {element['name']} ({element['law']})",
+                    lambda c, k=k: "-" if c["elements"] is None else z(c["elements"][k]["gamma"]),
+                )
+            )
+        rows.append(
+            ("folds (V)", lambda c: ", ".join(f"{f['V']:.6g}" for f in c["folds"] or []) or "-")
+        )
     if any("verification" in c for c in crossings):
 
         def check(c: dict[str, Any], key: str) -> str:
@@ -788,9 +800,17 @@ def _print_crossings(report: dict[str, Any]) -> None:
         for c in crossings
         if c["eigenvector_scaling"]
     }
+    cd = report["damper_coefficient"]
     notes = [
-        f"C_d = {report['damper_coefficient']:g}; amplitudes are half of peak-to-peak and scale "
-        "as 1/C_d."
+        f"C_d = {cd:g}; amplitudes are half of peak-to-peak and scale as 1/C_d."
+        if report.get("inverse_damper_scaling", True)
+        else (f"C_d = {cd:g}; " if cd is not None else "")
+        + "each element's gamma is its part of Gamma(a) / a at the reference cycle (output "
+        "amplitude "
+        + ", ".join(
+            f"{c['reference_amplitude']:.3g}" for c in crossings if c["reference_amplitude"]
+        )
+        + "); amplitudes are half of peak-to-peak."
     ]
     if scalings:
         notes.append(f"alpha and gamma use {'; '.join(sorted(scalings))}.")

@@ -130,9 +130,19 @@ class MultipleScalesResult:
         at the smallest amplitude where it is not 0) or ``subcritical``."""
         if self.quadratic:
             return "supercritical" if self.gamma.real > 0 else "subcritical"
-        g = self.nonlinear_coefficient(_amplitude_grid(self)).real
-        lead = g[np.flatnonzero(np.abs(g) > 1e-9 * np.abs(g).max(initial=0.0))[:1]]
-        return "supercritical" if lead.size and lead[0] > 0 else "subcritical"
+        return "supercritical" if self.leading_sign() > 0 else "subcritical"
+
+    def leading_sign(self) -> float:
+        """The sign of Re Gamma(a) at the smallest amplitude where it is not 0 (to rounding
+        of the elements' forces): what decides the small cycle's side and stability."""
+        a = _amplitude_grid(self)
+        g = self.nonlinear_coefficient(a).real
+        noise = 1e-10 * sum(
+            abs(complex(self.v @ e.output) * complex(e.input @ self.u) / self.alpha) * abs(e.gain)
+            for e in self.elements
+        )
+        lead = g[np.flatnonzero(np.abs(g) > noise)[:1]]
+        return float(np.sign(lead[0])) if lead.size else 0.0
 
     @property
     def cycle_side(self) -> str:

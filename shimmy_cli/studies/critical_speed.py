@@ -10,7 +10,11 @@ import numpy as np
 from shimmy_cli.errors import SolverError
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.linear import Crossing, critical_speeds, critical_speeds_batch
-from shimmy_cli.solvers.perturbation import multiple_scales
+from shimmy_cli.solvers.perturbation import (
+    MultipleScalesResult,
+    multiple_scales,
+    perturbation_cycles,
+)
 
 __all__ = ["critical_speed_report", "crossing_record", "stability_chart", "verify_crossing"]
 
@@ -36,6 +40,10 @@ def crossing_record(model: ShimmyModel, crossing: Crossing) -> dict[str, Any]:
         "amplitude_slope": None,
         "frequency_slope": None,
         "eigenvector_scaling": None,
+        "reference_amplitude": None,
+        "elements": None,
+        "branches": None,
+        "folds": None,
         "error": None,
     }
     if crossing.kind != "hopf":
@@ -47,15 +55,80 @@ def crossing_record(model: ShimmyModel, crossing: Crossing) -> dict[str, Any]:
         return record
     record.update(
         criticality=ms.criticality,
-        cycle_side=ms.cycle_side,
+        cycle_side=ms.cycle_side if ms.quadratic else _cycle_side(ms),
         alpha=_pair(ms.alpha),
         beta_per_velocity=_pair(ms.beta_per_velocity),
         gamma=_pair(ms.gamma),
-        amplitude_slope=dict(zip(model.states, map(float, ms.amplitude_slope), strict=True)),
-        frequency_slope=ms.frequency_slope,
         eigenvector_scaling={"u": ms.u_scaled_by, "v": ms.v_scaled_by},
     )
+    if ms.quadratic:  # amplitude linear in V - V0: Eq. (32)-(33)
+        record.update(
+            amplitude_slope=dict(zip(model.states, map(float, ms.amplitude_slope), strict=True)),
+            frequency_slope=ms.frequency_slope,
+        )
+    record.update(_element_contributions(model, ms))
     return record
+
+
+def _cycle_side(ms: MultipleScalesResult) -> str:
+    """Where the smallest first-order cycle lies: V - V0 = -Re Gamma(a) / b_R."""
+    lead = ms.leading_sign() or 1.0
+    return "above" if -lead / ms.beta_per_velocity.real > 0 else "below"
+
+
+#: The reference cycle of the element contributions lies this fraction of V0 from V0.
+REFERENCE_OFFSET = 0.01
+
+
+def _element_contributions(model: ShimmyModel, ms: MultipleScalesResult) -> dict[str, Any]:
+    """Each element's part of Gamma(a) at a reference amplitude, and the first-order branches.
+
+    The reference is the first-order cycle 1 % of V0 from V0 on its side (the smallest one),
+    else an output amplitude of 1e-3. Branches are the pieces of V(a) = V0 - Re Gamma(a) / b_R
+    of one stability within V0 of V0, each with its range of V and of the output amplitude;
+    folds are where V(a) turns (a stable and an unstable cycle meet)."""
+    from shimmy_cli.solvers.perturbation import _amplitude_grid
+
+    side = 1.0 if (ms.cycle_side if ms.quadratic else _cycle_side(ms)) == "above" else -1.0
+    v_ref = ms.V0 * (1.0 + side * REFERENCE_OFFSET)
+    cycles = perturbation_cycles(ms, np.array([v_ref]))
+    out = ms.output_state
+    a_ref = float(cycles.a[0]) if cycles.a.size else 1e-3 / (2.0 * abs(ms.u[out]))
+    parts = ms.element_coefficients(np.array(a_ref))
+    elements = [
+        {"name": e.name, "law": e.law, "gamma": _pair(complex(parts[j]) / a_ref)}
+        for j, e in enumerate(ms.elements)
+    ]
+    a = _amplitude_grid(ms)
+    v = ms.V0 - ms.nonlinear_coefficient(a).real / ms.beta_per_velocity.real
+    near = (v >= 0) & (v <= 2 * ms.V0)  # a local theory: its branches within V0 of V0
+    a, v = a[near], v[near]
+    amp = 2.0 * a * abs(ms.u[out])
+    slope = np.gradient(ms.nonlinear_coefficient(a).real, a)
+    stable = slope > 0
+    branches, folds = [], []
+    cut = np.flatnonzero(np.diff(stable.astype(int)) != 0) + 1
+    for lo, hi in zip(np.r_[0, cut], np.r_[cut, a.size], strict=True):
+        if hi - lo < 2:
+            continue
+        seg_v, seg_a = v[lo:hi], amp[lo:hi]
+        branches.append(
+            {
+                "stability": "stable" if stable[lo] else "unstable",
+                "velocity": [float(seg_v.min()), float(seg_v.max())],
+                "amplitude": [float(seg_a[0]), float(seg_a[-1])],
+            }
+        )
+    for i in cut:  # the turning point lies between grid points i - 1 and i
+        folds.append(
+            {"V": float(v[i - 1 : i + 1].mean()), "amplitude": float(amp[i - 1 : i + 1].mean())}
+        )
+    return {
+        "reference_amplitude": float(2.0 * a_ref * abs(ms.u[out])),
+        "elements": elements,
+        "branches": branches,
+        "folds": folds,
+    }
 
 
 #: Verification runs this fraction of V0 away from the Hopf point, on the cycle's side.
@@ -131,6 +204,8 @@ def critical_speed_report(
     return {
         "velocity_range": [float(velocity_range[0]), float(velocity_range[1])],
         "damper_coefficient": model.damper_coefficient,
+        "inverse_damper_scaling": model.only_swept_damper,
+        "elements": [e.describe() for e in model.elements],
         "states": list(model.states),
         "crossings": records,
     }

@@ -4,7 +4,10 @@
 Each parameter combination is its own model: the config's ``[model]`` table with the values
 substituted and validated again, then built into matrices as usual. For the nose-gear model
 any physical parameter may vary; for a state-space model, ``damper_coefficient`` and the
-named scalars of ``[model.parameters]`` that its matrix entries are expressions of.
+named scalars of ``[model.parameters]`` that its matrix entries are expressions of. Every
+numeric parameter of an element is a parameter too, as ``NAME.PARAMETER``
+(``collar_freeplay.gap``), and so are the nose gear's ``swivel_friction.force`` and
+``swivel_friction.regularization``.
 """
 
 from __future__ import annotations
@@ -39,12 +42,31 @@ class ParameterSets:
         return self.values.shape[0]
 
 
+_NUMERIC_LAW_PARAMETERS = ("coefficient", "exponent", "force", "regularization", "stiffness", "gap")
+
+
 def varying_parameters(config: ShimmyConfig) -> tuple[str, ...]:
     """The parameters of the config's model that a study may vary."""
-    fields = type(config.model).model_fields
-    if config.model.kind == "nose-gear":
-        return tuple(k for k in fields if k != "kind")
-    return ("damper_coefficient", *config.model.parameters)
+    model = config.model
+    elements = tuple(
+        f"{e.name}.{k}"
+        for e in model.elements
+        for k in _NUMERIC_LAW_PARAMETERS
+        if getattr(e, k) is not None
+    )
+    if model.kind == "nose-gear":
+        own = tuple(
+            k
+            for k, f in type(model).model_fields.items()
+            if k not in ("kind", "elements", "swept_damper", "swivel_friction")
+        )
+        friction = (
+            ("swivel_friction.force", "swivel_friction.regularization")
+            if model.swivel_friction is not None
+            else ()
+        )
+        return (*own, *friction, *elements)
+    return ("damper_coefficient", *model.parameters, *elements)
 
 
 def parameter_sets(config: ShimmyConfig, source: str = "<config>") -> ParameterSets | None:
@@ -102,11 +124,14 @@ def models_for(
     models = []
     for i, row in enumerate(sets.values):
         values = dict(zip(sets.names, map(float, row), strict=True))
-        update = dict(values)
+        update = {k: v for k, v in values.items() if "." not in k}
         if config.model.kind == "state-space":  # named parameters live in [model.parameters]
-            named = {k: v for k, v in values.items() if k in base["parameters"]}
-            update = {k: v for k, v in values.items() if k not in named}
+            named = {k: v for k, v in update.items() if k in base["parameters"]}
+            update = {k: v for k, v in update.items() if k not in named}
             update["parameters"] = {**base["parameters"], **named}
+        dotted = {k: v for k, v in values.items() if "." in k}
+        if dotted:
+            update.update(_dotted_update(base, dotted))
         try:
             params = type(config.model).model_validate({**base, **update})
             models.append(build_model(params))
@@ -122,3 +147,23 @@ def models_for(
                 f"{source}: {kind} {i} of the study ({shown}) gives an invalid model: {detail}"
             ) from None
     return models
+
+
+def _dotted_update(base: dict, dotted: dict[str, float]) -> dict:
+    """``NAME.PARAMETER`` values as updates of the ``[model]`` table: an element's parameter,
+    or a field of a nested table (``swivel_friction.force``)."""
+    update: dict = {}
+    elements = [dict(e) for e in base.get("elements", [])]
+    for key, value in dotted.items():
+        name, parameter = key.split(".", 1)
+        for e in elements:
+            if e["name"] == name:
+                e[parameter] = value
+                break
+        else:
+            table = dict(update.get(name) or base.get(name) or {})
+            table[parameter] = value
+            update[name] = table
+    if elements:
+        update["elements"] = elements
+    return update
