@@ -31,7 +31,7 @@ from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.harmonic_balance import harmonic_balance
 from shimmy_cli.solvers.linear import neutral_mode_count, stability_margin
-from shimmy_cli.solvers.time_domain import hermite_extrema, steps_for_accuracy
+from shimmy_cli.solvers.time_domain import KINK_REFINEMENT, hermite_extrema, steps_for_accuracy
 
 __all__ = ["PeriodicOrbits", "ShootingSettings", "periodic_orbits", "shoot"]
 
@@ -236,7 +236,9 @@ def shoot(
     # steps per period: more near V0, where RK4's own damping would bias the small orbit
     neutral = neutral_mode_count(model, vel)  # free coordinates: multiplier 1, growth 0
     growth = stability_margin(model, vel, neutral)
-    per_period = steps_for_accuracy(2 * np.pi / t, growth, settings.steps_per_period)
+    # a law with a kink (freeplay) costs RK4 orders where the slope jumps: finer steps
+    refine = KINK_REFINEMENT if elements.kinked else 1
+    per_period = steps_for_accuracy(2 * np.pi / t, growth, settings.steps_per_period * refine)
     group = np.exp2(np.ceil(np.log2(per_period / settings.steps_per_period - 1e-9))).astype(int)
     group = np.maximum(group, 1)
     for it in range(settings.max_iterations + 1):

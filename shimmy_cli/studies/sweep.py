@@ -53,6 +53,7 @@ from shimmy_cli.solvers.perturbation import (
 )
 from shimmy_cli.solvers.shooting import ShootingSettings, periodic_orbits
 from shimmy_cli.solvers.time_domain import (
+    KINK_REFINEMENT,
     TimeDomainSettings,
     integrate_points,
     step_groups,
@@ -846,6 +847,19 @@ def _time_domain_study(
     raw = np.concatenate(
         [mo.raw_state_matrix(vv) for (mo, _), (vv, _) in zip(pairs, parts, strict=True)]
     )
+    larges = [
+        mo.large_amplitude_state_matrix(vv) for mo, (vv, _) in zip(models, parts, strict=True)
+    ]
+    large = (
+        None
+        if all(x is None for x in larges)
+        else np.concatenate(
+            [
+                mo.state_matrix(vv) if x is None else x
+                for mo, (vv, _), x in zip(models, parts, larges, strict=True)
+            ]
+        )
+    )
     element_parts = [
         ElementBatch.from_model(mo, vv.size, None if mo.swept_damper is None else cc)
         for mo, (vv, cc) in zip(models, parts, strict=True)
@@ -874,7 +888,10 @@ def _time_domain_study(
     amplitude = np.full((v.size, n), np.nan)
     omega, sim_time, periods = (np.full(v.size, np.nan) for _ in range(3))
     status = np.full(v.size, "not_converged", dtype=object)
-    batches = time_domain_batches(a, m, plan, neutral, raw, kind)
+    kinked = np.concatenate(
+        [np.full(vv.size, e.kinked) for e, (vv, _) in zip(element_parts, parts, strict=True)]
+    )
+    batches = time_domain_batches(a, m, plan, neutral, raw, kind, large, kinked)
 
     def points(k: int) -> np.ndarray:
         return np.stack([owner[batches[k]], v[batches[k]], cd[batches[k]]], axis=1)
@@ -896,7 +913,10 @@ def _time_domain_study(
 
     def job(i: np.ndarray) -> tuple[Any, ...]:
         elements = families[int(kind[i[0]])].take(row_in_family[i])
-        return a[i], elements, m, x0[i], plan.time_domain, neutral[i], raw[i]
+        return (
+            a[i], elements, m, x0[i], plan.time_domain, neutral[i], raw[i],
+            None if large is None else large[i],
+        )  # fmt: skip
 
     jobs = {k: job(batches[k]) for k in todo}
     processes = pool_size(models[0], plan, workers, len(todo))
@@ -961,6 +981,8 @@ def time_domain_batches(
     neutral: int | np.ndarray = 0,
     raw_matrices: np.ndarray | None = None,
     family: np.ndarray | None = None,
+    large_matrices: np.ndarray | None = None,
+    kinked: np.ndarray | None = None,
 ) -> list[np.ndarray]:
     """Point indices of each time-domain batch: at most ``batch_points`` points of one step
     group (:func:`~shimmy_cli.solvers.time_domain.step_groups`), the finest-stepped groups first,
@@ -969,7 +991,11 @@ def time_domain_batches(
     A batch runs as long as its slowest point, and groups within a batch run one after the
     other; batching by group lets the pool run them side by side, longest first.
     """
-    groups = step_groups(state_matrices, phase_state, plan.time_domain, neutral, raw_matrices)
+    groups = step_groups(
+        state_matrices, phase_state, plan.time_domain, neutral, raw_matrices, large_matrices
+    )
+    if kinked is not None:  # laws with kinks take KINK_REFINEMENT times the steps: 2 groups up
+        groups = groups + np.where(kinked, int(np.log2(KINK_REFINEMENT)), 0)
     family = np.zeros(groups.size, dtype=int) if family is None else family
     size = plan.batch_points
     batches = []

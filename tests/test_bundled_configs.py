@@ -1,0 +1,87 @@
+"""Every bundled config runs, and the configs written before nonlinear elements existed keep
+the tables shimmy 0.2.0 wrote (tests/data/legacy_tables, to 1e-12)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from shimmy_cli.cli import app
+from shimmy_cli.models.build import load_model
+from shimmy_cli.studies.sweep import plan_sweep, run_sweep
+from tests.conftest import CONFIGS
+
+LEGACY = Path(__file__).parent / "data" / "legacy_tables"
+runner = CliRunner()
+
+
+def assert_same_table(today: pd.DataFrame, before: pd.DataFrame) -> None:
+    assert list(today.columns) == list(before.columns)
+    assert len(today) == len(before)
+    for col in before.columns:
+        old, new = before[col], today[col]
+        if pd.api.types.is_numeric_dtype(old) and pd.api.types.is_numeric_dtype(new):
+            a, b = old.to_numpy(dtype=float), new.to_numpy(dtype=float)
+            np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=col)
+            np.testing.assert_allclose(b, a, rtol=1e-12, atol=0.0, err_msg=col)
+        else:
+            assert old.fillna("").astype(str).tolist() == new.fillna("").astype(str).tolist(), col
+
+
+@pytest.mark.parametrize(
+    "config, table, methods",
+    [
+        ("nose_gear.toml", "nose_gear.csv", None),
+        ("nose_gear.yaml", "nose_gear.csv", None),
+        ("nose_gear_state_space.toml", "nose_gear.csv", None),
+        ("subcritical.toml", "subcritical.csv", None),
+        ("nose_gear.toml", "nose_gear_shooting.csv", ["shooting"]),
+    ],
+)
+def test_tables_of_configs_before_elements_are_unchanged(config, table, methods):
+    cfg, model = load_model(CONFIGS / config)
+    assert [e.law for e in model.elements] == ["quadratic_damper"]
+    frame = run_sweep(model, plan_sweep(cfg, model, methods), workers=1)
+    # through CSV as the reference went, so both sides carry the same rounding to text
+    today = pd.read_csv(pd.io.common.StringIO(frame.to_csv(index=False)))
+    assert_same_table(today, pd.read_csv(LEGACY / table))
+
+
+@pytest.mark.parametrize("config", ["nose_gear", "subcritical"])
+def test_critical_speeds_of_configs_before_elements_are_unchanged(config):
+    before = json.loads((LEGACY / f"{config}_critical_speed.json").read_text())
+    r = runner.invoke(app, ["critical-speed", str(CONFIGS / f"{config}.toml"), "--json"])
+    assert r.exit_code == 0, r.stderr
+    today = json.loads(r.stdout)
+    assert len(today["crossings"]) == len(before["crossings"])
+    for new, old in zip(today["crossings"], before["crossings"], strict=True):
+        for key, value in old.items():
+            if isinstance(value, float):
+                assert new[key] == pytest.approx(value, rel=1e-12), key
+            elif isinstance(value, list):
+                np.testing.assert_allclose(new[key], value, rtol=1e-12, err_msg=key)
+            elif isinstance(value, dict):
+                for k, v in value.items():
+                    assert new[key][k] == (pytest.approx(v, rel=1e-12) if isinstance(v, float) else v)
+            else:
+                assert new[key] == value, key
+
+
+ALL_CONFIGS = sorted(p.name for p in CONFIGS.iterdir() if p.suffix in (".toml", ".yaml"))
+
+
+@pytest.mark.parametrize("config", ALL_CONFIGS)
+def test_every_bundled_config_runs(config, tmp_path):
+    r = runner.invoke(app, ["critical-speed", str(CONFIGS / config), "--json"])
+    assert r.exit_code == 0, r.stderr
+    out = tmp_path / "table.csv"
+    r = runner.invoke(app, ["sweep", str(CONFIGS / config), "-o", str(out), "--workers", "1"])
+    assert r.exit_code == 0, r.stderr
+    table = pd.read_csv(out)
+    assert set(table["status"]) <= {"ok", "no_cycle", "diverged", "not_converged"}
+    assert (table["status"] == "ok").any()
