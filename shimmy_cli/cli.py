@@ -631,8 +631,13 @@ def validate(
             f"M =\n{model.mass}",
             f"K0 =\n{model.stiffness}",
             f"K1 =\n{model.stiffness_velocity}",
-            f"d / C_d = {model.damper_vector}, x_m = {model.states[model.damper_state]}, "
-            f"C_d = {model.damper_coefficient:g}, output state {model.states[model.output_state]}",
+            *(_element_line(model, j) for j in range(len(model.elements))),
+            f"output state {model.states[model.output_state]}"
+            + (
+                f"; the sweep's C_d is {model.elements[model.swept_damper].name}'s coefficient"
+                if model.swept_damper is not None
+                else "; no damper to sweep (no C_d axis)"
+            ),
         ]
     if plan is None:
         lines.append("no [sweep] table: `shimmy critical-speed` runs, `shimmy sweep` needs one")
@@ -715,6 +720,19 @@ def plot_table(
 
     written = _guarded(debug, work)
     typer.echo(f"wrote {written}", err=True)
+
+
+def _element_line(model: Any, j: int) -> str:
+    """One element of a model, as ``shimmy validate`` shows it."""
+    e = model.elements[j]
+    nz = [k for k in range(model.n_states) if e.input[k]]
+    if len(nz) == 1 and e.input[nz[0]] == 1.0:
+        s = model.states[nz[0]]
+    else:
+        s = " + ".join(f"{e.input[k]:g} {model.states[k]}" for k in nz)
+    params = ", ".join(f"{k} = {v:g}" if not isinstance(v, str) else f"{k} = {v!r}"
+                       for k, v in e.describe()["parameters"].items())  # fmt: skip
+    return f"element {e.name}: {e.law} of s = {s} ({params}), d = {e.output}"
 
 
 def _print_crossings(report: dict[str, Any]) -> None:
