@@ -489,10 +489,12 @@ def simulate(
         )
 
         cfg, model = load_model(config)
+        if cd is not None and model.swept_damper is None:
+            raise ConfigError("--cd: the model has no damper whose coefficient C_d could be set")
         c_d = model.damper_coefficient if cd is None else cd
         if not (np.isfinite(velocity) and velocity >= 0):
             raise ConfigError(f"--velocity: expected a finite velocity >= 0, got {velocity}")
-        if not (np.isfinite(c_d) and c_d > 0):
+        if c_d is not None and not (np.isfinite(c_d) and c_d > 0):
             raise ConfigError(f"--cd: expected a damper coefficient > 0, got {c_d}")
         if not (np.isfinite(duration) and duration > 0):
             raise ConfigError(f"--duration: expected a simulated time > 0 s, got {duration}")
@@ -502,16 +504,22 @@ def simulate(
             if plot.suffix.lower() not in {".png", ".svg", ".pdf"}:
                 raise ConfigError(f"--plot {plot}: expected a .png, .svg or .pdf file")
         spec = resolve_initial_state(cfg, model, str(config))
-        x0 = initial_states(model, spec, np.array([velocity]), np.array([c_d]))[0]
+        x0 = initial_states(
+            model, spec, np.array([velocity]), np.array([np.nan if c_d is None else c_d])
+        )[0]
         t, x = time_history(model, velocity, c_d, x0, duration)  # refuses a huge duration first
         # the settled cycle exactly as the sweep's time domain finds it at this point: with
         # damper_scaling it integrates at the model's C_d and scales by C_d_model / C_d
-        ref_cd = model.damper_coefficient if cfg.time_domain.damper_scaling else c_d
-        ref_x0 = initial_states(model, spec, np.array([velocity]), np.array([ref_cd]))[0]
+        scaling = cfg.time_domain.damper_scaling and model.only_swept_damper
+        ref_cd = model.damper_coefficient if scaling else c_d
+        cds = np.array([np.nan if ref_cd is None else ref_cd])
+        ref_x0 = initial_states(model, spec, np.array([velocity]), cds)[0]
         settled = integrate_to_cycle(
-            model, np.array([velocity]), np.array([ref_cd]), ref_x0, time_domain_settings(cfg)
-        )
-        settled.amplitude[:] *= ref_cd / c_d
+            model, np.array([velocity]), None if ref_cd is None else cds, ref_x0,
+            time_domain_settings(cfg),
+        )  # fmt: skip
+        if scaling:
+            settled.amplitude[:] *= ref_cd / c_d
         return cfg, model, c_d, out, settled, t, x
 
     cfg, model, c_d, out, settled, t, x = _guarded(debug, work)
@@ -529,7 +537,8 @@ def simulate(
         if plot is not None:
             from shimmy_cli.plotting import plot_history
 
-            title = f"{cfg.name or config.stem}: V = {velocity:g}, C_d = {c_d:g}"
+            at = f"V = {velocity:g}" + ("" if c_d is None else f", C_d = {c_d:g}")
+            title = f"{cfg.name or config.stem}: {at}"
             phase = (model.output_state, model.damper_state)
             if phase[0] == phase[1]:
                 phase = (model.damper_state, (model.damper_state + 1) % model.n_states)
@@ -537,7 +546,8 @@ def simulate(
 
     _guarded(debug, save)
     status = settled.status[0]
-    lines = [f"V = {velocity:g}, C_d = {c_d:g}: {status} after {settled.simulated_time[0]:.3g} s"]
+    at = f"V = {velocity:g}" + ("" if c_d is None else f", C_d = {c_d:g}")
+    lines = [f"{at}: {status} after {settled.simulated_time[0]:.3g} s"]
     if status == "ok":
         omega = settled.omega[0]
         lines.append(f"  frequency {omega:.6g} rad/s ({omega / 6.283185307179586:.6g} Hz)")
