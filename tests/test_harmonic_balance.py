@@ -1,13 +1,19 @@
-"""Harmonic balance: against tight-tolerance integration, exact scalings, and every cycle found."""
+"""Harmonic balance: against tight-tolerance integration, exact scalings, every cycle found,
+any element law, and several elements (the one-harmonic equations, a second method)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from shimmy_cli.errors import ModelError
+from shimmy_cli.io.config import load_config
+from shimmy_cli.models.build import build_model
+from shimmy_cli.models.elements import Element
+from shimmy_cli.models.nose_gear import nose_gear_model
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.harmonic_balance import EQUIVALENT_DAMPING_FACTOR, harmonic_balance
-from tests.conftest import paper_matrices, reference_amplitude
+from tests.conftest import CONFIGS, PAPER, paper_matrices, reference_amplitude
 
 
 @pytest.mark.parametrize(
@@ -81,7 +87,7 @@ def random_gear(seed: int) -> ShimmyModel:
     damping = 0.1 * abs(rng.standard_normal()) * eye + 0.3 * rng.standard_normal((k, k))
     k0 = np.block([[damping, np.diag(rng.uniform(0.5, 3, k))], [-eye, zero]])
     k1 = np.block([[0.3 * rng.standard_normal((k, k)), rng.standard_normal((k, k))], [zero, zero]])
-    return ShimmyModel(
+    return ShimmyModel.from_damper(
         np.eye(2 * k),
         k0,
         k1,
@@ -108,3 +114,349 @@ def test_several_cycles_at_one_speed():
     assert hb.velocity.size == 3
     assert np.all(np.diff(hb.amplitude[:, 0]) > 0)  # ordered by amplitude
     assert hb.stable.any() and not hb.stable.all()
+
+
+# ---------------------------------------------------------------------- any element law
+# Describing functions N(S) written here from their closed forms (or by scipy's quad), so
+# the checks below do not rest on shimmy_cli.models.elements.
+def dead_zone_n(k: float, gap: float, big_s: float) -> float:
+    """Freeplay k (s - gap sgn s) outside |s| <= gap: k (1 - (2/pi)(asin r + r sqrt(1 - r^2)))."""
+    if big_s <= gap:
+        return 0.0
+    r = gap / big_s
+    return k * (1.0 - 2.0 / np.pi * (np.arcsin(r) + r * np.sqrt(1.0 - r * r)))
+
+
+def quad_n(force, big_s: float) -> float:
+    """(4 / (pi S)) int_0^{pi/2} f(S cos th) cos th dth, by adaptive quadrature."""
+    from scipy.integrate import quad
+
+    value, _ = quad(lambda th: force(big_s * np.cos(th)) * np.cos(th), 0.0, np.pi / 2, limit=400,
+                    epsabs=0.0, epsrel=1e-13)  # fmt: skip
+    return 4.0 / (np.pi * big_s) * value
+
+
+def polynomial_n(a1: float, a3: float, a5: float, big_s: float) -> float:
+    """a1 s + a3 s^3 + a5 s^5: N = a1 + (3/4) a3 S^2 + (5/8) a5 S^4."""
+    return a1 + 0.75 * a3 * big_s**2 + 0.625 * a5 * big_s**4
+
+
+def hb_residual(mass, k0, k1, laws, velocity, omega, x) -> float:
+    """|[i W M + K0 + V K1 + sum_j N_j(|c_j . X|) d_j c_j^T] X|, relative to its terms; laws
+    are (c, d, N) with N(S) a function."""
+    z = 1j * omega * mass + k0 + velocity * k1
+    size = np.abs(z) @ np.abs(x)
+    for c, d, n_of in laws:
+        g = n_of(abs(c @ x)) * np.outer(d, c)
+        z = z + g
+        size = size + np.abs(g) @ np.abs(x)
+    return float(np.abs(z @ x).max() / size.max())
+
+
+# The subcritical config's two-mode flutter model (configs/subcritical.toml), its elements
+# replaced by other laws: q2'' + ... + (2.99 - kf) q2 + freeplay_kf(q2) + ... = 0.
+FLUTTER_K0 = np.array([[0.18, 0, 1.0, 0], [0, 0.11, 0, 2.99], [-1, 0, 0, 0], [0, -1, 0, 0]])
+FLUTTER_K1 = np.array([[0, 0, -0.3, -0.2], [0, 0, 0.8, -0.5], [0, 0, 0, 0], [0, 0, 0, 0]])
+E4 = np.eye(4)
+
+
+def flutter_model(elements, spring_in_freeplay: float = 0.0) -> ShimmyModel:
+    k0 = FLUTTER_K0.copy()
+    k0[1, 3] -= spring_in_freeplay
+    return ShimmyModel(
+        np.eye(4), k0, FLUTTER_K1, tuple(elements), ("q1_dot", "q2_dot", "q1", "q2"), 2
+    )
+
+
+FREEPLAY = dict(stiffness=1.0, gap=0.1)
+
+
+def freeplay_flutter() -> ShimmyModel:
+    """1.0 of q2's stiffness 2.99 behind a gap of 0.1: flutters at rest above V ~ 1.03, not
+    with the spring engaged below V ~ 1.98, so a freeplay cycle lies between."""
+    fp = Element("fp", "freeplay", FREEPLAY, E4[3], E4[1])
+    return flutter_model([fp], spring_in_freeplay=FREEPLAY["stiffness"])
+
+
+def settled_cycle(model: ShimmyModel, force, velocity, x0, t_end, periods):
+    """Settled amplitude (half peak-to-peak per state) and frequency of a tight DOP853 run of
+    x' = A x - M^-1 F(x), with the forces F written by the caller."""
+    from scipy.integrate import solve_ivp
+
+    a = -np.linalg.inv(model.mass) @ (model.stiffness + velocity * model.stiffness_velocity)
+    minv = np.linalg.inv(model.mass)
+    sol = solve_ivp(lambda _t, x: a @ x - minv @ force(x), (0, t_end), x0, method="DOP853",
+                    rtol=1e-10, atol=1e-13, dense_output=True)  # fmt: skip
+    assert sol.success
+
+    def window(t1: float) -> np.ndarray:
+        x = sol.sol(np.linspace(t1 - periods, t1, 40001))
+        return (x.max(axis=1) - x.min(axis=1)) / 2
+
+    first, last = window(t_end - periods), window(t_end)
+    np.testing.assert_allclose(first, last, rtol=1e-4)  # settled
+    t = np.linspace(t_end - periods, t_end, 200001)
+    xm = sol.sol(t)[model.output_state]
+    up = np.flatnonzero((xm[:-1] < 0) & (xm[1:] >= 0))
+    tc = t[up] - xm[up] * (t[up + 1] - t[up]) / (xm[up + 1] - xm[up])
+    return last, 2 * np.pi * (len(tc) - 1) / (tc[-1] - tc[0])
+
+
+def test_freeplay_cycles_solve_the_one_harmonic_equations():
+    model = freeplay_flutter()
+    v = np.linspace(0.5, 2.5, 21)
+    hb = harmonic_balance(model, v)
+    laws = [(E4[3], E4[1], lambda s: dead_zone_n(FREEPLAY["stiffness"], FREEPLAY["gap"], s))]
+    assert hb.velocity.size > 5 and hb.converged.all()
+    for i in range(hb.velocity.size):
+        x = hb.mode_shape[i]
+        r = hb_residual(model.mass, model.stiffness, model.stiffness_velocity, laws,
+                        hb.velocity[i], hb.omega[i], x)  # fmt: skip
+        assert r < 1e-11
+        assert hb.equivalent_damping[i] == pytest.approx(laws[0][2](abs(x[3])), rel=1e-12)
+        xm = x[model.phase_state]  # x_m real and positive: it peaks at t = 0
+        assert abs(xm.imag) <= 1e-14 * xm.real
+    # the cycles lie between the two Hopf points: rest (V ~ 1.03) and engaged spring (~ 1.98)
+    assert hb.velocity.min() > 1.0 and hb.velocity.max() < 2.0
+    assert np.isnan(hb.damper_coefficient)
+
+
+@pytest.mark.parametrize("velocity", [1.3, 1.6])
+def test_freeplay_cycle_against_solve_ivp(velocity):
+    model = freeplay_flutter()
+    hb = harmonic_balance(model, velocity)
+    assert hb.stable.sum() == 1
+    i = int(np.flatnonzero(hb.stable)[0])
+    gap, k = FREEPLAY["gap"], FREEPLAY["stiffness"]
+
+    def force(x):
+        s = x[3]
+        return np.array([0.0, k * (s - gap * np.sign(s)) if abs(s) > gap else 0.0, 0.0, 0.0])
+
+    period = 2 * np.pi / hb.omega[i]
+    ref, omega = settled_cycle(model, force, velocity, 1.1 * hb.mode_shape[i].real, 150.0,
+                               5 * period)  # fmt: skip
+    # one harmonic: the displacements to 1 %, the rates (richer in harmonics) to 5 %
+    np.testing.assert_allclose(hb.amplitude[i, 2:], ref[2:], rtol=0.01)
+    np.testing.assert_allclose(hb.amplitude[i], ref, rtol=0.05)
+    assert hb.omega[i] == pytest.approx(omega, rel=0.01)
+
+
+def test_cubic_damper_amplitudes_scale_as_the_law():
+    # k3 sgn-free cubic damper on q1': N = (3/4) k3 S^2, so S scales exactly as k3^(-1/2)
+    d = np.array([1.0, 0.5, 0.0, 0.0])
+    v = np.linspace(1.3, 2.4, 12)
+    base = harmonic_balance(
+        flutter_model([Element("c", "cubic", {"coefficient": 1.0}, E4[0], d)]), v
+    )
+    four = harmonic_balance(
+        flutter_model([Element("c", "cubic", {"coefficient": 4.0}, E4[0], d)]), v
+    )
+    assert base.velocity.size > 10 and base.stable.any() and not base.stable.all()
+    np.testing.assert_allclose(four.amplitude * 2.0, base.amplitude, rtol=1e-12)
+    np.testing.assert_allclose(four.omega, base.omega, rtol=1e-13)
+    for i in range(base.velocity.size):
+        laws = [(E4[0], d, lambda s: 0.75 * s * s)]
+        r = hb_residual(np.eye(4), FLUTTER_K0, FLUTTER_K1, laws, base.velocity[i],
+                        base.omega[i], base.mode_shape[i])  # fmt: skip
+        assert r < 1e-11
+
+
+@pytest.mark.parametrize(
+    "element, n_of",
+    [
+        (
+            Element("sat", "saturation", {"force": 0.05, "stiffness": 1.0}, E4[3], E4[1]),
+            lambda s: quad_n(lambda u: 0.05 * np.tanh(u / 0.05), s),
+        ),
+        (
+            Element(
+                "rel",
+                "quadratic_damper",
+                {"coefficient": 1.0},
+                [1.0, -1.0, 0, 0],
+                [1.0, -0.3, 0, 0],
+            ),
+            lambda s: 8.0 / (3.0 * np.pi) * s,
+        ),
+        (
+            Element(
+                "fr", "coulomb", {"force": 0.02, "regularization": 1e-3}, E4[0], [1.0, 0.5, 0, 0]
+            ),
+            lambda s: quad_n(lambda u: 0.02 * np.tanh(u / 1e-3), s),
+        ),
+    ],
+    ids=["saturation", "relative-rate-damper", "coulomb"],
+)
+def test_one_element_of_any_law_solves_the_one_harmonic_equations(element, n_of):
+    spring = 1.0 if element.law == "saturation" else 0.0  # the saturating part of q2's spring
+    model = flutter_model([element], spring_in_freeplay=spring)
+    hb = harmonic_balance(model, np.linspace(0.5, 4.0, 29))
+    assert hb.velocity.size > 5 and hb.converged.all()
+    laws = [(element.input, element.output, n_of)]
+    for i in range(hb.velocity.size):
+        r = hb_residual(model.mass, model.stiffness, model.stiffness_velocity, laws,
+                        hb.velocity[i], hb.omega[i], hb.mode_shape[i])  # fmt: skip
+        assert r < 1e-10
+
+
+def test_a_non_monotone_law_gives_a_cycle_for_every_amplitude():
+    # f = a1 s + a3 s^3 + a5 s^5 with a3 < 0 < a5: N(S) falls then rises, so one N (one
+    # frequency) can hold at two amplitudes; N is quartic in S, inverted here in closed form
+    a1, a3, a5 = 0.5, -2.0, 1.5
+    d = np.array([1.0, 0.5, 0.0, 0.0])
+    law = Element("e", "expression", {"expression": f"{a1}*s + {a3}*s**3 + {a5}*s**5"}, E4[0], d)
+    model = flutter_model([law])
+    hb = harmonic_balance(model, np.linspace(0.5, 3.0, 26))
+    assert hb.converged.all()
+    laws = [(E4[0], d, lambda s: polynomial_n(a1, a3, a5, s))]
+    doubled = 0
+    for i in range(hb.velocity.size):
+        x = hb.mode_shape[i]
+        r = hb_residual(np.eye(4), FLUTTER_K0, FLUTTER_K1, laws, hb.velocity[i], hb.omega[i], x)
+        assert r < 1e-9
+        # every S > 0 with N(S) = this cycle's N is a cycle at the same V and frequency
+        roots = np.roots([0.625 * a5, 0.75 * a3, a1 - hb.equivalent_damping[i]])
+        big_s = np.sqrt(roots[(np.abs(roots.imag) < 1e-12) & (roots.real > 0)].real)
+        same = (hb.velocity_index == hb.velocity_index[i]) & np.isclose(hb.omega, hb.omega[i])
+        np.testing.assert_allclose(np.sort(hb.amplitude[same, 0]), np.sort(big_s), rtol=1e-9)
+        doubled += big_s.size == 2
+    assert doubled >= 2
+
+
+# ---------------------------------------------------------------------- several elements
+FRICTION = {"force": 500.0, "regularization": 0.01}
+PIVOT_FREEPLAY = 0.002
+
+
+def three_element_gear() -> ShimmyModel:
+    """The paper's gear with a pivot freeplay and a swivel friction besides its damper."""
+    return nose_gear_model(**PAPER, pivot_freeplay=PIVOT_FREEPLAY, swivel_friction=FRICTION)
+
+
+def three_element_laws():
+    torque = np.array([1.0, 0.0, 0.0])
+    cd, kt = PAPER["damper_coefficient"], PAPER["pivot_stiffness"]
+    f, reg = FRICTION["force"], FRICTION["regularization"]
+    return [
+        (np.eye(3)[0], torque, lambda s: 8.0 / (3.0 * np.pi) * cd * s),
+        (np.eye(3)[1], torque, lambda s: dead_zone_n(kt, PIVOT_FREEPLAY, s)),
+        (np.eye(3)[0], torque, lambda s: quad_n(lambda u: f * np.tanh(u / reg), s)),
+    ]
+
+
+def test_three_elements_solve_the_one_harmonic_equations():
+    model = three_element_gear()
+    v = np.array([40.0, 300.0, 1000.0, 2700.0, 3000.0])
+    hb = harmonic_balance(model, v)
+    # none at 3000 in/s: there a tight integration from theta = 0.012 decays to rest
+    assert hb.converged.all() and hb.velocity_index.tolist() == [0, 1, 1, 2, 2, 3, 3]
+    mass, k0, k1, _ = paper_matrices()
+    k0 = k0.copy()
+    k0[0, 1] -= PAPER["pivot_stiffness"]  # the pivot spring is the freeplay element
+    for i in range(hb.velocity.size):
+        x = hb.mode_shape[i]
+        r = hb_residual(mass, k0, k1, three_element_laws(), hb.velocity[i], hb.omega[i], x)
+        assert r < 1e-9
+        # equivalent_damping is the first element's (the damper's) gain
+        assert hb.equivalent_damping[i] == pytest.approx(
+            EQUIVALENT_DAMPING_FACTOR * PAPER["damper_coefficient"] * abs(x[0]), rel=1e-12
+        )
+    # at each speed past 40 in/s a small unstable cycle lies inside a large stable one
+    assert hb.stable.tolist() == [True, False, True, False, True, False, True]
+    assert hb.damper_coefficient == PAPER["damper_coefficient"]
+
+
+def test_three_elements_against_solve_ivp():
+    model = three_element_gear()
+    velocity = 1000.0
+    hb = harmonic_balance(model, velocity)
+    i = int(np.flatnonzero(hb.stable)[-1])
+    laws = three_element_laws()
+    kt, cd = PAPER["pivot_stiffness"], PAPER["damper_coefficient"]
+    f, reg = FRICTION["force"], FRICTION["regularization"]
+
+    def force(x):
+        theta = x[1]
+        spring = (
+            kt * (theta - PIVOT_FREEPLAY * np.sign(theta)) if abs(theta) > PIVOT_FREEPLAY else 0.0
+        )
+        torque = cd * x[0] * abs(x[0]) + spring + f * np.tanh(x[0] / reg)
+        return torque * laws[0][1]
+
+    period = 2 * np.pi / hb.omega[i]
+    ref, omega = settled_cycle(model, force, velocity, hb.mode_shape[i].real, 1.5, 5 * period)
+    np.testing.assert_allclose(hb.amplitude[i], ref, rtol=0.03)
+    assert hb.omega[i] == pytest.approx(omega, rel=0.01)
+
+
+def with_negligible(model: ShimmyModel, law: str) -> ShimmyModel:
+    """The model with a second element too weak to matter, on its output state: 1e-12 s^3,
+    or a saturation at 1e-12 (then every N has a finite limit, so the large-amplitude
+    Hopf points start branches too)."""
+    n = model.n_states
+    parameters = {"coefficient": 1e-12} if law == "cubic" else {"force": 1e-12, "stiffness": 1e-12}
+    tiny = Element("tiny", law, parameters, np.eye(n)[model.output_state], model.elements[0].output)
+    return model.with_elements((*model.elements, tiny))
+
+
+@pytest.mark.parametrize(
+    "which, law, velocities",
+    [
+        ("paper", "cubic", np.array([197.0, 300.0, 600.0, 1500.0, 5000.0, 5940.0])),
+        ("subcritical", "cubic", np.linspace(1.3, 2.4, 12)),
+        ("freeplay", "saturation", np.linspace(0.9, 2.1, 13)),
+    ],
+)
+def test_one_and_several_element_methods_agree(paper_model, which, law, velocities):
+    # the polynomial method (one element) and continuation + scan (several) are independent
+    model = {
+        "paper": lambda: paper_model,
+        "subcritical": lambda: build_model(load_config(CONFIGS / "subcritical.toml").model),
+        "freeplay": freeplay_flutter,
+    }[which]()
+    one = harmonic_balance(model, velocities)
+    two = harmonic_balance(with_negligible(model, law), velocities)
+    assert one.velocity.size > 5
+    assert two.velocity_index.tolist() == one.velocity_index.tolist()
+    np.testing.assert_allclose(two.amplitude, one.amplitude, rtol=1e-9)
+    np.testing.assert_allclose(two.omega, one.omega, rtol=1e-10)
+    np.testing.assert_array_equal(two.stable, one.stable)
+    assert two.converged.all()
+    if which == "subcritical":
+        assert (np.bincount(one.velocity_index) == 2).any()  # both branches below V0
+
+
+def test_several_elements_found_whichever_velocities_are_asked():
+    # the damper and a pivot freeplay: at rest the gear has no pivot spring, and its only Hopf
+    # point (~6180 in/s) lies far above these speeds; every cycle comes from the scan
+    model = nose_gear_model(**PAPER, pivot_freeplay=PIVOT_FREEPLAY)
+    v = np.array([10.0, 70.0, 400.0, 1200.0])
+    together = harmonic_balance(model, v)
+    assert together.velocity_index.tolist() == [0, 1, 2, 3] and together.converged.all()
+    for i, velocity in enumerate(v):
+        alone = harmonic_balance(model, velocity)
+        np.testing.assert_allclose(alone.amplitude, together.amplitude[[i]], rtol=1e-9)
+
+
+def test_damper_coefficient_with_other_elements():
+    model = three_element_gear()
+    v = np.array([300.0, 1000.0])
+    hb = harmonic_balance(model, v, damper_coefficient=4536.0)
+    direct = harmonic_balance(model.with_damper_coefficient(4536.0), v)
+    np.testing.assert_array_equal(hb.amplitude, direct.amplitude)
+    assert hb.damper_coefficient == 4536.0
+    # with other elements the damper no longer only scales the amplitudes
+    base = harmonic_balance(model, v)
+    assert not np.allclose(hb.amplitude * 2.0, base.amplitude, rtol=1e-3)
+    with pytest.raises(ModelError):
+        harmonic_balance(freeplay_flutter(), 1.5, damper_coefficient=1.0)
+
+
+def test_paper_cycles_unchanged_with_another_damper_coefficient(paper_model):
+    # the damper alone: 1 / C_d scaling for any C_d, not only powers of two
+    v = np.array([250.0, 800.0])
+    base = harmonic_balance(paper_model, v)
+    other = harmonic_balance(paper_model, v, damper_coefficient=1000.0)
+    np.testing.assert_allclose(other.amplitude * 1000.0, base.amplitude * 2268.0, rtol=1e-13)
+    np.testing.assert_allclose(other.equivalent_damping, base.equivalent_damping, rtol=0)
