@@ -247,6 +247,7 @@ def sweep(
 
         cfg, model = load_model(config)
         out, out_fmt = resolve_output(output or Path(config.stem + ".parquet"), fmt)
+        _refuse_overwriting_input(out, config)
         chosen = (
             check_methods((m.strip() for m in methods.split(",") if m.strip()), "--methods")
             if methods is not None
@@ -280,8 +281,8 @@ def sweep(
         typer.echo(f"resuming: {reused} finished batches in {partial}", err=True)
     start = time.perf_counter()
     previous = signal.getsignal(signal.SIGTERM)
+    signal.signal(signal.SIGTERM, _terminate)  # until the table is written, SIGTERM is Ctrl-C
     try:
-        signal.signal(signal.SIGTERM, _terminate)
         with _ProgressReporter(quiet, plan.n_points * len(plan.methods)) as progress:
 
             def run() -> Any:
@@ -310,9 +311,8 @@ def sweep(
             f"{out}. Resume with: shimmy {args}",
             err=True,
         )
-        raise typer.Exit(code) from None
-    finally:
         signal.signal(signal.SIGTERM, previous)
+        raise typer.Exit(code) from None
     wall = time.perf_counter() - start
 
     def save() -> Path:
@@ -343,11 +343,29 @@ def sweep(
         }
         return write_table(frame, out, out_fmt, metadata)
 
-    written = _guarded(debug, save)
-    if partial is not None:
-        import shutil
+    from shimmy_cli.io.atomic import signals_deferred
 
-        shutil.rmtree(partial, ignore_errors=True)
+    finished: list[Path] = []
+    try:
+        # a signal now is held until the table is whole and the checkpoints gone: both
+        # signals finish the new table, and the message says so
+        with signals_deferred():
+            finished.append(_guarded(debug, save))
+            if checkpoint is not None:
+                checkpoint.remove()
+    except KeyboardInterrupt as exc:
+        code = 143 if isinstance(exc, _Terminated) else 130
+        name = "SIGTERM" if code == 143 else "SIGINT"
+        done = (
+            f"the table was complete: wrote {len(frame)} rows to {finished[0]}"
+            if finished
+            else f"nothing was written to {out}"
+        )
+        typer.echo(f"interrupted ({name}) while writing the table; {done}", err=True)
+        raise typer.Exit(code) from None
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    written = finished[0]
     failed = int(frame.status.isin(["not_converged", "diverged"]).sum())
     if not quiet:
         used = frame.attrs.get("processes", 1)
@@ -376,6 +394,22 @@ def sweep(
     if strict and failed:
         typer.echo(f"--strict: {failed} rows are not_converged or diverged", err=True)
         raise typer.Exit(1)
+
+
+def _refuse_overwriting_input(out: Path, *inputs: Path) -> None:
+    """An output path that is one of the command's inputs would destroy it: refuse."""
+    from shimmy_cli.errors import ConfigError
+
+    for source in inputs:
+        try:
+            same = out.exists() and source.exists() and out.samefile(source)
+        except OSError:
+            same = False
+        if same or out.resolve() == source.resolve():
+            raise ConfigError(
+                f"-o {out}: is the input {source} itself; writing there would replace it. "
+                "Give another output path"
+            )
 
 
 def _fold_text(fold: Any) -> str:

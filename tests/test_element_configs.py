@@ -732,7 +732,8 @@ LEGACY = sorted([*CONFIGS.glob("*.toml"), *CONFIGS.glob("*.yaml")])
 def test_legacy_config_builds_one_quadratic_damper(path):
     text = path.read_text(encoding="utf-8")
     raw = (tomllib.loads(text) if path.suffix == ".toml" else yaml.safe_load(text))["model"]
-    if "damper_coefficient" not in raw or raw.get("elements"):
+    extras = ("elements", "pivot_freeplay", "swivel_friction")
+    if "damper_coefficient" not in raw or any(raw.get(k) is not None for k in extras):
         pytest.skip("not a legacy single-damper config")
     _, m = load_model(path)
     assert len(m.elements) == 1

@@ -5,12 +5,20 @@ finishes (each file written atomically). An interrupted run leaves the directory
 ``shimmy sweep --resume`` reuses every batch whose run had the same key (a hash of the model
 matrices, the grid, the methods and every setting) and computes only the rest, so the table
 is identical to an uninterrupted run's. The directory is removed once the table is written.
+
+The directory carries a marker (``.shimmy-checkpoints``): shimmy clears or removes only a
+directory with that marker, never one it did not make. Every batch file carries the run's
+key, so a batch of another run is never mixed in, and a running sweep holds a lock on the
+directory (``flock`` on its ``lock`` file, released by the kernel when the process ends, so a
+killed run leaves nothing stuck): a second sweep on the same output refuses while it runs.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -24,6 +32,10 @@ from shimmy_cli.io.atomic import atomic_path
 __all__ = ["Checkpoint", "partial_directory", "sweep_key"]
 
 _FIELDS = ("amplitude", "omega", "status", "simulated_time", "periods")
+#: The file that says a directory is shimmy's own checkpoint directory.
+MARKER = ".shimmy-checkpoints"
+#: Checkpoint locks this process holds: real path of the directory -> file descriptor.
+_HELD: dict[str, int] = {}
 
 
 def partial_directory(output: str | Path) -> Path:
@@ -82,7 +94,11 @@ class Checkpoint:
         self.directory = Path(directory)
         self.key = key
         self.resumed = 0
+        self._lock: int | None = None
         key_file = self.directory / "key"
+        _check_ours(self.directory)
+        if self.directory.exists():
+            self._take_lock()
         if self.directory.exists() and resume:
             if not key_file.exists():
                 raise ConfigError(
@@ -98,9 +114,43 @@ class Checkpoint:
             self.resumed = self.count()
             return
         if self.directory.exists():
+            self._release_lock()
             shutil.rmtree(self.directory)
         self.directory.mkdir(parents=True)
+        (self.directory / MARKER).write_text(
+            "made by shimmy sweep; removed when the table is written\n"
+        )
+        self._take_lock()
         self._write(key_file, lambda fh: fh.write(key.encode()))
+
+    def _take_lock(self) -> None:
+        """Hold the directory's lock, or refuse: another live sweep writes this output. The
+        lock guards against other processes; within one process it is handed on."""
+        import fcntl
+
+        where = os.path.realpath(self.directory)
+        if where in _HELD:
+            self._lock = _HELD[where]
+            return
+        fd = os.open(self.directory / "lock", os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise ConfigError(
+                f"{self.directory}: another sweep is writing this output right now; wait for it "
+                "to finish, or give another -o"
+            ) from None
+        self._lock = _HELD[where] = fd
+
+    def _release_lock(self) -> None:
+        if self._lock is not None:
+            for where, fd in list(_HELD.items()):
+                if fd == self._lock:
+                    del _HELD[where]
+            with contextlib.suppress(OSError):
+                os.close(self._lock)
+            self._lock = None
 
     def load(self, index: int, points: np.ndarray) -> tuple[np.ndarray, ...] | None:
         """The saved arrays of batch ``index``, or None; ``points`` (its (V, C_d) rows) must
@@ -109,6 +159,11 @@ class Checkpoint:
         if not path.exists():
             return None
         with np.load(path, allow_pickle=False) as data:
+            if "key" not in data or str(data["key"]) != self.key:
+                raise ConfigError(
+                    f"{path}: this batch belongs to another run (another config or settings); "
+                    "run without --resume to start again"
+                )
             if not np.array_equal(data["points"], points, equal_nan=True):
                 raise ConfigError(
                     f"{path}: this batch was computed for other grid points; run without "
@@ -122,6 +177,7 @@ class Checkpoint:
         packed = dict(zip(_FIELDS, arrays, strict=True))
         packed["status"] = np.asarray(packed["status"]).astype(str)
         packed["points"] = points
+        packed["key"] = np.array(self.key)
         self._write(self.directory / f"batch_{index:06d}.npz", lambda fh: np.savez(fh, **packed))
 
     def count(self) -> int:
@@ -129,10 +185,28 @@ class Checkpoint:
         return len(list(self.directory.glob("batch_*.npz")))
 
     def remove(self) -> None:
-        shutil.rmtree(self.directory, ignore_errors=True)
+        """Remove the directory (the table is written) and let go of its lock."""
+        if (self.directory / MARKER).exists():
+            shutil.rmtree(self.directory, ignore_errors=True)
+        self._release_lock()
 
     @staticmethod
     def _write(path: Path, write: Any) -> None:
         """Atomically: ``write(file)`` into a temporary file, then rename it to ``path``."""
         with atomic_path(path, "checkpoint") as tmp, open(tmp, "wb") as fh:
             write(fh)
+
+
+def _check_ours(directory: Path) -> None:
+    """Refuse a checkpoint path that is not shimmy's: a file, a symlink, or a directory with
+    content and no marker."""
+    if directory.is_symlink() or (directory.exists() and not directory.is_dir()):
+        raise ConfigError(
+            f"{directory}: exists and is not a checkpoint directory (a file or a link); shimmy "
+            "keeps its checkpoints there: move it away or give another -o"
+        )
+    if directory.is_dir() and not (directory / MARKER).exists() and any(directory.iterdir()):
+        raise ConfigError(
+            f"{directory}: exists and was not made by shimmy (no {MARKER} marker); shimmy keeps "
+            "its checkpoints there and will not touch it: move it away or give another -o"
+        )

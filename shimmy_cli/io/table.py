@@ -39,6 +39,11 @@ def resolve_output(path: str | Path, fmt: str | None = None) -> tuple[Path, str]
             )
     elif fmt not in FORMATS.values():
         raise ConfigError(f"--format: unknown table format {fmt!r}; expected parquet or csv")
+    elif FORMATS.get(path.suffix.lower(), fmt) != fmt:
+        raise ConfigError(
+            f"{path}: --format {fmt} would write {fmt.upper()} into a file named "
+            f"{path.suffix}; give a matching suffix or leave --format out"
+        )
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise ConfigError(f"{path}: output directory {str(parent)!r} does not exist")
