@@ -281,7 +281,10 @@ def sweep(
         typer.echo(f"resuming: {reused} finished batches in {partial}", err=True)
     start = time.perf_counter()
     previous = signal.getsignal(signal.SIGTERM)
+    previous_int = signal.getsignal(signal.SIGINT)
+    _last_signal.clear()
     signal.signal(signal.SIGTERM, _terminate)  # until the table is written, SIGTERM is Ctrl-C
+    signal.signal(signal.SIGINT, _interrupt)  # the same, remembering which came last
     try:
         with _ProgressReporter(quiet, plan.n_points * len(plan.methods)) as progress:
 
@@ -297,7 +300,7 @@ def sweep(
 
             frame = _guarded(debug, run, interrupts=False)
     except KeyboardInterrupt as exc:
-        code = 143 if isinstance(exc, _Terminated) else 130
+        code, name = _signal_code(exc)
         kept = (
             f"{len(list(partial.rglob('batch_*.npz')))} finished batches are kept in {partial}; "
             if partial is not None and partial.exists()
@@ -307,11 +310,11 @@ def sweep(
 
         args = shlex.join(sys.argv[1:] if "--resume" in sys.argv else [*sys.argv[1:], "--resume"])
         typer.echo(
-            f"interrupted ({'SIGTERM' if code == 143 else 'SIGINT'}): {kept}nothing was written to "
-            f"{out}. Resume with: shimmy {args}",
+            f"interrupted ({name}): {kept}nothing was written to {out}. Resume with: shimmy {args}",
             err=True,
         )
         signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
         raise typer.Exit(code) from None
     wall = time.perf_counter() - start
 
@@ -354,8 +357,7 @@ def sweep(
             if checkpoint is not None:
                 checkpoint.remove()
     except KeyboardInterrupt as exc:
-        code = 143 if isinstance(exc, _Terminated) else 130
-        name = "SIGTERM" if code == 143 else "SIGINT"
+        code, name = _signal_code(exc)
         done = (
             f"the table was complete: wrote {len(frame)} rows to {finished[0]}"
             if finished
@@ -365,6 +367,7 @@ def sweep(
         raise typer.Exit(code) from None
     finally:
         signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGINT, previous_int)
     written = finished[0]
     failed = int(frame.status.isin(["not_converged", "diverged"]).sum())
     if not quiet:
@@ -437,8 +440,27 @@ class _Terminated(KeyboardInterrupt):
     """SIGTERM, raised in the main thread so that a sweep stops as on Ctrl-C (exit 143)."""
 
 
+#: The signals a sweep received, in order: the last one names the exit code and message.
+_last_signal: list[int] = []
+
+
 def _terminate(signum: int, frame: object) -> None:
+    _last_signal.append(signum)
     raise _Terminated()
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    _last_signal.append(signum)
+    raise KeyboardInterrupt
+
+
+def _signal_code(exc: BaseException) -> tuple[int, str]:
+    """Exit code and name of the signal that stopped a sweep: the last one received (SIGINT
+    then SIGTERM exits 143 and says SIGTERM)."""
+    last = _last_signal[-1] if _last_signal else None
+    if last is None:
+        last = signal.SIGTERM if isinstance(exc, _Terminated) else signal.SIGINT
+    return (143, "SIGTERM") if last == signal.SIGTERM else (130, "SIGINT")
 
 
 class _ProgressReporter:
@@ -526,8 +548,12 @@ def simulate(
         if cd is not None and model.swept_damper is None:
             raise ConfigError("--cd: the model has no damper whose coefficient C_d could be set")
         c_d = model.damper_coefficient if cd is None else cd
+        from shimmy_cli.io.config import MAX_VELOCITY
+
         if not (np.isfinite(velocity) and velocity >= 0):
             raise ConfigError(f"--velocity: expected a finite velocity >= 0, got {velocity}")
+        if velocity > MAX_VELOCITY:
+            raise ConfigError(f"--velocity: at most {MAX_VELOCITY:g}, got {velocity:.6g}")
         if c_d is not None and not (np.isfinite(c_d) and c_d > 0):
             raise ConfigError(f"--cd: expected a damper coefficient > 0, got {c_d}")
         if not (np.isfinite(duration) and duration > 0):

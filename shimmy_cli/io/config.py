@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import difflib
 import re
+import reprlib
+import stat
 import tomllib
 import typing
 from pathlib import Path
@@ -50,6 +52,16 @@ __all__ = [
 ]
 
 SUFFIXES = {".toml": "TOML", ".yaml": "YAML", ".yml": "YAML"}
+#: No config needs more: a bound on what a bad path (/dev/zero through a link) can cost.
+MAX_CONFIG_BYTES = 10 * 1024 * 1024
+#: Values one grid axis may be asked for (the memory check refuses far fewer, with the
+#: estimate; this bound keeps the count itself a finite integer).
+MAX_GRID_VALUES = 10**15
+#: Largest velocity accepted anywhere: far beyond any gear in any units, and small enough
+#: that V K1 stays finite.
+MAX_VELOCITY = 1e12
+#: Values a YAML document may expand to through its aliases ("billion laughs").
+MAX_YAML_NODES = 100_000
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -329,7 +341,7 @@ class CriticalSpeedSettings(_Strict):
         description="[low, high] velocities to search, 0 <= low < high",
     )
     grid_points: int = Field(
-        default=2001, ge=10, le=1_000_000, description="velocities sampled to bracket crossings"
+        default=2001, ge=10, le=100_000, description="velocities sampled to bracket crossings"
     )
 
     @field_validator("velocity_range")
@@ -338,6 +350,8 @@ class CriticalSpeedSettings(_Strict):
         lo, hi = value
         if lo < 0:
             raise ValueError(f"the low end must be >= 0, got {lo}")
+        if hi > MAX_VELOCITY:
+            raise ValueError(f"the high end must be <= {MAX_VELOCITY:g}, got {hi:.6g}")
         if not hi > lo:
             raise ValueError(
                 f"expected [low, high] with low < high, got [{lo}, {hi}] (empty or reversed)"
@@ -375,9 +389,20 @@ class ParameterGrid(_Strict):
             span = self.stop - self.start
             if self.step == 0 or (span != 0 and np.sign(self.step) != np.sign(span)):
                 raise ValueError(
-                    f"step = {self.step:g} cannot go from start = {self.start:g} to stop = "
-                    f"{self.stop:g}; it must be nonzero with the sign of stop - start"
+                    f"step = {self.step:.6g} cannot go from start = {self.start:.6g} to stop = "
+                    f"{self.stop:.6g}; it must be nonzero with the sign of stop - start"
                 )
+            with np.errstate(over="ignore"):
+                count = span / self.step
+            if not np.isfinite(count) or count >= MAX_GRID_VALUES:
+                raise ValueError(
+                    f"step = {self.step:.6g} from {self.start:.6g} to {self.stop:.6g} would give "
+                    f"more than {MAX_GRID_VALUES:,} values; use a larger step"
+                )
+        if self.num is not None and self.num > MAX_GRID_VALUES:
+            raise ValueError(f"num = {self.num:,}: at most {MAX_GRID_VALUES:,} values")
+        if self.values is not None and len(self.values) > MAX_GRID_VALUES:
+            raise ValueError(f"{len(self.values):,} values: at most {MAX_GRID_VALUES:,}")
         return self
 
     def count(self) -> int:
@@ -397,12 +422,15 @@ class ParameterGrid(_Strict):
         return self.start + self.step * np.arange(self.count())
 
 
+Velocity = Annotated[float, Field(ge=0, le=MAX_VELOCITY)]
+
+
 class VelocityGrid(ParameterGrid):
     """Velocities of a sweep: ``{start, stop, num}``, ``{start, stop, step}`` or a list."""
 
-    start: Annotated[float, Field(ge=0)] | None = Field(default=None, description="first velocity")
-    stop: Annotated[float, Field(ge=0)] | None = Field(default=None, description="last velocity")
-    values: list[Annotated[float, Field(ge=0)]] | None = Field(
+    start: Velocity | None = Field(default=None, description="first velocity")
+    stop: Velocity | None = Field(default=None, description="last velocity")
+    values: list[Velocity] | None = Field(
         default=None, min_length=1, description="explicit velocities, each >= 0"
     )
     unit: Literal["kn", "mph", "km/h", "m/s", "ft/s", "in/s"] | None = Field(
@@ -599,7 +627,24 @@ class ShimmyConfig(_Strict):
 
 
 class _YamlLoader(yaml.SafeLoader):
-    """SafeLoader that reads ``1e6`` and ``2.5e-3`` as floats, as TOML and YAML 1.2 do."""
+    """SafeLoader that reads ``1e6`` and ``2.5e-3`` as floats, as TOML and YAML 1.2 do, reads
+    no YAML 1.1 base-60 numbers (``3:09`` is a string, not 189), and refuses duplicate keys
+    (TOML does; the last one silently winning would hide a mistake)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
+        seen: set = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                duplicate = key in seen
+            except TypeError:
+                continue  # an unhashable key: the base class reports it
+            if duplicate:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"duplicate key {_short(key)}", key_node.start_mark
+                )
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
 
     def construct_object(self, node: yaml.Node, deep: bool = False) -> Any:
         # PyYAML's constructors raise bare ValueError & co. on values such as 2001-13-45,
@@ -615,6 +660,72 @@ class _YamlLoader(yaml.SafeLoader):
             ) from None
 
 
+def _load_yaml(text: str) -> Any:
+    """One YAML document, its alias expansion bounded before anything is built from it."""
+    loader = _YamlLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_expansion(node)
+        return loader.construct_document(node)
+    finally:
+        loader.dispose()
+
+
+def _check_expansion(root: yaml.Node) -> None:
+    """Refuse a document whose aliases expand to more than MAX_YAML_NODES values (counted
+    with each node's size remembered, so the count itself stays cheap)."""
+    size: dict[int, int] = {}
+    order, todo = [], [root]
+    while todo:  # post-order without recursion
+        node = todo.pop()
+        if id(node) in size:
+            continue
+        size[id(node)] = -1
+        order.append(node)
+        todo.extend(_children(node))
+    for node in reversed(order):
+        total = 1 + sum(size[id(c)] for c in _children(node))
+        if total > MAX_YAML_NODES:
+            mark = node.start_mark
+            raise yaml.YAMLError(
+                f"its aliases expand to more than {MAX_YAML_NODES:,} values (at line "
+                f"{mark.line + 1}, column {mark.column + 1}); a config needs far fewer"
+            )
+        size[id(node)] = total
+
+
+def _children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    if isinstance(node, yaml.MappingNode):
+        return [x for pair in node.value for x in pair]
+    return []
+
+
+# YAML 1.1's base-60 numbers (``3:09`` = 189) and leading-zero octals (``012`` = 10) go:
+# such text stays a string, which validation then refuses as not a number
+_YamlLoader.yaml_implicit_resolvers = {
+    first: [
+        (tag, regexp)
+        for tag, regexp in resolvers
+        if not (
+            tag in ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float") and ":" in regexp.pattern
+        )
+    ]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+_INT_1_1 = re.compile(
+    r"""^(?:[-+]?0b[0-1_]+|[-+]?(?:0|[1-9][0-9_]*)|[-+]?0x[0-9a-fA-F_]+)$""", re.X
+)
+_FLOAT_1_1 = re.compile(
+    r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+][0-9]+)?|\.[0-9][0-9_]*(?:[eE][-+][0-9]+)?
+    |[-+]?\.(?:inf|Inf|INF)|\.(?:nan|NaN|NAN))$""",
+    re.X,
+)
+_YamlLoader.add_implicit_resolver("tag:yaml.org,2002:int", _INT_1_1, list("-+0123456789"))
+_YamlLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_1_1, list("-+0123456789."))
 _YamlLoader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
     re.compile(
@@ -651,7 +762,20 @@ def load_config(path: str | Path) -> ShimmyConfig:
             f"{path}: unsupported config file type {path.suffix!r}; expected .toml, .yaml or .yml"
         )
     try:
-        text = path.read_text(encoding="utf-8")
+        info = path.stat()
+        if not stat.S_ISREG(info.st_mode):
+            raise ConfigError(
+                f"{path}: not a regular file (a FIFO, device or directory); give a config file"
+            )
+        if info.st_size > MAX_CONFIG_BYTES:
+            raise ConfigError(
+                f"{path}: {info.st_size:,} bytes; a config has at most {MAX_CONFIG_BYTES:,}"
+            )
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_CONFIG_BYTES + 1)  # the file may grow after the check
+        if len(raw) > MAX_CONFIG_BYTES:
+            raise ConfigError(f"{path}: more than {MAX_CONFIG_BYTES:,} bytes; not a config")
+        text = raw.decode("utf-8")
     except FileNotFoundError:
         raise ConfigError(f"{path}: config file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -678,13 +802,14 @@ def _parse_text(text: str, fmt: str, source: str) -> dict[str, Any]:
 
 
 def _parse_text_unguarded(text: str, fmt: str, source: str) -> dict[str, Any]:
+    text = text.removeprefix("\ufeff")  # a UTF-8 byte-order mark is no syntax error
     if fmt == "TOML":
         try:
             return tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"{source}: TOML syntax error: {exc}") from None
     try:
-        data = yaml.load(text, Loader=_YamlLoader)
+        data = _load_yaml(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" (at line {mark.line + 1}, column {mark.column + 1})" if mark else ""
@@ -841,6 +966,12 @@ def _describe(err: dict[str, Any], raw: Any = None) -> str:
     return f"  - {where}: {msg}"
 
 
+_REPR = reprlib.Repr()  # 3.11 takes no keywords
+_REPR.maxlevel, _REPR.maxdict, _REPR.maxlist, _REPR.maxtuple = 2, 4, 4, 4
+_REPR.maxstring, _REPR.maxother, _REPR.maxlong = 50, 50, 40
+
+
 def _short(value: Any) -> str:
-    text = repr(value)
+    """A value for a message, bounded however large or deep it is (never the whole value)."""
+    text = _REPR.repr(value)
     return text if len(text) <= 60 else text[:57] + "..."

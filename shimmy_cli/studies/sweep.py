@@ -15,6 +15,7 @@ sweep), ``spawn`` elsewhere.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 from collections.abc import Callable
@@ -512,6 +513,16 @@ def _rows(
     rows["floquet_trivial_error"] = extra.get("floquet_trivial_error", nan)
     rows["newton_iterations"] = extra.get("newton_iterations", np.full(k, np.nan))
     rows["reason"] = extra.get("reason", np.full(k, None, dtype=object))
+    # a number that is not finite is no result (a C_d of 5e-324 gives inf): never "ok"
+    bad = (np.asarray(status) == "ok") & ~(
+        np.all(np.isfinite(amplitude), axis=1) & (np.isfinite(omega) | (amplitude.max(axis=1) == 0))
+    )
+    if bad.any():
+        rows["status"] = np.where(bad, "not_converged", np.asarray(status, dtype=object))
+        reason = np.array(rows["reason"], dtype=object)
+        reason[bad] = "the amplitude or frequency is not a finite number"
+        rows["reason"] = reason
+        rows["stability"] = np.where(bad, None, np.asarray(stability, dtype=object))
     return rows
 
 
@@ -771,7 +782,10 @@ def _run_pool(jobs: dict[int, tuple[Any, ...]], processes: int, store: Callable[
     ctx = multiprocessing.get_context(start_method())
     pool = ProcessPoolExecutor(max_workers=processes, mp_context=ctx, initializer=_worker_init)
     try:
-        futures = {pool.submit(_time_domain_batch, job): k for k, job in jobs.items()}
+        # the workers start as batches are submitted: a signal during a fork would be lost in
+        # the fork handlers (or leave a worker unknown to the stop), so it waits until all run
+        with _signals_blocked():
+            futures = {pool.submit(_time_domain_batch, job): k for k, job in jobs.items()}
         for fut in as_completed(futures):
             store(futures[fut], fut.result())
     except BrokenProcessPool:
@@ -801,6 +815,25 @@ def _stop(pool: ProcessPoolExecutor) -> None:
         manager.join(timeout=5)
 
 
+_BLOCKED = ("SIGINT", "SIGTERM")
+
+
+@contextlib.contextmanager
+def _signals_blocked() -> Any:
+    """Hold SIGINT and SIGTERM at the process level (delivered when the block ends)."""
+    import signal
+
+    mask = {getattr(signal, s) for s in _BLOCKED if hasattr(signal, s)}
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, mask)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def _worker_init() -> None:
     """Workers leave Ctrl-C to the parent, which stops them and keeps what is finished; on
     Linux they also die with the parent (a kill -9 of the sweep leaves no orphans)."""
@@ -808,6 +841,8 @@ def _worker_init() -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler, copied by fork
+    if hasattr(signal, "pthread_sigmask"):  # forked while the parent held them: let them in
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
     if sys.platform.startswith("linux"):
         import ctypes
 
