@@ -66,6 +66,11 @@ class ElementBatch:
         return self.inputs.shape[0]
 
     @property
+    def steep(self) -> bool:
+        """Whether a law's slope spikes (a regularized Coulomb friction: F / s_reg at s = 0)."""
+        return "coulomb" in self.laws
+
+    @property
     def kinked(self) -> bool:
         """Whether a law's slope jumps somewhere (freeplay with a gap, a regularized power)."""
         for law, q in zip(self.laws, self.parameters, strict=True):

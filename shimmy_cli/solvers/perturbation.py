@@ -146,17 +146,25 @@ class MultipleScalesResult:
 
     @property
     def cycle_side(self) -> str:
-        """Side of V0 on which a* > 0: ``above`` iff b_R and gamma_R have opposite signs."""
-        return "above" if self.beta_per_velocity.real * self.gamma.real < 0 else "below"
+        """Side of V0 on which a* > 0: ``above`` iff b_R and gamma_R (generally, Re Gamma at
+        the smallest amplitude) have opposite signs."""
+        lead = self.gamma.real if self.quadratic else self.leading_sign()
+        return "above" if self.beta_per_velocity.real * lead < 0 else "below"
 
     @property
     def amplitude_slope(self) -> np.ndarray:
-        """d|x_k|/d|V - V0| of the cycle for every state, Eq. (32): 2 |u_k| |b_R / gamma_R|."""
+        """d|x_k|/d|V - V0| of the cycle for every state, Eq. (32): 2 |u_k| |b_R / gamma_R|;
+        NaN unless every element is of degree 2 (the amplitude is then not linear in V)."""
+        if not self.quadratic:
+            return np.full(self.u.size, np.nan)
         return 2.0 * np.abs(self.u) * abs(self.beta_per_velocity.real / self.gamma.real)
 
     @property
     def frequency_slope(self) -> float:
-        """dOmega/dV along the cycle, Eq. (33): b_R gamma_I / gamma_R - b_I (rad/s per velocity)."""
+        """dOmega/dV along the cycle, Eq. (33): b_R gamma_I / gamma_R - b_I (rad/s per
+        velocity); NaN unless every element is of degree 2."""
+        if not self.quadratic:
+            return float("nan")
         b, g = self.beta_per_velocity, self.gamma
         return b.real * g.imag / g.real - b.imag
 
@@ -327,8 +335,10 @@ def _amplitude_grid(result: MultipleScalesResult) -> np.ndarray:
         if e.scale and cu > 0:
             scales.append(e.scale / (2.0 * cu))
     centre = float(np.exp(np.mean(np.log(scales)))) if scales else 1.0
-    lo = min([*scales, centre]) * 1e-6
-    hi = max([*scales, centre]) * 1e6
+    # laws without a scale of their own compete at any amplitude: scan wider around them
+    reach = 1e6 if scales else 1e12
+    lo = min([*scales, centre]) / reach
+    hi = max([*scales, centre]) * reach
     count = int(np.ceil(np.log10(hi / lo) * _SCAN_PER_DECADE)) + 1
     return np.geomspace(lo, hi, count)
 
@@ -346,7 +356,8 @@ def perturbation_cycles(
     vel = np.atleast_1d(np.asarray(velocity, dtype=float))
     b = result.beta_per_velocity
     n = result.u.size
-    if result.quadratic:
+    degrees = {e.degree for e in result.elements}
+    if result.quadratic and result.damper_coefficient is not None:
         amp = limit_cycle_amplitude(result, vel)
         has = amp.max(axis=1) > 0
         idx = np.flatnonzero(has)
@@ -354,6 +365,21 @@ def perturbation_cycles(
         return PerturbationCycles(
             idx, vel[idx], a, amp[idx], limit_cycle_frequency(result, vel[idx]),
             np.full(idx.size, result.gamma.real > 0), np.ones(idx.size, dtype=bool),
+            result.damper_coefficient,
+        )  # fmt: skip
+    if len(degrees) == 1 and None not in degrees and degrees != {1.0}:
+        # one degree p: Gamma(a) = Gamma(1) a^(p-1), so a* = (-b_R (V - V0) / Re Gamma(1))^(1/(p-1))
+        p = degrees.pop()
+        g1 = complex(result.nonlinear_coefficient(np.array(1.0)))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            a = (-b.real * (vel - result.V0) / g1.real) ** (1.0 / (p - 1.0))
+        idx = np.flatnonzero(np.isfinite(a) & (a > 0))
+        a = a[idx]
+        gamma = g1 * a ** (p - 1.0)
+        return PerturbationCycles(
+            idx, vel[idx], a, 2.0 * a[:, None] * np.abs(result.u)[None, :n],
+            result.omega0 - (vel[idx] - result.V0) * b.imag - gamma.imag,
+            np.full(idx.size, g1.real * (p - 1.0) > 0), np.ones(idx.size, dtype=bool),
             result.damper_coefficient,
         )  # fmt: skip
     grid = _amplitude_grid(result)

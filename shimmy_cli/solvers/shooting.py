@@ -236,8 +236,11 @@ def shoot(
     # steps per period: more near V0, where RK4's own damping would bias the small orbit
     neutral = neutral_mode_count(model, vel)  # free coordinates: multiplier 1, growth 0
     growth = stability_margin(model, vel, neutral)
-    # a law with a kink (freeplay) costs RK4 orders where the slope jumps: finer steps
-    refine = KINK_REFINEMENT if elements.kinked else 1
+    # a law with a kink (freeplay) costs RK4 orders where the slope jumps, and friction's
+    # slope spike (F / s_reg) must be resolved in the variational equations: finer steps
+    refine = max(
+        KINK_REFINEMENT if elements.kinked else 1, STEEP_REFINEMENT if elements.steep else 1
+    )
     per_period = steps_for_accuracy(2 * np.pi / t, growth, settings.steps_per_period * refine)
     group = np.exp2(np.ceil(np.log2(per_period / settings.steps_per_period - 1e-9))).astype(int)
     group = np.maximum(group, 1)
@@ -316,6 +319,12 @@ def shoot(
     return _orbits(
         vel, x0.T, t, amplitude, multipliers, done, iterations, reason, cd, velocity_index, neutral
     )
+
+
+#: Times more steps per period for a regularized friction: at 64 steps the Floquet
+#: multipliers of a friction gear were 40 % off (a cycle called stable that is not), at 512
+#: within 0.2 % of a DOP853 monodromy matrix.
+STEEP_REFINEMENT = 8
 
 
 def _at_damper_coefficient(model: ShimmyModel, damper_coefficient: float | None) -> ShimmyModel:
@@ -534,19 +543,26 @@ def _continuation_seeds(kept: PeriodicOrbits, n_v: int) -> np.ndarray:
     return np.stack([target[lack], source[lack]], axis=1).astype(int)
 
 
+#: Orbits at one velocity whose amplitudes agree this closely are one orbit: near V0 the
+#: orbit is nearly neutral and Newton's answer is uncertain to ~1e-6 (seen: two copies 1.2e-6 apart).
+_SAME_ORBIT = 1e-5
+
+
 def _matches(kept: PeriodicOrbits, trial: PeriodicOrbits) -> np.ndarray:
     """Which converged trials repeat an orbit already kept (same velocity, same amplitude)."""
     n_v = int(max(kept.velocity_index.max(initial=-1), trial.velocity_index.max(initial=-1))) + 1
     padded = _by_velocity(kept, n_v)
-    return trial.converged & _similar(padded, trial.velocity_index, trial.amplitude, 1e-6)
+    return trial.converged & _similar(padded, trial.velocity_index, trial.amplitude, _SAME_ORBIT)
 
 
 def _dedupe(kept: PeriodicOrbits) -> PeriodicOrbits:
-    """Drop repeats of an orbit (same velocity, amplitudes equal to 1e-6)."""
+    """Drop repeats of an orbit (same velocity, amplitudes equal to _SAME_ORBIT)."""
     seen: dict[int, list[np.ndarray]] = {}
     keep = []
     for k, (i, amp) in enumerate(zip(kept.velocity_index.tolist(), kept.amplitude, strict=True)):
-        if not any(np.allclose(other, amp, rtol=1e-6, atol=0.0) for other in seen.get(i, [])):
+        if not any(
+            np.allclose(other, amp, rtol=_SAME_ORBIT, atol=0.0) for other in seen.get(i, [])
+        ):
             seen.setdefault(i, []).append(amp)
             keep.append(k)
     return kept.take(np.array(keep, dtype=int))
