@@ -67,7 +67,9 @@ def test_critical_speeds_of_configs_before_elements_are_unchanged(config):
                 np.testing.assert_allclose(new[key], value, rtol=1e-12, err_msg=key)
             elif isinstance(value, dict):
                 for k, v in value.items():
-                    assert new[key][k] == (pytest.approx(v, rel=1e-12) if isinstance(v, float) else v)
+                    assert new[key][k] == (
+                        pytest.approx(v, rel=1e-12) if isinstance(v, float) else v
+                    )
             else:
                 assert new[key] == value, key
 

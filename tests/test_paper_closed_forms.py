@@ -43,7 +43,9 @@ def test_model_matrices_are_eq35(paper_model):
     np.testing.assert_allclose(paper_model.mass, mass, rtol=1e-15)
     np.testing.assert_allclose(paper_model.stiffness, k0, rtol=1e-15)
     np.testing.assert_allclose(paper_model.stiffness_velocity, k1, rtol=1e-15)
-    np.testing.assert_allclose(paper_model.damper_coefficient * paper_model.damper_vector, d, rtol=1e-15)
+    np.testing.assert_allclose(
+        paper_model.damper_coefficient * paper_model.damper_vector, d, rtol=1e-15
+    )
 
 
 def test_eq42_with_k1_gives_both_critical_speeds(crossings):

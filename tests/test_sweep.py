@@ -6,11 +6,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from shimmy_cli.studies import sweep as sweep_module
 from shimmy_cli.io.config import parse_config
 from shimmy_cli.io.table import read_metadata, write_table
 from shimmy_cli.models.build import build_model
 from shimmy_cli.solvers.linear import critical_speeds
+from shimmy_cli.studies import sweep as sweep_module
 from shimmy_cli.studies.sweep import plan_sweep, run_sweep
 from tests.conftest import CONFIGS
 
