@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import sys
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -740,23 +741,78 @@ def _harmonic_balance_starts(
     return x0
 
 
+#: Seconds to reach a Dask scheduler and hear from it, whatever it does (accept and stay
+#: silent, answer garbage): past that the sweep stops with a message.
+DASK_TIMEOUT = 10.0
+_DASK_ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://[^\s/]+(:\d+)?/?$")
+
+
 def dask_client(address: str) -> Any:
-    """A ``dask.distributed`` client of the cluster at ``address`` (e.g. tcp://host:8786)."""
+    """A ``dask.distributed`` client of the cluster at ``address`` (e.g. tcp://host:8786).
+
+    Raises
+    ------
+    ConfigError
+        dask.distributed missing, or an address that is no scheduler address.
+    ShimmyError
+        The scheduler cannot be reached, or does not answer as one within DASK_TIMEOUT.
+    """
     try:
         from distributed import Client
     except ImportError:
         raise ConfigError(
             "a Dask scheduler needs dask.distributed: pip install 'shimmy[dask]'"
         ) from None
-    try:
-        return Client(address, timeout="10s", set_as_default=False)
-    except OSError as exc:
-        raise ShimmyError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
+    bad = not isinstance(address, str) or not _DASK_ADDRESS.match(address)
+    if not bad:
+        from distributed.comm.addressing import parse_address, parse_host_port
+
+        try:  # before any client exists: a half-made one complains at exit
+            parse_host_port(parse_address(address)[1])
+        except (ValueError, TypeError):
+            bad = True
+    if bad:
+        raise ConfigError(
+            f"--scheduler {str(address)[:80]!r}: not a Dask scheduler address; expected e.g. "
+            "tcp://host:8786"
+        )
+    _quiet_dask_logs()
+    import threading
+
+    result: dict[str, Any] = {}
+
+    def connect() -> None:  # in a thread: a listener that never answers must not hang us
+        try:
+            result["client"] = Client(address, timeout=f"{DASK_TIMEOUT}s", set_as_default=False)
+        except BaseException as exc:  # everything it can raise becomes the message below
+            result["error"] = exc
+
+    thread = threading.Thread(target=connect, daemon=True)
+    thread.start()
+    thread.join(DASK_TIMEOUT + 1)
+    if "client" in result:
+        return result["client"]
+    exc = result.get("error")
+    why = (
+        "it did not answer as a Dask scheduler in time"
+        if exc is None
+        else f"{type(exc).__name__}: {str(exc)[:200]}"
+    )
+    raise ShimmyError(f"cannot reach the Dask scheduler at {address}: {why}")
+
+
+def _quiet_dask_logs() -> None:
+    """distributed logs its own tracebacks on a failed connection: the message says it all."""
+    import logging
+
+    for name in ("distributed", "distributed.client", "distributed.comm", "distributed.core"):
+        logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
 def _run_dask(jobs: dict[int, tuple[Any, ...]], address: str, store: Callable[..., None]) -> None:
     """Send the same batches the local pool runs to a Dask cluster; a batch whose worker dies
-    is retried (Dask reschedules it), and results stream back as they finish."""
+    is retried (Dask reschedules it), and results stream back as they finish. A scheduler that
+    goes away mid-run stops the sweep with a message; finished batches are kept."""
     from distributed import as_completed as dask_completed
 
     client = dask_client(address)
@@ -767,11 +823,20 @@ def _run_dask(jobs: dict[int, tuple[Any, ...]], address: str, store: Callable[..
         index = {f.key: k for f, k in zip(futures, keys, strict=True)}
         for fut in dask_completed(futures, loop=client.loop):
             store(index[fut.key], fut.result())
-    except BaseException:
-        client.cancel(futures)  # on an interrupt the cluster stops the rest too
+    except (KeyboardInterrupt, ShimmyError):
+        with contextlib.suppress(Exception):
+            client.cancel(futures)  # on an interrupt the cluster stops the rest too
         raise
+    except Exception as exc:
+        with contextlib.suppress(Exception):
+            client.cancel(futures)
+        raise SolverError(
+            f"the Dask cluster at {address} failed mid-run ({type(exc).__name__}: "
+            f"{str(exc)[:200]}); the batches finished before it are kept: rerun with --resume"
+        ) from None
     finally:
-        client.close()
+        with contextlib.suppress(Exception):
+            client.close(timeout=5)
 
 
 def _run_pool(jobs: dict[int, tuple[Any, ...]], processes: int, store: Callable[..., None]) -> None:
