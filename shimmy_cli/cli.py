@@ -8,6 +8,7 @@ Heavy modules are imported inside the commands so that ``shimmy --version`` star
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
 from collections.abc import Callable
@@ -654,6 +655,11 @@ def init(
         parent = output.parent if str(output.parent) else Path(".")
         if not parent.is_dir():
             raise ConfigError(f"{output}: output directory {str(parent)!r} does not exist")
+        if not os.access(parent, os.W_OK):
+            raise ConfigError(f"{output}: output directory {str(parent)!r} is not writable")
+        from shimmy_cli.io.table import check_name_length
+
+        check_name_length(output)
         from shimmy_cli.io.atomic import atomic_path
 
         with atomic_path(output, "starter config") as tmp:

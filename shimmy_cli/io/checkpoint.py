@@ -20,6 +20,7 @@ import hashlib
 import json
 import os
 import shutil
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -158,6 +159,17 @@ class Checkpoint:
         path = self.directory / f"batch_{index:06d}.npz"
         if not path.exists():
             return None
+        try:
+            return self._read(path, points)
+        except ConfigError:
+            raise
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+            raise ConfigError(
+                f"{path}: not a readable checkpoint ({type(exc).__name__}); it was damaged or "
+                "replaced: run without --resume to start again"
+            ) from None
+
+    def _read(self, path: Path, points: np.ndarray) -> tuple[np.ndarray, ...]:
         with np.load(path, allow_pickle=False) as data:
             if "key" not in data or str(data["key"]) != self.key:
                 raise ConfigError(
@@ -170,6 +182,9 @@ class Checkpoint:
                     "--resume to start again"
                 )
             out = tuple(data[f] for f in _FIELDS)
+        rows = points.shape[0]
+        if any(a.shape[0] != rows for a in out) or out[0].ndim != 2:
+            raise ValueError("arrays of the wrong shape")
         return out[0], out[1], out[2].astype(object), out[3], out[4]
 
     def save(self, index: int, points: np.ndarray, arrays: tuple[np.ndarray, ...]) -> None:

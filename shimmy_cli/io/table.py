@@ -18,7 +18,7 @@ from shimmy_cli.io.atomic import atomic_path
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["FORMATS", "read_metadata", "resolve_output", "write_table"]
+__all__ = ["FORMATS", "check_name_length", "read_metadata", "resolve_output", "write_table"]
 
 FORMATS = {".parquet": "parquet", ".csv": "csv"}
 METADATA_KEY = b"shimmy"
@@ -51,7 +51,28 @@ def resolve_output(path: str | Path, fmt: str | None = None) -> tuple[Path, str]
         raise ConfigError(f"{path}: is a directory; give a file name such as results.parquet")
     if not os.access(parent, os.W_OK):
         raise ConfigError(f"{path}: output directory {str(parent)!r} is not writable")
+    check_name_length(path)
     return path, fmt
+
+
+#: Characters shimmy adds to an output's name: ``.partial`` for checkpoints, and the
+#: ``.<name>.<random>.tmp`` of an atomic write.
+_NAME_OVERHEAD = 24
+
+
+def check_name_length(path: Path) -> None:
+    """Refuse a file name that, with what shimmy adds to it, the file system cannot hold."""
+    parent = path.parent if str(path.parent) else Path(".")
+    try:
+        limit = os.pathconf(parent, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    if len(os.fsencode(path.name)) + _NAME_OVERHEAD > limit:
+        raise ConfigError(
+            f"{path.name[:40]}...: a name of {len(path.name)} characters; with the "
+            f"{_NAME_OVERHEAD} shimmy adds for temporary and checkpoint files it must stay within "
+            f"{limit}: give a shorter name"
+        )
 
 
 def write_table(frame: pd.DataFrame, path: str | Path, fmt: str, metadata: dict[str, Any]) -> Path:
