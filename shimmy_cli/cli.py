@@ -127,7 +127,7 @@ def critical_speed(
         cfg, model = load_model(config)
         settings = cfg.critical_speed
         vrange = tuple(settings.velocity_range)
-        sets = parameter_sets(cfg, str(config))
+        sets = parameter_sets(cfg, str(config), sweep_table=False)
         if sets is None:
             if output is not None:
                 raise ConfigError(

@@ -186,3 +186,19 @@ def test_the_marker_is_what_makes_a_directory_shimmys(tmp_path):
     (directory / MARKER).write_text("")
     Checkpoint(directory, "k").remove()  # now it is shimmy's: cleared and removed
     assert not directory.exists()
+
+
+def test_a_study_too_large_for_memory_is_refused_before_any_model_is_built(tmp_path):
+    base = (CONFIGS / "nose_gear.toml").read_text()
+    samples = (
+        "\n[sweep.samples]\nn = 10000000\n[sweep.samples.parameters]\n"
+        "inertia = { distribution = 'normal', mean = 189.0, std = 5.0 }\n"
+    )
+    config = tmp_path / "mc.toml"
+    config.write_text(base + samples)
+    start = time.perf_counter()
+    for command in (["sweep", str(config), "-o", str(tmp_path / "t.parquet")],
+                    ["critical-speed", str(config), "--json"]):  # fmt: skip
+        r = runner.invoke(app, command)
+        one_error(r, "mc.toml", "sweep.samples.parameters", "10,000,000 samples", "split the study")
+    assert time.perf_counter() - start < 5  # refused up front: no sample drawn, no model built

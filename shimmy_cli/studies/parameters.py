@@ -69,7 +69,9 @@ def varying_parameters(config: ShimmyConfig) -> tuple[str, ...]:
     return ("damper_coefficient", *model.parameters, *elements)
 
 
-def parameter_sets(config: ShimmyConfig, source: str = "<config>") -> ParameterSets | None:
+def parameter_sets(
+    config: ShimmyConfig, source: str = "<config>", sweep_table: bool = True
+) -> ParameterSets | None:
     """The combinations of ``[sweep.parameters]`` (every one of the grid) or the draws of
     ``[sweep.samples]`` (reproducible by seed); None when the config has neither."""
     sweep = config.sweep
@@ -86,6 +88,7 @@ def parameter_sets(config: ShimmyConfig, source: str = "<config>") -> ParameterS
                 f"{did_you_mean(name, allowed)}"
             )
     names = tuple(chosen)
+    _check_size(config, source, table, sweep_table)
     if sweep.parameters:
         total = int(np.prod([g.count() for g in sweep.parameters.values()]))
         if total > MAX_COMBINATIONS:
@@ -167,3 +170,47 @@ def _dotted_update(base: dict, dotted: dict[str, float]) -> dict:
     if elements:
         update["elements"] = elements
     return update
+
+
+#: Memory of one combination's model (matrices, inverses, elements, Python objects), bytes.
+_MODEL_BYTES = 8192
+#: Bytes per table cell (as the sweep's own estimate).
+_CELL_BYTES = 24
+
+
+def _check_size(
+    config: ShimmyConfig,
+    source: str,
+    table: str,
+    sweep_table: bool = True,
+    memory_limit: int | None = None,
+) -> None:
+    """Refuse a study whose models (and, for a sweep, table) would not fit in memory, before
+    drawing a sample or building a model, with the estimate and how many parts to split it."""
+    from shimmy_cli.studies.sweep import _available_memory
+
+    sweep = config.sweep
+    grid = sweep.parameters
+    count = (
+        int(np.prod([g.count() for g in grid.values()], dtype=float)) if grid else sweep.samples.n
+    )
+    n = 3 if config.model.kind == "nose-gear" else len(config.model.states)
+    points = sweep.velocity.count() * len(sweep.damper_coefficient or [1.0]) if sweep_table else 0
+    rows = points * len(sweep.methods) * count
+    need = (
+        count * _MODEL_BYTES + rows * (n + 10 + len(grid or sweep.samples.parameters)) * _CELL_BYTES
+    )
+    limit = memory_limit if memory_limit is not None else _available_memory() // 2
+    if need > limit:
+        parts = int(np.ceil(need / limit))
+        kind = "combinations" if grid else "samples"
+        what = (
+            f"{count:,} {kind} x {points:,} grid points x {len(sweep.methods)} methods"
+            if sweep_table
+            else f"the models of {count:,} {kind}"
+        )
+        raise ConfigError(
+            f"{source}: {table}: {what} would need about {need / 1024**3:,.1f} GiB, more than "
+            f"the {limit / 1024**3:,.1f} GiB at hand; split the study into {parts:,} or more "
+            "configs and run them one by one"
+        )
