@@ -233,17 +233,8 @@ def shoot(
     reason = np.full(p, None, dtype=object)
     residual = np.full(p, np.inf)
     active = np.arange(p)
-    # steps per period: more near V0, where RK4's own damping would bias the small orbit
     neutral = neutral_mode_count(model, vel)  # free coordinates: multiplier 1, growth 0
-    growth = stability_margin(model, vel, neutral)
-    # a law with a kink (freeplay) costs RK4 orders where the slope jumps, and friction's
-    # slope spike (F / s_reg) must be resolved in the variational equations: finer steps
-    refine = max(
-        KINK_REFINEMENT if elements.kinked else 1, STEEP_REFINEMENT if elements.steep else 1
-    )
-    per_period = steps_for_accuracy(2 * np.pi / t, growth, settings.steps_per_period * refine)
-    group = np.exp2(np.ceil(np.log2(per_period / settings.steps_per_period - 1e-9))).astype(int)
-    group = np.maximum(group, 1)
+    group = _groups(model, vel, t, settings, elements, neutral)
     for it in range(settings.max_iterations + 1):
         if active.size == 0:
             break
@@ -325,6 +316,36 @@ def shoot(
 #: multipliers of a friction gear were 40 % off (a cycle called stable that is not), at 512
 #: within 0.2 % of a DOP853 monodromy matrix.
 STEEP_REFINEMENT = 8
+
+
+def _groups(
+    model: ShimmyModel,
+    vel: np.ndarray,
+    period: np.ndarray,
+    settings: ShootingSettings,
+    elements: ElementBatch,
+    neutral: int,
+) -> np.ndarray:
+    """Per point, the multiple of ``steps_per_period`` it takes (a power of 2): more near V0,
+    where RK4's own damping would bias the small orbit, and for kinked or steep laws."""
+    growth = stability_margin(model, vel, neutral)
+    # a law with a kink (freeplay) costs RK4 orders where the slope jumps, and friction's
+    # slope spike (F / s_reg) must be resolved in the variational equations: finer steps
+    refine = max(
+        KINK_REFINEMENT if elements.kinked else 1, STEEP_REFINEMENT if elements.steep else 1
+    )
+    per_period = steps_for_accuracy(2 * np.pi / period, growth, settings.steps_per_period * refine)
+    group = np.exp2(np.ceil(np.log2(per_period / settings.steps_per_period - 1e-9))).astype(int)
+    return np.maximum(group, 1)
+
+
+def _half_period_steps(
+    model: ShimmyModel, vel: np.ndarray, period: np.ndarray, settings: ShootingSettings
+) -> np.ndarray:
+    """RK4 steps over half a period at each (V, T), as :func:`shoot` takes them."""
+    elements = ElementBatch.from_model(model, 1)
+    neutral = neutral_mode_count(model, vel)
+    return settings.steps_per_period * _groups(model, vel, period, settings, elements, neutral) // 2
 
 
 def _at_damper_coefficient(model: ShimmyModel, damper_coefficient: float | None) -> ShimmyModel:

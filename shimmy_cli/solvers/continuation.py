@@ -1,0 +1,414 @@
+"""Branches of symmetric periodic orbits by pseudo-arclength continuation in V.
+
+An orbit is the zero of the shooting residual of :mod:`shimmy_cli.solvers.shooting`,
+``G(x0, T, V) = phi_{T/2}(x0; V) + x0`` with x_m(0) = 0: n equations in the n + 1 unknowns
+u = (the other states of x0, T, V). Its solutions form curves; each is followed by
+pseudo-arclength continuation (Keller): from a point u with unit tangent t (the null vector
+of dG/du), predict u + ds t, then correct by Newton's method on ``[G(u); t . (u - u_pred)]``,
+in scaled variables so that states, period and velocity weigh alike. The step adapts to the
+Newton iterations. A branch passes through its folds, where V turns, with no special care.
+
+Along the branch the eigenvalues kappa of the symmetric half-period map ``-Phi`` give the
+Floquet multipliers mu = kappa^2 (one kappa is the trivial +1). Special points, where a
+nontrivial kappa crosses the unit circle, are detected by a sign change of a test function
+and located by the secant method on the arclength, each evaluation a corrected branch point:
+
+- LP, fold of cycles: the tangent's V component changes sign (kappa through +1);
+- BP, symmetry breaking: a real kappa through -1 (mu through +1 in the antisymmetric
+  subspace; the asymmetric orbits that branch off are not followed);
+- PD, period doubling: kappa through +-i (mu through -1);
+- NS, torus: a complex pair of kappa crosses the unit circle elsewhere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from shimmy_cli.errors import SolverError
+from shimmy_cli.models.batch import ElementBatch
+from shimmy_cli.models.system import ShimmyModel
+from shimmy_cli.solvers.shooting import ShootingSettings, _flow, _half_period_steps
+from shimmy_cli.solvers.time_domain import hermite_extrema
+
+__all__ = ["Branch", "ContinuationSettings", "SpecialPoint", "continue_orbits"]
+
+
+@dataclass(frozen=True)
+class ContinuationSettings:
+    """Settings of the continuation.
+
+    Attributes
+    ----------
+    initial_step, min_step, max_step : float
+        Arclength steps in scaled variables (states by the start's amplitude, T by its
+        period, V by the V range).
+    max_points : int
+        Points of one branch at most.
+    amplitude_bound : float
+        Stop when the phase state's amplitude exceeds this many times the start's.
+    tol : float or None
+        Newton's residual, relative to the orbit's size; None: the shooting method's.
+    locate_tol : float
+        Special points are located to this relative change in V.
+    """
+
+    initial_step: float = 0.02
+    min_step: float = 1e-6
+    max_step: float = 0.5
+    max_points: int = 400
+    amplitude_bound: float = 1e4
+    tol: float | None = None
+    locate_tol: float = 1e-9
+
+
+@dataclass(frozen=True)
+class SpecialPoint:
+    """A located special point: its label (LP, BP, PD, NS), where, and the orbit there."""
+
+    label: str
+    V: float
+    period: float
+    amplitude: np.ndarray
+    index: int  # the branch point after which it lies
+
+
+@dataclass
+class Branch:
+    """One continued branch: per point V, period, x(0), amplitudes, multipliers, stability.
+
+    ``status`` says why it ended (``range``, ``amplitude``, ``hopf``, ``max_points``, or
+    ``not_converged`` with ``reason``)."""
+
+    V: list[float] = field(default_factory=list)
+    period: list[float] = field(default_factory=list)
+    x0: list[np.ndarray] = field(default_factory=list)
+    amplitude: list[np.ndarray] = field(default_factory=list)
+    kappa: list[np.ndarray] = field(default_factory=list)
+    special: list[SpecialPoint] = field(default_factory=list)
+    status: str = "max_points"
+    reason: str | None = None
+
+    @property
+    def floquet_max(self) -> np.ndarray:
+        """Largest modulus of the nontrivial Floquet multipliers mu = kappa^2 per point."""
+        return np.array([_nontrivial(k).__abs__().max(initial=0.0) ** 2 for k in self.kappa])
+
+    @property
+    def stable(self) -> np.ndarray:
+        return self.floquet_max < 1.0
+
+
+def _nontrivial(kappa: np.ndarray) -> np.ndarray:
+    """kappa without the trivial +1 (the one nearest it)."""
+    i = int(np.argmin(np.abs(kappa - 1.0)))
+    return np.delete(kappa, i)
+
+
+class _Orbits:
+    """The shooting residual of one model, for one point at a time, in scaled unknowns."""
+
+    def __init__(self, model: ShimmyModel, shooting: ShootingSettings) -> None:
+        self.model = model
+        self.shooting = shooting
+        self.n, self.m = model.n_states, model.phase_state
+        self.a0 = -model.mass_inverse @ model.stiffness
+        self.a1 = -model.mass_inverse @ model.stiffness_velocity
+        self.elements = ElementBatch.from_model(model, 1)
+        self.free = [k for k in range(self.n) if k != self.m]
+
+    def unpack(self, u: np.ndarray) -> tuple[np.ndarray, float, float]:
+        x0 = np.zeros(self.n)
+        x0[self.free] = u[: self.n - 1]
+        return x0, float(u[-2]), float(u[-1])
+
+    def flow(self, u: np.ndarray, dv: float) -> tuple[np.ndarray, ...]:
+        """G(u), dG/du (n x (n + 1)), -Phi and the orbit's samples, at u and V + dv for dG/dV
+        (one batched flow of two points: the same steps at both)."""
+        x0, t, v = self.unpack(u)
+        steps = _half_period_steps(self.model, np.array([v]), np.array([t]), self.shooting)[0]
+        x = np.stack([x0, x0], axis=1)
+        vel = np.array([v, v + dv])
+        h = np.full(2, 0.5 * t / steps)
+        with np.errstate(over="ignore", invalid="ignore"):
+            x_end, phi, f_end, xs, fs = _flow(self.a0, self.a1, vel, self._elements2, x, h, steps)
+        g = x_end[:, 0] + x0
+        jac = np.empty((self.n, self.n + 1))
+        jac[:, : self.n - 1] = (phi[:, :, 0] + np.eye(self.n))[:, self.free]
+        jac[:, -2] = 0.5 * f_end[:, 0]
+        jac[:, -1] = (x_end[:, 1] - x_end[:, 0]) / dv
+        return g, jac, -phi[:, :, 0], xs[:, :, 0], fs[:, :, 0], h[0]
+
+    @property
+    def _elements2(self) -> ElementBatch:
+        return self.elements.take(np.array([0, 0]))
+
+
+def _amplitude(xs: np.ndarray, fs: np.ndarray, h: float) -> np.ndarray:
+    top, bottom = hermite_extrema(xs[:, :, None], fs[:, :, None], np.array([h]))
+    return np.abs(np.maximum(top.max(axis=0), -bottom.min(axis=0)))[:, 0]
+
+
+def continue_orbits(
+    model: ShimmyModel,
+    x0: np.ndarray,
+    period: float,
+    velocity: float,
+    velocity_range: tuple[float, float],
+    direction: float,
+    settings: ContinuationSettings | None = None,
+    shooting: ShootingSettings | None = None,
+) -> Branch:
+    """Follow the branch of symmetric orbits through a converged (or nearly) orbit.
+
+    Parameters
+    ----------
+    model : ShimmyModel
+    x0 : (n,) array
+        x(0) of the orbit, x_m(0) = 0.
+    period, velocity : float
+        Its T and V.
+    velocity_range : (float, float)
+        Stop when V leaves it.
+    direction : float
+        +1 or -1: the sign of the first step's change in the phase state's amplitude
+        (+1 follows the branch away from a Hopf point).
+    settings, shooting : optional
+
+    Returns
+    -------
+    Branch
+    """
+    settings = settings or ContinuationSettings()
+    shooting = shooting or ShootingSettings()
+    if settings.tol is None:  # the sweep's shooting tolerance: the same orbits, to it
+        settings = replace(settings, tol=shooting.tol)
+    orb = _Orbits(model, shooting)
+    n = orb.n
+    u = np.concatenate([np.asarray(x0, dtype=float)[orb.free], [period, velocity]])
+    lo, hi = velocity_range
+    x_scale = max(float(np.abs(x0).max()), 1e-300)
+    scale = np.concatenate([np.full(n - 1, x_scale), [period, max(hi - lo, 1e-12)]])
+    dv = 1e-7 * max(abs(velocity), 1.0)
+    branch = Branch()
+
+    # the start, corrected at its V
+    u, ok, out = _correct_fixed_v(orb, u, dv, settings, x_scale)
+    if not ok:
+        branch.status, branch.reason = "not_converged", "Newton failed at the start"
+        return branch
+    tangent = _tangent(out[1], scale, None)
+    amp0 = _amplitude(out[3], out[4], out[5])
+    # orient: the phase state's amplitude grows along +direction
+    probe = u + 1e-3 * scale * tangent
+    _, _, trial = _correct_fixed_v(orb, probe, dv, settings, x_scale, iterations=3)
+    grow = _amplitude(trial[3], trial[4], trial[5])[orb.m] - amp0[orb.m]
+    if np.sign(grow) != np.sign(direction):
+        tangent = -tangent
+    _record(branch, orb, u, out)
+    step = settings.initial_step
+    base = amp0[orb.m]
+    while len(branch.V) < settings.max_points:
+        corrected = None
+        while step >= settings.min_step:
+            pred = u + step * scale * tangent
+            new, ok, out_new, iters = _correct_arclength(orb, pred, tangent, scale, dv, settings)
+            if ok:
+                corrected = (new, out_new, iters)
+                break
+            step *= 0.5
+        if corrected is None:
+            branch.status = "not_converged"
+            branch.reason = (
+                f"Newton's corrector failed at V = {u[-1]:.6g} even at the smallest step"
+            )
+            break
+        new, out_new, iters = corrected
+        # states weigh by the orbit's own size as it grows or shrinks
+        size = max(float(np.abs(orb.unpack(new)[0]).max()), 1e-3 * x_scale)
+        old_scale, scale = scale, scale.copy()
+        scale[: n - 1] = size
+        new_tangent = _tangent(out_new[1], scale, tangent * old_scale / scale)
+        previous = (u, tangent, out)
+        u, tangent, out = new, new_tangent, out_new
+        _record(branch, orb, u, out)
+        _detect(branch, orb, previous, (u, tangent, out), scale, dv, settings)
+        step = min(settings.max_step, step * (1.5 if iters <= 5 else 0.6 if iters > 9 else 1.0))
+        v = u[-1]
+        amp = branch.amplitude[-1][orb.m]
+        if not lo <= v <= hi:
+            branch.status = "range"
+            break
+        if amp > settings.amplitude_bound * max(base, 1e-300):
+            branch.status = "amplitude"
+            break
+        if amp < 1e-3 * base and len(branch.V) > 3:
+            branch.status = "hopf"  # the orbit shrinks back onto the equilibrium
+            break
+    return branch
+
+
+def _record(branch: Branch, orb: _Orbits, u: np.ndarray, out: tuple) -> None:
+    x0, t, v = orb.unpack(u)
+    branch.V.append(v)
+    branch.period.append(t)
+    branch.x0.append(x0)
+    branch.amplitude.append(_amplitude(out[3], out[4], out[5]))
+    branch.kappa.append(np.linalg.eigvals(out[2]))
+
+
+def _tangent(jac: np.ndarray, scale: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+    """Unit null vector of dG/du in scaled variables, oriented along ``previous``."""
+    _, _, vh = np.linalg.svd(jac * scale[None, :])
+    t = vh[-1]
+    if previous is not None and t @ previous < 0:
+        t = -t
+    return t
+
+
+def _correct_fixed_v(
+    orb: _Orbits, u: np.ndarray, dv: float, settings: ContinuationSettings, x_scale: float,
+    iterations: int = 30,
+) -> tuple[np.ndarray, bool, tuple]:  # fmt: skip
+    """Newton on G at fixed V (the start of a branch)."""
+    u = u.copy()
+    out = orb.flow(u, dv)
+    for _ in range(iterations):
+        g, jac = out[0], out[1]
+        if np.abs(g).max() <= settings.tol * x_scale:
+            return u, True, out
+        try:
+            delta = np.linalg.lstsq(jac[:, :-1], -g, rcond=None)[0]
+        except np.linalg.LinAlgError:
+            break
+        u[:-1] += delta
+        out = orb.flow(u, dv)
+        if not np.all(np.isfinite(out[0])):
+            break
+    return u, bool(np.abs(out[0]).max() <= settings.tol * x_scale), out
+
+
+def _correct_arclength(
+    orb: _Orbits, pred: np.ndarray, tangent: np.ndarray, scale: np.ndarray, dv: float,
+    settings: ContinuationSettings, iterations: int = 10,
+) -> tuple[np.ndarray, bool, tuple, int]:  # fmt: skip
+    """Newton on [G(u); t . (u - pred) / scale] = 0."""
+    u = pred.copy()
+    size = scale[0]
+    for it in range(1, iterations + 1):
+        out = orb.flow(u, dv)
+        g, jac = out[0], out[1]
+        if not np.all(np.isfinite(g)) or not np.all(np.isfinite(jac)):
+            return u, False, out, it
+        x0, _, _ = orb.unpack(u)
+        orbit_size = max(float(np.abs(x0).max()), 1e-3 * size)
+        if np.abs(g).max() <= settings.tol * orbit_size and it > 1:
+            return u, True, out, it
+        full = np.vstack([jac, tangent / scale])
+        rhs = -np.concatenate([g, [tangent @ ((u - pred) / scale)]])
+        try:
+            delta = np.linalg.solve(full, rhs)
+        except np.linalg.LinAlgError:
+            return u, False, out, it
+        u = u + delta
+        if u[-2] <= 0:
+            return u, False, out, it
+    out = orb.flow(u, dv)
+    x0, _, _ = orb.unpack(u)
+    ok = np.abs(out[0]).max() <= settings.tol * max(float(np.abs(x0).max()), 1e-3 * size)
+    return u, bool(ok), out, iterations
+
+
+# --------------------------------------------------------------------------- special points
+
+
+def _outside(kappa: np.ndarray) -> dict[str, int]:
+    """How many nontrivial kappa lie outside the unit circle: real negative, complex."""
+    k = _nontrivial(kappa)
+    real = np.abs(k.imag) <= 1e-7 * np.maximum(np.abs(k), 1e-300)
+    out = np.abs(k) > 1.0
+    return {"BP": int(np.sum(out & real & (k.real < 0))), "NS": int(np.sum(out & ~real))}
+
+
+def _test(kappa: np.ndarray, label: str) -> float:
+    """A function of the multipliers that changes sign at the label's crossing: the real
+    negative kappa nearest -1 (BP), the complex kappa nearest the unit circle (NS, PD)."""
+    k = _nontrivial(kappa)
+    real = np.abs(k.imag) <= 1e-7 * np.maximum(np.abs(k), 1e-300)
+    pick = k[real & (k.real < 0)].real if label == "BP" else k[~real]
+    if pick.size == 0:
+        return np.nan
+    if label == "BP":
+        return float(pick[np.argmin(np.abs(pick + 1.0))] + 1.0)
+    mags = np.abs(pick)
+    return float(mags[np.argmin(np.abs(mags - 1.0))] - 1.0)
+
+
+def _detect(
+    branch: Branch, orb: _Orbits, before: tuple, after: tuple, scale: np.ndarray, dv: float,
+    settings: ContinuationSettings,
+) -> None:  # fmt: skip
+    """Locate each special point between two consecutive branch points: LP where the
+    tangent's V component changes sign, BP and NS where the count of multipliers outside the
+    unit circle changes (a pair of complex ones crossing at +-i is a PD of the full orbit)."""
+    (u0, t0, out0), (u1, t1, out1) = before, after
+    labels = []
+    if np.sign(t0[-1]) != np.sign(t1[-1]) and t0[-1] != 0:
+        labels.append("LP")
+    c0, c1 = _outside(np.linalg.eigvals(out0[2])), _outside(np.linalg.eigvals(out1[2]))
+    labels += [k for k in c0 if c0[k] != c1[k]]
+    for label in labels:
+        point = _locate(orb, label, u0, t0, u1, scale, dv, settings)
+        if point is not None:
+            v, period, amplitude, kappa = point
+            name = label
+            if label == "NS":  # kappa = +-i: mu = kappa^2 = -1, a period doubling
+                k = _nontrivial(kappa)
+                k = k[np.abs(k.imag) > 1e-7 * np.abs(k)]
+                near = k[np.argmin(np.abs(np.abs(k) - 1.0))] if k.size else 0j
+                if abs(abs(np.angle(near)) - np.pi / 2) < 1e-3:
+                    name = "PD"
+            branch.special.append(SpecialPoint(name, v, period, amplitude, len(branch.V) - 2))
+
+
+def _locate(
+    orb: _Orbits, label: str, u0: np.ndarray, t0: np.ndarray, u1: np.ndarray,
+    scale: np.ndarray, dv: float, settings: ContinuationSettings,
+) -> tuple[float, float, np.ndarray, np.ndarray] | None:  # fmt: skip
+    """The zero of the label's test function between u0 and u1, by the secant method on the
+    arclength from u0 (each evaluation a corrected point on the branch)."""
+    s1 = float(np.linalg.norm((u1 - u0) / scale))
+
+    def at(s: float) -> tuple[float, np.ndarray, tuple]:
+        pred = u0 + s * scale * t0
+        u, ok, out, _ = _correct_arclength(orb, pred, t0, scale, dv, settings)
+        if not ok:
+            raise SolverError("corrector failed while locating a special point")
+        if label == "LP":
+            value = _tangent(out[1], scale, t0)[-1]
+        else:
+            value = _test(np.linalg.eigvals(out[2]), label)
+        if not np.isfinite(value):
+            raise SolverError("the crossing multiplier is not there")
+        return value, u, out
+
+    try:
+        a, b = 0.0, s1
+        fa, ua, _ = at(a)
+        fb, ub, outb = at(b)
+        for _ in range(60):
+            if fb == fa:
+                break
+            c = b - fb * (b - a) / (fb - fa)
+            if not (min(a, b) - abs(b - a) <= c <= max(a, b) + abs(b - a)):
+                c = 0.5 * (a + b)  # the secant left the bracket: bisect
+            fc, uc, outc = at(c)
+            a, fa, ua = b, fb, ub
+            b, fb, ub, outb = c, fc, uc, outc
+            if abs(ub[-1] - ua[-1]) <= settings.locate_tol * max(abs(ub[-1]), 1.0):
+                break
+    except SolverError:
+        return None
+    _, t, v = orb.unpack(ub)
+    return v, t, _amplitude(outb[3], outb[4], outb[5]), np.linalg.eigvals(outb[2])
