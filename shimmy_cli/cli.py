@@ -510,6 +510,97 @@ class _ProgressReporter:
             self.bar.stop()
 
 
+@app.command("continue")
+def continue_branches(
+    config: ConfigArg,
+    output: Annotated[
+        Path | None,
+        typer.Option(
+            "-o",
+            "--output",
+            help="Table to write (.parquet or .csv); default: <config>_diagram.parquet.",
+        ),
+    ] = None,
+    second: Annotated[
+        str | None,
+        typer.Option("--second", help="A model parameter: the Hopf and fold curves in (p, V)."),
+    ] = None,
+    second_range: Annotated[
+        str | None, typer.Option("--second-range", help="low,high of the second parameter.")
+    ] = None,
+    fmt: Annotated[
+        str | None, typer.Option("--format", help="parquet or csv (default: from the suffix).")
+    ] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No summary.")] = False,
+    debug: DebugOpt = False,
+) -> None:
+    """Bifurcation diagram: the rest state, the cycle branches from every Hopf point traced
+    through their folds, special points (HB, LP, BP, NS, PD) located; with --second, the Hopf
+    curve, its GH points and the fold curve in (p, V)."""
+    import time
+
+    def work() -> tuple[Any, ...]:
+        from shimmy_cli.errors import ConfigError
+        from shimmy_cli.io.table import resolve_output
+        from shimmy_cli.models.build import load_model
+
+        cfg, model = load_model(config)
+        out, out_fmt = resolve_output(output or Path(config.stem + "_diagram.parquet"), fmt)
+        _refuse_overwriting_input(out, config)
+        pair = None
+        if second_range is not None:
+            try:
+                pair = tuple(float(x) for x in second_range.split(","))
+            except ValueError:
+                pair = ()
+            if len(pair) != 2 or not pair[0] < pair[1]:
+                raise ConfigError(
+                    f"--second-range {second_range!r}: expected low,high with low < high"
+                )
+        return cfg, model, out, out_fmt, pair
+
+    cfg, model, out, out_fmt, pair = _guarded(debug, work)
+    start = time.perf_counter()
+
+    def run() -> tuple[Any, ...]:
+        from shimmy_cli.studies.diagram import diagram_table
+
+        return diagram_table(cfg, model, str(config), second, pair)
+
+    frame, special, used = _guarded(debug, run)
+    wall = time.perf_counter() - start
+
+    def save() -> Path:
+        import numpy
+        import scipy
+
+        from shimmy_cli.io.table import write_table
+
+        metadata = {
+            "table": "continuation",
+            "shimmy_version": __version__,
+            "numpy_version": numpy.__version__,
+            "scipy_version": scipy.__version__,
+            "config_file": str(config),
+            "config": cfg.model_dump(mode="json"),
+            **used,
+            "special_points": special,
+        }
+        return write_table(frame, out, out_fmt, metadata)
+
+    written = _guarded(debug, save)
+    if not quiet:
+        lines = [f"{len(frame)} points on {frame['branch'].nunique()} branches in {wall:.2f} s"]
+        for s in special:
+            at = f"{used['second']} = {s[used['second']]:.8g}, " if used.get("second") else ""
+            lines.append(f"  {s['label']:<3} branch {s['branch']}: {at}V = {s['V']:.8g}")
+        failed = frame[frame["status"] != "ok"]
+        for _, r in failed.iterrows():
+            lines.append(f"  branch {r['branch']} stops at V = {r['V']:.6g}: {r['reason']}")
+        lines.append(f"wrote {len(frame)} rows to {written}")
+        typer.echo("\n".join(lines), err=True)
+
+
 @app.command("simulate")
 def simulate(
     config: ConfigArg,
@@ -780,6 +871,10 @@ def plot_table(
             raise ConfigError(
                 f"{table}: cannot read the table ({type(exc).__name__}: {exc})"
             ) from None
+        if (metadata or {}).get("table") == "continuation" or "kind" in frame.columns:
+            from shimmy_cli.plotting import plot_diagram
+
+            return plot_diagram(frame, output, metadata=metadata, state=state)
         if metadata and metadata.get("parameters") and "crossing" in frame.columns:
             from shimmy_cli.plotting import plot_chart
 

@@ -1118,3 +1118,116 @@ def _cell_edges(centres: np.ndarray) -> np.ndarray:
     return np.concatenate(
         [[centres[0] - (mid[0] - centres[0])], mid, [centres[-1] + (centres[-1] - mid[-1])]]
     )
+
+
+# --------------------------------------------------------------------------- bifurcation diagram
+
+#: Marker and meaning of each special point label of a diagram.
+SPECIAL_POINTS = {
+    "HB": ("o", "HB: Hopf point (a cycle is born)"),
+    "LP": ("s", "LP: fold of cycles (stable meets unstable)"),
+    "BP": ("D", "BP: symmetry breaking / divergence"),
+    "PD": ("v", "PD: period doubling"),
+    "NS": ("^", "NS: torus (Neimark-Sacker)"),
+    "GH": ("*", "GH: generalized Hopf (super- turns subcritical)"),
+}
+
+
+def plot_diagram(
+    frame: pd.DataFrame,
+    path: str | Path,
+    *,
+    metadata: dict[str, Any] | None = None,
+    state: str | None = None,
+) -> Path:
+    """Plot a bifurcation diagram from ``shimmy continue`` and write the figure.
+
+    One parameter: the rest state on the V axis (solid where stable, dashed where not) and
+    every cycle branch's amplitude of ``state`` (default: the output state) against V, solid
+    where stable, dashed where not, special points marked and explained in the legend. Two
+    parameters: the Hopf curve V0(p) (solid where supercritical, dashed where subcritical),
+    the fold curves of cycles and the GH points, in the (p, V) plane.
+    """
+    target, fmt = _check_output(path)
+    return _save(diagram_figure(frame, metadata=metadata, state=state), target, fmt)
+
+
+def diagram_figure(
+    frame: pd.DataFrame, *, metadata: dict[str, Any] | None = None, state: str | None = None
+) -> Figure:
+    """The figure of :func:`plot_diagram`, not written."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    missing = [c for c in ("branch", "kind", "V", "stability", "label") if c not in frame.columns]
+    if missing:
+        raise ConfigError(f"the diagram table lacks the columns {', '.join(missing)}")
+    config = _config_from_metadata(metadata)
+    second = (metadata or {}).get("second")
+    fig = Figure(figsize=(9.0, 5.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    labels = frame["label"].fillna("").astype(str)
+    handles: list[Any] = []
+    if second:
+        hopf = frame[(frame["kind"] == "hopf") & (labels == "")]
+        for crit, style in (("supercritical", "-"), ("subcritical", "--")):
+            part = hopf.assign(V=np.where(hopf["stability"] == crit, hopf["V"], np.nan))
+            ax.plot(part[second], part["V"], style, color="C0", lw=1.8)
+        handles += [Line2D([], [], color="C0", ls="-", label="Hopf curve V0, supercritical"),
+                    Line2D([], [], color="C0", ls="--", label="Hopf curve V0, subcritical")]  # fmt: skip
+        for _, fold in frame[frame["kind"] == "fold"].groupby("branch"):
+            ok = fold[fold["status"] == "ok"].sort_values("point")
+            ax.plot(ok[second], ok["V"], "-", color="C3", lw=1.5)
+        if (frame["kind"] == "fold").any():
+            handles.append(Line2D([], [], color="C3", label="fold of cycles (LP curve)"))
+        points = frame[labels == "GH"]
+        ax.set_xlabel(_plain(second))
+        ax.set_ylabel("taxi velocity V")
+        xs, ys = points[second], points["V"]
+    else:
+        name = state or (_model_output_state(config) if config is not None else None)
+        columns = [c for c in frame.columns if c.startswith("amp_")]
+        if name is None:
+            name = columns[0][4:]
+        column = f"amp_{name}"
+        if column not in frame.columns:
+            states = [c[4:] for c in columns]
+            raise ConfigError(
+                f"--state {name!r}: not a state of the table{did_you_mean(name, states)}"
+            )
+        rest = frame[frame["kind"] == "equilibrium"].sort_values("V")
+        for stab, style in (("stable", "-"), ("unstable", "--")):
+            y = np.where(rest["stability"] == stab, 0.0, np.nan)
+            ax.plot(rest["V"], y, style, color="0.3", lw=2.0)
+        handles += [Line2D([], [], color="0.3", ls="-", lw=2, label="rest, stable"),
+                    Line2D([], [], color="0.3", ls="--", lw=2, label="rest, unstable")]  # fmt: skip
+        cycles = frame[(frame["kind"] == "cycle") & (labels == "")]
+        for k, (b, branch) in enumerate(cycles.groupby("branch")):
+            colour = f"C{k % 10}"
+            for stab, style in (("stable", "-"), ("unstable", "--")):
+                y = np.where(branch["stability"] == stab, branch[column], np.nan)
+                ax.plot(branch["V"], y, style, color=colour, lw=1.6)
+            handles.append(Line2D([], [], color=colour, label=f"cycle branch {b}"))
+        handles += [Line2D([], [], color="k", ls="-", label="cycle, stable"),
+                    Line2D([], [], color="k", ls="--", label="cycle, unstable")]  # fmt: skip
+        points = frame[labels != ""]
+        xs, ys = points["V"], points[column].where(points["kind"] != "equilibrium", 0.0)
+        ax.set_xlabel("taxi velocity V")
+        ax.set_ylabel(f"amplitude of {_plain(name)} (half of peak-to-peak)")
+    shown = set()
+    for x, y, label in zip(xs, ys, labels[points.index], strict=True):
+        marker, meaning = SPECIAL_POINTS.get(label, ("x", label))
+        ax.plot([x], [y], marker, color="k", ms=8, mfc="white", zorder=5)
+        ax.annotate(label, (x, y), textcoords="offset points", xytext=(6, 6), fontsize=9)
+        if label not in shown:
+            shown.add(label)
+            handles.append(
+                Line2D([], [], marker=marker, ls="", color="k", mfc="white", label=meaning)
+            )
+    title = config.name if config is not None and config.name else "bifurcation diagram"
+    ax.set_title(_plain(title))
+    ax.grid(True, alpha=0.3)
+    ax.legend(handles=handles, fontsize=8, loc="best")
+    return fig

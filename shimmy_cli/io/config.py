@@ -32,6 +32,7 @@ from shimmy_cli.errors import ConfigError
 __all__ = [
     "LAW_PARAMETERS",
     "METHODS",
+    "ContinuationOptions",
     "CriticalSpeedSettings",
     "Distribution",
     "ElementParameters",
@@ -607,6 +608,29 @@ class ExecutorSettings(_Strict):
         return self.address if self.kind == "dask" else None
 
 
+class ContinuationOptions(_Strict):
+    """Settings of ``shimmy continue``; every one is optional."""
+
+    velocity_range: list[float] | None = Field(
+        default=None, min_length=2, max_length=2,
+        description="[low, high] of V (default: [critical_speed] velocity_range)",
+    )  # fmt: skip
+    second: str | None = Field(default=None, description="a model parameter: two-parameter diagram")
+    second_range: list[float] | None = Field(
+        default=None, min_length=2, max_length=2, description="[low, high] of the second parameter"
+    )
+    second_points: int = Field(default=41, ge=3, le=2001, description="values on the Hopf curve")
+    fold_points: int = Field(default=8, ge=1, le=200, description="folds located per GH point")
+    max_points: int = Field(default=400, ge=10, le=100_000, description="points per branch")
+
+    @field_validator("velocity_range", "second_range")
+    @classmethod
+    def _ordered(cls, value: list[float] | None) -> list[float] | None:
+        if value is not None and not value[0] < value[1]:
+            raise ValueError(f"expected [low, high] with low < high, got {value}")
+        return value
+
+
 ModelParameters = Annotated[NoseGearParameters | StateSpaceParameters, Field(discriminator="kind")]
 
 
@@ -621,6 +645,7 @@ class ShimmyConfig(_Strict):
     time_domain: TimeDomainOptions = TimeDomainOptions()
     shooting: ShootingOptions = ShootingOptions()
     executor: ExecutorSettings = ExecutorSettings()
+    continuation: ContinuationOptions = ContinuationOptions()
 
 
 # --------------------------------------------------------------------------- loading

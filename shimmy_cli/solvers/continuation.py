@@ -52,6 +52,8 @@ class ContinuationSettings:
         Newton's residual, relative to the orbit's size; None: the shooting method's.
     locate_tol : float
         Special points are located to this relative change in V.
+    stop_at_fold : bool
+        End the branch at its first fold (status ``fold``): all a fold curve needs.
     """
 
     initial_step: float = 0.02
@@ -61,6 +63,7 @@ class ContinuationSettings:
     amplitude_bound: float = 1e4
     tol: float | None = None
     locate_tol: float = 1e-9
+    stop_at_fold: bool = False
 
 
 @dataclass(frozen=True)
@@ -123,11 +126,17 @@ class _Orbits:
         x0[self.free] = u[: self.n - 1]
         return x0, float(u[-2]), float(u[-1])
 
-    def flow(self, u: np.ndarray, dv: float) -> tuple[np.ndarray, ...]:
+    def steps(self, u: np.ndarray) -> int:
+        """RK4 steps over half a period at u: the sweep's shooting takes the same there."""
+        _, t, v = self.unpack(u)
+        return int(_half_period_steps(self.model, np.array([v]), np.array([t]), self.shooting)[0])
+
+    def flow(self, u: np.ndarray, dv: float, steps: int | None = None) -> tuple[np.ndarray, ...]:
         """G(u), dG/du (n x (n + 1)), -Phi and the orbit's samples, at u and V + dv for dG/dV
-        (one batched flow of two points: the same steps at both)."""
+        (one batched flow of two points: the same steps at both). ``steps`` held fixed during
+        a correction: the step plan changes in jumps with V, and Newton must not see them."""
         x0, t, v = self.unpack(u)
-        steps = _half_period_steps(self.model, np.array([v]), np.array([t]), self.shooting)[0]
+        steps = self.steps(u) if steps is None else steps
         x = np.stack([x0, x0], axis=1)
         vel = np.array([v, v + dv])
         h = np.full(2, 0.5 * t / steps)
@@ -208,20 +217,26 @@ def continue_orbits(
         tangent = -tangent
     _record(branch, orb, u, out)
     step = settings.initial_step
-    base = amp0[orb.m]
+    base = peak = amp0[orb.m]
     while len(branch.V) < settings.max_points:
         corrected = None
         while step >= settings.min_step:
             pred = u + step * scale * tangent
             new, ok, out_new, iters = _correct_arclength(orb, pred, tangent, scale, dv, settings)
-            if ok:
+            # x0 = 0 solves G at every (T, V): a step must not jump onto the equilibrium (nor
+            # so far that the orbit's size changes threefold)
+            size_new = float(np.abs(orb.unpack(new)[0]).max())
+            size_old = float(np.abs(orb.unpack(u)[0]).max())
+            if ok and size_old / 3 <= size_new <= 3 * size_old:
                 corrected = (new, out_new, iters)
                 break
             step *= 0.5
         if corrected is None:
+            mu = float(np.abs(_nontrivial(branch.kappa[-1])).max(initial=0.0)) ** 2
             branch.status = "not_converged"
             branch.reason = (
-                f"Newton's corrector failed at V = {u[-1]:.6g} even at the smallest step"
+                f"Newton's corrector failed past V = {u[-1]:.6g} even at the smallest step "
+                f"(the largest Floquet multiplier there is {mu:.3g})"
             )
             break
         new, out_new, iters = corrected
@@ -234,6 +249,9 @@ def continue_orbits(
         u, tangent, out = new, new_tangent, out_new
         _record(branch, orb, u, out)
         _detect(branch, orb, previous, (u, tangent, out), scale, dv, settings)
+        if settings.stop_at_fold and any(s.label == "LP" for s in branch.special):
+            branch.status = "fold"
+            break
         step = min(settings.max_step, step * (1.5 if iters <= 5 else 0.6 if iters > 9 else 1.0))
         v = u[-1]
         amp = branch.amplitude[-1][orb.m]
@@ -243,7 +261,8 @@ def continue_orbits(
         if amp > settings.amplitude_bound * max(base, 1e-300):
             branch.status = "amplitude"
             break
-        if amp < 1e-3 * base and len(branch.V) > 3:
+        peak = max(peak, amp)
+        if amp < 1e-2 * peak and amp < branch.amplitude[-2][orb.m]:
             branch.status = "hopf"  # the orbit shrinks back onto the equilibrium
             break
     return branch
@@ -271,9 +290,10 @@ def _correct_fixed_v(
     orb: _Orbits, u: np.ndarray, dv: float, settings: ContinuationSettings, x_scale: float,
     iterations: int = 30,
 ) -> tuple[np.ndarray, bool, tuple]:  # fmt: skip
-    """Newton on G at fixed V (the start of a branch)."""
+    """Newton on G at fixed V (the start of a branch), with the step plan of u."""
     u = u.copy()
-    out = orb.flow(u, dv)
+    steps = orb.steps(u)
+    out = orb.flow(u, dv, steps)
     for _ in range(iterations):
         g, jac = out[0], out[1]
         if np.abs(g).max() <= settings.tol * x_scale:
@@ -283,7 +303,7 @@ def _correct_fixed_v(
         except np.linalg.LinAlgError:
             break
         u[:-1] += delta
-        out = orb.flow(u, dv)
+        out = orb.flow(u, dv, steps)
         if not np.all(np.isfinite(out[0])):
             break
     return u, bool(np.abs(out[0]).max() <= settings.tol * x_scale), out
@@ -293,17 +313,40 @@ def _correct_arclength(
     orb: _Orbits, pred: np.ndarray, tangent: np.ndarray, scale: np.ndarray, dv: float,
     settings: ContinuationSettings, iterations: int = 10,
 ) -> tuple[np.ndarray, bool, tuple, int]:  # fmt: skip
-    """Newton on [G(u); t . (u - pred) / scale] = 0."""
+    """Newton on [G(u); t . (u - pred) / scale] = 0, the step plan of the prediction held;
+    if the corrected point's own plan differs, it is corrected again at its V with that one
+    (so that every point is the orbit the sweep's shooting finds at its V)."""
+    u, ok, out, iters = _arclength_newton(orb, pred, tangent, scale, dv, settings, iterations)
+    if ok and orb.steps(u) != orb.steps(pred):
+        u, ok, out = _correct_fixed_v(orb, u, dv, settings, max(scale[0], 1e-300))
+    return u, ok, out, iters
+
+
+#: The largest residual accepted when Newton's steps have reached rounding (relative).
+_FLOOR_TOL = 1e-6
+
+
+def _arclength_newton(
+    orb: _Orbits, pred: np.ndarray, tangent: np.ndarray, scale: np.ndarray, dv: float,
+    settings: ContinuationSettings, iterations: int,
+) -> tuple[np.ndarray, bool, tuple, int]:  # fmt: skip
     u = pred.copy()
     size = scale[0]
+    steps = orb.steps(pred)
+    last_step = np.inf
     for it in range(1, iterations + 1):
-        out = orb.flow(u, dv)
+        out = orb.flow(u, dv, steps)
         g, jac = out[0], out[1]
         if not np.all(np.isfinite(g)) or not np.all(np.isfinite(jac)):
             return u, False, out, it
         x0, _, _ = orb.unpack(u)
         orbit_size = max(float(np.abs(x0).max()), 1e-3 * size)
-        if np.abs(g).max() <= settings.tol * orbit_size and it > 1:
+        residual = np.abs(g).max() / orbit_size
+        if it > 1 and residual <= settings.tol:
+            return u, True, out, it
+        # an unstable orbit amplifies rounding by its largest multiplier: once Newton's steps
+        # are at rounding, the residual is as small as this orbit allows
+        if it > 1 and last_step <= 1e-11 and residual <= _FLOOR_TOL:
             return u, True, out, it
         full = np.vstack([jac, tangent / scale])
         rhs = -np.concatenate([g, [tangent @ ((u - pred) / scale)]])
@@ -312,9 +355,10 @@ def _correct_arclength(
         except np.linalg.LinAlgError:
             return u, False, out, it
         u = u + delta
+        last_step = float(np.abs(delta / scale).max())
         if u[-2] <= 0:
             return u, False, out, it
-    out = orb.flow(u, dv)
+    out = orb.flow(u, dv, steps)
     x0, _, _ = orb.unpack(u)
     ok = np.abs(out[0]).max() <= settings.tol * max(float(np.abs(x0).max()), 1e-3 * size)
     return u, bool(ok), out, iterations

@@ -199,6 +199,15 @@ def time_domain_settings(config: ShimmyConfig) -> TimeDomainSettings:
     )
 
 
+def shooting_settings(config: ShimmyConfig) -> ShootingSettings:
+    """The shooting settings of a config's ``[shooting]`` table."""
+    s = config.shooting
+    return ShootingSettings(
+        steps_per_period=s.steps_per_period, tol=s.tol, max_iterations=s.max_iterations,
+        continuation_passes=s.continuation_passes,
+    )  # fmt: skip
+
+
 def _gib(n_bytes: float) -> str:
     gib = n_bytes / 1024**3
     return f"{gib:,.0f}" if gib >= 10 else f"{gib:.2g}"
@@ -265,13 +274,7 @@ def plan_sweep(
     td = config.time_domain
     initial = resolve_initial_state(config, model, source)
     settings = time_domain_settings(config)
-    shoot_cfg = config.shooting
-    shooting = ShootingSettings(
-        steps_per_period=shoot_cfg.steps_per_period,
-        tol=shoot_cfg.tol,
-        max_iterations=shoot_cfg.max_iterations,
-        continuation_passes=shoot_cfg.continuation_passes,
-    )
+    shooting = shooting_settings(config)
     lo, hi = config.critical_speed.velocity_range
     search = (min(lo, float(velocities.min())), max(hi, float(velocities.max()) * 1.001 + 1e-9))
     return SweepPlan(
