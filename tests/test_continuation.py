@@ -1,0 +1,138 @@
+"""shimmy continue: branches through folds, special points located, the Hopf and fold curves
+in two parameters; against a fine natural-parameter scan, the sweep's shooting, and Re gamma."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from shimmy_cli.cli import app
+from shimmy_cli.io.table import read_metadata
+from shimmy_cli.models.build import load_model
+from shimmy_cli.solvers.shooting import periodic_orbits
+from shimmy_cli.studies.diagram import one_parameter_diagram
+from tests.conftest import CONFIGS
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def subcritical():
+    _, model = load_model(CONFIGS / "subcritical.toml")
+    rows, special = one_parameter_diagram(model, (0.1, 5.0))
+    return model, pd.DataFrame(rows), special
+
+
+def test_the_subcritical_fold_is_located_against_a_fine_scan_and_the_turning(subcritical):
+    model, frame, special = subcritical
+    (lp,) = [s for s in special if s.get("label") == "LP"]
+    v_lp = lp["V"]
+    assert 1.45 < v_lp < 1.5  # where the sweep's grid brackets it
+    # a fine natural-parameter scan by shooting: two orbits just above the fold, none below
+    eps = 1e-6 * v_lp
+    above, _ = periodic_orbits(model, np.array([v_lp + 2 * eps]))
+    below, _ = periodic_orbits(model, np.array([v_lp - 2 * eps]))
+    small = lambda o: np.sum(o.converged & (o.amplitude[:, 2] < 2.0))  # noqa: E731
+    assert small(above) == 2  # the unstable and the stable cycle near the fold
+    assert small(below) == 0
+    # the turning of the branch: V along the branch never goes below the fold, and the
+    # parabola through the three lowest branch points has its vertex at the fold
+    cycle = frame[(frame["kind"] == "cycle") & (frame["label"] == "")].reset_index(drop=True)
+    assert cycle["V"].min() >= v_lp - 1e-9
+    i = int(cycle["V"].idxmin())
+    a = cycle["amp_q1"].to_numpy()[i - 1 : i + 2]
+    v = cycle["V"].to_numpy()[i - 1 : i + 2]
+    c2, c1, _ = np.polyfit(a, v, 2)
+    assert -c1 / (2 * c2) == pytest.approx(lp["amplitude"][2], rel=0.05)
+    # the stable and the unstable part meet there
+    stab = cycle["stability"].to_numpy()
+    assert {"stable", "unstable"} <= set(stab[max(i - 3, 0) : i + 4])
+
+
+def test_branch_amplitudes_equal_the_sweeps_shooting():
+    _, model = load_model(CONFIGS / "nose_gear.toml")
+    rows, _ = one_parameter_diagram(model, (1.0, 10000.0))
+    frame = pd.DataFrame(rows)
+    cycle = frame[(frame["kind"] == "cycle") & (frame["label"] == "")]
+    assert cycle["V"].min() < 200 and cycle["V"].max() > 5000  # from one Hopf point to the other
+    sample = cycle.iloc[[3, len(cycle) // 3, len(cycle) // 2, 2 * len(cycle) // 3]]
+    orbits, _ = periodic_orbits(model, np.sort(sample["V"].to_numpy()))
+    got = sample.sort_values("V")[[f"amp_{s}" for s in model.states]].to_numpy()
+    np.testing.assert_allclose(got, orbits.amplitude, rtol=1e-6)
+    # one branch joins the two Hopf points: the table says so with an HB row at each end
+    labels = frame[frame["kind"] == "cycle"]["label"].tolist()
+    assert labels[0] == "HB" and labels[-1] == "HB" and frame["branch"].max() == 1
+
+
+def test_the_gh_point_is_where_re_gamma_crosses_zero(tmp_path):
+    out = tmp_path / "bautin.parquet"
+    r = runner.invoke(app, ["continue", str(CONFIGS / "bautin.toml"), "-o", str(out)])
+    assert r.exit_code == 0, r.stderr
+    table = pd.read_parquet(out)
+    meta = read_metadata(out)
+    assert meta["table"] == "continuation" and meta["second"] == "d2"
+    (gh,) = [s for s in meta["special_points"] if s["label"] == "GH"]
+    # gamma is linear in d2 (the damper's first harmonic is): its zero from two critical-speed runs
+    gammas = []
+    for d2 in (0.0, 1.0):
+        text = (CONFIGS / "bautin.toml").read_text().replace("d2 = -1.0\n", f"d2 = {d2}\n")
+        text = text.replace("[sweep.parameters]\nd2 = { start = -2.0, stop = 0.0, num = 21 }\n", "")
+        config = tmp_path / f"b{d2}.toml"
+        config.write_text(text)
+        report = json.loads(runner.invoke(app, ["critical-speed", str(config), "--json"]).stdout)
+        gammas.append(report["crossings"][0]["gamma"][0])
+    zero = -gammas[0] / (gammas[1] - gammas[0])
+    assert gh["d2"] == pytest.approx(zero, rel=1e-8)
+    # the fold curve leaves the GH point tangent to the Hopf line: V0 - V_LP ~ (d2 - d2_GH)^2
+    fold = table[(table["kind"] == "fold") & (table["label"] == "LP")].sort_values("d2")
+    v0 = table[(table["kind"] == "hopf") & (table["label"] == "")]["V"].iloc[0]
+    dp = fold["d2"].to_numpy()[:3] - gh["d2"]
+    dv = v0 - fold["V"].to_numpy()[:3]
+    slope = np.polyfit(np.log(dp), np.log(dv), 1)[0]
+    assert slope == pytest.approx(2.0, abs=0.15)
+    assert np.all(fold["V"] < v0)  # a large disturbance starts shimmy below V0 there
+
+
+def test_plot_draws_both_kinds_of_diagram(tmp_path):
+    for config in ("subcritical.toml", "bautin.toml"):
+        out = tmp_path / f"{config}.parquet"
+        assert (
+            runner.invoke(app, ["continue", str(CONFIGS / config), "-o", str(out), "-q"]).exit_code
+            == 0
+        )
+        picture = tmp_path / f"{config}.png"
+        r = runner.invoke(app, ["plot", str(out), "-o", str(picture)])
+        assert r.exit_code == 0, r.stderr
+        assert picture.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    "args, expected",
+    [
+        (["--second", "pivot_dampng"], "did you mean 'pivot_damping'?"),
+        (["--second-range", "3,1"], "--second-range"),
+    ],
+)
+def test_bad_continue_arguments(tmp_path, args, expected):
+    r = runner.invoke(
+        app, ["continue", str(CONFIGS / "nose_gear.toml"), "-o", str(tmp_path / "d.csv"), *args]
+    )
+    assert r.exit_code == 2
+    assert expected in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "d.csv").exists()
+
+
+def test_a_range_without_a_hopf_point_is_refused(tmp_path):
+    config = tmp_path / "g.toml"
+    config.write_text(
+        (CONFIGS / "nose_gear.toml").read_text()
+        + "\n[continuation]\nvelocity_range = [1.0, 150.0]\n"
+    )
+    r = runner.invoke(app, ["continue", str(config), "-o", str(tmp_path / "d.csv")])
+    assert r.exit_code == 2
+    assert "no Hopf point in V = [1, 150]" in r.stderr
+    assert not (tmp_path / "d.csv").exists()
