@@ -268,6 +268,40 @@ def case_shooting(quick: bool) -> list[dict]:
     return rows
 
 
+def case_continuation(quick: bool) -> list[dict]:
+    """The paper's gear, V0 to the second Hopf point by pseudo-arclength continuation, against
+    the sweep's shooting over the same velocities (the same orbits, one by one)."""
+    import pandas as pd
+
+    from shimmy_cli.solvers.shooting import periodic_orbits
+    from shimmy_cli.studies.diagram import one_parameter_diagram
+
+    model = paper_model()
+    one_parameter_diagram(model, (1.0, 2000.0))  # warm up
+    start = time.perf_counter()
+    rows, _ = one_parameter_diagram(model, (1.0, 10000.0))
+    wall = time.perf_counter() - start
+    frame = pd.DataFrame(rows)
+    cycle = frame[(frame["kind"] == "cycle") & (frame["label"] == "")]
+    v = np.sort(cycle["V"].to_numpy())
+    start = time.perf_counter()
+    orbits, _ = periodic_orbits(model, v)
+    shoot_wall = time.perf_counter() - start
+    got = cycle.sort_values("V")[[f"amp_{s}" for s in model.states]].to_numpy()
+    same = (
+        orbits.amplitude[: len(v)] if len(orbits.amplitude) == len(v) else np.full_like(got, np.nan)
+    )
+    err = float(np.nanmax(np.abs(got - same) / np.abs(same))) if np.isfinite(same).any() else None
+    return [
+        dict(case="11 continuation", method="continuation, branch points", points=len(v),
+             workers=1, wall_s=wall, points_per_s=len(v) / wall, accuracy=err,
+             ns_per_period_point=None, peak_mb=peak_mb()),
+        dict(case="11 continuation", method="shooting sweep at those V", points=len(v),
+             workers=1, wall_s=shoot_wall, points_per_s=len(v) / shoot_wall, accuracy=None,
+             ns_per_period_point=None, peak_mb=peak_mb()),
+    ]  # fmt: skip
+
+
 def case_startup(quick: bool) -> list[dict]:
     exe = [sys.executable, "-m", "shimmy_cli"]
     rows = []
@@ -431,6 +465,7 @@ CASES = {
     "dask": case_dask,
     "monte_carlo": case_monte_carlo,
     "study_td": case_study_time_domain,
+    "continuation": case_continuation,
     "flops": case_flops,
 }
 
