@@ -261,6 +261,8 @@ def amplitude_figure(
                         zorder=style["zorder"],
                     )  # fmt: skip
 
+    rest_drawn = _rest_state(ax, data, config)
+
     handles: list[Any] = [_header("method")]
     headings = [0]
     for method in chosen:
@@ -287,6 +289,11 @@ def amplitude_figure(
                 label="unstable cycle (dashed, open)",
             )
         )  # fmt: skip
+    if rest_drawn:
+        handles.append(Line2D([], [], color="0.55", linewidth=3.0, label="rest, stable"))
+        handles.append(
+            Line2D([], [], color="0.55", linewidth=3.0, linestyle="--", label="rest, unstable")
+        )
 
     if config is not None:
         from shimmy_cli.models.build import build_model
@@ -341,12 +348,11 @@ def _tracks(
 ) -> list[tuple[bool, np.ndarray, np.ndarray]]:
     """Curves of one method and C_d: ``(unstable, V, amplitude)`` over ``grid``, NaN in gaps.
 
-    A curve is the k-th smallest cycle of one stability at each velocity; ``no_cycle`` rows
-    are the stable rest state at amplitude 0.
+    A curve is the k-th smallest cycle of one stability at each velocity.
     """
-    keep = rows[rows["status"].isin(PLOTTED_STATUSES)].copy()
-    keep.loc[keep["status"] == "no_cycle", column] = 0.0
-    keep.loc[keep["status"] == "no_cycle", "unstable"] = False
+    # cycles only: the rest state is drawn on its own (_rest_state), so that a track never
+    # joins the rest state to a cycle across a fold
+    keep = rows[rows["status"] == "ok"].copy()
     keep = keep.sort_values(["unstable", "V", column], kind="stable")
     keep["rank"] = keep.groupby(["unstable", "V"]).cumcount()
     out = []
@@ -355,6 +361,34 @@ def _tracks(
         y[np.searchsorted(grid, track["V"].to_numpy())] = track[column].to_numpy()
         out.append((bool(unstable), grid, y))
     return out
+
+
+def _rest_state(ax: Any, data: pd.DataFrame, config: ShimmyConfig | None) -> bool:
+    """The rest state at amplitude 0, solid where the linearization is stable, dashed where
+    not: from the config's model where the table carries it, else from ``no_cycle`` rows."""
+    v = np.unique(data["V"].to_numpy(dtype=float))
+    if v.size == 0:
+        return False
+    if config is not None:
+        from shimmy_cli.models.build import build_model
+        from shimmy_cli.solvers.linear import neutral_mode_count, stability_margin
+
+        try:
+            model = build_model(config.model)
+        except Exception:  # a table's config that no longer builds: fall back on its rows
+            model = None
+        if model is not None:
+            dense = np.linspace(v.min(), v.max(), max(4 * v.size, 200))
+            stable = stability_margin(model, dense, neutral_mode_count(model, dense)) < 0
+            kw = {"color": "0.55", "lw": 3.0, "zorder": 1, "gid": "rest"}
+            ax.plot(dense, np.where(stable, 0.0, np.nan), "-", **kw)
+            ax.plot(dense, np.where(~stable, 0.0, np.nan), "--", **kw)
+            return True
+    rest = np.isin(v, data.loc[data["status"] == "no_cycle", "V"].to_numpy(dtype=float))
+    if not rest.any():
+        return False
+    ax.plot(v, np.where(rest, 0.0, np.nan), "-", color="0.55", lw=3.0, zorder=1, gid="rest")
+    return True
 
 
 def _isolated(y: np.ndarray) -> np.ndarray:

@@ -120,7 +120,7 @@ def test_every_method_combination(nose, tmp_path, methods):
     frame, meta = nose
     fig = amplitude_figure(frame, metadata=meta, methods=methods)
     ax = fig.axes[0]
-    curves = [line for line in ax.lines if line not in _vlines(ax)]
+    curves = _curves(ax)
     assert curves
     analytic = {"perturbation", "harmonic_balance"} & set(methods)
     has_lines = any(line.get_linestyle() == "-" for line in curves)
@@ -138,11 +138,16 @@ def _vlines(ax) -> list:
     return [line for line in ax.lines if line.get_linestyle() == ":"]
 
 
+def _curves(ax) -> list:
+    """The cycle curves: not the V0 lines, not the rest state (drawn on its own)."""
+    return [l for l in ax.lines if l.get_linestyle() != ":" and l.get_gid() != "rest"]  # noqa: E741
+
+
 def test_one_colour_per_damper_and_legend_shows_both(nose):
     frame, meta = nose
     fig = amplitude_figure(frame, metadata=meta)
     ax = fig.axes[0]
-    colours = {line.get_color() for line in ax.lines if line.get_linestyle() != ":"}
+    colours = {line.get_color() for line in _curves(ax)}
     assert len(colours) == frame.Cd.nunique() == 2
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert "$C_d$ = 1134" in labels and "$C_d$ = 2268" in labels
@@ -168,14 +173,19 @@ def test_default_state_labels_title_and_v0(nose):
 def test_curves_follow_the_table(nose):
     frame, meta = nose
     fig = amplitude_figure(frame, metadata=meta, methods=["time_domain"])
-    curves = [line for line in fig.axes[0].lines if line.get_linestyle() != ":"]
+    curves = _curves(fig.axes[0])
     td = frame[frame.method == "time_domain"]
     for line, (_cd, rows) in zip(curves, td.groupby("Cd"), strict=True):
         np.testing.assert_array_equal(line.get_xdata(), rows.V.to_numpy())
-        expected = np.where(rows.status == "no_cycle", 0.0, rows.amp_theta.to_numpy())
+        expected = np.where(rows.status == "no_cycle", np.nan, rows.amp_theta.to_numpy())
         np.testing.assert_allclose(line.get_ydata(), expected)
-    # below V0 the gear is at rest: plotted at amplitude 0 on the curve
+    # below V0 the gear is at rest: the rest state is drawn on its own, solid where stable
     assert (td[td.V < 196].status == "no_cycle").all()
+    solid, dashed = [l for l in fig.axes[0].lines if l.get_gid() == "rest"]  # noqa: E741
+    v = np.asarray(solid.get_xdata(), float)
+    stable = np.isfinite(np.asarray(solid.get_ydata(), float))
+    assert stable[v < 196].all() and not stable[v > 197].any()
+    assert np.isfinite(np.asarray(dashed.get_ydata(), float))[v > 197].all()
 
 
 def test_without_metadata(nose, tmp_path):
@@ -233,14 +243,18 @@ def test_subcritical_unstable_branches_are_dashed(subcritical, tmp_path):
     rows = frame[(frame.method == "shooting") & (frame.stability == "unstable")]
     y = np.asarray(open_markers[0].get_ydata(), float)
     np.testing.assert_allclose(np.sort(y[np.isfinite(y)]), np.sort(rows.amp_q1.to_numpy()))
-    # the large stable cycle is one unbroken curve through V0 (branch 1 below, 0 above)
+    # the large stable cycle is one unbroken curve through V0 (branch 1 below, 0 above), and
+    # no line joins it to the rest state across the fold
     hb = [
         line
-        for line in ax.lines
+        for line in _curves(ax)
         if line.get_linestyle() == "-" and line.get_linewidth() > 2  # harmonic balance
     ]
     assert len(hb) == 1
-    assert np.all(np.isfinite(np.asarray(hb[0].get_ydata(), float)))
+    rows = frame[(frame.method == "harmonic_balance") & (frame.stability == "stable")]
+    y = np.asarray(hb[0].get_ydata(), float)
+    np.testing.assert_array_equal(np.isfinite(y), np.isin(hb[0].get_xdata(), rows.V))
+    assert np.all(y[np.isfinite(y)] > 0.5)  # the large cycle only: never down to rest
     for methods in (["shooting"], ["perturbation", "shooting"], None):
         out = plot_amplitudes(frame, tmp_path / "s.png", metadata=meta, methods=methods)
         check_file(out, ".png")
@@ -249,7 +263,7 @@ def test_subcritical_unstable_branches_are_dashed(subcritical, tmp_path):
 def test_diverged_rows_leave_a_gap(subcritical):
     frame, meta = subcritical
     fig = amplitude_figure(frame, metadata=meta, methods=["perturbation"])
-    (line,) = [line for line in fig.axes[0].lines if line.get_linestyle() == "--"]
+    (line,) = [line for line in _curves(fig.axes[0]) if line.get_linestyle() == "--"]
     y = np.asarray(line.get_ydata(), float)
     diverged = frame[(frame.method == "perturbation") & (frame.status == "diverged")].V
     assert diverged.size > 0
