@@ -136,3 +136,30 @@ def test_a_range_without_a_hopf_point_is_refused(tmp_path):
     assert r.exit_code == 2
     assert "no Hopf point in V = [1, 150]" in r.stderr
     assert not (tmp_path / "d.csv").exists()
+
+
+def test_a_branch_without_its_hopf_point_starts_from_a_given_cycle(tmp_path):
+    # the range leaves out V0 = 1.978: the branch is found from the cycles shooting finds at
+    # V = 1.8, both of which lie on it (the unstable and the stable one, joined by the fold)
+    text = (
+        (CONFIGS / "subcritical.toml")
+        .read_text()
+        .replace(
+            "[critical_speed]",
+            "[continuation]\nvelocity_range = [0.1, 1.9]\nstart_velocities = [1.8]\n\n[critical_speed]",
+        )
+    )
+    config = tmp_path / "iso.toml"
+    config.write_text(text)
+    out = tmp_path / "iso.parquet"
+    r = runner.invoke(app, ["continue", str(config), "-o", str(out)])
+    assert r.exit_code == 0, r.stderr
+    table = pd.read_parquet(out)
+    cycle = table[table["kind"] == "cycle"]
+    assert cycle["branch"].nunique() == 1  # one branch, not one per cycle found at 1.8
+    (lp,) = cycle[cycle["label"] == "LP"]["V"]
+    assert lp == pytest.approx(1.4726973, rel=1e-6)
+    assert cycle["V"].max() <= 1.9 + 1e-9 and set(cycle["stability"].dropna()) == {
+        "stable",
+        "unstable",
+    }

@@ -622,6 +622,11 @@ class ContinuationOptions(_Strict):
     second_points: int = Field(default=41, ge=3, le=2001, description="values on the Hopf curve")
     fold_points: int = Field(default=8, ge=1, le=200, description="folds located per GH point")
     max_points: int = Field(default=400, ge=10, le=100_000, description="points per branch")
+    start_velocities: list[Annotated[float, Field(ge=0, le=MAX_VELOCITY)]] | None = Field(
+        default=None,
+        max_length=100,
+        description="velocities where every cycle shooting finds starts a branch too (isolas)",
+    )
 
     @field_validator("velocity_range", "second_range")
     @classmethod

@@ -14,6 +14,7 @@ Between the fold curve and the Hopf curve a large enough disturbance starts shim
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -90,11 +91,15 @@ def one_parameter_diagram(
     velocity_range: tuple[float, float],
     settings: DiagramSettings | None = None,
     grid_points: int = 2001,
+    start_velocities: tuple[float, ...] = (),
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """The rest state and every cycle branch born at a Hopf point in ``velocity_range``.
+    """The rest state and every cycle branch born at a Hopf point in ``velocity_range``, and
+    the branches through the cycles shooting finds at ``start_velocities`` that no such
+    branch holds (an isola, a branch whose Hopf point lies outside the range).
 
-    Returns the table's rows (branch 0 is the rest state, then one branch per Hopf point) and
-    the special points as records (label, V, amplitude per state, period, branch).
+    Returns the table's rows (branch 0 is the rest state, then one branch per Hopf point,
+    then one per further start) and the special points as records (label, V, amplitude per
+    state, period, branch).
     """
     settings = settings or DiagramSettings()
     lo, hi = velocity_range
@@ -122,17 +127,87 @@ def one_parameter_diagram(
                 frequency_hz=hopf[end].omega0 / (2 * np.pi), period=2 * np.pi / hopf[end].omega0,
                 label="HB",
             ))  # fmt: skip
-        for s in branch.special if branch is not None else []:
-            special.append(
-                {
-                    "label": s.label,
-                    "branch": branch_id,
-                    "V": s.V,
-                    "period": s.period,
-                    "amplitude": s.amplitude.tolist(),
-                }
-            )
+        special += _special_records(branch, branch_id)
+    for v in start_velocities:
+        for branch in _branches_through(model, float(v), (lo, hi), rows, settings):
+            branch_id += 1
+            rows += _cycle_rows(model, branch_id, None, branch, None)
+            special += _special_records(branch, branch_id)
     return rows, special
+
+
+def _special_records(branch: Branch | None, branch_id: int) -> list[dict[str, Any]]:
+    out = []
+    for s in branch.special if branch is not None else []:
+        record = {"label": s.label, "branch": branch_id, "V": s.V, "period": s.period}
+        out.append({**record, "amplitude": s.amplitude.tolist()})
+    return out
+
+
+def _branches_through(
+    model: ShimmyModel,
+    v: float,
+    velocity_range: tuple[float, float],
+    rows: list[dict[str, Any]],
+    settings: DiagramSettings,
+) -> list[Branch]:
+    """Branches through each orbit shooting finds at v that the rows do not hold yet, each
+    continued both ways and joined into one."""
+    from shimmy_cli.solvers.shooting import periodic_orbits
+
+    orbits, _ = periodic_orbits(model, np.array([v]), settings=settings.shooting)
+    m = model.phase_state
+    column = f"amp_{model.states[m]}"
+    known: dict[int, list[tuple[float, float]]] = {}
+    for r in rows:
+        if r["kind"] == "cycle" and r["label"] == "":
+            known.setdefault(r["branch"], []).append((r["V"], r[column]))
+    traced = list(known.values())
+    out = []
+    for k in np.flatnonzero(orbits.converged):
+        amp = float(orbits.amplitude[k, m])
+        if any(_passes_through(points, v, amp) for points in traced):
+            continue
+        halves = [
+            continue_orbits(
+                model, orbits.initial_state[k], float(orbits.period[k]), v, velocity_range,
+                direction, settings.continuation, settings.shooting,
+            )
+            for direction in (-1.0, 1.0)
+        ]  # fmt: skip
+        branch = _join(*halves)
+        out.append(branch)
+        traced.append([(bv, a[m]) for bv, a in zip(branch.V, branch.amplitude, strict=True)])
+    return out
+
+
+def _passes_through(points: list[tuple[float, float]], v: float, amp: float) -> bool:
+    """Whether a traced branch (its points in order) passes through (v, amp): some segment
+    spans v with an amplitude there, linearly interpolated, within 2 % of amp."""
+    for (v0, a0), (v1, a1) in itertools.pairwise(points):
+        if min(v0, v1) <= v <= max(v0, v1) and v1 != v0:
+            at = a0 + (a1 - a0) * (v - v0) / (v1 - v0)
+            if abs(at - amp) <= 0.02 * abs(amp):
+                return True
+        elif v0 == v1 == v and abs(a0 - amp) <= 0.02 * abs(amp):
+            return True
+    return False
+
+
+def _join(back: Branch, ahead: Branch) -> Branch:
+    """One branch from two continued from the same orbit in opposite directions."""
+    joined = Branch()
+    n_back = len(back.V)
+    for name in ("V", "period", "x0", "amplitude", "kappa"):
+        setattr(joined, name, getattr(back, name)[::-1] + getattr(ahead, name)[1:])
+    for s in back.special:  # indices count from the joined start
+        joined.special.append(type(s)(s.label, s.V, s.period, s.amplitude, n_back - 2 - s.index))
+    for s in ahead.special:
+        joined.special.append(type(s)(s.label, s.V, s.period, s.amplitude, n_back - 1 + s.index))
+    failed = [b for b in (back, ahead) if b.status == "not_converged"]
+    joined.status = failed[0].status if failed else ahead.status
+    joined.reason = failed[0].reason if failed else None
+    return joined
 
 
 def _ending_hopf(branch: Branch | None, hopf: list[Crossing], own: int) -> int | None:
@@ -205,17 +280,24 @@ def _branch_from_hopf(
 
 
 def _cycle_rows(
-    model: ShimmyModel, branch_id: int, crossing: Crossing, branch: Branch | None, why: str | None
+    model: ShimmyModel,
+    branch_id: int,
+    crossing: Crossing | None,
+    branch: Branch | None,
+    why: str | None,
 ) -> list[dict[str, Any]]:
-    """A cycle branch's rows: the Hopf point, then every continued point, special points
-    labelled on the row after which they lie; the last row carries a failure's status."""
-    rows = [
-        _row(
-            model, branch=branch_id, kind="cycle", point=0, V=crossing.V0,
-            frequency_hz=crossing.omega0 / (2 * np.pi), period=2 * np.pi / crossing.omega0,
-            label="HB",
-        )
-    ]  # fmt: skip
+    """A cycle branch's rows: its Hopf point (if it has one), then every continued point,
+    special points labelled on the row after which they lie; the last row carries a
+    failure's status."""
+    rows = []
+    if crossing is not None:
+        rows.append(
+            _row(
+                model, branch=branch_id, kind="cycle", point=0, V=crossing.V0,
+                frequency_hz=crossing.omega0 / (2 * np.pi), period=2 * np.pi / crossing.omega0,
+                label="HB",
+            )
+        )  # fmt: skip
     if branch is None:
         rows[-1].update(status="not_converged", reason=why)
         return rows
@@ -414,12 +496,14 @@ def diagram_table(
     second = second or options.second
     used = {"velocity_range": list(vrange), "second": second}
     if second is None:
-        rows, special = one_parameter_diagram(model, vrange, settings, grid)
-        if not any(r["label"] == "HB" for r in rows):
+        starts = tuple(options.start_velocities or ())
+        rows, special = one_parameter_diagram(model, vrange, settings, grid, starts)
+        if not any(r["kind"] == "cycle" for r in rows):
             raise ConfigError(
                 f"{source}: no Hopf point in V = [{vrange[0]:g}, {vrange[1]:g}]: no cycle branch "
                 "starts there; widen [continuation] velocity_range or [critical_speed] "
-                "velocity_range"
+                "velocity_range, or give [continuation] start_velocities where shooting finds "
+                "a cycle"
             )
         frame = pd.DataFrame(rows)[diagram_columns(model)]
         return frame, special, used
