@@ -245,6 +245,9 @@ def continue_orbits(
         old_scale, scale = scale, scale.copy()
         scale[: n - 1] = size
         new_tangent = _tangent(out_new[1], scale, tangent * old_scale / scale)
+        if not lo <= new[-1] <= hi:  # past the end of the range: the branch ends before it
+            branch.status = "range"
+            break
         previous = (u, tangent, out)
         u, tangent, out = new, new_tangent, out_new
         _record(branch, orb, u, out)
@@ -253,11 +256,7 @@ def continue_orbits(
             branch.status = "fold"
             break
         step = min(settings.max_step, step * (1.5 if iters <= 5 else 0.6 if iters > 9 else 1.0))
-        v = u[-1]
         amp = branch.amplitude[-1][orb.m]
-        if not lo <= v <= hi:
-            branch.status = "range"
-            break
         if amp > settings.amplitude_bound * max(base, 1e-300):
             branch.status = "amplitude"
             break
