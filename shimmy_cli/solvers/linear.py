@@ -13,9 +13,9 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy.optimize import brentq
 
 from shimmy_cli.models.system import ShimmyModel
+from shimmy_cli.solvers.roots import brent_root
 
 __all__ = [
     "NEUTRAL_TOLERANCE",
@@ -132,7 +132,7 @@ def critical_speeds(
     crossings = []
     for i in np.flatnonzero(unstable[:-1] != unstable[1:]):
         a, b = grid[i], grid[i + 1]
-        v0 = brentq(
+        v0 = brent_root(
             lambda v: float(stability_margin(model, v, neutral)),
             a, b, xtol=1e-13 * max(b, 1.0), rtol=1e-15,
         )  # fmt: skip

@@ -30,6 +30,7 @@ from shimmy_cli.solvers.linear import (
     stability_margin,
 )
 from shimmy_cli.solvers.perturbation import multiple_scales, perturbation_cycles
+from shimmy_cli.solvers.roots import brent_root
 from shimmy_cli.solvers.shooting import ShootingSettings, shoot
 
 __all__ = [
@@ -348,8 +349,6 @@ def two_parameter_diagram(
     ``models[i]`` is the model at ``values[i]`` (sorted); ``build(p)`` makes the model at any
     p, for locating GH points and folds between the grid values.
     """
-    from scipy.optimize import brentq
-
     settings = settings or DiagramSettings()
     base = models[0]
     rows: list[dict[str, Any]] = []
@@ -375,7 +374,7 @@ def two_parameter_diagram(
     for i in np.flatnonzero(sign[:-1] * sign[1:] < 0):
         a, b = float(values[i]), float(values[i + 1])
         try:
-            p_gh = brentq(gamma_r, a, b, xtol=1e-14 * max(abs(a), abs(b), 1.0), rtol=1e-15)
+            p_gh = brent_root(gamma_r, a, b, xtol=1e-14 * max(abs(a), abs(b), 1.0), rtol=1e-15)
         except (ValueError, SolverError, AttributeError):
             continue
         c = _first_hopf(build(p_gh), velocity_range, grid_points)
