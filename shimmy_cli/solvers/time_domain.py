@@ -122,6 +122,9 @@ from shimmy_cli.models.elements import LAWS  # noqa: E402
 
 _QUADRATIC = LAWS["quadratic_damper"].unit
 
+#: A point refined past this many times the coarse step gets proportionally fewer periods.
+MAX_REFINED_WORK = 8
+
 #: Times more steps per period for a law with a kink (freeplay's dead band): RK4 loses
 #: orders where the slope jumps, and at 32 steps the cycle amplitude jitters by ~1e-3.
 KINK_REFINEMENT = 4
@@ -420,6 +423,12 @@ def _run_group(
     size0 = np.nanmax(np.abs(x0) / shape, axis=0)
     window_time = steps * point["h"]
     period_est = 2 * np.pi / point["omega"]
+    # within ~0.1 % of V0 the step refines up to 64x and the approach to the cycle turns
+    # algebraic: past 8x (times a kink's own refinement) such a point gets fewer periods, so
+    # that none costs more than 8 max_periods of coarse steps (one exactly at V0 took 106 s)
+    refine = steps / (settings.steps_per_period * settings.window_periods)
+    allowed = MAX_REFINED_WORK * (KINK_REFINEMENT if elements.kinked else 1)
+    max_periods = settings.max_periods * min(1.0, allowed / refine)
     state = {
         **point,
         "id": np.arange(p),
@@ -429,7 +438,7 @@ def _run_group(
         "window_time": window_time,
         "limit": settings.divergence_factor * np.maximum(size0, a_ref),
         "min_windows": np.ceil(settings.min_periods * period_est / window_time),
-        "max_windows": np.maximum(np.ceil(settings.max_periods * period_est / window_time), 1),
+        "max_windows": np.maximum(np.ceil(max_periods * period_est / window_time), 1),
         "history": np.full((2, n, p), np.nan),  # last-cycle amplitudes of two previous windows
         "envelope": np.full((n, p), np.nan),
         "decaying": np.zeros(p, dtype=bool),

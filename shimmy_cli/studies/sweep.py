@@ -1068,7 +1068,8 @@ def _time_domain_table(
     stability = np.where(status == "ok", "stable", None).astype(object)
     reasons = {
         "diverged": "the state grew past the divergence limit or overflowed",
-        "not_converged": f"did not settle within max_periods = {plan.time_domain.max_periods:g}",
+        "not_converged": f"did not settle within max_periods = {plan.time_domain.max_periods:g} "
+        "(proportionally fewer where the step refines past 8x, within ~0.1 % of V0)",
     }
     reason = np.array([reasons.get(x) for x in status], dtype=object)
     return _rows(
