@@ -16,11 +16,38 @@ from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import typer
+from typer.core import TyperGroup
 
 from shimmy_cli import __version__
 from shimmy_cli.errors import ShimmyError
 
+
+class _OneLineUsageErrors(TyperGroup):
+    """Usage errors (an unknown option, --workers 0) as one ``error:`` line with exit code 2,
+    as every other bad input, instead of click's usage block."""
+
+    def main(self, *args: Any, **kwargs: Any) -> Any:
+        standalone = kwargs.pop("standalone_mode", True)
+        try:
+            rv = super().main(*args, standalone_mode=False, **kwargs)
+        except typer.Abort:
+            typer.echo("error: interrupted; nothing was written", err=True)
+            sys.exit(130)
+        except Exception as exc:
+            # a usage error of typer's own click (an unknown option, --workers 0)
+            if getattr(exc, "exit_code", None) != 2 or not hasattr(exc, "format_message"):
+                raise
+            ctx = getattr(exc, "ctx", None)
+            command = ctx.command_path if ctx is not None else "shimmy"
+            typer.echo(f"error: {exc.format_message()} (see {command} --help)", err=True)
+            sys.exit(2)
+        if not standalone:
+            return rv
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
 app = typer.Typer(
+    cls=_OneLineUsageErrors,
     name="shimmy",
     help="Predict landing-gear wheel shimmy: critical speeds and limit-cycle amplitudes.",
     no_args_is_help=True,

@@ -143,7 +143,13 @@ _Node = tuple
 
 
 def _const(value: float) -> _Node:
-    return ("const", float(value))
+    try:
+        number = float(value)
+    except OverflowError:
+        raise ExpressionError(f"{str(value)[:20]}...: a number too large for a float") from None
+    if not math.isfinite(number):
+        raise ExpressionError(f"{number}: not a finite number")
+    return ("const", number)
 
 
 def _is_const(node: _Node, value: float | None = None) -> bool:

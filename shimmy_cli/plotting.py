@@ -461,7 +461,7 @@ def _resolve_state(frame: pd.DataFrame, state: str | None, config: ShimmyConfig 
         missing.append(f"amp_{state if state is not None else '<state>'}")
     if missing:
         raise ConfigError(
-            f"frame: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
+            f"the table: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
             f"expected a sweep table with {', '.join(REQUIRED_COLUMNS)} and amp_<state>"
         )
     return state
@@ -507,7 +507,7 @@ def _numeric(frame: pd.DataFrame, columns: list[str]) -> pd.DataFrame:
         try:
             out[c] = pd.to_numeric(frame[c], errors="raise").astype(float).to_numpy()
         except (TypeError, ValueError):
-            raise ConfigError(f"frame: column {c} must hold numbers") from None
+            raise ConfigError(f"the table: column {c} must hold numbers") from None
     return pd.DataFrame(out, index=frame.index)
 
 
