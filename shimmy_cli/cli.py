@@ -8,9 +8,11 @@ Heavy modules are imported inside the commands so that ``shimmy --version`` star
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import sys
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
@@ -81,6 +83,17 @@ def _root(
     _state["debug"] = debug
 
 
+def _finite(value: Any) -> Any:
+    """JSON-ready: a number that is not finite (an overflowed slope) becomes null."""
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
 def _fail(message: str, code: int) -> typer.Exit:
     typer.echo(f"error: {message}", err=True)
     return typer.Exit(code)
@@ -93,7 +106,13 @@ def _guarded(debug: bool, work: Callable[[], T], interrupts: bool = True) -> T:
     handle it (the sweep, which keeps its finished batches)."""
     debug = debug or _state["debug"]
     try:
-        return work()
+        if debug:
+            return work()
+        with warnings.catch_warnings():
+            # overflow in a diverging point or a degenerate input: the statuses and messages
+            # say what it means; numpy's own warnings would only add noise on stderr
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return work()
     except ShimmyError as exc:
         if debug:
             raise
@@ -175,7 +194,7 @@ def critical_speed(
     result = _guarded(debug, work)
     if isinstance(result, dict):
         if as_json:
-            sys.stdout.write(json.dumps(result, allow_nan=False) + "\n")
+            sys.stdout.write(json.dumps(_finite(result), allow_nan=False) + "\n")
             return
         _print_crossings(result)
         return
@@ -286,6 +305,10 @@ def sweep(
         sets = parameter_sets(cfg, str(config))
         models = models_for(cfg, sets, str(config)) if sets is not None else [model]
         plan = plan_sweep(cfg, models[0], chosen, source=str(config), scheduler=scheduler)
+        if scheduler is not None and "time_domain" not in plan.methods:
+            from shimmy_cli.studies.sweep import check_scheduler_address
+
+            check_scheduler_address(scheduler)  # a bad address is refused even if unused
         if plan.scheduler is not None and "time_domain" in plan.methods:
             from shimmy_cli.studies.sweep import dask_client
 

@@ -109,9 +109,8 @@ def test_a_batch_of_another_run_is_refused(tmp_path):
     first._release_lock()
     # run B, resuming into A's directory with its own key file swapped in, must not use A's batch
     (directory / "key").write_text("key-of-run-B")
-    second = Checkpoint(directory, "key-of-run-B", resume=True)
     with pytest.raises(ConfigError, match="belongs to another run"):
-        second.load(0, points)
+        Checkpoint(directory, "key-of-run-B", resume=True)  # refused before any batch is used
 
 
 def sweep_cmd(config: Path, out: Path, *extra: str) -> list[str]:

@@ -112,6 +112,8 @@ class Checkpoint:
                     "settings, so they cannot be resumed; run without --resume to start again "
                     "(the directory is then replaced)"
                 )
+            for path in sorted(self.directory.glob("batch_*.npz")):
+                self._check(path)  # every batch readable and of this run, before any is used
             self.resumed = self.count()
             return
         if self.directory.exists():
@@ -161,6 +163,26 @@ class Checkpoint:
             return None
         try:
             return self._read(path, points)
+        except ConfigError:
+            raise
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+            raise ConfigError(
+                f"{path}: not a readable checkpoint ({type(exc).__name__}); it was damaged or "
+                "replaced: run without --resume to start again"
+            ) from None
+
+    def _check(self, path: Path) -> None:
+        """A saved batch must be a readable checkpoint of this run."""
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if "key" not in data or str(data["key"]) != self.key:
+                    raise ConfigError(
+                        f"{path}: this batch belongs to another run (another config or "
+                        "settings); run without --resume to start again"
+                    )
+                missing = [f for f in (*_FIELDS, "points") if f not in data]
+                if missing:
+                    raise KeyError(missing[0])
         except ConfigError:
             raise
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:

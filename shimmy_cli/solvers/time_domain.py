@@ -302,8 +302,7 @@ def integrate_points(
         "simulated_time": np.zeros(p),
     }
     window_steps = settings.steps_per_period * settings.window_periods
-    for g in np.unique(group):
-        i = np.flatnonzero(group == g)
+    for g, i in _group_chunks(group, n, window_steps):
         point = {key: value[..., i] for key, value in lin.items()}
         point["a"] = np.ascontiguousarray(np.transpose(raw[i], (1, 2, 0)))  # (n, n, P)
         part = elements.take(i)
@@ -323,6 +322,27 @@ def integrate_points(
         out["simulated_time"],
         out["simulated_time"] / period,
     )
+
+
+#: Finest refinement integrated (2^12 times the coarse step); a point that needs more (its
+#: fastest mode far faster than its shimmy mode, V at 1e12) stays not_converged, unintegrated.
+MAX_GROUP = 12
+#: Bytes the samples of one group's window may take; larger groups run in chunks.
+_WINDOW_BYTES = 512 * 1024**2
+
+
+def _group_chunks(group: np.ndarray, n: int, window_steps: int) -> list[tuple[int, np.ndarray]]:
+    """(group, point indices) to integrate: each group in chunks whose window samples (and
+    their slopes) fit in _WINDOW_BYTES; groups past MAX_GROUP are left out."""
+    out = []
+    for g in np.unique(group):
+        if g > MAX_GROUP:
+            continue
+        members = np.flatnonzero(group == g)
+        per_point = 2 * (window_steps * 2 ** int(g) + 1) * n * 8
+        size = max(1, _WINDOW_BYTES // per_point)
+        out += [(int(g), members[k : k + size]) for k in range(0, members.size, size)]
+    return out
 
 
 def time_history(

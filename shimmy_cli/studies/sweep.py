@@ -766,19 +766,7 @@ def dask_client(address: str) -> Any:
         raise ConfigError(
             "a Dask scheduler needs dask.distributed: pip install 'shimmy[dask]'"
         ) from None
-    bad = not isinstance(address, str) or not _DASK_ADDRESS.match(address)
-    if not bad:
-        from distributed.comm.addressing import parse_address, parse_host_port
-
-        try:  # before any client exists: a half-made one complains at exit
-            parse_host_port(parse_address(address)[1])
-        except (ValueError, TypeError):
-            bad = True
-    if bad:
-        raise ConfigError(
-            f"--scheduler {str(address)[:80]!r}: not a Dask scheduler address; expected e.g. "
-            "tcp://host:8786"
-        )
+    check_scheduler_address(address)
     _quiet_dask_logs()
     import threading
 
@@ -802,6 +790,32 @@ def dask_client(address: str) -> Any:
         else f"{type(exc).__name__}: {str(exc)[:200]}"
     )
     raise ShimmyError(f"cannot reach the Dask scheduler at {address}: {why}")
+
+
+def check_scheduler_address(address: str) -> None:
+    """Refuse what is no Dask scheduler address (``foo``, ``http://...``, ``tcp://[::1``).
+
+    Raises
+    ------
+    ConfigError
+        The address, and what one looks like.
+    """
+    bad = not isinstance(address, str) or not _DASK_ADDRESS.match(address)
+    if not bad:
+        try:
+            from distributed.comm.addressing import parse_address, parse_host_port
+        except ImportError:  # without dask only the form is checked
+            return
+        try:  # before any client exists: a half-made one complains at exit
+            host, _ = parse_host_port(parse_address(address)[1])
+            host.strip("[]").encode("idna")  # a label over 63 characters, say
+        except (ValueError, TypeError, UnicodeError):
+            bad = True
+    if bad:
+        raise ConfigError(
+            f"--scheduler {str(address)[:80]!r}: not a Dask scheduler address; expected e.g. "
+            "tcp://host:8786"
+        )
 
 
 def _quiet_dask_logs() -> None:
