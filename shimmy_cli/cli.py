@@ -934,10 +934,16 @@ def plot_table(
             )  # fmt: skip
         chosen = [m.strip() for m in methods.split(",") if m.strip()] if methods else None
         units = (metadata or {}).get("config", {}).get("units") or {}
-        return plot_amplitudes(
-            frame, output, metadata=metadata or None, state=state, methods=chosen,
-            degrees=degrees, length_unit=units.get("length"),
-        )  # fmt: skip
+        try:
+            return plot_amplitudes(
+                frame, output, metadata=metadata or None, state=state, methods=chosen,
+                degrees=degrees, length_unit=units.get("length"),
+            )  # fmt: skip
+        except ConfigError as exc:  # name the table the user gave
+            text = str(exc)
+            if text.startswith("the table: "):
+                raise ConfigError(f"{table}: {text.removeprefix('the table: ')}") from None
+            raise
 
     written = _guarded(debug, work)
     typer.echo(f"wrote {written}", err=True)

@@ -31,7 +31,12 @@ from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.harmonic_balance import harmonic_balance
 from shimmy_cli.solvers.linear import neutral_mode_count, stability_margin
-from shimmy_cli.solvers.time_domain import KINK_REFINEMENT, hermite_extrema, steps_for_accuracy
+from shimmy_cli.solvers.time_domain import (
+    KINK_REFINEMENT,
+    MAX_GROUP,
+    hermite_extrema,
+    steps_for_accuracy,
+)
 
 __all__ = ["PeriodicOrbits", "ShootingSettings", "periodic_orbits", "shoot"]
 
@@ -285,9 +290,7 @@ def shoot(
         try:
             delta = np.linalg.solve(jac, rhs[..., None])[..., 0]
         except np.linalg.LinAlgError:
-            delta = np.array(
-                [np.linalg.lstsq(j, r, rcond=None)[0] for j, r in zip(jac, rhs, strict=True)]
-            )
+            delta = np.array([_least_squares(j, r) for j, r in zip(jac, rhs, strict=True)])
         dt = delta[:, m].copy()
         delta[:, m] = 0.0
         # damped step: T changes by at most 20 %, the state by at most half its size
@@ -318,6 +321,15 @@ def shoot(
 STEEP_REFINEMENT = 8
 
 
+def _least_squares(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """A least-squares Newton step for a singular matrix; NaN where even that fails (a
+    matrix that is not finite), which the next iteration reports as a blown-up orbit."""
+    try:
+        return np.linalg.lstsq(matrix, rhs, rcond=None)[0]
+    except (np.linalg.LinAlgError, ValueError):
+        return np.full(rhs.shape, np.nan)
+
+
 def _groups(
     model: ShimmyModel,
     vel: np.ndarray,
@@ -335,8 +347,16 @@ def _groups(
         KINK_REFINEMENT if elements.kinked else 1, STEEP_REFINEMENT if elements.steep else 1
     )
     per_period = steps_for_accuracy(2 * np.pi / period, growth, settings.steps_per_period * refine)
-    group = np.exp2(np.ceil(np.log2(per_period / settings.steps_per_period - 1e-9))).astype(int)
-    return np.maximum(group, 1)
+    # a mode much faster than the orbit (a stiff model) must be resolved too: h |lambda| <= 1,
+    # well inside RK4's stability region (the monodromy was 3e-3 off its trivial multiplier)
+    radius = np.abs(np.linalg.eigvals(model.state_matrix(vel))).max(axis=-1)
+    raw = np.abs(np.linalg.eigvals(model.raw_state_matrix(vel))).max(axis=-1)
+    per_period = np.maximum(per_period, np.ceil(np.maximum(radius, raw) * np.abs(period)))
+    with np.errstate(invalid="ignore", over="ignore"):
+        group = np.exp2(np.ceil(np.log2(per_period / settings.steps_per_period - 1e-9)))
+    return np.clip(np.nan_to_num(group, nan=1.0, posinf=2.0**MAX_GROUP), 1, 2.0**MAX_GROUP).astype(
+        int
+    )
 
 
 def _half_period_steps(

@@ -1086,6 +1086,11 @@ def _time_domain_table(
         "(proportionally fewer where the step refines past 8x, within ~0.1 % of V0)",
     }
     reason = np.array([reasons.get(x) for x in status], dtype=object)
+    unintegrated = (status == "not_converged") & (sim_time == 0)
+    reason[unintegrated] = (
+        "not integrated: its fastest mode needs a step over 4096 times finer than its shimmy "
+        "period allows"
+    )
     return _rows(
         model, "time_domain", v_all, cd_all, amplitude, omega, stability, status,
         simulated_time=sim_time, periods=periods, extra={"reason": reason},
