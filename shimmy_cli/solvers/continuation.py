@@ -453,5 +453,13 @@ def _locate(
                 break
     except SolverError:
         return None
+    if label != "LP" and not abs(fb) <= _ON_THE_CIRCLE:
+        # the count changed without a crossing (two real multipliers outside the circle
+        # turning into a complex pair, next to a fold): no special point
+        return None
     _, t, v = orb.unpack(ub)
     return v, t, _amplitude(outb[3], outb[4], outb[5]), np.linalg.eigvals(outb[2])
+
+
+#: A located BP, PD or NS has its multiplier this close to the unit circle, or it is none.
+_ON_THE_CIRCLE = 1e-6
