@@ -922,7 +922,7 @@ def _check_chart(chart: pd.DataFrame, parameters: Sequence[str]) -> tuple[pd.Dat
     try:
         data = _numeric(chart, [*names, "V0"])
     except ConfigError as exc:
-        raise ConfigError(str(exc).replace("frame:", "chart:", 1)) from None
+        raise ConfigError(str(exc).replace("the table:", "chart:", 1)) from None
     try:
         data["crossing"] = pd.to_numeric(chart["crossing"], errors="raise").astype(int).to_numpy()
     except (TypeError, ValueError):
