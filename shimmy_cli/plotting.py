@@ -19,7 +19,6 @@ caller's pyplot backend or figures.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -29,7 +28,7 @@ import numpy as np
 from shimmy_cli.errors import ConfigError
 from shimmy_cli.io.atomic import atomic_path
 from shimmy_cli.io.config import METHODS, did_you_mean
-from shimmy_cli.io.table import check_name_length
+from shimmy_cli.io.table import check_destination
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -719,14 +718,7 @@ def _check_output(path: str | Path) -> tuple[Path, str]:
             f"{path}: cannot write a figure with suffix {path.suffix or '(none)'!r}; "
             "use .png, .svg or .pdf"
         )
-    parent = path.parent
-    if not parent.is_dir():
-        raise ConfigError(f"{path}: output directory {str(parent)!r} does not exist")
-    if path.is_dir():
-        raise ConfigError(f"{path}: is a directory; give a file name such as figure.png")
-    if not os.access(parent, os.W_OK):
-        raise ConfigError(f"{path}: output directory {str(parent)!r} is not writable")
-    check_name_length(path)
+    check_destination(path, "figure.png")
     return path, fmt
 
 

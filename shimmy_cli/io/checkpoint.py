@@ -35,6 +35,7 @@ __all__ = ["Checkpoint", "partial_directory", "sweep_key"]
 _FIELDS = ("amplitude", "omega", "status", "simulated_time", "periods")
 #: The file that says a directory is shimmy's own checkpoint directory.
 MARKER = ".shimmy-checkpoints"
+_DAMAGED = "not a readable checkpoint ({}); it was damaged or replaced: run without --resume to start again"
 #: Checkpoint locks this process holds: real path of the directory -> file descriptor.
 _HELD: dict[str, int] = {}
 
@@ -113,7 +114,7 @@ class Checkpoint:
                     "(the directory is then replaced)"
                 )
             for path in sorted(self.directory.glob("batch_*.npz")):
-                self._check(path)  # every batch readable and of this run, before any is used
+                self._verified(path)  # every batch readable and of this run, before any is used
             self.resumed = self.count()
             return
         if self.directory.exists():
@@ -161,18 +162,20 @@ class Checkpoint:
         path = self.directory / f"batch_{index:06d}.npz"
         if not path.exists():
             return None
-        try:
-            return self._read(path, points)
-        except ConfigError:
-            raise
-        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+        data = self._verified(path)
+        if not np.array_equal(data["points"], points, equal_nan=True):
             raise ConfigError(
-                f"{path}: not a readable checkpoint ({type(exc).__name__}); it was damaged or "
-                "replaced: run without --resume to start again"
-            ) from None
+                f"{path}: this batch was computed for other grid points; run without "
+                "--resume to start again"
+            )
+        out = tuple(data[f] for f in _FIELDS)
+        if any(a.shape[0] != points.shape[0] for a in out) or out[0].ndim != 2:
+            raise ConfigError(f"{path}: {_DAMAGED.format('arrays of the wrong shape')}")
+        return out[0], out[1], out[2].astype(object), out[3], out[4]
 
-    def _check(self, path: Path) -> None:
-        """A saved batch must be a readable checkpoint of this run."""
+    def _verified(self, path: Path) -> dict[str, np.ndarray]:
+        """The arrays of a saved batch of this run; a damaged one, or one of another run, is
+        a ConfigError naming the file."""
         try:
             with np.load(path, allow_pickle=False) as data:
                 if "key" not in data or str(data["key"]) != self.key:
@@ -180,34 +183,11 @@ class Checkpoint:
                         f"{path}: this batch belongs to another run (another config or "
                         "settings); run without --resume to start again"
                     )
-                missing = [f for f in (*_FIELDS, "points") if f not in data]
-                if missing:
-                    raise KeyError(missing[0])
+                return {f: data[f] for f in (*_FIELDS, "points")}
         except ConfigError:
             raise
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-            raise ConfigError(
-                f"{path}: not a readable checkpoint ({type(exc).__name__}); it was damaged or "
-                "replaced: run without --resume to start again"
-            ) from None
-
-    def _read(self, path: Path, points: np.ndarray) -> tuple[np.ndarray, ...]:
-        with np.load(path, allow_pickle=False) as data:
-            if "key" not in data or str(data["key"]) != self.key:
-                raise ConfigError(
-                    f"{path}: this batch belongs to another run (another config or settings); "
-                    "run without --resume to start again"
-                )
-            if not np.array_equal(data["points"], points, equal_nan=True):
-                raise ConfigError(
-                    f"{path}: this batch was computed for other grid points; run without "
-                    "--resume to start again"
-                )
-            out = tuple(data[f] for f in _FIELDS)
-        rows = points.shape[0]
-        if any(a.shape[0] != rows for a in out) or out[0].ndim != 2:
-            raise ValueError("arrays of the wrong shape")
-        return out[0], out[1], out[2].astype(object), out[3], out[4]
+            raise ConfigError(f"{path}: {_DAMAGED.format(type(exc).__name__)}") from None
 
     def save(self, index: int, points: np.ndarray, arrays: tuple[np.ndarray, ...]) -> None:
         """Save batch ``index`` (computed at ``points``) atomically."""

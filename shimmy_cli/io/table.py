@@ -18,7 +18,14 @@ from shimmy_cli.io.atomic import atomic_path
 if TYPE_CHECKING:
     import pandas as pd
 
-__all__ = ["FORMATS", "check_name_length", "read_metadata", "resolve_output", "write_table"]
+__all__ = [
+    "FORMATS",
+    "check_destination",
+    "check_name_length",
+    "read_metadata",
+    "resolve_output",
+    "write_table",
+]
 
 FORMATS = {".parquet": "parquet", ".csv": "csv"}
 METADATA_KEY = b"shimmy"
@@ -44,15 +51,21 @@ def resolve_output(path: str | Path, fmt: str | None = None) -> tuple[Path, str]
             f"{path}: --format {fmt} would write {fmt.upper()} into a file named "
             f"{path.suffix}; give a matching suffix or leave --format out"
         )
+    check_destination(path, "results.parquet")
+    return path, fmt
+
+
+def check_destination(path: Path, example: str) -> None:
+    """An output path's directory exists and is writable, the path is no directory, and its
+    name leaves room for shimmy's temporary suffixes; ``example`` is a name to suggest."""
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise ConfigError(f"{path}: output directory {str(parent)!r} does not exist")
     if path.is_dir():
-        raise ConfigError(f"{path}: is a directory; give a file name such as results.parquet")
+        raise ConfigError(f"{path}: is a directory; give a file name such as {example}")
     if not os.access(parent, os.W_OK):
         raise ConfigError(f"{path}: output directory {str(parent)!r} is not writable")
     check_name_length(path)
-    return path, fmt
 
 
 #: Characters shimmy adds to an output's name: ``.partial`` for checkpoints, and the
