@@ -1142,10 +1142,37 @@ def _finish(
             if not twin:
                 kept.append(int(i))
         keep.extend(kept)
-    idx = np.array(sorted(keep))
+    idx = np.array(sorted(keep), dtype=int)
     rows, x, omega, converged = rows[idx], x[idx], omega[idx], converged[idx]
+    # the rest state polished into a "cycle" (amplitude ~1e-300) is none; and a cycle is
+    # converged only if it solves the one-harmonic equations, checked here on their own
+    size = np.abs(x).max(axis=1) if x.size else np.zeros(0)
+    real = size > _S_FLOOR * 1e50
+    rows, x, omega, converged = rows[real], x[real], omega[real], converged[real]
+    converged = converged & (_one_harmonic_residual(model, vel[rows], omega, x) <= 1e-8)
     stable, gain = _stability(eq, x, omega, vel[rows])
     return _Cycles(rows, omega, gain, x, stable, converged)
+
+
+def _one_harmonic_residual(
+    model: ShimmyModel, vel: np.ndarray, omega: np.ndarray, x: np.ndarray
+) -> np.ndarray:
+    """|Z X| against the size of its terms, Z = i Omega M + K0 + V K1 + sum_j N_j d_j c_j^T
+    (the equations (HB)), per cycle; computed from the model alone."""
+    if x.shape[0] == 0:
+        return np.zeros(0)
+    inertia = 1j * omega[:, None] * (x @ model.mass.T)
+    linear = x @ model.stiffness.T + vel[:, None] * (x @ model.stiffness_velocity.T)
+    total = inertia + linear
+    scale = np.abs(inertia) + np.abs(linear)
+    for e in model.elements:
+        s = x @ e.input  # c . X, complex
+        with np.errstate(all="ignore"):
+            term = (e.describing(np.abs(s)) * s)[:, None] * e.output[None, :]
+        total = total + term
+        scale = scale + np.abs(term)
+    with np.errstate(all="ignore"):
+        return np.nan_to_num(np.abs(total).max(axis=1) / scale.max(axis=1), nan=np.inf)
 
 
 def _stability(
