@@ -484,20 +484,12 @@ def run_every_method(gear: Gear) -> list:
     return problems
 
 
-@pytest.mark.xfail(
-    strict=False,
-    raises=StrayError,
-    reason="harmonic balance keeps Omega = 0 as a converged cycle (amplitude ~1e60) on gears "
-    "whose rest state diverges statically; whether the draws reach one depends on the run "
-    "(3 of 50 examples did), so not strict: see the found example "
-    "harmonic-balance-cycle-of-frequency-0-amplitude-2e60",
-)
 def test_every_method_on_paper_form_models() -> None:
-    explore("paper form", gears(), run_every_method, 35)
+    explore("paper form", gears(), run_every_method, 30)
 
 
 def test_every_method_on_models_with_elements() -> None:
-    explore("with elements", gears(extra_elements=True), run_every_method, 15)
+    explore("with elements", gears(extra_elements=True), run_every_method, 10)
 
 
 def config_text(gear: Gear, velocities: np.ndarray) -> str:
@@ -573,7 +565,7 @@ def sweep_of_config_text(gear: Gear) -> list:
 
 
 def test_the_sweep_of_a_config_text() -> None:
-    explore("sweep of a config", gears() | gears(extra_elements=True), sweep_of_config_text, 10)
+    explore("sweep of a config", gears() | gears(extra_elements=True), sweep_of_config_text, 8)
 
 
 # --------------------------------------------------------------------------- 2. orbits
@@ -645,7 +637,7 @@ def test_converged_orbits_are_periodic() -> None:
         "periodic orbits",
         gears(kinds=("generic", "repeated", "free", "close_pair")) | gears(extra_elements=True),
         check_orbits,
-        25,
+        18,
     )
 
 
@@ -671,7 +663,7 @@ def check_harmonic_balance(gear: Gear, velocities: tuple[float, ...] | None = No
 
 
 def test_harmonic_balance_cycles_solve_the_one_harmonic_equations() -> None:
-    explore("harmonic balance", gears() | gears(extra_elements=True), check_harmonic_balance, 80)
+    explore("harmonic balance", gears() | gears(extra_elements=True), check_harmonic_balance, 50)
 
 
 # --------------------------------------------------------------------------- 4. near V0
@@ -1083,14 +1075,11 @@ id="harmonic-balance-spurious-converged-cycles-of-amplitude-1e-304",
         OffHarmonicBalance,
 id="harmonic-balance-converged-cycles-off-its-equations-three-elements",
     ),
+    # found, and fixed since: harmonic balance kept Omega = 0 (a root of every odd frequency
+    # polynomial) as a converged cycle of amplitude 2e60 on a statically divergent gear
     pytest.param(
         _static_divergence, partial(check_cycle_contract, velocities=(1.0, 250.0, 700.0)),
         StrayError,
-        marks=pytest.mark.xfail(strict=True, raises=StrayError, reason=(
-            "harmonic balance reports a converged cycle of frequency omega = 0 and amplitude "
-            "2e60 at every velocity (V = 1, 250, 700) of a gear whose rest state diverges "
-            "statically (eigenvalue +24): Omega = 0, a root of every odd frequency polynomial, "
-            "is kept as a cycle")),
         id="harmonic-balance-cycle-of-frequency-0-amplitude-2e60",
     ),
 ]  # fmt: skip

@@ -338,10 +338,13 @@ def _single_element_cycles(model: ShimmyModel, vel: np.ndarray) -> _Cycles:
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = -_polyval_iw(p[rows], omega) / _polyval_iw(q[rows], omega)
     grid = None if element.degree is not None else _inversion_grid(element)
+    # Omega ~ 0 is a root of every odd h(Omega): a static deflection, not a cycle
+    scale = np.linalg.norm(a, axis=(-2, -1))[rows]
     keep = (
         np.isfinite(ratio)
         & _admissible(element, ratio.real, grid)
         & (np.abs(ratio.imag) <= 1e-6 * np.abs(ratio))
+        & (omega > 1e-7 * scale)
     )
     rows, omega, gain = rows[keep], omega[keep], ratio.real[keep]
     if rows.size == 0:
