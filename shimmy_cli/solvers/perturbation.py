@@ -148,7 +148,8 @@ class MultipleScalesResult:
     def cycle_side(self) -> str:
         """Side of V0 on which a* > 0: ``above`` iff b_R and gamma_R (generally, Re Gamma at
         the smallest amplitude) have opposite signs."""
-        lead = self.gamma.real if self.quadratic else self.leading_sign()
+        # Re Gamma 0 at every amplitude (no element acts on the mode): taken as positive
+        lead = self.gamma.real if self.quadratic else (self.leading_sign() or 1.0)
         return "above" if self.beta_per_velocity.real * lead < 0 else "below"
 
     @property

@@ -55,7 +55,7 @@ def crossing_record(model: ShimmyModel, crossing: Crossing) -> dict[str, Any]:
         return record
     record.update(
         criticality=ms.criticality,
-        cycle_side=ms.cycle_side if ms.quadratic else _cycle_side(ms),
+        cycle_side=ms.cycle_side,
         alpha=_pair(ms.alpha),
         beta_per_velocity=_pair(ms.beta_per_velocity),
         gamma=_pair(ms.gamma),
@@ -68,12 +68,6 @@ def crossing_record(model: ShimmyModel, crossing: Crossing) -> dict[str, Any]:
         )
     record.update(_element_contributions(model, ms))
     return record
-
-
-def _cycle_side(ms: MultipleScalesResult) -> str:
-    """Where the smallest first-order cycle lies: V - V0 = -Re Gamma(a) / b_R."""
-    lead = ms.leading_sign() or 1.0
-    return "above" if -lead / ms.beta_per_velocity.real > 0 else "below"
 
 
 #: The reference cycle of the element contributions lies this fraction of V0 from V0.
@@ -89,7 +83,7 @@ def _element_contributions(model: ShimmyModel, ms: MultipleScalesResult) -> dict
     folds are where V(a) turns (a stable and an unstable cycle meet)."""
     from shimmy_cli.solvers.perturbation import _amplitude_grid
 
-    side = 1.0 if (ms.cycle_side if ms.quadratic else _cycle_side(ms)) == "above" else -1.0
+    side = 1.0 if ms.cycle_side == "above" else -1.0
     v_ref = ms.V0 * (1.0 + side * REFERENCE_OFFSET)
     cycles = perturbation_cycles(ms, np.array([v_ref]))
     out = ms.output_state
