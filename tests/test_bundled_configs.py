@@ -28,7 +28,9 @@ def assert_same_table(today: pd.DataFrame, before: pd.DataFrame) -> None:
         if pd.api.types.is_numeric_dtype(old) and pd.api.types.is_numeric_dtype(new):
             a, b = old.to_numpy(dtype=float), new.to_numpy(dtype=float)
             np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=col)
-            np.testing.assert_allclose(b, a, rtol=1e-12, atol=0.0, err_msg=col)
+            # |mu_trivial - 1| is a difference of numbers near 1: rounding, held absolutely
+            atol = 1e-12 if col == "floquet_trivial_error" else 0.0
+            np.testing.assert_allclose(b, a, rtol=1e-12, atol=atol, err_msg=col)
         else:
             assert old.fillna("").astype(str).tolist() == new.fillna("").astype(str).tolist(), col
 

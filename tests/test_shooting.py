@@ -235,3 +235,35 @@ def test_sweep_branches_are_ranks_within_each_velocity():
         ok = group[group.status == "ok"]
         assert (np.diff(ok.sort_values("branch").amp_q1_dot) > 0).all()
     assert frame.attrs["folds"] == [(1.47, 1.475)]
+
+
+def _near_neutral_oscillator() -> ShimmyModel:
+    """x'' + (1 - V / 100) x' + x + |x'| x' = 0: V0 = 100, and one harmonic of
+    |v| v (8 a^2 / (3 pi)) gives the cycle a_v = 3 pi (V / 100 - 1) / 8 to first order."""
+    return ShimmyModel.from_damper(
+        np.eye(2), np.array([[1.0, 1.0], [-1.0, 0.0]]), np.array([[-0.01, 0.0], [0.0, 0.0]]),
+        np.array([1.0, 0.0]), 0, 1.0, ("v", "x"), 1,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("distance", [1e-9, 1e-7, 1e-5, 1e-3])
+def test_a_nearly_neutral_orbit_is_accepted_only_with_its_right_amplitude(distance):
+    # Near V0 the return map is within 2 sigma T of the identity, so a residual of 1e-9
+    # admitted orbits of half the amplitude; the Newton step now bounds the error instead.
+    model = _near_neutral_oscillator()
+    v = 100.0 * (1.0 + distance)
+    expected = 3 * np.pi * distance / 8
+    guesses = np.array([[0.0, f * expected] for f in (0.5, 1.0, 1.25)])
+    r = shoot(model, np.full(3, v), guesses, np.full(3, 2 * np.pi))
+    got = r.amplitude[r.converged, 0]
+    # first-order closed form: relative error O(distance); the orbit itself to 1e-7 / (2 sigma T)
+    assert np.all(np.abs(got / expected - 1) < 1e-3 + 2 * distance), (got, expected)
+    if distance >= 1e-5:
+        assert r.converged.all()
+
+
+def test_no_orbit_of_nonzero_amplitude_exactly_at_v0():
+    model = _near_neutral_oscillator()
+    r = shoot(model, np.full(2, 100.0), np.array([[0.0, 1e-9], [0.0, 1e-6]]), np.full(2, 2 * np.pi))
+    assert not r.converged.any()
+    assert all("nearly neutral" in reason or "collapsed" in reason for reason in r.reason)

@@ -50,7 +50,10 @@ class ShootingSettings:
     steps_per_period : int
         RK4 steps per period (even), at least; more near V0 (``steps_for_accuracy``).
     tol : float
-        Converged when max_k |phi_{T/2}(x0) + x0|_k <= tol max_k |x0_k|.
+        Converged when max_k |phi_{T/2}(x0) + x0|_k <= tol max_k |x0_k| ...
+    step_tol : float
+        ... and the next Newton step changes x0 and T by at most this fraction: near V0 the
+        orbit is nearly neutral, and a small residual alone admits a wrong amplitude.
     max_iterations : int
         Newton iterations before ``not_converged``.
     continuation_passes : int
@@ -59,6 +62,7 @@ class ShootingSettings:
 
     steps_per_period: int = 64
     tol: float = 1e-9
+    step_tol: float = 1e-7
     max_iterations: int = 30
     continuation_passes: int = 200
 
@@ -237,6 +241,7 @@ def shoot(
     multipliers = np.full((p, n), np.nan, dtype=complex)
     reason = np.full(p, None, dtype=object)
     residual = np.full(p, np.inf)
+    step_size = np.full(p, np.inf)
     active = np.arange(p)
     neutral = neutral_mode_count(model, vel)  # free coordinates: multiplier 1, growth 0
     group = _groups(model, vel, t, settings, elements, neutral)
@@ -261,8 +266,34 @@ def shoot(
         res = np.abs(res_vec).max(axis=0) / np.maximum(scale, 1e-300)
         residual[active] = res
         finite = np.all(np.isfinite(res_vec), axis=0) & np.all(np.isfinite(phi), axis=(0, 1))
-        ok = finite & (res <= settings.tol)
         collapsed = finite & (scale < 1e-8 * size0[active])
+        # Newton step: columns of Phi + I for the free states, x'(T/2) / 2 for T (x_m(0) = 0)
+        trial = finite & ~collapsed
+        delta = np.zeros((active.size, n))
+        if trial.any():
+            jac = np.moveaxis(phi[:, :, trial], -1, 0) + np.eye(n)
+            jac[:, :, m] = 0.5 * f_end[:, trial].T
+            rhs = -res_vec[:, trial].T
+            with np.errstate(over="ignore", invalid="ignore"):
+                try:
+                    delta[trial] = np.linalg.solve(jac, rhs[..., None])[..., 0]
+                except np.linalg.LinAlgError:
+                    delta[trial] = [_least_squares(j, r) for j, r in zip(jac, rhs, strict=True)]
+        # a small residual is not enough near V0, where the orbit is nearly neutral: the
+        # next Newton step (the error estimate of x0 and T) must be small too
+        with np.errstate(invalid="ignore"):
+            dx = np.abs(np.where(np.arange(n)[None, :] == m, 0.0, delta)).max(axis=1)
+            step_error = np.maximum(dx / np.maximum(scale, 1e-300), np.abs(delta[:, m]) / t[active])
+        step_size[active] = step_error
+        conditioned = (step_error <= settings.step_tol) | (neutral > 0)  # free coordinate
+        ok = finite & (res <= settings.tol) & conditioned
+        if ok.any():
+            # the Newton step itself is rounding where the orbit is neutral to rounding (at
+            # V0): a nontrivial multiplier within eps / step_tol of 1 leaves x0 undetermined
+            mu = np.sort(np.abs(np.linalg.eigvals(np.moveaxis(phi[:, :, ok], -1, 0)) ** 2 - 1))
+            neutral_orbit = mu[:, min(1 + neutral, n - 1)] < _NEUTRAL_ORBIT / settings.step_tol
+            step_size[active[np.flatnonzero(ok)[neutral_orbit]]] = np.inf
+            ok[np.flatnonzero(ok)[neutral_orbit]] = False
         if ok.any():
             ids = active[ok]
             for sel, xs, fs, h in samples.values():
@@ -283,14 +314,7 @@ def shoot(
         active = active[keep]
         if it == settings.max_iterations or active.size == 0:
             break
-        # Newton step: columns of Phi + I for the free states, x'(T/2) / 2 for T (x_m(0) = 0)
-        jac = np.moveaxis(phi[:, :, keep], -1, 0) + np.eye(n)
-        jac[:, :, m] = 0.5 * f_end[:, keep].T
-        rhs = -res_vec[:, keep].T
-        try:
-            delta = np.linalg.solve(jac, rhs[..., None])[..., 0]
-        except np.linalg.LinAlgError:
-            delta = np.array([_least_squares(j, r) for j, r in zip(jac, rhs, strict=True)])
+        delta = delta[keep]
         dt = delta[:, m].copy()
         delta[:, m] = 0.0
         # damped step: T changes by at most 20 %, the state by at most half its size
@@ -307,13 +331,16 @@ def shoot(
     for i in np.flatnonzero(left):
         reason[i] = (
             f"no convergence in {settings.max_iterations} Newton iterations "
-            f"(residual {residual[i]:.2g}; near V0 the orbit is nearly neutral and the "
-            "Newton matrix nearly singular)"
+            f"(residual {residual[i]:.2g}, next step {step_size[i]:.2g} of the state; near V0 "
+            "the orbit is nearly neutral and its amplitude is set by rounding)"
         )
     return _orbits(
         vel, x0.T, t, amplitude, multipliers, done, iterations, reason, cd, velocity_index, neutral
     )
 
+
+#: 10 eps: a multiplier this close to 1, over step_tol, is 1 to rounding.
+_NEUTRAL_ORBIT = 10 * np.finfo(float).eps
 
 #: Times more steps per period for a regularized friction: at 64 steps the Floquet
 #: multipliers of a friction gear were 40 % off (a cycle called stable that is not), at 512

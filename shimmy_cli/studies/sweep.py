@@ -44,8 +44,8 @@ from shimmy_cli.solvers.linear import (
     Crossing,
     critical_speeds,
     critical_speeds_batch,
+    margin_of,
     neutral_mode_count,
-    stability_margin,
 )
 from shimmy_cli.solvers.perturbation import (
     limit_cycle_amplitude,
@@ -530,12 +530,18 @@ def _rows(
     return rows
 
 
+#: A growth rate within this fraction of the spectral radius is V0 itself, to rounding.
+_BOUNDARY = 1e-13
+
+
 def _without_cycle(
     model: ShimmyModel, v: np.ndarray, neutral: int
 ) -> tuple[np.ndarray, np.ndarray]:
     """Status and amplitude where a method finds no cycle: ``no_cycle`` (amplitude 0) if the
-    gear is linearly stable, else ``diverged`` (nothing bounds the growth; amplitude NaN)."""
-    stable = stability_margin(model, v, neutral) < 0
+    gear is linearly stable, else ``diverged`` (nothing bounds the growth; amplitude NaN).
+    At V0 to rounding the cycle has shrunk to amplitude 0: ``no_cycle`` too."""
+    spectra = np.linalg.eigvals(model.state_matrix(v))
+    stable = margin_of(spectra, neutral) <= _BOUNDARY * np.abs(spectra).max(axis=-1)
     status = np.where(stable, "no_cycle", "diverged").astype(object)
     amplitude = np.where(stable[:, None], 0.0, np.full((v.size, model.n_states), np.nan))
     return status, amplitude
