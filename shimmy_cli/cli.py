@@ -702,6 +702,9 @@ def simulate(
             raise ConfigError(f"--duration: expected a simulated time > 0 s, got {duration}")
         out = resolve_output(output) if output is not None else None
         if plot is not None:
+            from shimmy_cli.plotting import require_matplotlib
+
+            require_matplotlib("--plot")  # before the simulation, not after it
             resolve_output(plot.with_suffix(".csv"))  # the directory must exist
             if plot.suffix.lower() not in {".png", ".svg", ".pdf"}:
                 raise ConfigError(f"--plot {plot}: expected a .png, .svg or .pdf file")
@@ -903,8 +906,9 @@ def plot_table(
 
         from shimmy_cli.errors import ConfigError
         from shimmy_cli.io.table import read_metadata
-        from shimmy_cli.plotting import plot_amplitudes
+        from shimmy_cli.plotting import plot_amplitudes, require_matplotlib
 
+        require_matplotlib("shimmy plot")
         if not table.is_file():
             raise ConfigError(f"{table}: table not found")
         suffix = table.suffix.lower()

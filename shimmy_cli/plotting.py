@@ -14,7 +14,9 @@ against one parameter, or the first shimmy speed over two.
 
 matplotlib is imported only inside these functions, and only its object-oriented API with
 the Agg canvas is used: no pyplot, so a call neither needs a display nor changes the
-caller's pyplot backend or figures.
+caller's pyplot backend or figures. It is an optional dependency (the ``plot`` extra):
+without it every function here raises :class:`~shimmy_cli.errors.ConfigError` saying which
+extra to install (:func:`require_matplotlib`).
 """
 
 from __future__ import annotations
@@ -44,7 +46,11 @@ __all__ = [
     "plot_amplitudes",
     "plot_chart",
     "plot_history",
+    "require_matplotlib",
 ]
+
+#: What to install for figures (the distribution's ``plot`` extra).
+PLOT_EXTRA = "pip install 'landing-gear-shimmy[plot]'"
 
 #: Figure formats by (lower-case) suffix.
 FIGURE_FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
@@ -75,6 +81,28 @@ _METHOD_LABEL = {
     "time_domain": "time domain",
     "shooting": "shooting",
 }
+
+
+def require_matplotlib(what: str = "a figure") -> None:
+    """Check that matplotlib can be imported.
+
+    Parameters
+    ----------
+    what : str
+        What needs it, for the message (``"shimmy plot"``, ``"--plot"``).
+
+    Raises
+    ------
+    ConfigError
+        matplotlib is not installed; the message names the ``plot`` extra to install.
+    """
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise ConfigError(
+            f"{what} needs matplotlib, which is not installed: {PLOT_EXTRA} "
+            "(or pip install -e \".[plot]\" in a checkout)"
+        ) from None
 
 
 # --------------------------------------------------------------------------- amplitude plot
@@ -187,6 +215,7 @@ def amplitude_figure(
     """
     import pandas as pd
 
+    require_matplotlib()
     if not isinstance(frame, pd.DataFrame):
         raise ConfigError(
             f"frame: expected a pandas DataFrame (a sweep table), got {type(frame).__name__}"
@@ -603,6 +632,7 @@ def history_figure(
     ConfigError
         As for :func:`plot_history`.
     """
+    require_matplotlib()
     t, x, names = _check_history(t, states, names)
     pair = _resolve_phase(phase, names)
 
@@ -711,6 +741,7 @@ def _resolve_phase(
 
 def _check_output(path: str | Path) -> tuple[Path, str]:
     """The figure format from the suffix, and an existing, writable directory."""
+    require_matplotlib()
     path = Path(path)
     fmt = FIGURE_FORMATS.get(path.suffix.lower())
     if fmt is None:
@@ -845,6 +876,7 @@ def chart_figure(
     ConfigError
         As for :func:`plot_chart`.
     """
+    require_matplotlib()
     data, names = _check_chart(chart, parameters)
     if y is not None and x is None:
         raise ConfigError(f"y: give x as well (the horizontal axis) to plot over {y!r}")
@@ -1186,6 +1218,7 @@ def diagram_figure(
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
+    require_matplotlib()
     missing = [c for c in ("branch", "kind", "V", "stability", "label") if c not in frame.columns]
     if missing:
         raise ConfigError(f"the diagram table lacks the columns {', '.join(missing)}")

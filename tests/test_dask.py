@@ -125,5 +125,5 @@ def test_executor_table_and_errors(tmp_path, monkeypatch):
             "tcp://127.0.0.1:9",
         ],
     )
-    assert r.exit_code == 2 and "pip install 'shimmy[dask]'" in r.stderr
+    assert r.exit_code == 2 and "pip install 'landing-gear-shimmy[dask]'" in r.stderr
     assert not (tmp_path / "t.parquet").exists()

@@ -770,7 +770,7 @@ def dask_client(address: str) -> Any:
         from distributed import Client
     except ImportError:
         raise ConfigError(
-            "a Dask scheduler needs dask.distributed: pip install 'shimmy[dask]'"
+            "a Dask scheduler needs dask.distributed: pip install 'landing-gear-shimmy[dask]'"
         ) from None
     check_scheduler_address(address)
     _quiet_dask_logs()
