@@ -53,8 +53,11 @@ app = typer.Typer(
     name="shimmy",
     help="Predict landing-gear wheel shimmy: critical speeds and limit-cycle amplitudes.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,  # shimmy --install-completion (bash, zsh, fish, PowerShell)
     pretty_exceptions_enable=False,
+    # plain help: help texts are shown as written ("[sweep.parameters]" is no markup tag) and
+    # flags show no value type (a flag takes no value)
+    rich_markup_mode=None,
 )
 
 T = TypeVar("T")

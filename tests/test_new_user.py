@@ -9,8 +9,10 @@ import sys
 import tomllib
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
+from shimmy_cli import __version__
 from shimmy_cli.cli import app
 from tests.conftest import CONFIGS
 
@@ -36,8 +38,6 @@ def test_distribution_name_is_not_the_other_projects():
     # "shimmy" on the package index is an unrelated reinforcement-learning project
     assert project["name"] == "landing-gear-shimmy"
     assert project["scripts"] == {"shimmy": "shimmy_cli.cli:main"}
-    from shimmy_cli import __version__
-
     assert importlib.metadata.version("landing-gear-shimmy") == __version__
 
 
@@ -107,3 +107,57 @@ def test_plot_without_matplotlib_says_which_extra(tmp_path, monkeypatch):
     r = invoke("simulate", CONFIGS / "nose_gear.toml", "--velocity", "600", "--plot", "h.png")
     assert r.exit_code == 2 and "--plot needs matplotlib" in r.stderr
     assert not (tmp_path / "a.png").exists()
+
+
+# --------------------------------------------------------------------------- help and completion
+
+
+def commands():
+    import typer.main
+
+    return typer.main.get_command(app).commands
+
+
+@pytest.mark.parametrize("name", sorted(commands()))
+def test_help_shows_every_help_text_as_written(name):
+    r = runner.invoke(app, [name, "--help"], env={"COLUMNS": "200"}, terminal_width=200)
+    assert r.exit_code == 0, r.output
+    shown = " ".join(r.stdout.split())
+    command = commands()[name]
+    texts = [p.help for p in command.params if getattr(p, "help", None)]
+    texts.append(" ".join(command.help.split("\n\n")[0].split()))
+    for text in texts:
+        for bracket in re.findall(r"\[[^\]]*\]", text):  # "[sweep.parameters]" is no markup
+            assert bracket in shown, (name, bracket)
+    assert "<bool>" not in shown  # a flag takes no value
+
+
+def test_critical_speed_help_names_the_tables():
+    r = runner.invoke(app, ["critical-speed", "--help"], terminal_width=200)
+    assert "With [sweep.parameters] or [sweep.samples]: write the stability chart" in " ".join(
+        r.stdout.split()
+    )
+
+
+def test_shell_completion_is_on():
+    r = runner.invoke(app, ["--help"])
+    assert "--install-completion" in r.stdout and "--show-completion" in r.stdout
+    env = {"_SHIMMY_COMPLETE": "complete_bash", "COMP_WORDS": "shimmy cri", "COMP_CWORD": "1"}
+    r = runner.invoke(app, [], env=env, prog_name="shimmy")
+    assert r.stdout.split() == ["critical-speed"]
+
+
+def test_version_starts_fast():
+    """`shimmy --version` imports no numerical library nor the API's modules (checked in a
+    fresh interpreter): its start-up does not grow with the package."""
+    import subprocess
+
+    code = (
+        "import sys; sys.argv = ['shimmy', '--version']\n"
+        "import shimmy_cli.cli as cli\n"
+        "try:\n    cli.main()\nexcept SystemExit:\n    pass\n"
+        "heavy = ('numpy', 'pandas', 'scipy', 'pydantic', 'matplotlib', 'numba', 'rich')\n"
+        "print('heavy:' + ','.join(m for m in heavy if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.splitlines() == [f"shimmy {__version__}", "heavy:"], out.stdout
