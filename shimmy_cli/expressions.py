@@ -266,6 +266,7 @@ class Formula:
         self.text = text
         self.variable = variable
         tree = _tree(_parse(text).body, text, variable, parameters)
+        self.tree = tree  # nodes ("op", operands...), parameters replaced by their values
         self._value = _evaluator(tree)
         self._slope = _evaluator(_derivative(tree))
 

@@ -22,6 +22,8 @@ left out of the settling test.
 
 from __future__ import annotations
 
+import os
+import sys
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -410,11 +412,48 @@ def time_history(
         for key, value in values.items():
             point[f"law{j}:{key}"] = value
     coef = {**point, **_rk4_coefficients(point["a"], point["b"], np.array([h]), elements.inputs)}
+    coef["h"] = np.array([h])
     buf = np.empty((n_steps + 1, model.n_states, 1))
     buf[0, :, 0] = np.asarray(initial_state, dtype=float).reshape(-1)
-    with np.errstate(over="ignore", invalid="ignore"):
-        _rk4_steps(coef, buf, None, elements)  # the sweep's stepper
+    kernels = compiled_kernels(n_steps, n_steps)
+    if kernels is not None:  # the sweep's stepper, compiled
+        laws = kernels.law_arrays(elements, 1)
+        kernels.window(
+            coef, laws, buf[0], coef["h"], np.zeros(1), m, n_steps, buf, np.empty_like(buf)
+        )
+    else:
+        with np.errstate(over="ignore", invalid="ignore"):
+            _rk4_steps(coef, buf, None, elements)  # the sweep's stepper
     return np.linspace(0.0, duration, n_steps + 1), buf[:, :, 0]
+
+
+#: Estimated seconds of numpy work past which loading the compiled kernels (numba's import
+#: and its cached code, about 1.5 s once per process) pays.
+KERNEL_BREAK_EVEN = 1.0
+
+
+def compiled_kernels(step_points: float = np.inf, sequential_steps: float = np.inf):
+    """The compiled kernels module where it pays, else None (the numpy steps).
+
+    ``SHIMMY_KERNELS=numba`` or ``numpy`` forces the choice; by default the kernels run once
+    loaded in this process, or where the work, ``step_points`` RK4 steps over all points in
+    ``sequential_steps`` batched steps, would take numpy more than KERNEL_BREAK_EVEN (numpy
+    costs ~15 us per batched step plus ~5 ns per point and step). Equal to 1e-12.
+    """
+    choice = os.environ.get("SHIMMY_KERNELS", "auto").strip().lower()
+    if choice == "numpy":
+        return None
+    loaded = sys.modules.get("shimmy_cli.solvers.kernels")
+    if loaded is not None:
+        return loaded
+    numpy_seconds = 15e-6 * sequential_steps + 5e-9 * step_points
+    if choice != "numba" and numpy_seconds < KERNEL_BREAK_EVEN:
+        return None
+    try:
+        from shimmy_cli.solvers import kernels
+    except ImportError:  # numba missing or broken: the numpy steps give the same numbers
+        return None
+    return kernels
 
 
 def _run_group(
@@ -464,19 +503,30 @@ def _run_group(
         "decaying": np.zeros(p, dtype=bool),
     }
     state.update(_rk4_coefficients(state["a"], state["b"], state["h"], elements.inputs))
+    kernels = compiled_kernels(p * steps, steps * float(np.max(state["min_windows"])) * 2)
+    if kernels is not None:
+        kernel_laws = kernels.law_arrays(elements, p)
+        state["params"] = kernel_laws.pop("params")  # per point: dropped with finished points
     window = 0
     while state["id"].size:
         window += 1
-        buf = np.empty((steps + 1, n, state["id"].size))  # contiguous: a view would stride
-        buf[0] = state["x"]
-        dbuf = np.empty_like(buf)
         h = state["h"]
-        with np.errstate(over="ignore", invalid="ignore"):  # a diverging point may overflow
-            x = _rk4_steps(state, buf, dbuf, elements)
         # inf and NaN of diverging points are expected in what follows
+        if kernels is not None:  # one compiled pass: steps, last three cycles, envelope
+            x, cycles, period, envelope = kernels.window(
+                state, {**kernel_laws, "params": state["params"]}, state["x"], h, state["t0"],
+                m, steps,
+            )  # fmt: skip
+        else:
+            buf = np.empty((steps + 1, n, state["id"].size))  # contiguous: a view would stride
+            buf[0] = state["x"]
+            dbuf = np.empty_like(buf)
+            with np.errstate(over="ignore", invalid="ignore"):  # a diverging point may overflow
+                x = _rk4_steps(state, buf, dbuf, elements)
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                cycles, period = _last_cycles(buf, dbuf, m, state["t0"], h)  # (3, n, P), (P,)
+                envelope = np.abs(buf).max(axis=0)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            cycles, period = _last_cycles(buf, dbuf, m, state["t0"], h)  # (3, n, P), (P,)
-            envelope = np.abs(buf).max(axis=0)
             verdict, cycle_amp, decaying = _judge(cycles, period, envelope, state, settings)
         verdict[(window < state["min_windows"]) & (verdict != _DIVERGED)] = _RUNNING
         verdict[(window >= state["max_windows"]) & (verdict == _RUNNING)] = _NOT_CONVERGED

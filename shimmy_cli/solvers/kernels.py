@@ -1,0 +1,490 @@
+"""Compiled kernels: the time domain's RK4 windows, with the cycle analysis fused in.
+
+A window integrates every point of a batch over K steps of the folded RK4 step of
+:func:`~shimmy_cli.solvers.time_domain._rk4_coefficients` and measures, on the way, what the
+settling test needs: the last three whole cycles' amplitudes (half of peak-to-peak on the
+cubic Hermite interpolant), their mean period, and the window's envelope. Nothing per step
+is stored, so a window costs its arithmetic, not numpy's dispatch or memory traffic.
+
+Every force law of :data:`~shimmy_cli.models.elements.LAWS` runs here: the closed laws by
+code, an ``expression`` law as a postfix program (:func:`expression_program`) that a small
+stack machine evaluates. The kernels are compiled by numba on first use and cached on disk
+(``NUMBA_CACHE_DIR`` or next to this file); where no cache directory is writable they are
+compiled in memory each run.
+
+Layouts follow the time domain's: per-point arrays carry the points on the last axis.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numba
+import numpy as np
+
+__all__ = ["LAW_CODES", "expression_program", "law_arrays", "window"]
+
+#: Code of each law in the kernels.
+LAW_CODES = {
+    "quadratic_damper": 0,
+    "power_damper": 1,
+    "coulomb": 2,
+    "freeplay": 3,
+    "cubic": 4,
+    "saturation": 5,
+    "expression": 6,
+}
+
+# stack-machine opcodes of an expression law
+_OPS = {"const": 0, "var": 1, "neg": 2, "+": 3, "-": 4, "*": 5, "/": 6, "**": 7}
+_CALLS = ("sqrt", "exp", "log", "sin", "cos", "tanh", "atan", "sinh", "abs", "sign")
+_CALL_BASE = 16
+#: Points integrated together: their coefficients (about 50 numbers each) stay in L1.
+CHUNK = 128
+
+
+def _jit(function=None, inline: str = "never"):
+    """numba.njit with an on-disk cache, or in memory where no cache can be written."""
+    if function is None:
+        return lambda f: _jit(f, inline)
+    options = dict(error_model="numpy", nogil=True, inline=inline)
+    try:
+        return numba.njit(cache=True, **options)(function)
+    except RuntimeError:  # no writable cache locator (a read-only install, no home)
+        warnings.warn("numba cannot cache here: kernels compile every run", stacklevel=2)
+        return numba.njit(**options)(function)
+
+
+def expression_program(tree: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """A formula tree (:mod:`shimmy_cli.expressions` nodes) as a postfix program: opcodes
+    and their constants, evaluated by the kernels' stack machine."""
+    ops: list[int] = []
+    consts: list[float] = []
+    todo: list[tuple[tuple, bool]] = [(tree, False)]
+    while todo:  # post-order without recursion
+        node, expanded = todo.pop()
+        op = node[0]
+        if op == "const":
+            ops.append(_OPS["const"])
+            consts.append(float(node[1]))
+        elif op == "var":
+            ops.append(_OPS["var"])
+            consts.append(0.0)
+        elif expanded:
+            code = _CALL_BASE + _CALLS.index(node[1]) if op == "call" else _OPS[op]
+            ops.append(code)
+            consts.append(0.0)
+        else:
+            todo.append((node, True))
+            children = node[2:3] if op == "call" else node[1:]
+            todo.extend((child, False) for child in reversed(children))
+    return np.array(ops, dtype=np.int64), np.array(consts, dtype=float)
+
+
+def law_arrays(elements, size: int) -> dict[str, np.ndarray]:
+    """The kernels' view of an :class:`~shimmy_cli.models.batch.ElementBatch`: law codes
+    (E,), two parameters per element and point (E, 2, P), expression programs (E, L)."""
+    from shimmy_cli.expressions import Formula
+
+    e = elements.count
+    codes = np.array([LAW_CODES[law] for law in elements.laws], dtype=np.int64)
+    params = np.zeros((e, 2, size))
+    programs = []
+    for j, (law, q) in enumerate(zip(elements.laws, elements.parameters, strict=True)):
+        if law == "power_damper":
+            params[j, 0] = q["exponent"]
+            params[j, 1] = q.get("regularization", 0.0)
+        elif law == "coulomb":
+            params[j, 0] = q["regularization"]
+        elif law == "freeplay":
+            params[j, 0] = q["gap"]
+        elif law == "saturation":
+            params[j, 0] = q["force"]
+            params[j, 1] = q["stiffness"]
+        if law == "expression":
+            text, constants = elements.expressions[j]
+            programs.append(expression_program(Formula(text, "s", constants).tree))
+        else:
+            programs.append((np.zeros(0, dtype=np.int64), np.zeros(0)))
+    length = max([1] + [len(p[0]) for p in programs])
+    ops = np.zeros((e, length), dtype=np.int64)
+    consts = np.zeros((e, length))
+    for j, (o, c) in enumerate(programs):
+        ops[j, : len(o)] = o
+        consts[j, : len(c)] = c
+    return {"codes": codes, "params": params, "ops": ops, "consts": consts}
+
+
+@_jit
+def _run_program(ops, consts, j, s, stack):
+    top = 0
+    for k in range(ops.shape[1]):
+        op = ops[j, k]
+        if op == 0:
+            stack[top] = consts[j, k]
+            top += 1
+        elif op == 1:
+            stack[top] = s
+            top += 1
+        elif op == 2:
+            stack[top - 1] = -stack[top - 1]
+        elif op < 16:
+            b = stack[top - 1]
+            a = stack[top - 2]
+            top -= 1
+            if op == 3:
+                stack[top - 1] = a + b
+            elif op == 4:
+                stack[top - 1] = a - b
+            elif op == 5:
+                stack[top - 1] = a * b
+            elif op == 6:
+                stack[top - 1] = a / b
+            else:
+                stack[top - 1] = a**b if a >= 0.0 or b == math.floor(b) else np.nan
+        else:
+            u = stack[top - 1]
+            fn = op - 16
+            if fn == 0:
+                v = math.sqrt(u) if u >= 0.0 else np.nan
+            elif fn == 1:
+                v = math.exp(u)
+            elif fn == 2:
+                v = math.log(u) if u > 0.0 else (-np.inf if u == 0.0 else np.nan)
+            elif fn == 3:
+                v = math.sin(u)
+            elif fn == 4:
+                v = math.cos(u)
+            elif fn == 5:
+                v = math.tanh(u)
+            elif fn == 6:
+                v = math.atan(u)
+            elif fn == 7:
+                v = math.sinh(u)
+            elif fn == 8:
+                v = abs(u)
+            else:
+                v = 0.0 if u == 0.0 else (math.copysign(1.0, u) if u == u else np.nan)
+            stack[top - 1] = v
+    return stack[0]
+
+
+@_jit
+def _unit(code, j, p, s, params, ops, consts, stack):
+    """unit_j(s) of element j at point p (the law over its gain)."""
+    if code == 0:
+        return s * abs(s)
+    if code == 4:
+        return s * s * s
+    if code == 1:
+        expo = params[j, 0, p]
+        reg = params[j, 1, p]
+        a = abs(s)
+        if reg > 0.0 and not a > reg:
+            return s * reg ** (expo - 1.0)
+        sign = 0.0 if s == 0.0 else math.copysign(1.0, s)
+        return sign * a**expo
+    if code == 2:
+        return math.tanh(s / params[j, 0, p])
+    if code == 3:
+        gap = params[j, 0, p]
+        if abs(s) > gap:
+            return s - gap * (0.0 if s == 0.0 else math.copysign(1.0, s))
+        return 0.0
+    if code == 5:
+        return math.tanh(params[j, 1, p] * s / params[j, 0, p])
+    return _run_program(ops, consts, j, s, stack)
+
+
+@_jit
+def _hermite_extrema(y0, y1, dy0, dy1, h):
+    """Highest and lowest value of the cubic Hermite interpolant on one step interval
+    (as :func:`~shimmy_cli.solvers.time_domain.hermite_extrema`)."""
+    top = max(y0, y1)
+    bottom = min(y0, y1)
+    if (dy0 < 0.0 or (dy0 == 0.0 and math.copysign(1.0, dy0) < 0)) == (
+        dy1 < 0.0 or (dy1 == 0.0 and math.copysign(1.0, dy1) < 0)
+    ):
+        return top, bottom
+    g0 = h * dy0
+    g1 = h * dy1
+    qa = 6.0 * (y0 - y1) + 3.0 * (g0 + g1)
+    qb = 6.0 * (y1 - y0) - 4.0 * g0 - 2.0 * g1
+    qc = g0
+    root = math.sqrt(max(qb * qb - 4.0 * qa * qc, 0.0))
+    q = -0.5 * (qb + math.copysign(root, qb))
+    s1 = q / qa
+    s2 = qc / q
+    s = s1 if (s1 >= 0.0 and s1 <= 1.0) else s2
+    linear = -qc / qb if abs(qb) > 0.0 else 0.5
+    if not (math.isfinite(s) and s >= 0.0 and s <= 1.0):
+        s = linear
+    s = min(max(s, 0.0), 1.0)
+    ss = s * s
+    sss = ss * s
+    value = (2 * sss - 3 * ss + 1) * y0 + (sss - 2 * ss + s) * g0
+    value += (3 * ss - 2 * sss) * y1 + (sss - ss) * g1
+    return max(top, value), min(bottom, value)
+
+
+@_jit
+def _laws(codes, params, ops, consts, stack, q, row, z, col, p0, p1):
+    """z[col + j] = unit_j(q[row + j]) for every element j, points p0..p1 (one loop per
+    element and law: the plain laws vectorize over the points)."""
+    for j in range(codes.shape[0]):
+        code = codes[j]
+        if code == 0:
+            for p in range(p0, p1):
+                s = q[row + j, p]
+                z[col + j, p] = s * abs(s)
+        elif code == 4:
+            for p in range(p0, p1):
+                s = q[row + j, p]
+                z[col + j, p] = s * s * s
+        else:
+            for p in range(p0, p1):
+                z[col + j, p] = _unit(code, j, p, q[row + j, p], params, ops, consts, stack)
+
+
+@_jit
+def _chunk(
+    step, rows, sigma, bt, codes, params, ops, consts, x, h, t0, m, steps, record, samples,
+    slopes, x_end, cycles, period, envelope,
+):  # fmt: skip
+    n, p_count = x.shape
+    e = codes.shape[0]
+    n_rows = rows.shape[0]
+    n_cols = step.shape[1]
+    stack = np.empty(max(ops.shape[1], 1))
+    q = np.empty((n_rows, p_count))  # s_1..s_4 (stage inputs), then A x
+    z = np.empty((n_cols, p_count))  # [x; g(s_1); ...; g(s_4)]
+    d = np.empty((n, p_count))  # x' at the current sample
+    x_prev = np.empty((n, p_count))
+    d_prev = np.empty((n, p_count))
+    top = np.empty((n, p_count))  # extremes of the Hermite interpolant on the last interval
+    bottom = np.empty((n, p_count))
+    # the last five upward crossings of x_m, in a ring: time, interval, and the extremes of
+    # the segment each opens (to the next crossing) and of its own and the next interval
+    ring_time = np.empty((5, p_count))
+    ring_at = np.zeros((5, p_count), dtype=np.int64)
+    seg_top = np.empty((5, n, p_count))
+    seg_bottom = np.empty((5, n, p_count))
+    two_top = np.empty((5, n, p_count))
+    two_bottom = np.empty((5, n, p_count))
+    cur_top = np.zeros((n, p_count))  # the newest crossing's open segment and pair
+    cur_bottom = np.zeros((n, p_count))
+    pair_top = np.zeros((n, p_count))
+    pair_bottom = np.zeros((n, p_count))
+    at = np.full(p_count, -10, dtype=np.int64)  # interval of the newest crossing
+    total = np.zeros(p_count, dtype=np.int64)
+    p0, p1 = 0, p_count  # a chunk's own arrays: loops from 0 vectorize
+    for i in range(n):
+        for p in range(p0, p1):
+            z[i, p] = x[i, p]
+            envelope[i, p] = abs(x[i, p])
+    for k in range(steps + 1):
+        # stage-1 inputs and A x, then x' = A x + sum_j b_j g_j(s_1): the sample's slope
+        for r in range(n_rows):
+            for p in range(p0, p1):
+                q[r, p] = rows[r, 0, p] * z[0, p]
+            for i in range(1, n):
+                for p in range(p0, p1):
+                    q[r, p] += rows[r, i, p] * z[i, p]
+        _laws(codes, params, ops, consts, stack, q, 0, z, n, p0, p1)
+        for i in range(n):
+            for p in range(p0, p1):
+                d[i, p] = q[4 * e + i, p]
+            for j in range(e):
+                for p in range(p0, p1):
+                    d[i, p] += bt[i, j, p] * z[n + j, p]
+        if record:
+            for i in range(n):
+                for p in range(p0, p1):
+                    samples[k, i, p] = z[i, p]
+                    slopes[k, i, p] = d[i, p]
+        if k > 0:
+            _interval(
+                x_prev, z, d_prev, d, h, t0, m, k - 1, top, bottom, envelope, ring_time,
+                ring_at, seg_top, seg_bottom, two_top, two_bottom, cur_top, cur_bottom,
+                pair_top, pair_bottom, at, total, p0, p1,
+            )  # fmt: skip
+        if k == steps:
+            break
+        # stages 2-4: each stage's inputs take the earlier stages' g
+        for j in range(e):
+            for ll in range(e):
+                for p in range(p0, p1):
+                    g = z[n + ll, p]
+                    q[e + j, p] += sigma[0, j, ll, p] * g
+                    q[2 * e + j, p] += sigma[1, j, ll, p] * g
+                    q[3 * e + j, p] += sigma[2, j, ll, p] * g
+        _laws(codes, params, ops, consts, stack, q, e, z, n + e, p0, p1)
+        for j in range(e):
+            for ll in range(e):
+                for p in range(p0, p1):
+                    g = z[n + e + ll, p]
+                    q[2 * e + j, p] += sigma[3, j, ll, p] * g
+                    q[3 * e + j, p] += sigma[4, j, ll, p] * g
+        _laws(codes, params, ops, consts, stack, q, 2 * e, z, n + 2 * e, p0, p1)
+        for j in range(e):
+            for ll in range(e):
+                for p in range(p0, p1):
+                    q[3 * e + j, p] += sigma[5, j, ll, p] * z[n + 2 * e + ll, p]
+        _laws(codes, params, ops, consts, stack, q, 3 * e, z, n + 3 * e, p0, p1)
+        # x+ = P(H) x + sum_i W_i g(s_i)
+        for i in range(n):
+            for p in range(p0, p1):
+                x_prev[i, p] = z[i, p]
+                d_prev[i, p] = d[i, p]
+        for i in range(n):
+            for p in range(p0, p1):
+                top[i, p] = step[i, 0, p] * x_prev[0, p]
+            for j in range(1, n_cols):
+                if j < n:
+                    for p in range(p0, p1):
+                        top[i, p] += step[i, j, p] * x_prev[j, p]
+                else:
+                    for p in range(p0, p1):
+                        top[i, p] += step[i, j, p] * z[j, p]
+        for i in range(n):
+            for p in range(p0, p1):
+                z[i, p] = top[i, p]
+    for i in range(n):
+        for p in range(p0, p1):
+            x_end[i, p] = z[i, p]
+    for p in range(p_count):
+        number = total[p]
+        if number < 4:
+            period[p] = np.nan
+            for c in range(3):
+                for i in range(n):
+                    cycles[c, i, p] = np.nan
+            continue
+        newest = (number - 1) % 5
+        for i in range(n):
+            two_top[newest, i, p] = pair_top[i, p]
+            two_bottom[newest, i, p] = pair_bottom[i, p]
+        period[p] = (ring_time[newest, p] - ring_time[(number - 4) % 5, p]) / 3.0
+        for c in range(3):
+            opens = (number - 4 + c) % 5
+            closes = (number - 3 + c) % 5
+            for i in range(n):
+                high = max(seg_top[opens, i, p], two_top[closes, i, p])
+                low = min(seg_bottom[opens, i, p], two_bottom[closes, i, p])
+                cycles[c, i, p] = 0.5 * (high - low)
+
+
+@_jit
+def _interval(
+    x_prev, z, d_prev, d, h, t0, m, interval, top, bottom, envelope, ring_time, ring_at,
+    seg_top, seg_bottom, two_top, two_bottom, cur_top, cur_bottom, pair_top, pair_bottom, at,
+    total, p0, p1,
+):  # fmt: skip
+    """The interval from sample ``interval`` to the next: its Hermite extremes, the envelope,
+    and the upward crossing of x_m that opens a new cycle, for points p0..p1."""
+    n = top.shape[0]
+    for i in range(n):
+        for p in range(p0, p1):
+            y1 = z[i, p]
+            top[i, p] = max(x_prev[i, p], y1)
+            bottom[i, p] = min(x_prev[i, p], y1)
+            a = abs(y1)
+            envelope[i, p] = envelope[i, p] if a <= envelope[i, p] else a
+        for p in range(p0, p1):  # the slope turns in a few intervals a cycle: refine those
+            if (d_prev[i, p] < 0.0) != (d[i, p] < 0.0) or d_prev[i, p] == 0.0 or d[i, p] == 0.0:
+                top[i, p], bottom[i, p] = _hermite_extrema(
+                    x_prev[i, p], z[i, p], d_prev[i, p], d[i, p], h[p]
+                )
+    for p in range(p0, p1):  # a crossing is rare: a scalar scan
+        lo = x_prev[m, p]
+        hi = z[m, p]
+        if lo < 0.0 and hi >= 0.0:
+            hp = h[p]
+            if total[p] > 0:
+                last = (total[p] - 1) % 5
+                for i in range(n):
+                    if interval == at[p] + 1:
+                        pair_top[i, p] = max(pair_top[i, p], top[i, p])
+                        pair_bottom[i, p] = min(pair_bottom[i, p], bottom[i, p])
+                    seg_top[last, i, p] = cur_top[i, p]
+                    seg_bottom[last, i, p] = cur_bottom[i, p]
+                    two_top[last, i, p] = pair_top[i, p]
+                    two_bottom[last, i, p] = pair_bottom[i, p]
+            g0 = hp * d_prev[m, p]
+            g1 = hp * d[m, p]
+            s = -lo / (hi - lo)
+            s2 = s * s
+            s3 = s2 * s
+            val = (2 * s3 - 3 * s2 + 1) * lo + (s3 - 2 * s2 + s) * g0
+            val += (3 * s2 - 2 * s3) * hi + (s3 - s2) * g1
+            slope = (6 * s2 - 6 * s) * lo + (3 * s2 - 4 * s + 1) * g0
+            slope += (6 * s - 6 * s2) * hi + (3 * s2 - 2 * s) * g1
+            s = s - val / slope
+            if s == s:
+                s = min(max(s, 0.0), 1.0)
+            slot = total[p] % 5
+            ring_time[slot, p] = t0[p] + (interval + s) * hp
+            ring_at[slot, p] = interval
+            at[p] = interval
+            for i in range(n):
+                cur_top[i, p] = top[i, p]
+                cur_bottom[i, p] = bottom[i, p]
+                pair_top[i, p] = top[i, p]
+                pair_bottom[i, p] = bottom[i, p]
+            total[p] += 1
+    for i in range(n):
+        for p in range(p0, p1):
+            cur_top[i, p] = max(cur_top[i, p], top[i, p])
+            cur_bottom[i, p] = min(cur_bottom[i, p], bottom[i, p])
+            nxt = interval == at[p] + 1
+            pair_top[i, p] = max(pair_top[i, p], top[i, p]) if nxt else pair_top[i, p]
+            pair_bottom[i, p] = min(pair_bottom[i, p], bottom[i, p]) if nxt else pair_bottom[i, p]
+
+
+def window(
+    coef: dict[str, np.ndarray],
+    laws: dict[str, np.ndarray],
+    x: np.ndarray,
+    h: np.ndarray,
+    t0: np.ndarray,
+    m: int,
+    steps: int,
+    samples: np.ndarray | None = None,
+    slopes: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One window of ``steps`` RK4 steps for every point, from ``x`` (n, P) at times ``t0``.
+
+    Returns the state at the end (n, P), the amplitudes of the last three whole cycles
+    (3, n, P; NaN where fewer than four upward crossings of x_m), their mean period (P,) and
+    the envelope max |x| over the window (n, P). ``samples`` and ``slopes`` (steps + 1, n, P),
+    if given, receive every sample and x' there.
+    """
+    n, p = x.shape
+    record = samples is not None
+    x_end = np.empty((n, p))
+    cycles = np.empty((3, n, p))
+    period = np.empty(p)
+    envelope = np.empty((n, p))
+    empty = np.empty((0, 0, 0))
+    # a chunk of points at a time, each in contiguous copies: the loops over its points
+    # start at 0 (LLVM then drops numba's negative-index checks and vectorizes them) and its
+    # coefficients stay in the L1 cache
+    for p0 in range(0, p, CHUNK):
+        c = slice(p0, min(p0 + CHUNK, p))
+        part = [np.ascontiguousarray(coef[key][..., c]) for key in ("step", "rows", "sigma", "b")]
+        chunk_samples = np.empty_like(samples[..., c]) if record else empty
+        chunk_slopes = np.empty_like(slopes[..., c]) if record else empty
+        outputs = [np.empty_like(out[..., c]) for out in (x_end, cycles, period, envelope)]
+        _chunk(
+            *part, laws["codes"], np.ascontiguousarray(laws["params"][..., c]), laws["ops"],
+            laws["consts"], np.ascontiguousarray(x[..., c]), np.ascontiguousarray(h[c]),
+            np.ascontiguousarray(t0[c]), m, steps, record, chunk_samples, chunk_slopes,
+            *outputs,
+        )  # fmt: skip
+        for out, value in zip((x_end, cycles, period, envelope), outputs, strict=True):
+            out[..., c] = value
+        if record:
+            samples[..., c] = chunk_samples
+            slopes[..., c] = chunk_slopes
+    return x_end, cycles, period, envelope

@@ -1,0 +1,155 @@
+"""The compiled time-domain kernels against the numpy steps they replace (the same arithmetic:
+equal to 1e-12), for every force law, and the expression law's stack machine against the
+formula's own numpy evaluation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from shimmy_cli.expressions import Formula
+from shimmy_cli.models.batch import ElementBatch
+from shimmy_cli.models.build import load_model
+from shimmy_cli.models.elements import Element
+from shimmy_cli.models.system import ShimmyModel
+from shimmy_cli.solvers import kernels
+from shimmy_cli.solvers.time_domain import (
+    _rk4_coefficients,
+    _rk4_steps,
+    integrate_to_cycle,
+    time_history,
+)
+from tests.conftest import CONFIGS
+
+
+def _both(monkeypatch, run):
+    monkeypatch.setenv("SHIMMY_KERNELS", "numpy")
+    slow = run()
+    monkeypatch.setenv("SHIMMY_KERNELS", "numba")
+    fast = run()
+    return slow, fast
+
+
+def _expression_gear() -> ShimmyModel:
+    """The paper's gear with its damper written as an expression law (C s |s|, C = 2268)."""
+    _, model = load_model(CONFIGS / "nose_gear.toml")
+    damper = model.elements[0]
+    law = Element(
+        "damper", "expression", {"expression": "2268 * s * abs(s) + 0 * sinh(s) ** 3"},
+        damper.input, damper.output,
+    )  # fmt: skip
+    return ShimmyModel(
+        model.mass, model.stiffness, model.stiffness_velocity, (law,), model.states,
+        model.output_state, model.kind, None,
+    )  # fmt: skip
+
+
+CASES = [
+    ("nose_gear.toml", [180.0, 200.0, 600.0, 1500.0]),
+    ("pivot_freeplay.toml", None),
+    ("swivel_friction.toml", None),
+    ("tire_saturation.toml", None),
+    ("two_dampers.toml", None),
+    ("subcritical.toml", [1.3, 1.6, 2.5]),
+]
+
+
+@pytest.mark.parametrize("config, velocities", CASES)
+def test_kernel_cycles_equal_the_numpy_steps(monkeypatch, config, velocities):
+    cfg, model = load_model(CONFIGS / config)
+    v = np.array(velocities or np.linspace(*cfg.critical_speed.velocity_range, 5)[1:4])
+    x0 = np.zeros(model.n_states)
+    x0[model.output_state] = 1e-3
+    slow, fast = _both(monkeypatch, lambda: integrate_to_cycle(model, v, None, x0))
+    assert list(slow.status) == list(fast.status)
+    np.testing.assert_allclose(fast.amplitude, slow.amplitude, rtol=1e-12, atol=0.0)
+    np.testing.assert_allclose(fast.omega, slow.omega, rtol=1e-12, atol=0.0)
+    np.testing.assert_array_equal(fast.simulated_time, slow.simulated_time)
+
+
+def test_expression_law_in_the_kernel_equals_the_quadratic_law(monkeypatch):
+    _, model = load_model(CONFIGS / "nose_gear.toml")
+    v = np.array([250.0, 600.0])
+    x0 = np.array([0.0, 1e-3, 0.0])
+    monkeypatch.setenv("SHIMMY_KERNELS", "numba")
+    plain = integrate_to_cycle(model, v, None, x0)
+    written = integrate_to_cycle(_expression_gear(), v, None, x0)
+    assert list(written.status) == ["ok", "ok"]
+    np.testing.assert_allclose(written.amplitude, plain.amplitude, rtol=1e-12)
+
+
+@pytest.mark.parametrize("config", ["nose_gear.toml", "pivot_freeplay.toml", "two_dampers.toml"])
+def test_recorded_samples_equal_the_numpy_stepper(config):
+    cfg, model = load_model(CONFIGS / config)
+    p = 3
+    v = np.linspace(*cfg.critical_speed.velocity_range, p + 2)[1:-1]
+    elements = ElementBatch.from_model(model, p)
+    a = np.ascontiguousarray(np.transpose(model.raw_state_matrix(v), (1, 2, 0)))
+    b = np.ascontiguousarray(np.transpose(elements.directions, (2, 1, 0)))
+    h = 2 * np.pi / 64 / np.abs(np.linalg.eigvals(model.state_matrix(v))).max(axis=1)
+    coef = {"a": a, "b": b, **_rk4_coefficients(a, b, h, elements.inputs)}
+    for j, values in enumerate(elements.parameters):
+        for key, value in values.items():
+            coef[f"law{j}:{key}"] = value
+    steps, n = 400, model.n_states
+    buf = np.empty((steps + 1, n, p))
+    buf[0] = 1e-2 * np.arange(1, n + 1)[:, None]
+    dbuf = np.empty_like(buf)
+    _rk4_steps(coef, buf, dbuf, elements)
+    samples, slopes = np.empty_like(buf), np.empty_like(buf)
+    kernels.window(
+        coef, kernels.law_arrays(elements, p), buf[0], h, np.zeros(p), model.phase_state, steps,
+        samples, slopes,
+    )  # fmt: skip
+    scale = np.abs(buf).max()
+    np.testing.assert_allclose(samples, buf, rtol=0, atol=1e-13 * scale)
+    np.testing.assert_allclose(slopes, dbuf, rtol=1e-11, atol=1e-13 * np.abs(dbuf).max())
+
+
+def test_time_history_is_the_same_either_way(monkeypatch):
+    _, model = load_model(CONFIGS / "swivel_friction.toml")
+    slow, fast = _both(
+        monkeypatch, lambda: time_history(model, 600.0, None, np.array([0, 1e-3, 0.0]), 0.5)[1]
+    )
+    np.testing.assert_allclose(fast, slow, rtol=0, atol=1e-13 * np.abs(slow).max())
+
+
+def _program_value(formula: Formula, s: np.ndarray) -> np.ndarray:
+    batch = ElementBatch(
+        np.ones((1, 1)), np.ones((s.size, 1, 1)), ("expression",), ({},),
+        ((formula.text, {}),), (None,),
+    )  # fmt: skip
+    laws = kernels.law_arrays(batch, s.size)
+    stack = np.empty(laws["ops"].shape[1])
+    return np.array(
+        [
+            kernels._unit(6, 0, 0, float(x), laws["params"], laws["ops"], laws["consts"], stack)
+            for x in s
+        ]
+    )
+
+
+ODD_LAWS = [
+    "s * abs(s)",
+    "2.5 * s ** 3 - s / (1 + s * s)",
+    "tanh(3 * s) + atan(s) - sinh(s)",
+    "sign(s) * sqrt(abs(s)) * exp(-abs(s))",
+    "sign(s) * log(1 + abs(s)) + sin(s) * cos(s)",
+    "-(-s) ** 3 / 4 + s ** 5",
+    "sign(s) * abs(s) ** 1.5",
+]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    law=st.sampled_from(ODD_LAWS),
+    s=st.lists(st.floats(-50, 50, allow_nan=False), min_size=1, max_size=6),
+)
+def test_expression_program_equals_the_formula(law, s):
+    formula = Formula(law, "s", {})
+    values = np.array(s)
+    expected = formula(values)
+    got = _program_value(formula, values)
+    np.testing.assert_allclose(got, expected, rtol=1e-13, atol=1e-300)
