@@ -145,10 +145,12 @@ def case_baseline(quick: bool) -> list[dict]:
 
 
 def time_domain_case(
-    label: str, n_v: int, cds: list[float], workers: int, quick: bool, td: str = ""
-):
+    label: str, n_v: int, cds: list[float], workers: int, quick: bool, td: str = "",
+    engine: str = "numba",
+):  # fmt: skip
     from shimmy_cli.studies.sweep import run_sweep
 
+    os.environ["SHIMMY_KERNELS"] = engine  # read at each batch; forked workers inherit it
     model, plan = sweep_plan(n_v, cds, ["time_domain"], td)
     warm_model, warm_plan = sweep_plan(4, cds[:1], ["time_domain"], td)
     run_sweep(warm_model, warm_plan)  # first calls into numpy's kernels
@@ -163,7 +165,8 @@ def time_domain_case(
     # periods really integrated: with the 1/C_d scaling only the first C_d's rows were run
     periods = float((first if plan.damper_scaling else frame).periods.sum())
     return dict(
-        case=label, method="time_domain", points=plan.n_points, workers=workers, wall_s=wall,
+        case=label, method=f"time_domain ({engine})", points=plan.n_points, workers=workers,
+        wall_s=wall,
         points_per_s=plan.n_points / wall, accuracy=acc,
         ns_per_period_point=wall * workers / periods * 1e9, peak_mb=peak_mb(),
         not_ok=int((frame.status != "ok").sum()),
@@ -191,12 +194,13 @@ def loosest_rtol(n_v: int, quick: bool) -> float:
 def case_td_1k(quick: bool) -> list[dict]:
     n = 200 if quick else 1000
     label = "2 time domain, distinct V"
-    rows = [time_domain_case(label, n, [CD], w, quick) for w in (1, 2)]
+    # the numpy steps (before the compiled kernels) and the kernels, in the same run
+    rows = [time_domain_case(label, n, [CD], w, quick, engine=e) for e in ENGINES for w in (1, 2)]
     # at equal footing with the baseline: the loosest tolerance that still gives 0.1 %
     rtol = loosest_rtol(n, quick)
     for w in (1, 2):
         row = time_domain_case(label, n, [CD], w, quick, f"rtol = {rtol}")
-        row["method"] = f"time_domain, rtol={rtol:g} (loosest 0.1 %)"
+        row["method"] = f"time_domain (numba), rtol={rtol:g} (loosest 0.1 %)"
         row["rtol"] = rtol
         rows.append(row)
     return rows
@@ -204,7 +208,34 @@ def case_td_1k(quick: bool) -> list[dict]:
 
 def case_td_10k(quick: bool) -> list[dict]:
     n = 1000 if quick else 10000
-    return [time_domain_case("3 time domain, distinct V", n, [CD], w, quick) for w in (1, 2)]
+    label = "3 time domain, distinct V"
+    return [time_domain_case(label, n, [CD], w, quick, engine=e) for e in ENGINES for w in (1, 2)]
+
+
+def case_first_run(quick: bool) -> list[dict]:
+    """What numba costs a process: compiling the kernels with an empty cache (the first run
+    after an install), and loading them from the cache (every later process)."""
+    import tempfile
+
+    code = (
+        "import time; t = time.perf_counter(); from shimmy_cli.solvers import kernels; "
+        "kernels.warm(); print(time.perf_counter() - t)"
+    )
+    rows = []
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for label in ("compile (empty cache)", "load (cached)"):
+            out = subprocess.run(
+                [sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True
+            )
+            wall = float(out.stdout.strip().splitlines()[-1])
+            rows.append(
+                dict(
+                    case="11 kernels, first run", method=label, points=1, workers=1,
+                    wall_s=wall, accuracy=None, ns_per_period_point=None, peak_mb=None,
+                )
+            )  # fmt: skip
+    return rows
 
 
 def case_grid(quick: bool) -> list[dict]:
@@ -454,6 +485,8 @@ def case_study_time_domain(quick: bool) -> list[dict]:
     return rows
 
 
+ENGINES = ("numpy", "numba")
+
 CASES = {
     "baseline": case_baseline,
     "td_1k": case_td_1k,
@@ -467,6 +500,7 @@ CASES = {
     "study_td": case_study_time_domain,
     "continuation": case_continuation,
     "flops": case_flops,
+    "first_run": case_first_run,
 }
 
 

@@ -23,7 +23,7 @@ import warnings
 import numba
 import numpy as np
 
-__all__ = ["LAW_CODES", "expression_program", "law_arrays", "window"]
+__all__ = ["LAW_CODES", "expression_program", "law_arrays", "warm", "window"]
 
 #: Code of each law in the kernels.
 LAW_CODES = {
@@ -488,3 +488,16 @@ def window(
             samples[..., c] = chunk_samples
             slopes[..., c] = chunk_slopes
     return x_end, cycles, period, envelope
+
+
+def warm() -> None:
+    """Load the compiled window (from the disk cache, or compile it) with a one-step run."""
+    one = np.ones((1, 1, 1))
+    coef = {"step": np.ones((1, 5, 1)), "rows": np.ones((5, 1, 1)), "sigma": np.zeros((6, 1, 1, 1))}
+    laws = {
+        "codes": np.zeros(1, dtype=np.int64), "params": np.zeros((1, 2, 1)),
+        "ops": np.zeros((1, 1), dtype=np.int64), "consts": np.zeros((1, 1)),
+    }  # fmt: skip
+    window(
+        {**coef, "b": one[:, :, :1].copy()}, laws, np.ones((1, 1)), np.ones(1), np.zeros(1), 0, 1
+    )

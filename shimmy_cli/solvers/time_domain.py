@@ -40,6 +40,7 @@ __all__ = [
     "hermite_extrema",
     "integrate_points",
     "integrate_to_cycle",
+    "prepare_kernels",
     "step_groups",
     "steps_for_accuracy",
     "time_history",
@@ -454,6 +455,15 @@ def compiled_kernels(step_points: float = np.inf, sequential_steps: float = np.i
     except ImportError:  # numba missing or broken: the numpy steps give the same numbers
         return None
     return kernels
+
+
+def prepare_kernels(points: int) -> None:
+    """Load the compiled kernels now if a time domain of ``points`` points would pay for them
+    (about 0.2 ms of numpy work a point): a process pool forked afterwards inherits them
+    instead of loading them in every worker."""
+    kernels = compiled_kernels(points * 6000.0, points * 2e-4 / 15e-6)
+    if kernels is not None:
+        kernels.warm()
 
 
 def _run_group(

@@ -58,6 +58,7 @@ from shimmy_cli.solvers.time_domain import (
     KINK_REFINEMENT,
     TimeDomainSettings,
     integrate_points,
+    prepare_kernels,
     step_groups,
     steps_for_accuracy,
 )
@@ -867,6 +868,7 @@ def _run_pool(jobs: dict[int, tuple[Any, ...]], processes: int, store: Callable[
     batches are already stored), and turn a dead worker into a clear error."""
     import multiprocessing
 
+    prepare_kernels(sum(job[0].shape[0] for job in jobs.values()))  # before the fork
     ctx = multiprocessing.get_context(start_method())
     pool = ProcessPoolExecutor(max_workers=processes, mp_context=ctx, initializer=_worker_init)
     try:
