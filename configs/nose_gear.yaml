@@ -20,3 +20,6 @@ sweep:                          # `shimmy sweep`: the amplitude-vs-V curves of t
   methods: [perturbation, harmonic_balance, time_domain]
 time_domain:                    # all optional
   initial_state: {theta: 1.0e-3}  # rad; or harmonic_balance to start on the predicted cycle
+units:                          # labels: velocities in in/s, theta_dot rad/s, theta rad, y in,
+  length: in                    # C_d in lbf in s^2/rad^2; shimmy never converts the model
+  force: lbf

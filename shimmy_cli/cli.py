@@ -169,6 +169,7 @@ def critical_speed(
     def work() -> Any:
         from shimmy_cli.errors import ConfigError
         from shimmy_cli.io.table import resolve_output, write_table
+        from shimmy_cli.io.units import model_units
         from shimmy_cli.models.build import load_model
         from shimmy_cli.studies.critical_speed import critical_speed_report, stability_chart
         from shimmy_cli.studies.parameters import models_for, parameter_sets
@@ -184,15 +185,19 @@ def critical_speed(
                     "without them use --json"
                 )
             report = critical_speed_report(model, vrange, settings.grid_points, verify)
-            return {"config": str(config), "name": cfg.name, "model": cfg.model.kind, **report}
+            return {
+                "config": str(config), "name": cfg.name, "model": cfg.model.kind, **report,
+                "units": model_units(cfg).as_dict(),
+            }  # fmt: skip
         target = resolve_output(output) if output is not None else None
         models = models_for(cfg, sets, str(config))
         chart = stability_chart(models, sets.names, sets.values, vrange, settings.grid_points)
         if target is not None:
             meta = {"shimmy_version": __version__, "config": cfg.model_dump(mode="json"),
-                    "parameters": list(sets.names), "sampled": sets.sampled}  # fmt: skip
+                    "parameters": list(sets.names), "sampled": sets.sampled,
+                    "units": _table_units(cfg, chart.columns)}  # fmt: skip
             write_table(chart, target[0], target[1], meta)
-        return chart, sets, target
+        return chart, sets, target, model_units(cfg)
 
     result = _guarded(debug, work)
     if isinstance(result, dict):
@@ -201,26 +206,40 @@ def critical_speed(
             return
         _print_crossings(result)
         return
-    chart, sets, target = result
+    chart, sets, target, units = result
     if as_json:
         records = json.loads(chart.to_json(orient="records", double_precision=15))
-        out = {"config": str(config), "parameters": list(sets.names), "chart": records}
+        out = {"config": str(config), "parameters": list(sets.names), "chart": records,
+               "units": units.as_dict()}  # fmt: skip
         sys.stdout.write(json.dumps(out) + "\n")
     else:
-        _print_chart(chart, sets)
+        _print_chart(chart, sets, units)
     if target is not None:
         typer.echo(f"wrote {len(chart)} rows to {target[0]}", err=True)
 
 
-def _print_chart(chart: Any, sets: Any, limit: int = 40) -> None:
-    from rich.console import Console
+def _table_units(cfg: Any, columns: Any) -> dict[str, Any] | None:
+    """The ``units`` of a table's metadata: the config's units and each column's, or None."""
+    from shimmy_cli.io.units import model_units
+
+    units = model_units(cfg)
+    described = units.as_dict()
+    if described is None:
+        return None
+    return {**described, "columns": units.columns(map(str, columns))}
+
+
+def _print_chart(chart: Any, sets: Any, units: Any, limit: int = 40) -> None:
     from rich.table import Table
+
+    from shimmy_cli.io.units import with_unit
 
     kind = "samples" if sets.sampled else "combinations"
     table = Table(title=f"Stability chart: {len(sets)} parameter {kind}", title_justify="left")
     columns = [*sets.names, "crossing", "V0", "frequency_hz", "kind", "direction", "criticality"]
+    headers = {"V0": with_unit("V0", units.velocity), "frequency_hz": "frequency (Hz)"}
     for c in columns:
-        table.add_column(c, justify="right")
+        table.add_column(headers.get(c, c), justify="right", overflow="fold")
     for _, row in chart.head(limit).iterrows():
         table.add_row(
             *(
@@ -232,7 +251,7 @@ def _print_chart(chart: Any, sets: Any, limit: int = 40) -> None:
                 for c in columns
             )
         )
-    out = Console()
+    out = _console()
     out.print(table)
     if len(chart) > limit:
         out.print(f"... {len(chart) - limit} more rows: use -o chart.parquet or --json for all")
@@ -396,6 +415,7 @@ def sweep(
             },
             "shooting": asdict(plan.shooting),
             "folds": frame.attrs.get("folds", []),
+            "units": _table_units(cfg, frame.columns),
             "workers": n_workers,
         }
         return write_table(frame, out, out_fmt, metadata)
@@ -424,6 +444,9 @@ def sweep(
         signal.signal(signal.SIGINT, previous_int)
     written = finished[0]
     failed = int(frame.status.isin(["not_converged", "diverged"]).sum())
+    from shimmy_cli.io.units import model_units
+
+    velocity = model_units(cfg).velocity
     if not quiet:
         used = frame.attrs.get("processes", 1)
         where = f"{used} worker processes" if used > 1 else "in-process"
@@ -444,7 +467,7 @@ def sweep(
             f"{study} = {plan.n_points * len(models)} points with {', '.join(plan.methods)} in {wall:.2f} s "
             f"({where}); rows by status:\n"
             + "\n".join(lines)
-            + "".join(f"\nfold: {_fold_text(f)}" for f in frame.attrs.get("folds", []))
+            + "".join(f"\nfold: {_fold_text(f, velocity)}" for f in frame.attrs.get("folds", []))
             + f"\nwrote {len(frame)} rows to {written}",
             err=True,
         )
@@ -469,14 +492,16 @@ def _refuse_overwriting_input(out: Path, *inputs: Path) -> None:
             )
 
 
-def _fold_text(fold: Any) -> str:
-    """A fold of the summary: (lo, hi), or for a study {"parameters": ..., "between": (lo, hi)}."""
+def _fold_text(fold: Any, velocity: str | None = None) -> str:
+    """A fold of the summary: (lo, hi), or for a study {"parameters": ..., "between": (lo, hi)};
+    ``velocity`` is the velocity unit, if known."""
+    unit = f" {velocity}" if velocity else ""
     if isinstance(fold, dict):
         where = ", ".join(f"{k} = {v:g}" for k, v in fold["parameters"].items())
         lo, hi = fold["between"]
-        return f"a stable and an unstable cycle meet between V = {lo:g} and {hi:g} at {where}"
+        return f"a stable and an unstable cycle meet between V = {lo:g} and {hi:g}{unit} at {where}"
     lo, hi = fold
-    return f"a stable and an unstable cycle meet between V = {lo:g} and {hi:g}"
+    return f"a stable and an unstable cycle meet between V = {lo:g} and {hi:g}{unit}"
 
 
 def _interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
@@ -638,18 +663,22 @@ def continue_branches(
             "config": cfg.model_dump(mode="json"),
             **used,
             "special_points": special,
+            "units": _table_units(cfg, frame.columns),
         }
         return write_table(frame, out, out_fmt, metadata)
 
     written = _guarded(debug, save)
     if not quiet:
+        from shimmy_cli.io.units import model_units
+
+        unit = f" {model_units(cfg).velocity}" if model_units(cfg).velocity else ""
         lines = [f"{len(frame)} points on {frame['branch'].nunique()} branches in {wall:.2f} s"]
         for s in special:
             at = f"{used['second']} = {s[used['second']]:.8g}, " if used.get("second") else ""
-            lines.append(f"  {s['label']:<3} branch {s['branch']}: {at}V = {s['V']:.8g}")
+            lines.append(f"  {s['label']:<3} branch {s['branch']}: {at}V = {s['V']:.8g}{unit}")
         failed = frame[frame["status"] != "ok"]
         for _, r in failed.iterrows():
-            lines.append(f"  branch {r['branch']} stops at V = {r['V']:.6g}: {r['reason']}")
+            lines.append(f"  branch {r['branch']} stops at V = {r['V']:.6g}{unit}: {r['reason']}")
         lines.append(f"wrote {len(frame)} rows to {written}")
         typer.echo("\n".join(lines), err=True)
 
@@ -657,7 +686,12 @@ def continue_branches(
 @app.command("simulate")
 def simulate(
     config: ConfigArg,
-    velocity: Annotated[float, typer.Option("--velocity", help="Taxi velocity V, model units.")],
+    velocity: Annotated[
+        float,
+        typer.Option(
+            "--velocity", help="Taxi velocity V in model units (in/s for [units] length = 'in')."
+        ),
+    ],
     cd: Annotated[
         float | None, typer.Option("--cd", help="Damper coefficient C_d (default: the model's).")
     ] = None,
@@ -731,6 +765,12 @@ def simulate(
         return cfg, model, c_d, out, settled, t, x
 
     cfg, model, c_d, out, settled, t, x = _guarded(debug, work)
+    from shimmy_cli.io.units import model_units, with_unit
+
+    units = model_units(cfg)
+    at = f"V = {with_unit(f'{velocity:g}', units.velocity, 'space')}" + (
+        "" if c_d is None else f", C_d = {with_unit(f'{c_d:g}', units.damper_coefficient, 'space')}"
+    )
 
     def save() -> None:
         import pandas as pd
@@ -740,27 +780,28 @@ def simulate(
         if out is not None:
             frame = pd.DataFrame({"t": t, **{s: x[:, i] for i, s in enumerate(model.states)}})
             meta = {"shimmy_version": __version__, "config": cfg.model_dump(mode="json"),
-                    "velocity": velocity, "damper_coefficient": c_d}  # fmt: skip
+                    "velocity": velocity, "damper_coefficient": c_d,
+                    "units": _table_units(cfg, frame.columns)}  # fmt: skip
             write_table(frame, out[0], out[1], meta)
         if plot is not None:
             from shimmy_cli.plotting import plot_history
 
-            at = f"V = {velocity:g}" + ("" if c_d is None else f", C_d = {c_d:g}")
             title = f"{cfg.name or config.stem}: {at}"
             phase = (model.output_state, model.damper_state)
             if phase[0] == phase[1]:
                 phase = (model.damper_state, (model.damper_state + 1) % model.n_states)
-            plot_history(t, x, list(model.states), plot, title=title, phase=phase)
+            plot_history(
+                t, x, list(model.states), plot, title=title, phase=phase, units=units.states
+            )
 
     _guarded(debug, save)
     status = settled.status[0]
-    at = f"V = {velocity:g}" + ("" if c_d is None else f", C_d = {c_d:g}")
     lines = [f"{at}: {status} after {settled.simulated_time[0]:.3g} s"]
     if status == "ok":
         omega = settled.omega[0]
         lines.append(f"  frequency {omega:.6g} rad/s ({omega / 6.283185307179586:.6g} Hz)")
         lines += [
-            f"  amplitude of {s}: {a:.6g}"
+            f"  amplitude of {s}: {with_unit(f'{a:.6g}', units.of_state(s), 'space')}"
             for s, a in zip(model.states, settled.amplitude[0], strict=True)
         ]
     if out is not None:
@@ -865,13 +906,20 @@ def validate(
     if plan is None:
         lines.append("no [sweep] table: `shimmy critical-speed` runs, `shimmy sweep` needs one")
     else:
+        from shimmy_cli.io.units import model_units
+
+        units = model_units(cfg)
         v = plan.velocities
+        span = f"[{v.min():g}, {v.max():g}]" + (f" {units.velocity}" if units.velocity else "")
+        if plan.velocity_unit is not None:
+            given = v / plan.velocity_factor
+            span += f" ([{given.min():g}, {given.max():g}] {plan.velocity_unit})"
         study = ""
         if sets is not None:
             kind = "samples" if sets.sampled else "combinations"
             study = f" x {len(sets)} {kind} of {', '.join(sets.names)}"
         lines.append(
-            f"sweep: {v.size} velocities in [{v.min():g}, {v.max():g}] x "
+            f"sweep: {v.size} velocities in {span} x "
             f"{plan.damper_coefficients.size} C_d{study} = {plan.n_points * (len(sets) if sets else 1)} points; methods "
             f"{', '.join(plan.methods)}; estimated {estimate:.2g} s with {n_workers} worker"
             f"{'s' if n_workers > 1 else ''} (a rough guide)"
@@ -928,23 +976,24 @@ def plot_table(
             raise ConfigError(
                 f"{table}: cannot read the table ({type(exc).__name__}: {exc})"
             ) from None
+        if metadata and metadata.get("parameters") and "crossing" in frame.columns:
+            from shimmy_cli.plotting import plot_chart
+
+            units = (metadata.get("units") or {}) if isinstance(metadata, dict) else {}
+            return plot_chart(
+                frame, output, parameters=list(metadata["parameters"]), x=x, y=y,
+                sampled=bool(metadata.get("sampled")), velocity_unit=units.get("velocity"),
+            )  # fmt: skip
+        # a diagram of shimmy continue (a chart has a kind column too: it is told apart above)
         if (metadata or {}).get("table") == "continuation" or "kind" in frame.columns:
             from shimmy_cli.plotting import plot_diagram
 
             return plot_diagram(frame, output, metadata=metadata, state=state)
-        if metadata and metadata.get("parameters") and "crossing" in frame.columns:
-            from shimmy_cli.plotting import plot_chart
-
-            return plot_chart(
-                frame, output, parameters=list(metadata["parameters"]), x=x, y=y,
-                sampled=bool(metadata.get("sampled")),
-            )  # fmt: skip
         chosen = [m.strip() for m in methods.split(",") if m.strip()] if methods else None
-        units = (metadata or {}).get("config", {}).get("units") or {}
         try:
             return plot_amplitudes(
                 frame, output, metadata=metadata or None, state=state, methods=chosen,
-                degrees=degrees, length_unit=units.get("length"),
+                degrees=degrees,
             )  # fmt: skip
         except ConfigError as exc:  # name the table the user gave
             text = str(exc)
@@ -969,21 +1018,46 @@ def _element_line(model: Any, j: int) -> str:
     return f"element {e.name}: {e.law} of s = {s} ({params}), d = {e.output}"
 
 
-def _print_crossings(report: dict[str, Any]) -> None:
+def _console() -> Any:
+    """Where tables go: stdout, markup off (a config's name is shown as written). On a
+    terminal rich fits the table to its width, folding cells that do not fit (never cutting
+    them); into a pipe or file every line is as long as its content needs."""
     from rich.console import Console
+
+    if sys.stdout.isatty():
+        return Console(markup=False)
+    return Console(markup=False, width=_PIPE_WIDTH, highlight=False)
+
+
+#: Console width into a pipe or file: wide enough that no table is ever squeezed.
+_PIPE_WIDTH = 100_000
+
+
+def _print_crossings(report: dict[str, Any]) -> None:
     from rich.table import Table
 
-    out = Console()
+    from shimmy_cli.io.units import with_unit
+
+    units = report.get("units") or {}
+    velocity = units.get("velocity")
+    states = units.get("states") or {}
+
+    def per_velocity(unit: str | None) -> str | None:
+        return f"{unit} per {velocity}" if unit and velocity else None
+
+    out = _console()
     lo, hi = report["velocity_range"]
-    title = f"{report['name'] or report['config']} ({report['model']}), V in [{lo:g}, {hi:g}]"
+    span = with_unit(f"[{lo:g}, {hi:g}]", velocity, "space")
+    title = f"{report['name'] or report['config']} ({report['model']}), V in {span}"
     crossings = report["crossings"]
     if not crossings:
         out.print(f"{title}: no crossing of the stability boundary in this range.")
         return
-    table = Table(title=f"Stability-boundary crossings: {title}", title_justify="left")
-    table.add_column("quantity")
+    out.print(f"Stability-boundary crossings: {title}")  # a line of its own: never wrapped
+    table = Table()
+    table.add_column("quantity", overflow="fold")
     for i in range(len(crossings)):
-        table.add_column(f"#{i + 1}", justify="right")
+        table.add_column(f"#{i + 1}", justify="right", overflow="fold")
 
     def z(pair: list[float] | None) -> str:
         return "-" if pair is None else f"{pair[0]:.5g}{'+-'[pair[1] < 0]}{abs(pair[1]):.5g}i"
@@ -992,7 +1066,7 @@ def _print_crossings(report: dict[str, Any]) -> None:
         return "-" if x is None else format(x, fmt)
 
     rows: list[tuple[str, Callable[[dict[str, Any]], str]]] = [
-        ("V0", lambda c: num(c["V0"], ".8g")),
+        (with_unit("V0", velocity), lambda c: num(c["V0"], ".8g")),
         ("Omega0 (rad/s)", lambda c: num(c["omega0"])),
         ("frequency (Hz)", lambda c: num(c["frequency_hz"])),
         ("kind", lambda c: c["kind"]),
@@ -1002,12 +1076,15 @@ def _print_crossings(report: dict[str, Any]) -> None:
         ("alpha (Eq. 23)", lambda c: z(c["alpha"])),
         ("beta/V1 (Eq. 21)", lambda c: z(c["beta_per_velocity"])),
         ("gamma (Eq. 22)", lambda c: z(c["gamma"])),
-        ("dOmega/dV (Eq. 33)", lambda c: num(c["frequency_slope"])),
+        (
+            with_unit("dOmega/dV (Eq. 33)", per_velocity("rad/s")),
+            lambda c: num(c["frequency_slope"]),
+        ),
     ]
     for state in report["states"]:
         rows.append(
             (
-                f"d|{state}|/d|V-V0|",
+                with_unit(f"d|{state}|/d|V-V0|", per_velocity(states.get(state))),
                 lambda c, s=state: (
                     "-" if c["amplitude_slope"] is None else num(c["amplitude_slope"][s])
                 ),
@@ -1040,7 +1117,7 @@ def _print_crossings(report: dict[str, Any]) -> None:
             return num(ver[key])
 
         rows += [
-            ("shooting at V", lambda c: check(c, "velocity")),
+            (with_unit("shooting at V", velocity), lambda c: check(c, "velocity")),
             ("shooting: cycle", lambda c: check(c, "result")),
             ("shooting: Floquet max", lambda c: check(c, "floquet_max")),
         ]
@@ -1053,10 +1130,11 @@ def _print_crossings(report: dict[str, Any]) -> None:
         if c["eigenvector_scaling"]
     }
     cd = report["damper_coefficient"]
+    cd_text = None if cd is None else with_unit(f"{cd:g}", units.get("damper_coefficient"), "space")
     notes = [
-        f"C_d = {cd:g}; amplitudes are half of peak-to-peak and scale as 1/C_d."
+        f"C_d = {cd_text}; amplitudes are half of peak-to-peak and scale as 1/C_d."
         if report.get("inverse_damper_scaling", True)
-        else (f"C_d = {cd:g}; " if cd is not None else "")
+        else (f"C_d = {cd_text}; " if cd is not None else "")
         + "each element's gamma is its part of Gamma(a) / a at the reference cycle (output "
         "amplitude "
         + ", ".join(

@@ -21,7 +21,8 @@ extra to install (:func:`require_matplotlib`).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -31,6 +32,14 @@ from shimmy_cli.errors import ConfigError
 from shimmy_cli.io.atomic import atomic_path
 from shimmy_cli.io.config import METHODS, did_you_mean
 from shimmy_cli.io.table import check_destination
+from shimmy_cli.io.units import (
+    VELOCITY_UNITS,
+    ModelUnits,
+    model_units,
+    velocity_column,
+    velocity_factor,
+    with_unit,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -101,7 +110,7 @@ def require_matplotlib(what: str = "a figure") -> None:
     except ImportError:
         raise ConfigError(
             f"{what} needs matplotlib, which is not installed: {PLOT_EXTRA} "
-            "(or pip install -e \".[plot]\" in a checkout)"
+            '(or pip install -e ".[plot]" in a checkout)'
         ) from None
 
 
@@ -145,7 +154,10 @@ def plot_amplitudes(
         state (shimmy cannot tell which states are angles, so any state is accepted).
     length_unit : str, optional
         The model's length unit (e.g. ``"in"``): the velocity axis is then labelled in
-        ``<length_unit>/s``; otherwise in model units.
+        ``<length_unit>/s``. Default: the ``[units]`` of the metadata's config, which also
+        give the amplitude's unit (its state's), C_d's and the V0 lines'; without either,
+        "model units". A table whose sweep gave its velocities in another unit (a
+        ``V_<unit>`` column, e.g. ``V_kn``) is drawn against that column, in that unit.
 
     Returns
     -------
@@ -156,8 +168,9 @@ def plot_amplitudes(
     ------
     ConfigError
         A bad suffix or a missing output directory; missing columns; an unknown state
-        (with the closest one suggested); an unknown method or one not in the table; or
-        metadata whose config is not valid.
+        (with the closest one suggested); an unknown method or one not in the table;
+        metadata whose config is not valid; or ``degrees`` for a state whose declared unit
+        is not rad.
     ShimmyError
         The figure could not be written (e.g. the disk is full).
 
@@ -226,7 +239,20 @@ def amplitude_figure(
     if frame.empty:
         raise ConfigError("frame: the table has no rows; expected a sweep table with results")
     chosen = _resolve_methods(frame, methods)
-    data = _numeric(frame, ["V", "Cd", column])
+    units = model_units(config) if config is not None else ModelUnits()
+    if length_unit is not None:
+        units = replace(units, length=length_unit, velocity=f"{length_unit}/s")
+    state_unit = units.of_state(name)
+    if degrees and state_unit not in (None, "rad"):
+        raise ConfigError(
+            f"degrees: the amplitude of {name} is in {state_unit}, not an angle in rad; "
+            "leave --degrees out for this state"
+        )
+    x_column, x_unit = _velocity_axis(frame, units)
+    data = _numeric(frame, ["V", "Cd", column, *([x_column] if x_column != "V" else [])])
+    # model units per plotted unit: 1, or e.g. in/s per knot for a table swept in knots
+    factor = _axis_factor(data, x_column, units)
+    data["V"] = data[x_column]  # from here on, V is the plotted velocity
     data["method"] = frame["method"].astype(str).to_numpy()
     data["status"] = frame["status"].astype(str).to_numpy()
     data["unstable"] = (frame["stability"].astype(object) == "unstable").to_numpy()
@@ -289,7 +315,7 @@ def amplitude_figure(
                         zorder=style["zorder"],
                     )  # fmt: skip
 
-    rest_drawn = _rest_state(ax, data, config)
+    rest_drawn = _rest_state(ax, data, config, factor)
 
     handles: list[Any] = [_header("method")]
     headings = [0]
@@ -336,19 +362,21 @@ def amplitude_figure(
             config.critical_speed.grid_points,
         )
         for c in crossings:
-            if c.kind == "hopf" and v_lo <= c.V0 <= v_hi:
-                ax.axvline(c.V0, color="0.35", linestyle=":", linewidth=1.3, zorder=1)
+            at = c.V0 / factor
+            if c.kind == "hopf" and v_lo <= at <= v_hi:
+                ax.axvline(at, color="0.35", linestyle=":", linewidth=1.3, zorder=1)
                 handles.append(
                     Line2D(
                         [], [], color="0.35", linestyle=":", linewidth=1.3,
-                        label=f"$V_0$ = {c.V0:.4g} ({c.direction})",
+                        label=f"$V_0$ = {with_unit(f'{at:.4g}', _plain(x_unit), 'space')} "
+                        f"({c.direction})",
                     )
                 )  # fmt: skip
         if config.name:
             ax.set_title(_plain(config.name))
 
     headings.append(len(handles))
-    handles.append(_header("damper $C_d$"))
+    handles.append(_header(with_unit("damper $C_d$", _plain(units.damper_coefficient or ""))))
     handles.extend(
         Patch(color=colour, label=f"$C_d$ = {cd:g}")
         for colour, cd in zip(colours, cds, strict=True)
@@ -364,9 +392,9 @@ def amplitude_figure(
     for i in headings:
         legend.get_texts()[i].set_fontweight("bold")
 
-    unit = f" ({_plain(length_unit)}/s)" if length_unit else " (model units)"
-    ax.set_xlabel(f"taxi velocity V{unit}")
-    ax.set_ylabel(f"amplitude of {_plain(name)}" + (" (deg)" if degrees else ""))
+    ax.set_xlabel(f"taxi velocity V ({_plain(x_unit) if x_unit else 'model units'})")
+    y_unit = "deg" if degrees else state_unit
+    ax.set_ylabel(with_unit(f"amplitude of {_plain(name)}", _plain(y_unit or "")))
     ax.grid(True, color="0.9", linewidth=0.6, zorder=0)
     return fig
 
@@ -391,9 +419,41 @@ def _tracks(
     return out
 
 
-def _rest_state(ax: Any, data: pd.DataFrame, config: ShimmyConfig | None) -> bool:
+def _velocity_axis(frame: pd.DataFrame, units: ModelUnits) -> tuple[str, str | None]:
+    """The column the velocity axis shows and its unit: ``V_<unit>`` where the sweep gave
+    its velocities in a unit of their own (the metadata says which, or the table has one
+    such column), else ``V`` in the model's velocity unit (None if unknown)."""
+    if units.sweep_velocity is not None:
+        column = velocity_column(units.sweep_velocity)
+        if column in frame.columns:
+            return column, units.sweep_velocity
+    given = [u for u in VELOCITY_UNITS if velocity_column(u) in frame.columns]
+    if len(given) == 1 and units.sweep_velocity is None:
+        return velocity_column(given[0]), given[0]
+    return "V", units.velocity
+
+
+def _axis_factor(data: pd.DataFrame, column: str, units: ModelUnits) -> float:
+    """Model velocity units per unit of the plotted ``column`` (1 for ``V``)."""
+    if column == "V":
+        return 1.0
+    unit = column  # V_<unit> -> unit, through the known names
+    for u in VELOCITY_UNITS:
+        if velocity_column(u) == column:
+            unit = u
+    if units.length is not None:
+        return velocity_factor(unit, units.length)
+    ratio = (data["V"] / data[column]).to_numpy(dtype=float)
+    ratio = ratio[np.isfinite(ratio) & (ratio > 0)]
+    return float(np.median(ratio)) if ratio.size else 1.0
+
+
+def _rest_state(
+    ax: Any, data: pd.DataFrame, config: ShimmyConfig | None, factor: float = 1.0
+) -> bool:
     """The rest state at amplitude 0, solid where the linearization is stable, dashed where
-    not: from the config's model where the table carries it, else from ``no_cycle`` rows."""
+    not: from the config's model where the table carries it, else from ``no_cycle`` rows.
+    ``data["V"]`` is the plotted velocity, ``factor`` model units per plotted unit."""
     v = np.unique(data["V"].to_numpy(dtype=float))
     if v.size == 0:
         return False
@@ -407,7 +467,8 @@ def _rest_state(ax: Any, data: pd.DataFrame, config: ShimmyConfig | None) -> boo
             model = None
         if model is not None:
             dense = np.linspace(v.min(), v.max(), max(4 * v.size, 200))
-            stable = stability_margin(model, dense, neutral_mode_count(model, dense)) < 0
+            at = dense * factor  # model units
+            stable = stability_margin(model, at, neutral_mode_count(model, at)) < 0
             kw = {"color": "0.55", "lw": 3.0, "zorder": 1, "gid": "rest"}
             ax.plot(dense, np.where(stable, 0.0, np.nan), "-", **kw)
             ax.plot(dense, np.where(~stable, 0.0, np.nan), "--", **kw)
@@ -559,6 +620,7 @@ def plot_history(
     *,
     title: str | None = None,
     phase: tuple[int | str, int | str] | None = (0, 1),
+    units: Mapping[str, str] | None = None,
 ) -> Path:
     """Plot a time history (each state against time) with a phase portrait, and write it.
 
@@ -580,6 +642,9 @@ def plot_history(
         The states of the phase portrait, by index or name: the first on the horizontal
         axis. Default: the first state against the second. ``None`` leaves it out (needed
         for a single state). E.g. ``(model.damper_state, model.output_state)``.
+    units : mapping of str to str, optional
+        The unit of each state (e.g. ``{"theta": "rad"}``,
+        :attr:`shimmy_cli.io.units.ModelUnits.states`), shown on its axes; time is in s.
 
     Returns
     -------
@@ -600,7 +665,7 @@ def plot_history(
     history_figure : the same figure, returned instead of written.
     """
     target, fmt = _check_output(path)
-    fig = history_figure(t, states, names, title=title, phase=phase)
+    fig = history_figure(t, states, names, title=title, phase=phase, units=units)
     return _save(fig, target, fmt)
 
 
@@ -611,6 +676,7 @@ def history_figure(
     *,
     title: str | None = None,
     phase: tuple[int | str, int | str] | None = (0, 1),
+    units: Mapping[str, str] | None = None,
 ) -> Figure:
     """Build the figure of :func:`plot_history` without writing it.
 
@@ -619,7 +685,7 @@ def history_figure(
 
     Parameters
     ----------
-    t, states, names, title, phase
+    t, states, names, title, phase, units
         As for :func:`plot_history`.
 
     Returns
@@ -635,6 +701,12 @@ def history_figure(
     require_matplotlib()
     t, x, names = _check_history(t, states, names)
     pair = _resolve_phase(phase, names)
+    if units is not None and not isinstance(units, Mapping):
+        raise ConfigError(f"units: expected a mapping of state to unit, got {units!r}")
+    units = dict(units or {})
+
+    def label(name: str) -> str:
+        return with_unit(_plain(name), _plain(str(units.get(name) or "")))
 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -648,11 +720,11 @@ def history_figure(
         ax = fig.add_subplot(grid[i, 0], sharex=first)
         first = first or ax
         ax.plot(t, x[:, i], color=f"C{i % 10}", linewidth=0.9)
-        ax.set_ylabel(_plain(name))
+        ax.set_ylabel(label(name))
         ax.grid(True, color="0.9", linewidth=0.6)
         if i < n - 1:
             ax.tick_params(labelbottom=False)
-    ax.set_xlabel("time t")
+    ax.set_xlabel("time t (s)")
     ax.set_xlim(float(t[0]), float(t[-1]))
     if pair:
         i, j = pair
@@ -660,8 +732,8 @@ def history_figure(
         ax.plot(x[:, i], x[:, j], color="0.2", linewidth=0.7)
         ax.plot(x[0, i], x[0, j], "o", color="C3", markersize=5, label="start")
         ax.plot(x[-1, i], x[-1, j], "s", color="C0", markersize=5, label="end")
-        ax.set_xlabel(_plain(names[i]))
-        ax.set_ylabel(_plain(names[j]))
+        ax.set_xlabel(label(names[i]))
+        ax.set_ylabel(label(names[j]))
         ax.set_title("phase portrait", fontsize="medium")
         ax.legend(loc="best", fontsize="small")
         ax.grid(True, color="0.9", linewidth=0.6)
@@ -788,6 +860,8 @@ def plot_chart(
     x: str | None = None,
     y: str | None = None,
     sampled: bool = False,
+    crossings: str | Sequence[int] = "first",
+    velocity_unit: str | None = None,
 ) -> Path:
     """Plot a stability chart (critical speeds over model parameters) and write the figure.
 
@@ -812,6 +886,15 @@ def plot_chart(
     sampled : bool
         The chart is of Monte Carlo samples (the metadata's ``sampled``): points are drawn
         as a scatter, not joined, and not grouped by the other parameters.
+    crossings : "first", "all" or list of int
+        Against one parameter: which crossings to draw, by the chart's ``crossing`` index
+        (0 is each combination's lowest V0). Default ``"first"``: crossing 0 alone, so
+        that a far second crossing (the restabilizing one, say) does not squash the first
+        shimmy speed's scale. Over two parameters the first shimmy speed is drawn whatever
+        this says.
+    velocity_unit : str, optional
+        The unit of V0 (e.g. ``"in/s"``, :attr:`shimmy_cli.io.units.ModelUnits.velocity`),
+        for the axis and colour-bar labels.
 
     Returns
     -------
@@ -824,7 +907,8 @@ def plot_chart(
         A bad suffix or a missing output directory; a chart that is not a DataFrame, is
         empty or lacks columns; an unknown parameter (with the closest one suggested); more
         than two parameters and no ``x``; too many combinations of the other parameters
-        (more than :data:`MAX_CHART_SERIES` against one, or several over two on a grid).
+        (more than :data:`MAX_CHART_SERIES` against one, or several over two on a grid);
+        ``crossings`` that are not ``"first"``, ``"all"`` or indices the chart has.
     ShimmyError
         The figure could not be written.
 
@@ -833,7 +917,10 @@ def plot_chart(
     chart_figure : the same figure, returned instead of written.
     """
     target, fmt = _check_output(path)
-    fig = chart_figure(chart, parameters=parameters, x=x, y=y, sampled=sampled)
+    fig = chart_figure(
+        chart, parameters=parameters, x=x, y=y, sampled=sampled, crossings=crossings,
+        velocity_unit=velocity_unit,
+    )  # fmt: skip
     return _save(fig, target, fmt)
 
 
@@ -844,11 +931,14 @@ def chart_figure(
     x: str | None = None,
     y: str | None = None,
     sampled: bool = False,
+    crossings: str | Sequence[int] = "first",
+    velocity_unit: str | None = None,
 ) -> Figure:
     """Build the figure of :func:`plot_chart` without writing it.
 
     Against one parameter (``x`` alone, or a chart of one parameter), the figure's axes
-    (``fig.axes[0]``) show V0 of every Hopf crossing: one line per crossing index (the
+    (``fig.axes[0]``) show V0 of the chosen Hopf crossings (``crossings``; by default
+    crossing 0 alone): one line per crossing index (the
     chart's ``crossing``), labelled ``crossing <k>`` (with ``, <other> = <value>`` when
     other parameters vary: one colour per combination of them, one line style per crossing
     index), its points filled where the cycle born there is supercritical and open where
@@ -858,12 +948,12 @@ def chart_figure(
     Over two parameters (``x`` and ``y``, or a chart of two parameters), the axes show the
     first shimmy speed of each combination (the lowest V0 with direction
     ``destabilizing``), coloured by a colour bar (``fig.axes[1]``) labelled ``first shimmy
-    speed V0``; a full grid is drawn as cells, anything else as points. Combinations with
-    none are grey, "no shimmy in range".
+    speed V0`` (with ``velocity_unit``); a full grid is drawn as cells, anything else as
+    points. Combinations with none are grey, "no shimmy in range".
 
     Parameters
     ----------
-    chart, parameters, x, y, sampled
+    chart, parameters, x, y, sampled, crossings, velocity_unit
         As for :func:`plot_chart`.
 
     Returns
@@ -903,12 +993,52 @@ def chart_figure(
     fig = Figure(figsize=(9.0, 5.5), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
+    unit = _plain(velocity_unit) if velocity_unit else None
     if y is None:
-        _chart_against(fig, ax, data, names, x, sampled)
+        _chart_against(fig, ax, _select_crossings(data, crossings), names, x, sampled)
+        ax.set_ylabel(with_unit("critical speed V0", unit))
     else:
-        _chart_regions(fig, ax, data, names, x, y, sampled)
+        _check_crossings(data, crossings)
+        _chart_regions(fig, ax, data, names, x, y, sampled, unit)
     ax.grid(True, color="0.9", linewidth=0.6, zorder=0)
     return fig
+
+
+def _check_crossings(data: pd.DataFrame, crossings: str | Sequence[int]) -> list[int] | None:
+    """The crossing indices asked for; None for all of them."""
+    present = sorted(int(k) for k in set(data.loc[data["kind"] != "none", "crossing"]))
+    if isinstance(crossings, str):
+        if crossings == "all":
+            return None
+        if crossings == "first":
+            return [0]
+        raise ConfigError(
+            f"crossings: expected 'first', 'all' or crossing indices such as 0,1; got {crossings!r}"
+        )
+    try:
+        wanted = [int(k) for k in crossings]
+    except (TypeError, ValueError):
+        raise ConfigError(
+            f"crossings: expected 'first', 'all' or crossing indices such as [0, 1]; got "
+            f"{crossings!r}"
+        ) from None
+    if not wanted or any(k != c for k, c in zip(wanted, crossings, strict=True)):
+        raise ConfigError(f"crossings: expected whole crossing indices, got {crossings!r}")
+    absent = [k for k in wanted if k not in present]
+    if absent:
+        raise ConfigError(
+            f"crossings: the chart has no crossing {', '.join(map(str, absent))}; its crossings "
+            f"are {', '.join(map(str, present)) or 'none'} (0 is each combination's lowest V0)"
+        )
+    return wanted
+
+
+def _select_crossings(data: pd.DataFrame, crossings: str | Sequence[int]) -> pd.DataFrame:
+    """The rows of the crossings asked for, and the combinations with none ("none" rows)."""
+    wanted = _check_crossings(data, crossings)
+    if wanted is None:
+        return data
+    return data[data["crossing"].isin(wanted) | (data["kind"] == "none")]
 
 
 def _check_chart(chart: pd.DataFrame, parameters: Sequence[str]) -> tuple[pd.DataFrame, list[str]]:
@@ -1100,7 +1230,6 @@ def _chart_against(
             frameon=False, fontsize="small",
         )  # fmt: skip
     ax.set_xlabel(_plain(x))
-    ax.set_ylabel("critical speed V0")
 
 
 def _first_shimmy(data: pd.DataFrame, names: list[str]) -> pd.DataFrame:
@@ -1111,7 +1240,14 @@ def _first_shimmy(data: pd.DataFrame, names: list[str]) -> pd.DataFrame:
 
 
 def _chart_regions(
-    fig: Figure, ax: Any, data: pd.DataFrame, names: list[str], x: str, y: str, sampled: bool
+    fig: Figure,
+    ax: Any,
+    data: pd.DataFrame,
+    names: list[str],
+    x: str,
+    y: str,
+    sampled: bool,
+    unit: str | None = None,
 ) -> None:
     """The first shimmy speed over parameters ``x`` and ``y``."""
     from matplotlib import colormaps
@@ -1154,7 +1290,7 @@ def _chart_regions(
             )  # fmt: skip
     if mappable is not None:
         bar = fig.colorbar(mappable, ax=ax)
-        bar.set_label("first shimmy speed V0")
+        bar.set_label(with_unit("first shimmy speed V0", unit))
     if (~shimmy).any():
         ax.legend(
             handles=[Patch(color=_NO_SHIMMY_COLOUR, label="no shimmy in range")],
@@ -1223,6 +1359,8 @@ def diagram_figure(
     if missing:
         raise ConfigError(f"the diagram table lacks the columns {', '.join(missing)}")
     config = _config_from_metadata(metadata)
+    units = model_units(config) if config is not None else ModelUnits()
+    velocity = _plain(units.velocity) if units.velocity else None
     second = (metadata or {}).get("second")
     fig = Figure(figsize=(9.0, 5.5), layout="constrained")
     FigureCanvasAgg(fig)
@@ -1243,7 +1381,7 @@ def diagram_figure(
             handles.append(Line2D([], [], color="C3", label="fold of cycles (LP curve)"))
         points = frame[labels == "GH"]
         ax.set_xlabel(_plain(second))
-        ax.set_ylabel("taxi velocity V")
+        ax.set_ylabel(with_unit("taxi velocity V", velocity))
         xs, ys = points[second], points["V"]
     else:
         name = state or (_model_output_state(config) if config is not None else None)
@@ -1273,8 +1411,14 @@ def diagram_figure(
                     Line2D([], [], color="k", ls="--", label="cycle, unstable")]  # fmt: skip
         points = frame[labels != ""]
         xs, ys = points["V"], points[column].where(points["kind"] != "equilibrium", 0.0)
-        ax.set_xlabel("taxi velocity V")
-        ax.set_ylabel(f"amplitude of {_plain(name)} (half of peak-to-peak)")
+        ax.set_xlabel(with_unit("taxi velocity V", velocity))
+        amplitude = f"amplitude of {_plain(name)}"
+        state_unit = units.of_state(name)
+        ax.set_ylabel(
+            f"{amplitude} ({_plain(state_unit)}, half of peak-to-peak)"
+            if state_unit
+            else f"{amplitude} (half of peak-to-peak)"
+        )
     shown = set()
     for x, y, label in zip(xs, ys, labels[points.index], strict=True):
         marker, meaning = SPECIAL_POINTS.get(label, ("x", label))

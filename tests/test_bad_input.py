@@ -399,7 +399,7 @@ def test_range_without_crossing_is_not_an_error(tmp_path):
     assert result.stderr == ""
     text = " ".join(result.stdout.split())  # rich wraps long lines
     assert text == (
-        "gordon-merchant-nose-gear (nose-gear), V in [1, 50]: "
+        "gordon-merchant-nose-gear (nose-gear), V in [1, 50] in/s: "
         "no crossing of the stability boundary in this range."
     )
 

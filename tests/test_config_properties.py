@@ -21,6 +21,7 @@ from shimmy_cli.io.config import (
     StateSpaceParameters,
     SweepSettings,
     TimeDomainOptions,
+    UnitsSettings,
     VelocityGrid,
     parse_config,
 )
@@ -41,6 +42,7 @@ SCHEMA_PATHS = {
     *(f"sweep.{k}" for k in SweepSettings.model_fields),
     *(f"sweep.velocity.{k}" for k in VelocityGrid.model_fields),
     *(f"time_domain.{k}" for k in TimeDomainOptions.model_fields),
+    *(f"units.{k}" for k in UnitsSettings.model_fields),  # the bundled config has [units]
 }
 LINE_AND_COLUMN = re.compile(r"line \d+, column \d+")
 

@@ -126,6 +126,8 @@ def tiny_nose(methods: str = '["harmonic_balance"]', velocity: str = "[300.0]") 
 
 
 TINY = tiny_nose()
+#: The [units] table of nose_gear.toml (labels; a case without a length unit drops it).
+NOSE_UNITS = NOSE[NOSE.index("\n[units]") :]
 TINY_TD = tiny_nose('["time_domain"]', "[300.0, 600.0]")
 TINY_TD_ONE_DAMPER = edit(TINY_TD, NOSE_DAMPERS, "")()
 
@@ -963,6 +965,8 @@ VALUE_CASES = [
         "sweep-velocity-unit-without-length",
         edit(
             TINY,
+            NOSE_UNITS,
+            "",
             "velocity = [300.0]",
             'velocity = { start = 10.0, stop = 20.0, num = 2, unit = "kn" }',
         ),

@@ -4,11 +4,13 @@ a CSV table's provenance, the command line's help and output, and the Python API
 from __future__ import annotations
 
 import importlib.metadata
+import json
 import re
 import sys
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -161,3 +163,239 @@ def test_version_starts_fast():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.splitlines() == [f"shimmy {__version__}", "heavy:"], out.stdout
+
+
+# --------------------------------------------------------------------------- units
+
+KNOT_IN_INCHES_PER_SECOND = 1852.0 / 3600.0 / 0.0254  # exact by definition
+PAPER_V0 = 196.26  # in/s, Gordon & Merchant's critical speed (README, the paper)
+
+
+def critical_json(path):
+    r = invoke("critical-speed", path, "--json")
+    assert r.exit_code == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+def test_json_and_table_carry_the_units():
+    report = critical_json(CONFIGS / "nose_gear.toml")
+    assert report["units"] == {
+        "length": "in",
+        "velocity": "in/s",
+        "time": "s",
+        "angular_frequency": "rad/s",
+        "frequency": "Hz",
+        "states": {"theta_dot": "rad/s", "theta": "rad", "y": "in"},
+        "damper_coefficient": "lbf in s^2/rad^2",
+    }
+    # the matrices twin declares the same units state by state
+    twin = critical_json(CONFIGS / "nose_gear_state_space.toml")
+    assert twin["units"] == report["units"]
+    text = invoke("critical-speed", CONFIGS / "nose_gear.toml").stdout
+    for label in (
+        "V in [1, 10000] in/s",
+        "V0 (in/s)",
+        "d|theta|/d|V-V0| (rad per in/s)",
+        "d|y|/d|V-V0| (in per in/s)",
+        "dOmega/dV (Eq. 33) (rad/s per in/s)",
+        "C_d = 2268 lbf in s^2/rad^2;",
+    ):
+        assert label in text, label
+
+
+def test_without_units_nothing_is_labelled(tmp_path):
+    path = tmp_path / "g.toml"
+    path.write_text(BASE)
+    assert critical_json(path)["units"] is None
+    text = invoke("critical-speed", path).stdout
+    assert "V0 " in text and "in/s" not in text and "V in [1, 10000]:" not in text
+
+
+def test_units_of_an_unknown_state_are_refused(tmp_path):
+    path = tmp_path / "g.toml"
+    path.write_text(BASE + '[units]\nlength = "in"\nstates = { thetaa = "rad" }\n')
+    r = invoke("validate", path)
+    assert r.exit_code == 2
+    assert r.stderr == (
+        f"error: {path}: invalid configuration:\n  - units: states: 'thetaa' is not one of the "
+        "states ['theta_dot', 'theta', 'y']; did you mean 'theta'?\n"
+    )
+
+
+def test_simulate_prints_and_plots_units(tmp_path):
+    png = tmp_path / "h.png"
+    args = ("simulate", CONFIGS / "nose_gear.toml", "--velocity", "600", "--duration", "0.2")
+    r = invoke(*args, "--plot", png)
+    assert r.exit_code == 0, r.stderr
+    first = r.stdout.splitlines()[0]
+    assert first.startswith("V = 600 in/s, C_d = 2268 lbf in s^2/rad^2: ")
+    from shimmy_cli.io.config import load_config
+    from shimmy_cli.io.units import model_units
+    from shimmy_cli.plotting import history_figure
+
+    units = model_units(load_config(CONFIGS / "nose_gear.toml")).states
+    t = np.linspace(0.0, 1.0, 5)
+    fig = history_figure(t, np.zeros((5, 3)), ["theta_dot", "theta", "y"], units=units)
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert labels == ["theta_dot (rad/s)", "theta (rad)", "y (in)", "theta (rad)"]
+    assert fig.axes[2].get_xlabel() == "time t (s)"
+    assert fig.axes[3].get_xlabel() == "theta_dot (rad/s)"  # the phase portrait
+
+
+def test_simulate_amplitudes_carry_their_states_units():
+    r = invoke("simulate", CONFIGS / "nose_gear.toml", "--velocity", "600", "--duration", "0.2")
+    assert r.exit_code == 0, r.stderr
+    lines = r.stdout.splitlines()
+    for state, unit in (("theta_dot", "rad/s"), ("theta", "rad"), ("y", "in")):
+        (line,) = [x for x in lines if x.startswith(f"  amplitude of {state}: ")]
+        assert line.endswith(f" {unit}"), line
+
+
+@pytest.fixture(scope="module")
+def knots_table(tmp_path_factory):
+    """A sweep given in knots: the table has V (in/s) and V_kn."""
+    work = tmp_path_factory.mktemp("knots")
+    config = work / "kn.toml"
+    config.write_text(
+        BASE + '[sweep]\nvelocity = { start = 5.0, stop = 60.0, num = 12, unit = "kn" }\n'
+        "methods = ['perturbation']\n"
+        '[units]\nlength = "in"\nforce = "lbf"\n'
+    )
+    table = work / "kn.parquet"
+    r = invoke("sweep", config, "-o", table, "-q")
+    assert r.exit_code == 0, r.stderr
+    return table
+
+
+def test_sweep_metadata_says_each_columns_unit(knots_table):
+    from shimmy_cli.io.table import read_metadata
+
+    units = read_metadata(knots_table)["units"]
+    assert units["velocity"] == "in/s" and units["sweep_velocity"] == "kn"
+    columns = units["columns"]
+    assert columns["V"] == "in/s" and columns["V_kn"] == "kn"
+    assert columns["amp_theta"] == "rad" and columns["amp_y"] == "in"
+    assert columns["Cd"] == "lbf in s^2/rad^2" and columns["frequency_hz"] == "Hz"
+
+
+def test_a_sweep_in_knots_is_plotted_in_knots(knots_table):
+    import pandas as pd
+
+    from shimmy_cli.io.table import read_metadata
+    from shimmy_cli.plotting import amplitude_figure
+
+    frame = pd.read_parquet(knots_table)
+    fig = amplitude_figure(frame, metadata=read_metadata(knots_table), degrees=True)
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "taxi velocity V (kn)"
+    assert ax.get_ylabel() == "amplitude of theta (deg)"
+    curve = max(ax.get_lines(), key=lambda line: len(line.get_xdata()))
+    assert max(curve.get_xdata()) == pytest.approx(60.0)  # knots, not 1215 in/s
+    (v0,) = [line for line in ax.get_lines() if line.get_linestyle() == ":"]
+    assert v0.get_xdata()[0] == pytest.approx(PAPER_V0 / KNOT_IN_INCHES_PER_SECOND, rel=1e-4)
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any(t.startswith("$V_0$ = 9.69 kn") for t in legend), legend
+    assert "damper $C_d$ (lbf in s^2/rad^2)" in legend
+
+
+def test_degrees_only_for_an_angle(knots_table, tmp_path):
+    r = invoke("plot", knots_table, "-o", tmp_path / "a.png", "--state", "y", "--degrees")
+    assert r.exit_code == 2
+    assert "the amplitude of y is in in, not an angle in rad" in r.stderr
+
+
+def test_the_bundled_config_plots_in_inches_per_second(tmp_path):
+    """README's own commands: sweep the bundled nose gear, plot it; the axis says in/s."""
+    import pandas as pd
+
+    from shimmy_cli.plotting import amplitude_figure
+
+    cfg_text = (CONFIGS / "nose_gear.toml").read_text()
+    config = tmp_path / "g.toml"
+    config.write_text(
+        cfg_text.replace(
+            "velocity = { start = 150.0, stop = 1500.0, num = 28 }", "velocity = [300.0, 600.0]"
+        ).replace(
+            'methods = ["perturbation", "harmonic_balance", "time_domain"]',
+            "methods = ['perturbation']",
+        )
+    )
+    table = tmp_path / "t.parquet"
+    assert invoke("sweep", config, "-o", table, "-q").exit_code == 0
+    from shimmy_cli.io.table import read_metadata
+
+    fig = amplitude_figure(pd.read_parquet(table), metadata=read_metadata(table))
+    assert fig.axes[0].get_xlabel() == "taxi velocity V (in/s)"
+    assert fig.axes[0].get_ylabel() == "amplitude of theta (rad)"
+
+
+CHART_GRID = (
+    "[sweep]\nvelocity = [300.0]\n[sweep.parameters]\n"
+    "mechanical_trail = [1.0, 3.0, 6.0]\npivot_damping = [500.0, 2268.0]\n"
+    "[critical_speed]\ngrid_points = 201\n"
+)
+
+
+@pytest.fixture(scope="module")
+def chart_table(tmp_path_factory):
+    """A stability chart of the bundled nose gear (with its [units]) over two parameters."""
+    work = tmp_path_factory.mktemp("chart")
+    text = (CONFIGS / "nose_gear.toml").read_text()
+    body, units = text.split("[sweep]")[0], text[text.index("\n[units]") :]
+    config = work / "c.toml"
+    config.write_text(
+        body.replace("[critical_speed]\n", "[old_critical_speed]\n").split("[old_critical_speed]")[
+            0
+        ]
+        + CHART_GRID
+        + units
+    )
+    table = work / "chart.parquet"
+    r = invoke("critical-speed", config, "-o", table)
+    assert r.exit_code == 0, r.stderr
+    return config, table, r.stdout
+
+
+def test_the_chart_says_the_velocity_unit(chart_table, tmp_path):
+    import pandas as pd
+
+    from shimmy_cli.io.table import read_metadata
+    from shimmy_cli.plotting import chart_figure
+
+    config, table, printed = chart_table
+    assert "V0 (in/s)" in printed
+    chart, meta = pd.read_parquet(table), read_metadata(table)
+    assert meta["units"]["columns"]["V0"] == "in/s"
+    fig = chart_figure(chart, parameters=meta["parameters"], velocity_unit="in/s")
+    assert fig.axes[1].get_ylabel() == "first shimmy speed V0 (in/s)"  # the colour bar
+    fig = chart_figure(chart, parameters=meta["parameters"], x="mechanical_trail",
+                       velocity_unit="in/s")  # fmt: skip
+    assert fig.axes[0].get_ylabel() == "critical speed V0 (in/s)"
+    r = invoke("plot", table, "-o", tmp_path / "c.png")
+    assert r.exit_code == 0, r.stderr
+    r = invoke("critical-speed", config, "--json")
+    assert json.loads(r.stdout)["units"]["velocity"] == "in/s"
+
+
+def test_tables_into_a_pipe_are_never_cut(tmp_path):
+    """CliRunner's stdout is no terminal: every cell whole, however wide the table."""
+    long_names = "\n".join(
+        f"{name} = [{v}]"
+        for name, v in (("mechanical_trail", 3.0), ("pivot_damping", 2268.0),
+                        ("pivot_stiffness", 2.4741e6), ("tire_lateral_stiffness", 6861.4),
+                        ("relaxation_length", 10.24), ("contact_half_length", 6.72))
+    )  # fmt: skip
+    config = tmp_path / "wide.toml"
+    config.write_text(
+        BASE.replace("[critical_speed]", "[old]").split("[old]")[0]
+        + "[sweep]\nvelocity = [300.0]\n[sweep.parameters]\n"
+        + long_names
+        + "\n[critical_speed]\ngrid_points = 201\n"
+    )
+    r = invoke("critical-speed", config)
+    assert r.exit_code == 0, r.stderr
+    assert "…" not in r.stdout
+    header = next(line for line in r.stdout.splitlines() if "tire_lateral_stiffness" in line)
+    assert len(header) > 80  # wider than a terminal's default: not squeezed
+    for word in ("contact_half_length", "criticality", "destabilizing", "supercritical"):
+        assert word in r.stdout

@@ -54,7 +54,7 @@ def test_formats(tmp_path, one_axis, two_axes, suffix):
 
 def test_one_axis_plots_every_crossing(one_axis):
     chart, names = one_axis
-    fig = chart_figure(chart, parameters=names)
+    fig = chart_figure(chart, parameters=names, crossings="all")
     ax = fig.axes[0]
     lines = {line.get_label(): line for line in ax.get_lines()}
     first = chart[chart.crossing == 0].sort_values("mechanical_trail")
@@ -71,7 +71,7 @@ def test_one_axis_plots_every_crossing(one_axis):
 
 def test_one_axis_groups_the_other_parameter(two_axes):
     chart, names = two_axes
-    fig = chart_figure(chart, parameters=names, x="mechanical_trail")
+    fig = chart_figure(chart, parameters=names, x="mechanical_trail", crossings="all")
     labels = [line.get_label() for line in fig.axes[0].get_lines()]
     assert "crossing 0, pivot_damping = 500" in labels
     assert "crossing 1, pivot_damping = 2268" in labels

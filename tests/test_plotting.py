@@ -429,7 +429,7 @@ def test_history_figure_content():
         np.testing.assert_array_equal(line.get_ydata(), column)
         assert ax.get_ylabel() == name
     assert series[0].get_shared_x_axes().joined(series[0], series[2])
-    assert series[-1].get_xlabel() == "time t"
+    assert series[-1].get_xlabel() == "time t (s)"  # shimmy's time is always in seconds
     orbit = portrait.lines[0]
     np.testing.assert_array_equal(orbit.get_xdata(), x[:, 0])
     np.testing.assert_array_equal(orbit.get_ydata(), x[:, 1])

@@ -443,11 +443,29 @@ class VelocityGrid(ParameterGrid):
         return self.grid()
 
 
+#: A unit as a label: short, printable text such as "rad", "lbf in s^2/rad^2".
+UnitLabel = Annotated[str, Field(min_length=1, max_length=40, pattern=r"^[^\x00-\x1f\x7f]+$")]
+
+
 class UnitsSettings(_Strict):
-    """The model's units, for velocity conversion and labels; shimmy never converts the model."""
+    """The model's units, for velocity conversion and labels; shimmy never converts the model.
+
+    Time is in seconds. ``states`` and ``damper_coefficient`` are labels, shown beside the
+    amplitudes and C_d; a nose-gear model's states default to rad/s, rad and the length unit,
+    and its C_d to ``<force> <length> s^2/rad^2`` when ``force`` is given.
+    """
 
     length: Literal["m", "cm", "mm", "in", "ft"] = Field(
         description="length unit the model is written in (velocities are length / s)"
+    )
+    force: Literal["N", "kN", "lbf"] | None = Field(
+        default=None, description="force unit (a nose-gear C_d is then in force length s^2/rad^2)"
+    )
+    states: dict[str, UnitLabel] = Field(
+        default_factory=dict, description='the unit of each state, e.g. { theta = "rad" }'
+    )
+    damper_coefficient: UnitLabel | None = Field(
+        default=None, description='the unit of C_d, e.g. "lbf in s^2/rad^2"'
     )
 
 
@@ -643,14 +661,29 @@ class ShimmyConfig(_Strict):
     """A whole gear configuration file."""
 
     name: str | None = Field(default=None, description="a label for the study")
-    units: UnitsSettings | None = Field(default=None, description="the model's units")
     model: ModelParameters
+    # after model: its states are known when the units of states are checked
+    units: UnitsSettings | None = Field(default=None, description="the model's units")
     critical_speed: CriticalSpeedSettings = CriticalSpeedSettings()
     sweep: SweepSettings | None = Field(default=None, description="the grid of `shimmy sweep`")
     time_domain: TimeDomainOptions = TimeDomainOptions()
     shooting: ShootingOptions = ShootingOptions()
     executor: ExecutorSettings = ExecutorSettings()
     continuation: ContinuationOptions = ContinuationOptions()
+
+    @field_validator("units")
+    @classmethod
+    def _units_of_known_states(cls, value: UnitsSettings | None, info: Any) -> Any:
+        model = info.data.get("model")
+        if value is None or model is None or not value.states:
+            return value
+        states = list(model.states) if model.kind == "state-space" else ["theta_dot", "theta", "y"]
+        for name in value.states:
+            if name not in states:
+                raise ValueError(
+                    f"states: {name!r} is not one of the states {states}{did_you_mean(name, states)}"
+                )
+        return value
 
 
 # --------------------------------------------------------------------------- loading

@@ -12,8 +12,9 @@ NOSE_GEAR = """\
 #                                               shimmy sweep THIS.toml
 name = "my-nose-gear"
 
-[units]                          # optional: the model's length unit, for velocity units and labels
-length = "in"
+[units]                          # optional labels: every number shown carries its unit
+length = "in"                    # the model's length unit: velocities are in in/s
+force = "lbf"                    # then C_d is in lbf in s^2/rad^2 (states: rad/s, rad, in)
 
 [model]
 kind = "nose-gear"               # Eq. (35)-(41): pivoted wheel, tangent-approximation string tire
@@ -50,8 +51,10 @@ STATE_SPACE = """\
 # Replace the matrices with your own; every solver works on them unchanged.
 name = "my-gear"
 
-[units]                          # optional: the model's length unit
-length = "in"
+[units]                          # optional labels: every number shown carries its unit
+length = "in"                    # the model's length unit: velocities are in in/s
+states = { theta_dot = "rad/s", theta = "rad", y = "in" }   # one label per state (optional)
+damper_coefficient = "lbf in s^2/rad^2"                      # C_d's label (optional)
 
 [model]
 kind = "state-space"
