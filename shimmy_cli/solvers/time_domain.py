@@ -513,7 +513,12 @@ def _run_group(
         "decaying": np.zeros(p, dtype=bool),
     }
     state.update(_rk4_coefficients(state["a"], state["b"], state["h"], elements.inputs))
-    kernels = compiled_kernels(p * steps, steps * float(np.max(state["min_windows"])) * 2)
+    # windows each point should take: the linear rate's e-folds to rtol (near V0, where it
+    # vanishes, up to max_periods): what the numpy steps would cost against the kernels
+    with np.errstate(divide="ignore"):
+        folds = np.log(1.0 / settings.rtol) / (np.abs(point["growth"]) * window_time)
+    expected = np.clip(np.ceil(folds), state["min_windows"], state["max_windows"])
+    kernels = compiled_kernels(steps * float(expected.sum()), steps * float(expected.max()))
     if kernels is not None:
         kernel_laws = kernels.law_arrays(elements, p)
         state["params"] = kernel_laws.pop("params")  # per point: dropped with finished points
