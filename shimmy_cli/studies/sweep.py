@@ -56,6 +56,7 @@ from shimmy_cli.solvers.perturbation import (
 from shimmy_cli.solvers.shooting import ShootingSettings, periodic_orbits
 from shimmy_cli.solvers.time_domain import (
     KINK_REFINEMENT,
+    MAX_REFINED_WORK,
     TimeDomainSettings,
     integrate_points,
     prepare_kernels,
@@ -70,6 +71,7 @@ __all__ = [
     "SweepPlan",
     "default_workers",
     "estimate_run_time",
+    "estimate_study_time",
     "initial_states",
     "plan_sweep",
     "pool_size",
@@ -312,40 +314,60 @@ def pool_size(model: ShimmyModel, plan: SweepPlan, workers: int, batches: int | 
 #: Points per second per process of each method on the bundled example, from
 #: benchmarks/README.md (2 cores, 2026-12): the basis of :func:`estimate_run_time`.
 RATES = {"perturbation": 5e5, "harmonic_balance": 8e4, "time_domain": 6e3, "shooting": 2.5e4}
+#: Time-domain point-periods (at the base step) per second and process: numpy's steps and
+#: the compiled kernels; and what loading the kernels costs a process (s).
+NUMPY_PERIOD_RATE, KERNEL_PERIOD_RATE, KERNEL_LOAD_SECONDS = 3e5, 1e6, 1.5
+
+
+def _time_domain_work(model: ShimmyModel, plan: SweepPlan) -> np.ndarray:
+    """Per velocity, the periods the time domain should take, in base-step periods: about
+    nine time constants 1 / |growth| (ln 1e4), at least ~24, at most max_periods, times the
+    step's refinement near V0 (``steps_for_accuracy``)."""
+    s = np.linalg.eigvals(model.state_matrix(plan.velocities))
+    lead = s[np.arange(s.shape[0]), s.real.argmax(axis=1)]
+    cycles = np.abs(lead.imag) / (2 * np.pi) / np.maximum(np.abs(lead.real), 1e-12)
+    td = plan.time_domain
+    periods = np.minimum(24 + 9 * cycles, td.max_periods)
+    refine = steps_for_accuracy(np.abs(lead.imag), lead.real, td.steps_per_period, td.rtol)
+    work = periods * refine / td.steps_per_period
+    # past MAX_REFINED_WORK times the base step a point gets proportionally fewer periods
+    return np.minimum(work, td.max_periods * MAX_REFINED_WORK)
+
+
+def estimate_study_time(
+    models: list[ShimmyModel], plans: list[SweepPlan], workers: int = 1
+) -> float:
+    """A rough wall-time estimate, in seconds, of the sweeps of ``models`` run as one study
+    (their time-domain points share batches and the pool; the other methods run model by
+    model), from the benchmark rates.
+
+    The time domain costs the larger of numpy's steps and the compiled kernels less their
+    load, as :func:`~shimmy_cli.solvers.time_domain.compiled_kernels` chooses: its bulk at
+    the rates above over the processes, and the slowest point alone (numpy's per-step cost).
+    """
+    total = 0.3  # imports and table output
+    works = []
+    for model, plan in zip(models, plans, strict=True):
+        for method in plan.methods:
+            if method == "perturbation":
+                total += plan.n_points / RATES[method]
+            elif method == "time_domain":
+                repeat = 1 if plan.damper_scaling else plan.damper_coefficients.size
+                works.append(np.repeat(_time_domain_work(model, plan), repeat))
+            else:
+                total += plan.velocities.size / RATES[method]
+    if works:
+        work = np.concatenate(works)
+        procs = pool_size(models[0], plans[0], workers) if len(models) == 1 else max(workers, 1)
+        numpy_seconds = work.sum() / NUMPY_PERIOD_RATE / procs + work.max() * 4e-4
+        kernel_seconds = KERNEL_LOAD_SECONDS + work.sum() / KERNEL_PERIOD_RATE / procs
+        total += min(numpy_seconds, kernel_seconds)
+    return total
 
 
 def estimate_run_time(model: ShimmyModel, plan: SweepPlan, workers: int = 1) -> float:
-    """A rough wall-time estimate of a sweep, in seconds, from the benchmark rates.
-
-    Harmonic balance and shooting run once per velocity (C_d only scales them), the time
-    domain once per velocity with ``damper_scaling`` and per point without, in the pool; its
-    periods per point grow near V0 as the growth rate of the equilibrium vanishes.
-    """
-    n_v, n_points = plan.velocities.size, plan.n_points
-    total = 0.3  # imports and table output
-    for method in plan.methods:
-        if method == "perturbation":
-            total += n_points / RATES[method]
-        elif method == "time_domain":
-            # periods to settle: ~9 time constants 1 / |growth| (ln 1e4), at least ~24
-            s = np.linalg.eigvals(model.state_matrix(plan.velocities))
-            lead = s[np.arange(s.shape[0]), s.real.argmax(axis=1)]
-            cycles = np.abs(lead.imag) / (2 * np.pi) / np.maximum(np.abs(lead.real), 1e-12)
-            periods = np.minimum(24 + 9 * cycles, plan.time_domain.max_periods)
-            td = plan.time_domain
-            # near V0 each period also takes more steps (steps_for_accuracy)
-            work = (
-                periods
-                * steps_for_accuracy(np.abs(lead.imag), lead.real, td.steps_per_period, td.rtol)
-                / td.steps_per_period
-            )
-            repeat = 1 if plan.damper_scaling else plan.damper_coefficients.size
-            # the bulk at the benchmark's ~3e5 point-periods per second and process, and
-            # the slowest point alone at ~0.4 ms per period (per-call cost)
-            total += repeat * work.sum() / 3e5 / pool_size(model, plan, workers) + work.max() * 4e-4
-        else:
-            total += n_v / RATES[method]
-    return total
+    """A rough wall-time estimate of a sweep, in seconds (:func:`estimate_study_time`)."""
+    return estimate_study_time([model], [plan], workers)
 
 
 def table_columns(model: ShimmyModel) -> list[str]:
