@@ -873,17 +873,19 @@ def validate(
     def work() -> tuple[Any, ...]:
         from shimmy_cli.models.build import load_model
         from shimmy_cli.studies.parameters import models_for, parameter_sets
-        from shimmy_cli.studies.sweep import default_workers, estimate_run_time, plan_sweep
+        from shimmy_cli.studies.sweep import default_workers, estimate_study_time, plan_sweep
 
         cfg, model = load_model(config)
         sets = parameter_sets(cfg, str(config))
-        if sets is not None:
-            models_for(cfg, sets, str(config))  # every combination must give a valid model
+        models = [model]
+        if sets is not None:  # every combination must give a valid model
+            models = models_for(cfg, sets, str(config))
         plan = plan_sweep(cfg, model, source=str(config)) if cfg.sweep is not None else None
         n_workers = workers or default_workers()
-        estimate = estimate_run_time(model, plan, n_workers) if plan is not None else None
-        if estimate is not None and sets is not None:
-            estimate *= len(sets)  # the combinations run one after another
+        estimate = None
+        if plan is not None:  # a study's combinations share the time domain's batches
+            plans = [plan_sweep(cfg, m, source=str(config)) for m in models]
+            estimate = estimate_study_time(models, plans, n_workers)
         return cfg, model, plan, n_workers, estimate, sets
 
     cfg, model, plan, n_workers, estimate, sets = _guarded(debug, work)
@@ -966,8 +968,8 @@ def plot_table(
         try:
             if suffix == ".parquet":
                 frame, metadata = pd.read_parquet(table), read_metadata(table)
-            elif suffix == ".csv":
-                frame, metadata = pd.read_csv(table), None
+            elif suffix == ".csv":  # its provenance is in the sidecar <table>.json
+                frame, metadata = pd.read_csv(table), read_metadata(table)
             else:
                 raise ConfigError(f"{table}: expected a .parquet or .csv table from shimmy sweep")
         except ConfigError:

@@ -1199,7 +1199,7 @@ RUNTIME_CASES = [
         process=True,
         names_file=False,
         shape=False,
-        outputs=("out.csv",),
+        outputs=("out.csv", "out.csv.json"),  # the table and its metadata sidecar
         marks=(LEAKS_WARNINGS,),
     ),
     config_case(
@@ -1220,7 +1220,7 @@ RUNTIME_CASES = [
         process=True,
         names_file=False,
         shape=False,
-        outputs=("out.csv",),
+        outputs=("out.csv", "out.csv.json"),  # the table and its metadata sidecar
         marks=(LEAKS_WARNINGS,),
     ),
     config_case(
@@ -1259,7 +1259,7 @@ RUNTIME_CASES = [
         code=0,
         process=True,
         after=_not_integrated,
-        outputs=("out.csv",),
+        outputs=("out.csv", "out.csv.json"),  # the table and its metadata sidecar
     ),
 ]
 

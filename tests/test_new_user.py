@@ -399,3 +399,95 @@ def test_tables_into_a_pipe_are_never_cut(tmp_path):
     assert len(header) > 80  # wider than a terminal's default: not squeezed
     for word in ("contact_half_length", "criticality", "destabilizing", "supercritical"):
         assert word in r.stdout
+
+
+# --------------------------------------------------------------------------- CSV provenance
+
+
+@pytest.fixture(scope="module")
+def csv_sweep(tmp_path_factory):
+    """The bundled nose gear swept to CSV at three speeds (perturbation and harmonic balance)."""
+    work = tmp_path_factory.mktemp("csv")
+    text = (CONFIGS / "nose_gear.toml").read_text()
+    config = work / "g.toml"
+    config.write_text(
+        text.replace(
+            "velocity = { start = 150.0, stop = 1500.0, num = 28 }",
+            "velocity = [150.0, 300.0, 600.0]",
+        ).replace(
+            'methods = ["perturbation", "harmonic_balance", "time_domain"]',
+            'methods = ["perturbation", "harmonic_balance"]',
+        )
+    )
+    table = work / "results.csv"
+    r = invoke("sweep", config, "-o", table, "-q")
+    assert r.exit_code == 0, r.stderr
+    return config, table
+
+
+def test_csv_has_a_sidecar_with_the_parquets_metadata(csv_sweep, tmp_path):
+    import hashlib
+
+    from shimmy_cli.io.table import read_metadata, sidecar_path
+
+    config, table = csv_sweep
+    side = sidecar_path(table)
+    assert side == table.with_name("results.csv.json") and side.is_file()
+    raw = json.loads(side.read_text())
+    assert raw["table"] == "results.csv"
+    assert raw["table_sha256"] == hashlib.sha256(table.read_bytes()).hexdigest()
+    meta = read_metadata(table)
+    assert meta == raw["metadata"]
+    # the same keys as the Parquet of the same sweep
+    parquet = tmp_path / "results.parquet"
+    assert invoke("sweep", config, "-o", parquet, "-q").exit_code == 0
+    pq_meta = read_metadata(parquet)
+    assert set(meta) == set(pq_meta)
+    for key in ("config", "methods", "units", "config_file", "shimmy_version"):
+        assert meta[key] == pq_meta[key], key
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results.parquet"]  # no sidecar
+
+
+def test_plot_of_a_csv_uses_its_sidecar(csv_sweep):
+    import pandas as pd
+
+    from shimmy_cli.io.table import read_metadata
+    from shimmy_cli.plotting import amplitude_figure
+
+    _, table = csv_sweep
+    fig = amplitude_figure(pd.read_csv(table), metadata=read_metadata(table))
+    ax = fig.axes[0]
+    assert ax.get_ylabel() == "amplitude of theta (rad)"  # the output state, not theta_dot
+    assert ax.get_title() == "gordon-merchant-nose-gear"
+    (v0,) = [line for line in ax.get_lines() if line.get_linestyle() == ":"]
+    assert v0.get_xdata()[0] == pytest.approx(PAPER_V0, rel=1e-4)
+    r = invoke("plot", table, "-o", table.with_name("a.png"))
+    assert r.exit_code == 0, r.stderr
+
+
+def test_a_changed_csv_or_a_foreign_sidecar_is_refused(csv_sweep, tmp_path):
+    import shutil
+
+    from shimmy_cli.io.table import sidecar_path
+
+    config, table = csv_sweep
+    copy = tmp_path / "results.csv"
+    shutil.copy(table, copy)
+    shutil.copy(sidecar_path(table), sidecar_path(copy))
+    with copy.open("a") as fh:
+        fh.write("\n")  # edited after shimmy wrote it
+    r = invoke("plot", copy, "-o", tmp_path / "a.png")
+    assert r.exit_code == 2
+    assert "results.csv.json: describes another version of results.csv" in r.stderr
+    # a file of the user's own where the sidecar would go is never overwritten
+    mine = tmp_path / "mine.csv"
+    sidecar_path(mine).write_text('{"my": "notes"}')
+    r = invoke("sweep", config, "-o", mine, "-q")
+    assert r.exit_code == 2
+    assert "mine.csv.json, which exists and was not made by shimmy" in r.stderr
+    assert sidecar_path(mine).read_text() == '{"my": "notes"}' and not mine.exists()
+    # without a sidecar a CSV still plots, with what the table alone says
+    bare = tmp_path / "bare.csv"
+    shutil.copy(table, bare)
+    r = invoke("plot", bare, "-o", tmp_path / "b.png")
+    assert r.exit_code == 0, r.stderr

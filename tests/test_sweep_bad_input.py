@@ -424,7 +424,8 @@ def test_csv_output(tmp_path):
 
     r = run(tmp_path, VALID, "-q", output="x.csv")
     assert r.exit_code == 0, r.stderr
-    assert r.created == {os.path.join("out", "x.csv")}
+    # the table and its metadata sidecar
+    assert r.created == {os.path.join("out", "x.csv"), os.path.join("out", "x.csv.json")}
     assert r.output.read_text(encoding="utf-8").startswith("V,Cd,method,branch,amp_")
     assert len(pd.read_csv(r.output)) == 18
 
