@@ -167,11 +167,12 @@ def critical_speed(
     every combination and crossing."""
 
     def work() -> Any:
+        from shimmy_cli.api import critical_speed_report, table_units
         from shimmy_cli.errors import ConfigError
         from shimmy_cli.io.table import resolve_output, write_table
         from shimmy_cli.io.units import model_units
         from shimmy_cli.models.build import load_model
-        from shimmy_cli.studies.critical_speed import critical_speed_report, stability_chart
+        from shimmy_cli.studies.critical_speed import stability_chart
         from shimmy_cli.studies.parameters import models_for, parameter_sets
 
         cfg, model = load_model(config)
@@ -184,18 +185,16 @@ def critical_speed(
                     "-o: a stability chart needs [sweep.parameters] or [sweep.samples]; "
                     "without them use --json"
                 )
-            report = critical_speed_report(model, vrange, settings.grid_points, verify)
-            return {
-                "config": str(config), "name": cfg.name, "model": cfg.model.kind, **report,
-                "units": model_units(cfg).as_dict(),
-            }  # fmt: skip
+            return critical_speed_report(
+                cfg, model, str(config), vrange, settings.grid_points, verify
+            )
         target = resolve_output(output) if output is not None else None
         models = models_for(cfg, sets, str(config))
         chart = stability_chart(models, sets.names, sets.values, vrange, settings.grid_points)
         if target is not None:
             meta = {"shimmy_version": __version__, "config": cfg.model_dump(mode="json"),
                     "parameters": list(sets.names), "sampled": sets.sampled,
-                    "units": _table_units(cfg, chart.columns)}  # fmt: skip
+                    "units": table_units(cfg, chart.columns)}  # fmt: skip
             write_table(chart, target[0], target[1], meta)
         return chart, sets, target, model_units(cfg)
 
@@ -219,14 +218,9 @@ def critical_speed(
 
 
 def _table_units(cfg: Any, columns: Any) -> dict[str, Any] | None:
-    """The ``units`` of a table's metadata: the config's units and each column's, or None."""
-    from shimmy_cli.io.units import model_units
+    from shimmy_cli.api import table_units
 
-    units = model_units(cfg)
-    described = units.as_dict()
-    if described is None:
-        return None
-    return {**described, "columns": units.columns(map(str, columns))}
+    return table_units(cfg, columns)
 
 
 def _print_chart(chart: Any, sets: Any, units: Any, limit: int = 40) -> None:
@@ -392,32 +386,10 @@ def sweep(
     wall = time.perf_counter() - start
 
     def save() -> Path:
-        from dataclasses import asdict
-
-        import numpy
-        import scipy
-
+        from shimmy_cli.api import sweep_metadata
         from shimmy_cli.io.table import write_table
 
-        metadata = {
-            "shimmy_version": __version__,
-            "numpy_version": numpy.__version__,
-            "scipy_version": scipy.__version__,
-            "config_file": str(config),
-            "config": cfg.model_dump(mode="json"),
-            "methods": list(plan.methods),
-            "time_domain": {
-                **plan.time_domain.as_dict(),
-                "initial_state": plan.initial_state
-                if isinstance(plan.initial_state, str)
-                else dict(zip(model.states, map(float, plan.initial_state), strict=True)),
-                "damper_scaling": plan.damper_scaling,
-            },
-            "shooting": asdict(plan.shooting),
-            "folds": frame.attrs.get("folds", []),
-            "units": _table_units(cfg, frame.columns),
-            "workers": n_workers,
-        }
+        metadata = sweep_metadata(cfg, model, plan, frame, str(config), n_workers)
         return write_table(frame, out, out_fmt, metadata)
 
     from shimmy_cli.io.atomic import signals_deferred
@@ -1052,8 +1024,13 @@ def _print_crossings(report: dict[str, Any]) -> None:
     span = with_unit(f"[{lo:g}, {hi:g}]", velocity, "space")
     title = f"{report['name'] or report['config']} ({report['model']}), V in {span}"
     crossings = report["crossings"]
+    rest = report.get("rest") or []
     if not crossings:
-        out.print(f"{title}: no crossing of the stability boundary in this range.")
+        verdict = rest[0]["stability"] if rest else "of unknown stability"
+        out.print(
+            f"{title}: no crossing of the stability boundary in this range; "
+            f"rest is {verdict} throughout."
+        )
         return
     out.print(f"Stability-boundary crossings: {title}")  # a line of its own: never wrapped
     table = Table()
@@ -1146,6 +1123,9 @@ def _print_crossings(report: dict[str, Any]) -> None:
     ]
     if scalings:
         notes.append(f"alpha and gamma use {'; '.join(sorted(scalings))}.")
+    if rest:
+        spans = ", ".join(f"{r['stability']} on [{r['from']:.8g}, {r['to']:.8g}]" for r in rest)
+        out.print(f"Rest (linearization): {spans}" + (f" {velocity}." if velocity else "."))
     notes += [f"#{i + 1}: {c['error']}" for i, c in enumerate(crossings) if c.get("error")]
     out.print(" ".join(notes[:2]), *notes[2:], sep="\n")
 

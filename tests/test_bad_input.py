@@ -400,7 +400,7 @@ def test_range_without_crossing_is_not_an_error(tmp_path):
     text = " ".join(result.stdout.split())  # rich wraps long lines
     assert text == (
         "gordon-merchant-nose-gear (nose-gear), V in [1, 50] in/s: "
-        "no crossing of the stability boundary in this range."
+        "no crossing of the stability boundary in this range; rest is stable throughout."
     )
 
 
@@ -411,6 +411,7 @@ def test_range_without_crossing_json(tmp_path):
     assert result.stderr == ""
     report = json.loads(result.stdout)
     assert report["crossings"] == []
+    assert report["rest"] == [{"from": 1.0, "to": 50.0, "stability": "stable"}]  # below V0
     assert report["velocity_range"] == [1.0, 50.0]
     assert report["config"] == str(path)
     assert '"crossings": []' in result.stdout

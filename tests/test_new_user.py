@@ -491,3 +491,50 @@ def test_a_changed_csv_or_a_foreign_sidecar_is_refused(csv_sweep, tmp_path):
     shutil.copy(table, bare)
     r = invoke("plot", bare, "-o", tmp_path / "b.png")
     assert r.exit_code == 0, r.stderr
+
+
+# --------------------------------------------------------------------------- critical-speed
+
+
+ONE_MODE = """
+[model]
+kind = "state-space"
+states = ["v", "x"]
+mass = [[1.0, 0.0], [0.0, 1.0]]
+stiffness = [[{c}, 1.0], [-1.0, 0.0]]     # v' + c v + x = 0, x' = v
+stiffness_velocity = [[0.0, 0.0], [0.0, 0.0]]
+damper_state = "v"
+damper_vector = [1.0, 0.0]
+damper_coefficient = 1.0
+[critical_speed]
+velocity_range = [1.0, 100.0]
+grid_points = 50
+"""
+
+
+@pytest.mark.parametrize("damping, verdict", [(0.1, "stable"), (-0.1, "unstable")])
+def test_no_crossing_says_whether_rest_is_stable(tmp_path, damping, verdict):
+    """x'' + c x' + x = 0 for every V: eigenvalues -c/2 +- i sqrt(1 - c^2/4)."""
+    path = tmp_path / "one.toml"
+    path.write_text(ONE_MODE.format(c=damping))
+    report = critical_json(path)
+    assert report["crossings"] == []
+    assert report["rest"] == [{"from": 1.0, "to": 100.0, "stability": verdict}]
+    r = invoke("critical-speed", path)
+    assert r.stdout.strip().endswith(
+        f"no crossing of the stability boundary in this range; rest is {verdict} throughout."
+    )
+
+
+def test_rest_between_crossings():
+    # README, after the paper: stable below V0 = 196.26 in/s, unstable up to 5948.3, stable
+    # again; with +/- 0.0005 rad of pivot freeplay unstable at every speed below 6177.8
+    rest = critical_json(CONFIGS / "nose_gear.toml")["rest"]
+    assert [r["stability"] for r in rest] == ["stable", "unstable", "stable"]
+    assert rest[0]["to"] == pytest.approx(PAPER_V0, rel=1e-4)
+    assert rest[1]["to"] == pytest.approx(5948.3, rel=1e-4)
+    freeplay = critical_json(CONFIGS / "pivot_freeplay.toml")["rest"]
+    assert [r["stability"] for r in freeplay] == ["unstable", "stable"]
+    assert freeplay[0]["to"] == pytest.approx(6177.8, rel=1e-4)
+    text = invoke("critical-speed", CONFIGS / "pivot_freeplay.toml").stdout
+    assert "Rest (linearization): unstable on [1, 6177.76" in text
