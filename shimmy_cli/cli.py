@@ -678,6 +678,9 @@ def simulate(
         Path | None,
         typer.Option("--plot", help="Picture of the states and a phase portrait (.png/.svg/.pdf)."),
     ] = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print one JSON object to stdout instead of text.")
+    ] = False,
     debug: DebugOpt = False,
 ) -> None:
     """One time history at one velocity, with its settled amplitude and frequency."""
@@ -767,20 +770,44 @@ def simulate(
             )
 
     _guarded(debug, save)
-    status = settled.status[0]
-    lines = [f"{at}: {status} after {settled.simulated_time[0]:.3g} s"]
-    if status == "ok":
-        omega = settled.omega[0]
-        lines.append(f"  frequency {omega:.6g} rad/s ({omega / 6.283185307179586:.6g} Hz)")
-        lines += [
-            f"  amplitude of {s}: {with_unit(f'{a:.6g}', units.of_state(s), 'space')}"
-            for s, a in zip(model.states, settled.amplitude[0], strict=True)
-        ]
+    status = str(settled.status[0])
+    omega = float(settled.omega[0])
+    if as_json:
+        ok = status == "ok"
+        result = {
+            "config": str(config),
+            "name": cfg.name,
+            "model": cfg.model.kind,
+            "velocity": float(velocity),
+            "damper_coefficient": None if c_d is None else float(c_d),
+            "status": status,
+            "simulated_time": float(settled.simulated_time[0]),
+            "periods": float(settled.periods[0]),
+            "omega": omega if ok else None,
+            "frequency_hz": omega / (2 * math.pi) if ok else None,
+            "amplitude": dict(zip(model.states, map(float, settled.amplitude[0]), strict=True))
+            if ok or status == "no_cycle"
+            else None,
+            "duration": float(duration),
+            "history": None if out is None else str(out[0]),
+            "plot": None if plot is None else str(plot),
+            "units": units.as_dict(),
+        }
+        sys.stdout.write(json.dumps(_finite(result), allow_nan=False) + "\n")
+    else:
+        lines = [f"{at}: {status} after {settled.simulated_time[0]:.3g} s"]
+        if status == "ok":
+            lines.append(f"  frequency {omega:.6g} rad/s ({omega / (2 * math.pi):.6g} Hz)")
+            lines += [
+                f"  amplitude of {s}: {with_unit(f'{a:.6g}', units.of_state(s), 'space')}"
+                for s, a in zip(model.states, settled.amplitude[0], strict=True)
+            ]
+        typer.echo("\n".join(lines))
+    # messages, as every other command's, on stderr
     if out is not None:
-        lines.append(f"wrote {len(t)} samples of {duration:g} s to {out[0]}")
+        typer.echo(f"wrote {len(t)} samples of {duration:g} s to {out[0]}", err=True)
     if plot is not None:
-        lines.append(f"wrote {plot}")
-    typer.echo("\n".join(lines))
+        typer.echo(f"wrote {plot}", err=True)
 
 
 @app.command("init")

@@ -538,3 +538,45 @@ def test_rest_between_crossings():
     assert freeplay[0]["to"] == pytest.approx(6177.8, rel=1e-4)
     text = invoke("critical-speed", CONFIGS / "pivot_freeplay.toml").stdout
     assert "Rest (linearization): unstable on [1, 6177.76" in text
+
+
+# --------------------------------------------------------------------------- simulate
+
+
+def test_simulate_writes_messages_to_stderr_and_has_json(tmp_path):
+    history = tmp_path / "h.csv"
+    args = ("simulate", CONFIGS / "nose_gear.toml", "--velocity", "600", "--duration", "0.2")
+    text = invoke(*args, "-o", history)
+    assert text.exit_code == 0, text.stderr
+    assert "wrote" not in text.stdout
+    assert text.stderr == f"wrote {len(pd_read_csv(history))} samples of 0.2 s to {history}\n"
+    r = invoke(*args, "--json", "-o", history)
+    assert r.exit_code == 0, r.stderr
+    (line,) = r.stdout.splitlines()  # exactly one JSON object
+    out = json.loads(line)
+    assert out["status"] == "ok" and out["velocity"] == 600.0
+    assert out["damper_coefficient"] == 2268.0 and out["history"] == str(history)
+    assert out["frequency_hz"] == pytest.approx(out["omega"] / (2 * np.pi))
+    # README, from the paper's gear: at 600 in/s theta settles to 0.01282 rad at 17.93 Hz
+    assert out["amplitude"]["theta"] == pytest.approx(0.01282, rel=1e-3)
+    assert out["frequency_hz"] == pytest.approx(17.93, rel=1e-3)
+    assert out["units"]["velocity"] == "in/s" and out["units"]["states"]["theta"] == "rad"
+    assert r.stderr.startswith("wrote ")
+    # the text gives the same numbers
+    assert f"  amplitude of theta: {out['amplitude']['theta']:.6g} rad" in text.stdout
+
+
+def test_simulate_json_below_v0_has_no_cycle():
+    # 100 in/s is below the paper's V0 = 196.26 in/s: the gear returns to rest
+    r = invoke("simulate", CONFIGS / "nose_gear.toml", "--velocity", "100", "--duration", "0.1",
+               "--json")  # fmt: skip
+    out = json.loads(r.stdout)
+    assert out["status"] == "no_cycle" and out["omega"] is None
+    assert out["amplitude"] == {"theta_dot": 0.0, "theta": 0.0, "y": 0.0}
+    assert r.stderr == ""
+
+
+def pd_read_csv(path):
+    import pandas as pd
+
+    return pd.read_csv(path)
