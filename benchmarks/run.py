@@ -231,7 +231,7 @@ def case_first_run(quick: bool) -> list[dict]:
             wall = float(out.stdout.strip().splitlines()[-1])
             rows.append(
                 dict(
-                    case="11 kernels, first run", method=label, points=1, workers=1,
+                    case="12 kernels, first run", method=label, points=1, workers=1,
                     wall_s=wall, accuracy=None, ns_per_period_point=None, peak_mb=None,
                 )
             )  # fmt: skip
@@ -279,9 +279,10 @@ def case_shooting(quick: bool) -> list[dict]:
     from shimmy_cli.studies.sweep import run_sweep
 
     rows = []
-    warm_model, warm_plan = sweep_plan(4, [CD], ["shooting"])
-    run_sweep(warm_model, warm_plan)  # first calls into numpy's kernels, as in the time domain
-    for n in (200, 1000) if quick else (1000, 10000):
+    for engine, n in [(e, n) for e in ENGINES for n in ((200, 1000) if quick else (1000, 10000))]:
+        os.environ["SHIMMY_KERNELS"] = engine
+        warm_model, warm_plan = sweep_plan(4, [CD], ["shooting"])
+        run_sweep(warm_model, warm_plan)  # first calls, as in the time domain
         model, plan = sweep_plan(n, [CD], ["shooting"])
         start = time.perf_counter()
         frame = run_sweep(model, plan)
@@ -291,7 +292,8 @@ def case_shooting(quick: bool) -> list[dict]:
         acc = accuracy(model, frame.V.to_numpy(), amp, t_settle, 2 if quick else 4)
         rows.append(
             dict(
-                case="6 shooting", method="shooting", points=n, workers=1, wall_s=wall,
+                case="6 shooting", method=f"shooting ({engine})", points=n, workers=1,
+                wall_s=wall,
                 points_per_s=n / wall, accuracy=acc, ns_per_period_point=None, peak_mb=peak_mb(),
                 not_ok=int((frame.status != "ok").sum()),
             )
@@ -302,12 +304,21 @@ def case_shooting(quick: bool) -> list[dict]:
 def case_continuation(quick: bool) -> list[dict]:
     """The paper's gear, V0 to the second Hopf point by pseudo-arclength continuation, against
     the sweep's shooting over the same velocities (the same orbits, one by one)."""
+
+    model = paper_model()
+    out = []
+    for engine in ENGINES:
+        os.environ["SHIMMY_KERNELS"] = engine
+        out += _continuation_rows(model, engine)
+    return out
+
+
+def _continuation_rows(model, engine: str) -> list[dict]:
     import pandas as pd
 
     from shimmy_cli.solvers.shooting import periodic_orbits
     from shimmy_cli.studies.diagram import one_parameter_diagram
 
-    model = paper_model()
     one_parameter_diagram(model, (1.0, 2000.0))  # warm up
     start = time.perf_counter()
     rows, _ = one_parameter_diagram(model, (1.0, 10000.0))
@@ -324,10 +335,10 @@ def case_continuation(quick: bool) -> list[dict]:
     )
     err = float(np.nanmax(np.abs(got - same) / np.abs(same))) if np.isfinite(same).any() else None
     return [
-        dict(case="11 continuation", method="continuation, branch points", points=len(v),
+        dict(case="11 continuation", method=f"continuation, branch points ({engine})", points=len(v),
              workers=1, wall_s=wall, points_per_s=len(v) / wall, accuracy=err,
              ns_per_period_point=None, peak_mb=peak_mb()),
-        dict(case="11 continuation", method="shooting sweep at those V", points=len(v),
+        dict(case="11 continuation", method=f"shooting sweep at those V ({engine})", points=len(v),
              workers=1, wall_s=shoot_wall, points_per_s=len(v) / shoot_wall, accuracy=None,
              ns_per_period_point=None, peak_mb=peak_mb()),
     ]  # fmt: skip

@@ -267,8 +267,9 @@ class Formula:
         self.variable = variable
         tree = _tree(_parse(text).body, text, variable, parameters)
         self.tree = tree  # nodes ("op", operands...), parameters replaced by their values
+        self.derivative_tree = _derivative(tree)
         self._value = _evaluator(tree)
-        self._slope = _evaluator(_derivative(tree))
+        self._slope = _evaluator(self.derivative_tree)
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         with np.errstate(all="ignore"):

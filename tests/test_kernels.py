@@ -153,3 +153,33 @@ def test_expression_program_equals_the_formula(law, s):
     expected = formula(values)
     got = _program_value(formula, values)
     np.testing.assert_allclose(got, expected, rtol=1e-13, atol=1e-300)
+
+
+@pytest.mark.parametrize(
+    "config", ["nose_gear.toml", "pivot_freeplay.toml", "swivel_friction.toml", "two_dampers.toml"]
+)
+def test_shooting_flow_in_the_kernel_equals_the_numpy_flow(monkeypatch, config):
+    from shimmy_cli.solvers.shooting import periodic_orbits
+
+    cfg, model = load_model(CONFIGS / config)
+    lo, hi = cfg.critical_speed.velocity_range
+    v = np.linspace(lo, hi, 30)[3:12]
+    slow, fast = _both(monkeypatch, lambda: periodic_orbits(model, v)[0])
+    np.testing.assert_array_equal(slow.converged, fast.converged)
+    np.testing.assert_array_equal(slow.newton_iterations, fast.newton_iterations)
+    ok = slow.converged
+    np.testing.assert_allclose(fast.amplitude[ok], slow.amplitude[ok], rtol=1e-11)
+    np.testing.assert_allclose(fast.floquet_max[ok], slow.floquet_max[ok], rtol=1e-9)
+
+
+def test_an_expression_law_in_the_shooting_kernel(monkeypatch):
+    from shimmy_cli.solvers.shooting import periodic_orbits
+
+    _, model = load_model(CONFIGS / "nose_gear.toml")
+    v = np.array([300.0, 600.0])
+    monkeypatch.setenv("SHIMMY_KERNELS", "numba")
+    plain = periodic_orbits(model, v)[0]
+    written = periodic_orbits(_expression_gear(), v)[0]
+    assert written.converged.all()
+    np.testing.assert_allclose(written.amplitude, plain.amplitude, rtol=1e-10)
+    np.testing.assert_allclose(written.floquet_max, plain.floquet_max, rtol=1e-8)

@@ -23,7 +23,7 @@ import warnings
 import numba
 import numpy as np
 
-__all__ = ["LAW_CODES", "expression_program", "law_arrays", "warm", "window"]
+__all__ = ["LAW_CODES", "expression_program", "flow", "law_arrays", "warm", "window"]
 
 #: Code of each law in the kernels.
 LAW_CODES = {
@@ -84,13 +84,14 @@ def expression_program(tree: tuple) -> tuple[np.ndarray, np.ndarray]:
 
 def law_arrays(elements, size: int) -> dict[str, np.ndarray]:
     """The kernels' view of an :class:`~shimmy_cli.models.batch.ElementBatch`: law codes
-    (E,), two parameters per element and point (E, 2, P), expression programs (E, L)."""
+    (E,), two parameters per element and point (E, 2, P), expression programs (E, L) of
+    the law (``ops``, ``consts``) and of its slope (``dops``, ``dconsts``)."""
     from shimmy_cli.expressions import Formula
 
     e = elements.count
     codes = np.array([LAW_CODES[law] for law in elements.laws], dtype=np.int64)
     params = np.zeros((e, 2, size))
-    programs = []
+    programs, slopes = [], []
     for j, (law, q) in enumerate(zip(elements.laws, elements.parameters, strict=True)):
         if law == "power_damper":
             params[j, 0] = q["exponent"]
@@ -104,16 +105,22 @@ def law_arrays(elements, size: int) -> dict[str, np.ndarray]:
             params[j, 1] = q["stiffness"]
         if law == "expression":
             text, constants = elements.expressions[j]
-            programs.append(expression_program(Formula(text, "s", constants).tree))
+            formula = Formula(text, "s", constants)
+            programs.append(expression_program(formula.tree))
+            slopes.append(expression_program(formula.derivative_tree))
         else:
             programs.append((np.zeros(0, dtype=np.int64), np.zeros(0)))
-    length = max([1] + [len(p[0]) for p in programs])
-    ops = np.zeros((e, length), dtype=np.int64)
-    consts = np.zeros((e, length))
-    for j, (o, c) in enumerate(programs):
-        ops[j, : len(o)] = o
-        consts[j, : len(c)] = c
-    return {"codes": codes, "params": params, "ops": ops, "consts": consts}
+            slopes.append((np.zeros(0, dtype=np.int64), np.zeros(0)))
+    out = {"codes": codes, "params": params}
+    for name, progs in (("", programs), ("d", slopes)):
+        length = max([1] + [len(p[0]) for p in progs])
+        ops = np.zeros((e, length), dtype=np.int64)
+        consts = np.zeros((e, length))
+        for j, (o, c) in enumerate(progs):
+            ops[j, : len(o)] = o
+            consts[j, : len(c)] = c
+        out[name + "ops"], out[name + "consts"] = ops, consts
+    return out
 
 
 @_jit
@@ -194,6 +201,33 @@ def _unit(code, j, p, s, params, ops, consts, stack):
         return 0.0
     if code == 5:
         return math.tanh(params[j, 1, p] * s / params[j, 0, p])
+    return _run_program(ops, consts, j, s, stack)
+
+
+@_jit
+def _unit_slope(code, j, p, s, params, ops, consts, stack):
+    """unit_j'(s) of element j at point p (the variational equations of shooting)."""
+    if code == 0:
+        return 2.0 * abs(s)
+    if code == 4:
+        return 3.0 * s * s
+    if code == 1:
+        expo = params[j, 0, p]
+        reg = params[j, 1, p]
+        a = abs(s)
+        if reg > 0.0 and not a > reg:
+            return reg ** (expo - 1.0)
+        return 1.0 if expo == 1.0 else expo * a ** (expo - 1.0)
+    if code == 2:
+        t = math.tanh(s / params[j, 0, p])
+        return (1.0 - t * t) / params[j, 0, p]
+    if code == 3:
+        gap = params[j, 0, p]
+        return 1.0 if (abs(s) > gap or gap == 0.0) else 0.0
+    if code == 5:
+        force, stiffness = params[j, 0, p], params[j, 1, p]
+        t = math.tanh(stiffness * s / force)
+        return (1.0 - t * t) * stiffness / force
     return _run_program(ops, consts, j, s, stack)
 
 
@@ -501,3 +535,148 @@ def warm() -> None:
     window(
         {**coef, "b": one[:, :, :1].copy()}, laws, np.ones((1, 1)), np.ones(1), np.zeros(1), 0, 1
     )
+
+
+@_jit
+def _flow_rhs(
+    a, vel_free, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, y, s, w, out
+):
+    """d/dt [x | Phi] = A [x | Phi] + sum_j B_j [g_j(s_j) | g_j'(s_j) c_j . Phi], points last."""
+    n, c1, p_count = y.shape
+    e = codes.shape[0]
+    for i in range(n):
+        for c in range(c1):
+            for p in range(p_count):
+                out[i, c, p] = a[i, 0, p] * y[0, c, p]
+            for k in range(1, n):
+                for p in range(p_count):
+                    out[i, c, p] += a[i, k, p] * y[k, c, p]
+    for j in range(e):
+        for c in range(c1):
+            for p in range(p_count):
+                s[j, c, p] = 0.0
+            for k in range(n):
+                weight = inputs[j, k]
+                if weight != 0.0:
+                    for p in range(p_count):
+                        s[j, c, p] += weight * y[k, c, p]
+        code = codes[j]
+        for p in range(p_count):
+            x = s[j, 0, p]
+            w[j, 0, p] = _unit(code, j, 0, x, params, ops, consts, stack)
+            slope = _unit_slope(code, j, 0, x, params, dops, dconsts, stack)
+            for c in range(1, c1):
+                w[j, c, p] = slope * s[j, c, p]
+        for i in range(n):
+            b = dirs[j, i]
+            if b != 0.0:
+                for c in range(c1):
+                    for p in range(p_count):
+                        out[i, c, p] += b * w[j, c, p]
+
+
+@_jit
+def _flow_chunk(
+    a0, a1, vel, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps, x_end,
+    phi_end, f_end, xs, fs,
+):  # fmt: skip
+    n, p_count = x0.shape
+    e = codes.shape[0]
+    c1 = n + 1
+    stack = np.empty(max(ops.shape[1], dops.shape[1], 1))
+    a = np.empty((n, n, p_count))
+    for i in range(n):
+        for k in range(n):
+            for p in range(p_count):
+                a[i, k, p] = a0[i, k] + vel[p] * a1[i, k]
+    y = np.zeros((n, c1, p_count))
+    for i in range(n):
+        for p in range(p_count):
+            y[i, 0, p] = x0[i, p]
+            y[i, 1 + i, p] = 1.0
+            xs[0, i, p] = x0[i, p]
+    k1 = np.empty((n, c1, p_count))
+    k2 = np.empty((n, c1, p_count))
+    k3 = np.empty((n, c1, p_count))
+    k4 = np.empty((n, c1, p_count))
+    tmp = np.empty((n, c1, p_count))
+    s = np.empty((e, c1, p_count))
+    w = np.empty((e, c1, p_count))
+    half = np.empty(p_count)
+    sixth = np.empty(p_count)
+    for p in range(p_count):
+        half[p] = 0.5 * h[p]
+        sixth[p] = h[p] / 6.0
+    args = (a, vel, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack)
+    for k in range(steps):
+        _flow_rhs(*args, y, s, w, k1)
+        for i in range(n):
+            for p in range(p_count):
+                fs[k, i, p] = k1[i, 0, p]
+        for i in range(n):
+            for c in range(c1):
+                for p in range(p_count):
+                    tmp[i, c, p] = y[i, c, p] + half[p] * k1[i, c, p]
+        _flow_rhs(*args, tmp, s, w, k2)
+        for i in range(n):
+            for c in range(c1):
+                for p in range(p_count):
+                    tmp[i, c, p] = y[i, c, p] + half[p] * k2[i, c, p]
+        _flow_rhs(*args, tmp, s, w, k3)
+        for i in range(n):
+            for c in range(c1):
+                for p in range(p_count):
+                    tmp[i, c, p] = y[i, c, p] + h[p] * k3[i, c, p]
+        _flow_rhs(*args, tmp, s, w, k4)
+        for i in range(n):
+            for c in range(c1):
+                for p in range(p_count):
+                    y[i, c, p] += (
+                        2.0 * (k2[i, c, p] + k3[i, c, p]) + k1[i, c, p] + k4[i, c, p]
+                    ) * sixth[p]
+        for i in range(n):
+            for p in range(p_count):
+                xs[k + 1, i, p] = y[i, 0, p]
+    _flow_rhs(*args, y, s, w, k1)
+    for i in range(n):
+        for p in range(p_count):
+            x_end[i, p] = y[i, 0, p]
+            f_end[i, p] = k1[i, 0, p]
+            fs[steps, i, p] = k1[i, 0, p]
+            for c in range(n):
+                phi_end[i, c, p] = y[i, 1 + c, p]
+
+
+def flow(
+    a0: np.ndarray,
+    a1: np.ndarray,
+    vel: np.ndarray,
+    directions: np.ndarray,
+    inputs: np.ndarray,
+    laws: dict[str, np.ndarray],
+    x0: np.ndarray,
+    h: np.ndarray,
+    steps: int,
+) -> tuple[np.ndarray, ...]:
+    """RK4 for the orbits and their variational equations over ``steps`` steps (shooting's
+    flow, :func:`~shimmy_cli.solvers.shooting._flow`): x(end) (n, P), Phi(end) (n, n, P),
+    x'(end), and the samples and slopes of x (steps + 1, n, P). One model: A(V) = A0 + V A1
+    and the elements' directions (E, n) and parameters are shared by the points."""
+    n, p = x0.shape
+    out = [np.empty((n, p)), np.empty((n, n, p)), np.empty((n, p))]
+    xs, fs = np.empty((steps + 1, n, p)), np.empty((steps + 1, n, p))
+    for p0 in range(0, p, CHUNK):
+        c = slice(p0, min(p0 + CHUNK, p))
+        parts = [np.empty_like(o[..., c]) for o in out]
+        part_xs, part_fs = np.empty_like(xs[..., c]), np.empty_like(fs[..., c])
+        _flow_chunk(
+            np.ascontiguousarray(a0), np.ascontiguousarray(a1), np.ascontiguousarray(vel[c]),
+            np.ascontiguousarray(directions), np.ascontiguousarray(inputs), laws["codes"],
+            np.ascontiguousarray(laws["params"][..., :1]), laws["ops"], laws["consts"],
+            laws["dops"], laws["dconsts"], np.ascontiguousarray(x0[..., c]),
+            np.ascontiguousarray(h[c]), steps, *parts, part_xs, part_fs,
+        )  # fmt: skip
+        for o, part in zip(out, parts, strict=True):
+            o[..., c] = part
+        xs[..., c], fs[..., c] = part_xs, part_fs
+    return out[0], out[1], out[2], xs, fs

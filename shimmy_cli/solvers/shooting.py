@@ -34,6 +34,7 @@ from shimmy_cli.solvers.linear import neutral_mode_count, stability_margin
 from shimmy_cli.solvers.time_domain import (
     KINK_REFINEMENT,
     MAX_GROUP,
+    compiled_kernels,
     hermite_extrema,
     steps_for_accuracy,
 )
@@ -133,6 +134,12 @@ def _flow(
     (n, n, P), x'(end), and the samples and slopes of x (steps + 1, n, P).
     """
     n, p = x0.shape
+    kernels = compiled_kernels(steps * p * (n + 1), 4 * steps)
+    if kernels is not None:  # the same arithmetic, compiled
+        laws = kernels.law_arrays(elements, 1)
+        return kernels.flow(
+            a0, a1, vel, elements.directions[0], elements.inputs, laws, x0, np.asarray(h), steps
+        )
     y = np.empty((n, n + 1, p))
     y[:, 0], y[:, 1:] = x0, np.eye(n)[:, :, None]
     laws = elements.unit_laws()
