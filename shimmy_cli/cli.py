@@ -353,7 +353,8 @@ def sweep(
     signal.signal(signal.SIGTERM, _terminate)  # until the table is written, SIGTERM is Ctrl-C
     signal.signal(signal.SIGINT, _interrupt)  # the same, remembering which came last
     try:
-        with _ProgressReporter(quiet, plan.n_points * len(plan.methods)) as progress:
+        points = plan.n_points * len(models)
+        with _ProgressReporter(quiet, points, len(plan.methods)) as progress:
 
             def run() -> Any:
                 from shimmy_cli.studies.sweep import run_study, run_sweep
@@ -436,8 +437,9 @@ def sweep(
         )
         typer.echo(
             f"swept {plan.velocities.size} velocities x {plan.damper_coefficients.size} C_d"
-            f"{study} = {plan.n_points * len(models)} points with {', '.join(plan.methods)} in {wall:.2f} s "
-            f"({where}); rows by status:\n"
+            f"{study} = {plan.n_points * len(models)} points with {', '.join(plan.methods)} "
+            f"({plan.n_points * len(models) * len(plan.methods)} runs) in {wall:.2f} s "
+            f"({where}); table rows by status:\n"
             + "\n".join(lines)
             + "".join(f"\nfold: {_fold_text(f, velocity)}" for f in frame.attrs.get("folds", []))
             + f"\nwrote {len(frame)} rows to {written}",
@@ -515,10 +517,14 @@ def _signal_code(exc: BaseException) -> tuple[int, str]:
 
 
 class _ProgressReporter:
-    """Progress on stderr: a rich bar on a terminal, plain lines otherwise, nothing if quiet."""
+    """Progress on stderr: a rich bar on a terminal, plain lines otherwise, nothing if quiet.
 
-    def __init__(self, quiet: bool, total: int) -> None:
-        self.quiet, self.total = quiet, total
+    It counts runs, one method at one grid point (``points`` x ``methods`` of them), as the
+    summary counts points (grid points) and rows (table rows): one word, one meaning."""
+
+    def __init__(self, quiet: bool, points: int, methods: int) -> None:
+        self.quiet, self.points, self.methods = quiet, points, methods
+        self.total = points * methods
         self.bar: Any = None
         self.started = self.last_line = 0.0
 
@@ -542,8 +548,9 @@ class _ProgressReporter:
                 TaskProgressColumn(), TimeRemainingColumn(), console=Console(stderr=True),
             )  # fmt: skip
             self.bar.start()
-            task = self.bar.add_task("sweep", total=self.total)
-            return lambda done, total: self.bar.update(task, completed=done)
+            what = f"sweep: {self.points} points x {self.methods} methods, runs"
+            task = self.bar.add_task(what, total=self.total)
+            return lambda done, total: self.bar.update(task, completed=done, total=total)
         self.started = time.monotonic()
 
         def plain(done: int, total: int) -> None:
@@ -551,7 +558,11 @@ class _ProgressReporter:
             if done == total or now - self.last_line >= 5.0:
                 self.last_line = now
                 rate = done / max(now - self.started, 1e-9)
-                typer.echo(f"progress: {done}/{total} points ({rate:.0f}/s)", err=True)
+                typer.echo(
+                    f"progress: {done}/{total} runs ({self.points} points x {self.methods} "
+                    f"methods; {rate:.0f} runs/s)",
+                    err=True,
+                )
 
         return plain
 

@@ -580,3 +580,29 @@ def pd_read_csv(path):
     import pandas as pd
 
     return pd.read_csv(path)
+
+
+# --------------------------------------------------------------------------- sweep wording
+
+
+@pytest.mark.parametrize(
+    "study, points", [("", 6), ("[sweep.parameters]\nmechanical_trail = [2.5, 3.5]\n", 12)]
+)
+def test_progress_counts_runs_and_the_summary_points(tmp_path, study, points):
+    config = tmp_path / "g.toml"
+    config.write_text(
+        BASE + "[sweep]\nvelocity = [300.0, 600.0]\ndamper_coefficient = [1134.0, 2268.0, 4536.0]\n"
+        "methods = ['perturbation', 'harmonic_balance']\n" + study
+    )
+    r = invoke("sweep", config, "-o", tmp_path / "t.parquet")
+    assert r.exit_code == 0, r.stderr
+    lines = r.stderr.splitlines()
+    progress = [line for line in lines if line.startswith("progress: ")]
+    assert progress[-1].startswith(
+        f"progress: {2 * points}/{2 * points} runs ({points} points x 2 methods; "
+    )
+    (summary,) = [line for line in lines if line.startswith("swept ")]
+    assert (
+        f"= {points} points with perturbation, harmonic_balance ({2 * points} runs) in " in summary
+    )
+    assert summary.endswith("table rows by status:")

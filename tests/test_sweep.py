@@ -156,8 +156,10 @@ def test_parquet_and_csv_round_trip(tmp_path):
             assert text(back_pq[col]) == text(frame[col]), col
             assert text(back_csv[col]) == text(frame[col]), col
     assert read_metadata(pq_path) == meta
+    assert read_metadata(csv_path) == meta  # from the CSV's sidecar
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         "t.csv",
+        "t.csv.json",
         "t.parquet",
     ]  # no temp files left
 
