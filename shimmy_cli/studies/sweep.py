@@ -84,6 +84,8 @@ __all__ = [
 #: Points per time-domain batch (the config's default): large enough to amortize numpy's
 #: per-call cost.
 BATCH_POINTS: int = TimeDomainOptions.model_fields["batch_points"].default
+#: Fewest points a batch of the finest step groups holds.
+MIN_BATCH_POINTS = 8
 #: Default initial state: this much in the output state, the rest at rest.
 DEFAULT_KICK = 1e-3
 #: Bytes per table cell and per time-domain point, for the memory estimate.
@@ -1150,9 +1152,11 @@ def time_domain_batches(
     if kinked is not None:  # laws with kinks take KINK_REFINEMENT times the steps: 2 groups up
         groups = groups + np.where(kinked, int(np.log2(KINK_REFINEMENT)), 0)
     family = np.zeros(groups.size, dtype=int) if family is None else family
-    size = plan.batch_points
     batches = []
     for g in np.unique(groups)[::-1]:
+        # a group-g point takes 2^g times the steps a window: fewer of them a batch, so that
+        # a batch (what an interrupt can lose) costs about the same in every group
+        size = max(MIN_BATCH_POINTS, plan.batch_points >> int(g))
         for f in np.unique(family):
             members = np.flatnonzero((groups == g) & (family == f))
             batches += [members[i : i + size] for i in range(0, members.size, size)]
