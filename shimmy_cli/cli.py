@@ -959,6 +959,14 @@ def plot_table(
         str | None,
         typer.Option("--y", help="Stability charts: a second parameter (regions over two)."),
     ] = None,
+    crossings: Annotated[
+        str,
+        typer.Option(
+            "--crossings",
+            help="Stability charts against one parameter: the crossings to draw, 'first' "
+            "(crossing 0, each combination's lowest V0), 'all', or indices such as 0,1.",
+        ),
+    ] = "first",
     debug: DebugOpt = False,
 ) -> None:
     """Plot a sweep table (amplitude against V for every method and C_d) or a stability chart
@@ -995,6 +1003,7 @@ def plot_table(
             return plot_chart(
                 frame, output, parameters=list(metadata["parameters"]), x=x, y=y,
                 sampled=bool(metadata.get("sampled")), velocity_unit=units.get("velocity"),
+                crossings=_crossings_option(crossings),
             )  # fmt: skip
         # a diagram of shimmy continue (a chart has a kind column too: it is told apart above)
         if (metadata or {}).get("table") == "continuation" or "kind" in frame.columns:
@@ -1015,6 +1024,21 @@ def plot_table(
 
     written = _guarded(debug, work)
     typer.echo(f"wrote {written}", err=True)
+
+
+def _crossings_option(text: str) -> str | list[int]:
+    """``--crossings``: first, all, or comma-separated crossing indices."""
+    from shimmy_cli.errors import ConfigError
+
+    text = text.strip()
+    if text in ("first", "all"):
+        return text
+    parts = [k.strip() for k in text.split(",")]
+    if not all(k.isdigit() for k in parts):
+        raise ConfigError(
+            f"--crossings {text!r}: expected first, all, or crossing indices such as 0,1"
+        )
+    return [int(k) for k in parts]
 
 
 def _element_line(model: Any, j: int) -> str:

@@ -606,3 +606,48 @@ def test_progress_counts_runs_and_the_summary_points(tmp_path, study, points):
         f"= {points} points with perturbation, harmonic_balance ({2 * points} runs) in " in summary
     )
     assert summary.endswith("table rows by status:")
+
+
+# --------------------------------------------------------------------------- stability chart
+
+
+@pytest.fixture(scope="module")
+def trail_chart(tmp_path_factory):
+    """V0 against the mechanical trail: each trail has two crossings (near 200 and 6000 in/s
+    for the paper's trail), so drawing both squashes the first."""
+    work = tmp_path_factory.mktemp("trail")
+    config = work / "t.toml"
+    config.write_text(
+        BASE.split("[critical_speed]")[0]
+        + "[sweep]\nvelocity = [300.0]\n[sweep.parameters]\nmechanical_trail = [2.0, 3.0, 4.0]\n"
+        + "[critical_speed]\ngrid_points = 201\n"
+    )
+    table = work / "chart.csv"
+    r = invoke("critical-speed", config, "-o", table)
+    assert r.exit_code == 0, r.stderr
+    return table
+
+
+def chart_lines(table, **kwargs):
+    from shimmy_cli.plotting import chart_figure
+
+    frame = pd_read_csv(table)
+    fig = chart_figure(frame, parameters=["mechanical_trail"], **kwargs)
+    return {ln.get_label() for ln in fig.axes[0].get_lines() if not ln.get_label().startswith("_")}
+
+
+def test_chart_draws_the_first_crossing_unless_asked(trail_chart, tmp_path):
+    frame = pd_read_csv(trail_chart)
+    assert set(frame["crossing"]) == {0, 1}
+    assert chart_lines(trail_chart) == {"crossing 0"}
+    assert chart_lines(trail_chart, crossings="all") == {"crossing 0", "crossing 1"}
+    assert chart_lines(trail_chart, crossings=[1]) == {"crossing 1"}
+    for option in ("first", "all", "0,1", "1"):
+        r = invoke("plot", trail_chart, "-o", tmp_path / "c.png", "--crossings", option)
+        assert r.exit_code == 0, (option, r.stderr)
+    r = invoke("plot", trail_chart, "-o", tmp_path / "d.png", "--crossings", "5")
+    assert r.exit_code == 2
+    assert "crossings: the chart has no crossing 5; its crossings are 0, 1" in r.stderr
+    r = invoke("plot", trail_chart, "-o", tmp_path / "d.png", "--crossings", "second")
+    assert r.exit_code == 2 and "expected first, all, or crossing indices" in r.stderr
+    assert not (tmp_path / "d.png").exists()
