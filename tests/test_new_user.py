@@ -651,3 +651,93 @@ def test_chart_draws_the_first_crossing_unless_asked(trail_chart, tmp_path):
     r = invoke("plot", trail_chart, "-o", tmp_path / "d.png", "--crossings", "second")
     assert r.exit_code == 2 and "expected first, all, or crossing indices" in r.stderr
     assert not (tmp_path / "d.png").exists()
+
+
+# --------------------------------------------------------------------------- Python API
+
+
+def test_readme_api_example_runs(tmp_path, monkeypatch, capsys):
+    """README's "Python API" block, run as written from a directory with the configs."""
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = re.search(r"## Python API\n.*?```python\n(.*?)```", text, re.S).group(1)
+    (tmp_path / "configs").symlink_to(CONFIGS, target_is_directory=True)
+    monkeypatch.chdir(tmp_path)
+    namespace: dict = {}
+    exec(compile(block, "README.md", "exec"), namespace)
+    out = capsys.readouterr().out
+    assert out.splitlines()[0] == "V0 = 196.26 in/s (supercritical)"  # the paper's V0
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "amplitude.png", "configs", "nose_gear.csv", "nose_gear.csv.json",
+    ]  # fmt: skip
+    table, report = namespace["table"], namespace["report"]
+    at = table[table.V == 600.0].set_index(["method", "Cd"])["amp_theta"]
+    # first order (Eq. 32): amplitude = d|theta|/dV (V - V0), the report's slope
+    first = report["crossings"][0]
+    slope = first["amplitude_slope"]["theta"]
+    assert at["perturbation", 2268.0] == pytest.approx(slope * (600.0 - first["V0"]), rel=1e-9)
+    # exact 1/C_d scaling (Eq. 2), and harmonic balance below the first-order line far from V0
+    for method in ("perturbation", "harmonic_balance"):
+        assert at[method, 1134.0] == pytest.approx(2 * at[method, 2268.0], rel=1e-9)
+    assert at["harmonic_balance", 2268.0] < at["perturbation", 2268.0]
+    assert "theta" in namespace["at_600"].to_string()
+
+
+def test_public_names_and_a_cheap_import():
+    import subprocess
+
+    import shimmy_cli
+
+    assert set(shimmy_cli.__all__) >= {
+        "load_config", "load_model", "build_model", "critical_speeds", "sweep",
+        "stability_chart", "plot", "read_table", "write_table", "units", "rest_stability",
+    }  # fmt: skip
+    for name in shimmy_cli.__all__:
+        assert getattr(shimmy_cli, name) is not None, name
+        assert name in dir(shimmy_cli)
+    with pytest.raises(AttributeError):
+        shimmy_cli.run_everything  # noqa: B018
+    code = (
+        "import sys, shimmy_cli\n"
+        "print(sorted(m for m in ('numpy', 'pandas', 'shimmy_cli.api') if m in sys.modules))\n"
+        "shimmy_cli.load_config\n"
+        "print('shimmy_cli.api' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split("\n")[:2] == ["[]", "True"]
+
+
+def test_api_raises_shimmys_errors(tmp_path):
+    import shimmy_cli as shimmy
+    from shimmy_cli.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="config file not found"):
+        shimmy.critical_speeds(tmp_path / "absent.toml")
+    with pytest.raises(ConfigError, match=r"critical_speed.velocity_range: .*low < high"):
+        shimmy.critical_speeds(CONFIGS / "nose_gear.toml", velocity_range=(50.0, 1.0))
+    with pytest.raises(ConfigError, match="workers: expected a whole number >= 1"):
+        shimmy.sweep(CONFIGS / "nose_gear.toml", workers=0)
+    with pytest.raises(ConfigError, match=r"needs \[sweep.parameters\] or \[sweep.samples\]"):
+        shimmy.stability_chart(CONFIGS / "nose_gear.toml")
+    with pytest.raises(ConfigError, match="unknown method 'harmonic'"):
+        shimmy.sweep(CONFIGS / "nose_gear.toml", methods=["harmonic"])
+    with pytest.raises(ConfigError, match="expected a config file path or a ShimmyConfig"):
+        shimmy.build_model({"model": {}})
+
+
+def test_api_tables_round_trip_with_their_metadata(tmp_path):
+    import shimmy_cli as shimmy
+
+    config = tmp_path / "g.toml"
+    config.write_text(BASE + "[sweep]\nvelocity = [300.0]\nmethods = ['perturbation']\n")
+    table = shimmy.sweep(config)
+    assert table.attrs["shimmy"]["config_file"] == str(config)
+    for name in ("t.parquet", "t.csv"):
+        back = shimmy.read_table(shimmy.write_table(table, tmp_path / name))
+        assert back.attrs["shimmy"]["methods"] == ["perturbation"]
+        assert list(back.columns) == list(table.columns)
+    model = shimmy.build_model(config)
+    assert list(model.states) == ["theta_dot", "theta", "y"]
+    assert shimmy.units(config).velocity is None  # BASE has no [units]
+    assert shimmy.units(CONFIGS / "nose_gear.toml").states["y"] == "in"
+    rest = shimmy.rest_stability(model, (1.0, 50.0))
+    assert rest == [{"from": 1.0, "to": 50.0, "stability": "stable"}]  # below V0
