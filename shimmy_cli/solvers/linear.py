@@ -78,6 +78,16 @@ def neutral_mode_count(model: ShimmyModel, velocities: np.ndarray) -> int:
     return int(neutral_counts(np.linalg.eigvals(model.state_matrix(np.atleast_1d(velocities)))))
 
 
+def neutral_mode_counts(models: list[ShimmyModel], velocities: np.ndarray) -> np.ndarray:
+    """:func:`neutral_mode_count` of many models of one size at the same velocities, in one
+    batched eigenvalue solve (a study's thousands of combinations)."""
+    v = np.atleast_1d(velocities)
+    if not models:
+        return np.zeros(0, dtype=int)
+    a = np.stack([m.state_matrix(v) for m in models])  # (models, V, n, n)
+    return neutral_counts(np.linalg.eigvals(a)).astype(int)
+
+
 def margin_of(s: np.ndarray, neutral: int | np.ndarray = 0) -> np.ndarray:
     """Largest real part of spectra ``s`` (eigenvalues on the last axis), leaving out the
     ``neutral`` eigenvalues nearest 0 (an int, or one count per spectrum)."""

@@ -46,6 +46,7 @@ from shimmy_cli.solvers.linear import (
     critical_speeds_batch,
     margin_of,
     neutral_mode_count,
+    neutral_mode_counts,
 )
 from shimmy_cli.solvers.perturbation import (
     limit_cycle_amplitude,
@@ -225,8 +226,10 @@ def plan_sweep(
     source: str = "<config>",
     memory_limit: int | None = None,
     scheduler: str | None = None,
+    neutral_modes: int | None = None,
 ) -> SweepPlan:
-    """Check a config's ``[sweep]`` and ``[time_domain]`` tables against the model.
+    """Check a config's ``[sweep]`` and ``[time_domain]`` tables against the model
+    (``neutral_modes``: the model's count over the search range, if already known).
 
     Raises
     ------
@@ -297,7 +300,11 @@ def plan_sweep(
         damper_scaling=td.damper_scaling and model.only_swept_damper,
         search_range=search,
         grid_points=config.critical_speed.grid_points,
-        neutral_modes=neutral_mode_count(model, np.linspace(*search, 64)),
+        neutral_modes=(
+            neutral_mode_count(model, np.linspace(*search, 64))
+            if neutral_modes is None
+            else int(neutral_modes)
+        ),
     )
 
 
@@ -1026,9 +1033,14 @@ def _time_domain_study(
     row_in_family = np.zeros(v.size, dtype=int)
     for k in kinds.values():
         row_in_family[kind == k] = np.arange(int((kind == k).sum()))
-    neutral = np.repeat(
-        [neutral_mode_count(mo, vv) for mo, (vv, _) in zip(models, parts, strict=True)], sizes
-    )
+    if (
+        all(np.array_equal(vv, parts[0][0]) for vv, _ in parts)
+        and len({mo.n_states for mo in models}) == 1
+    ):  # one batched solve for every combination
+        counts = neutral_mode_counts(models, parts[0][0])
+    else:
+        counts = [neutral_mode_count(mo, vv) for mo, (vv, _) in zip(models, parts, strict=True)]
+    neutral = np.repeat(counts, sizes)
     m, n = models[0].phase_state, models[0].n_states
     # grid points a time-domain point stands for (all C_d of its velocity, with the scaling)
     weight = np.repeat(
@@ -1188,7 +1200,17 @@ def run_study(
     the models); the other methods run combination by combination, each vectorized over
     its grid.
     """
-    plans = [plan_sweep(config, m, methods, source, scheduler=scheduler) for m in models]
+    first = plan_sweep(config, models[0], methods, source, scheduler=scheduler)
+    same_size = all(m.n_states == models[0].n_states for m in models)
+    counts = (
+        neutral_mode_counts(models, np.linspace(*first.search_range, 64))
+        if same_size
+        else [None] * len(models)
+    )  # one batched solve for every combination, not one each
+    plans = [first] + [
+        plan_sweep(config, m, methods, source, scheduler=scheduler, neutral_modes=c)
+        for m, c in zip(models[1:], counts[1:], strict=True)
+    ]
     results, processes = _run_models(models, plans, workers, progress, checkpoint)
     parts, folds = [], []
     for i, (row, (columns, found)) in enumerate(zip(values, results, strict=True)):
