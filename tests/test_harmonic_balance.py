@@ -3,6 +3,8 @@ any element law, and several elements (the one-harmonic equations, a second meth
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -460,3 +462,32 @@ def test_paper_cycles_unchanged_with_another_damper_coefficient(paper_model):
     other = harmonic_balance(paper_model, v, damper_coefficient=1000.0)
     np.testing.assert_allclose(other.amplitude * 1000.0, base.amplitude * 2268.0, rtol=1e-13)
     np.testing.assert_allclose(other.equivalent_damping, base.equivalent_damping, rtol=0)
+
+
+# ---------------------------------------------------------------------- any time scale, near V0
+FIVE_STATE = Path(__file__).resolve().parent / "data" / "five_state.toml"
+
+
+def _five_state(time_scale: float = 1.0) -> ShimmyModel:
+    """tests/data/five_state.toml (Omega0 = 105.6 rad/s) run ``time_scale`` times faster:
+    M / k in place of M, so x(k t) solves it wherever x(t) solves the original."""
+    model = build_model(load_config(FIVE_STATE).model)
+    return ShimmyModel.from_damper(
+        model.mass / time_scale, model.stiffness, model.stiffness_velocity,
+        model.damper_vector, model.damper_state, model.damper_coefficient, model.states,
+        model.output_state,
+    )  # fmt: skip
+
+
+def test_cycles_found_at_any_time_scale():
+    # Regression: at Omega ~ 100 rad/s (the paper's units) the polynomial's highest
+    # coefficients of five states were 1e-16 of its lowest, taken for rounding and dropped:
+    # no cycle at all, where the first order, shooting and this slower copy all have one
+    velocities = np.array([150.0, 180.0, 189.0])
+    slow = harmonic_balance(_five_state(0.2), velocities)  # Omega0 = 21 rad/s: always found
+    assert slow.converged.all() and slow.velocity.tolist() == velocities.tolist()
+    for k in (2e-3, 1.0, 20.0, 2e3):
+        hb = harmonic_balance(_five_state(k), velocities)
+        assert hb.converged.all() and hb.velocity.tolist() == velocities.tolist(), k
+        np.testing.assert_allclose(hb.amplitude, slow.amplitude, rtol=1e-8, err_msg=str(k))
+        np.testing.assert_allclose(hb.omega, slow.omega * k / 0.2, rtol=1e-10, err_msg=str(k))

@@ -1027,11 +1027,11 @@ def _static_divergence() -> Gear:
 
 
 FOUND = [
+    # found, and fixed since: harmonic balance found no cycle at V = V0 (1 + 1e-4) = 0.250025,
+    # where shooting (5.89075e-05) and the first order (5.89049e-05) agree (its polynomial is
+    # now built in s / rho): a regression test now
     pytest.param(
         _repeated_eigenvalues, check_near_hopf, AmplitudeDisagreement,
-        marks=pytest.mark.xfail(strict=True, raises=AmplitudeDisagreement, reason=(
-            "harmonic balance finds no cycle at V = V0 (1 + 1e-4) = 0.250025, where shooting "
-            "(5.89075e-05) and the first order (5.89049e-05) agree; from 2e-3 V0 on all agree")),
         id="harmonic-balance-misses-the-cycle-next-to-V0-repeated-eigenvalues",
     ),
     pytest.param(

@@ -324,8 +324,15 @@ def _single_element_cycles(model: ShimmyModel, vel: np.ndarray) -> _Cycles:
     bc = np.outer(b, c)
     # Q = (charpoly(A - c_s b c^T) - P) / c_s is exact for any c_s; c_s ~ |A| against cancellation
     c_s = np.linalg.norm(a, axis=(-2, -1)) / (np.linalg.norm(b) * np.linalg.norm(c))
-    p = _charpoly(a)
-    q = (_charpoly(a - c_s[:, None, None] * bc) - p) / c_s[:, None]
+    # The polynomials are built in s / rho (rho the spectral radius of A; N unchanged): in s
+    # itself the coefficient of Omega^(2k) scales as rho^(-2k) against the constant, and at
+    # rho ~ 100 rad/s and five states the leading one fell below the degree test's 1e-13 and
+    # was dropped (a wrong polynomial: no cycle found at all)
+    rho = np.abs(np.linalg.eigvals(a)).max(axis=-1)
+    rho = np.where(np.isfinite(rho) & (rho > 0), rho, 1.0)
+    a_hat, bc_hat = a / rho[:, None, None], bc / rho[:, None, None]
+    p = _charpoly(a_hat)
+    q = (_charpoly(a_hat - c_s[:, None, None] * bc_hat) - p) / c_s[:, None]
     # h(Omega) = Im(P conj Q) at s = i Omega, ascending in Omega: odd, so h = Omega r(Omega^2)
     powers = 1j ** np.arange(n + 1)
     pc = p[:, ::-1] * powers
@@ -334,9 +341,10 @@ def _single_element_cycles(model: ShimmyModel, vel: np.ndarray) -> _Cycles:
     for j in range(n + 1):
         prod[:, j : j + n + 1] += pc[:, j, None] * qc.conj()
     rows, w = _positive_roots_in_w(prod.imag[:, 1::2])
-    omega = np.sqrt(w)
+    omega_hat = np.sqrt(w)
+    omega = omega_hat * rho[rows]
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = -_polyval_iw(p[rows], omega) / _polyval_iw(q[rows], omega)
+        ratio = -_polyval_iw(p[rows], omega_hat) / _polyval_iw(q[rows], omega_hat)
     grid = None if element.degree is not None else _inversion_grid(element)
     # Omega ~ 0 is a root of every odd h(Omega): a static deflection, not a cycle
     scale = np.linalg.norm(a, axis=(-2, -1))[rows]
