@@ -213,6 +213,7 @@ def _check(text: str, fmt: str) -> None:
 @example({**BASE, "model": {**BASE["model"], "tire_lateral_stiffness": 1e308}})
 @example({**BASE, "model": {**BASE["model"], "kind": "state-space"}})
 @example({**BASE, "name": "2001-13-45", "model": {**BASE["model"], "ü": [{"∂": None}]}})
+@example({**BASE, "\x85": None})  # a key YAML reads back as " "
 def test_mutated_config_raises_only_config_error(data):
     text = yaml.safe_dump(data, allow_unicode=True)
     try:
@@ -220,7 +221,13 @@ def test_mutated_config_raises_only_config_error(data):
     except ConfigError as exc:
         message = str(exc)
         assert message.startswith(f"{SOURCE}: "), message
-        named = [p for p in SCHEMA_PATHS | _paths(data) if f"\n  - {p}: " in message]
+        # keys as the file holds them: YAML folds a line break inside a key (U+0085, say) on
+        # the way back, so the key the message names may differ from the one dumped
+        try:
+            loaded = _paths(yaml.safe_load(text) or {})
+        except (yaml.YAMLError, TypeError, AttributeError):
+            loaded = set()
+        named = [p for p in SCHEMA_PATHS | _paths(data) | loaded if f"\n  - {p}: " in message]
         assert named or LINE_AND_COLUMN.search(message), message
 
 
