@@ -15,6 +15,7 @@ from shimmy_cli.models.elements import Element
 from shimmy_cli.models.nose_gear import nose_gear_model
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.harmonic_balance import EQUIVALENT_DAMPING_FACTOR, harmonic_balance
+from shimmy_cli.solvers.linear import critical_speeds
 from tests.conftest import CONFIGS, PAPER, paper_matrices, reference_amplitude
 
 
@@ -491,3 +492,20 @@ def test_cycles_found_at_any_time_scale():
         assert hb.converged.all() and hb.velocity.tolist() == velocities.tolist(), k
         np.testing.assert_allclose(hb.amplitude, slow.amplitude, rtol=1e-8, err_msg=str(k))
         np.testing.assert_allclose(hb.omega, slow.omega * k / 0.2, rtol=1e-10, err_msg=str(k))
+
+
+def test_cycles_found_next_to_v0_and_none_at_v0_to_rounding():
+    # Regression: Im N = Im(-P / Q) was held to 1e-6 of N itself, which vanishes at V0 while
+    # the root's rounding does not: every cycle within ~1e-5 of V0 was missed. Next to V0 the
+    # amplitude is proportional to V0 - V (the branch's tangent); at V0 to rounding the rest
+    # state is no cycle, as the sweep's no_cycle there
+    model = _five_state()
+    v0 = critical_speeds(model, (1.0, 3000.0))[0].V0
+    distance = np.array([1e-3, 1e-5, 1e-7, 1e-9])
+    hb = harmonic_balance(model, v0 * (1 - distance))
+    assert hb.converged.all() and hb.velocity_index.tolist() == [0, 1, 2, 3]
+    slope = hb.amplitude[:, model.output_state] / distance
+    np.testing.assert_allclose(slope, slope[-1], rtol=2e-3)
+    np.testing.assert_allclose(hb.omega, hb.omega[-1], rtol=1e-6)
+    at_v0 = np.array([np.nextafter(v0, 0.0), v0, np.nextafter(v0, np.inf)])
+    assert harmonic_balance(model, at_v0).velocity.size == 0

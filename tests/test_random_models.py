@@ -747,10 +747,11 @@ def check_near_hopf(gear: Gear) -> list:
 @pytest.mark.xfail(
     strict=True,
     raises=AmplitudeDisagreement,
-    reason="harmonic balance finds no cycle on the branch born at V0 (shooting and the first "
-    "order agree to 0.1 %) for many gears with repeated eigenvalues, and the first-order "
-    "amplitude's error, growing in proportion to V - V0, passes 10 % before 1 % of V0 where "
-    "the branch bends early (7 to 16 of 30 examples); see the found examples",
+    reason="the first-order amplitude's error, growing in proportion to V - V0, passes 10 % "
+    "before 1 % of V0 where the branch bends early (harmonic balance up to 19 % off there, on "
+    "cycles of order 1), and harmonic balance misses a cycle where the roots of its frequency "
+    "polynomial cluster (repeated eigenvalues); 0 to 8 of 30 examples over five seeds, see "
+    "the found examples",
 )
 def test_near_a_supercritical_hopf_point_the_methods_agree() -> None:
     explore(
@@ -921,6 +922,19 @@ SEED_59_K1 = [
 ]
 
 
+def _clustered_roots() -> Gear:
+    # four equal modes (C = 0.4 I, K = 1172 I) coupled by V K_c, the damper on q2'
+    kc = [
+        [-4.768371584e-05, -0.004, 136.92571645804367, 2.1400301387567158e-278],
+        [240.62946507620177, 195.84815791983496, -2.384185791015625e-05, 215.09873349026324],
+        [-326.4989518740453, -308.5534914158206, 85.32019590052657, 5.714302696710858e-87],
+        [119.41034051518899, -6.691233588141796e-38, -219.91675616648075, -322.60344580156686],
+    ]
+    k0, k1 = _second_order(0.4 * np.eye(4), 1172.3577781157298 * np.eye(4), kc)
+    d = [0.10943455931807367, 0.8994237856646006, -1.0, 1e-12, 0.0, 0.0, 0.0, 0.0]
+    return _paper_form(k0, k1, d, 2, 1.0, 6)
+
+
 def _early_bend() -> Gear:
     d = [-0.42840766328508373, -0.8805938251866157, 1.0, 0.5541597546342547, 0, 0, 0, 0]
     return _paper_form(SEED_59_K0, SEED_59_K1, d, 2, 0.1926449578235611, 6)
@@ -1033,6 +1047,16 @@ FOUND = [
     pytest.param(
         _repeated_eigenvalues, check_near_hopf, AmplitudeDisagreement,
         id="harmonic-balance-misses-the-cycle-next-to-V0-repeated-eigenvalues",
+    ),
+    pytest.param(
+        _clustered_roots, check_near_hopf, AmplitudeDisagreement,
+        marks=pytest.mark.xfail(strict=True, raises=AmplitudeDisagreement, reason=(
+            "seven roots of the frequency polynomial lie within 3 % of Omega0^2 (eight states, "
+            "four equal modes), which its companion matrix gives only to ~1e-2, as complex "
+            "pairs: harmonic balance finds no cycle at V = V0 (1 + 2e-3) = 0.0902816, where "
+            "shooting (5.08155e-05) and the first order (5.06949e-05) agree; at 1e-4, 5e-3 and "
+            "1e-2 V0 it agrees with shooting to 1e-5")),
+        id="harmonic-balance-misses-a-cycle-where-its-polynomial-roots-cluster",
     ),
     pytest.param(
         _early_bend, check_near_hopf, AmplitudeDisagreement,

@@ -57,6 +57,7 @@ __all__ = ["EQUIVALENT_DAMPING_FACTOR", "HarmonicBalanceCycles", "harmonic_balan
 EQUIVALENT_DAMPING_FACTOR = 8.0 / (3.0 * np.pi)
 
 _NEWTON_STEPS = 2  # from the polynomial roots, two steps reach rounding (quadratic convergence)
+_AT_V0 = 1e-13  # a growth rate this fraction of the spectrum is V0 to rounding (as sweep's)
 _S_FLOOR = 1e-250  # element amplitudes are floored here: N(0) of a quadrature law is 0 / 0
 _SLOPE_STEP = 1e-5  # relative step of the central difference for N'(S)
 # tables of N for the continuation and the scan (their points are polished with N itself)
@@ -344,14 +345,19 @@ def _single_element_cycles(model: ShimmyModel, vel: np.ndarray) -> _Cycles:
     omega_hat = np.sqrt(w)
     omega = omega_hat * rho[rows]
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = -_polyval_iw(p[rows], omega_hat) / _polyval_iw(q[rows], omega_hat)
+        q_at = _polyval_iw(q[rows], omega_hat)
+        ratio = -_polyval_iw(p[rows], omega_hat) / q_at
+        # next to V0 P(i Omega) nearly cancels (N -> 0), so Im N is held to the size of P's
+        # terms, not to N: relative to N alone the root's rounding had rejected every cycle
+        # within ~1e-5 of V0
+        terms = _polyval_abs(p[rows], omega_hat) / np.abs(q_at)
     grid = None if element.degree is not None else _inversion_grid(element)
     # Omega ~ 0 is a root of every odd h(Omega): a static deflection, not a cycle
     scale = np.linalg.norm(a, axis=(-2, -1))[rows]
     keep = (
         np.isfinite(ratio)
         & _admissible(element, ratio.real, grid)
-        & (np.abs(ratio.imag) <= 1e-6 * np.abs(ratio))
+        & (np.abs(ratio.imag) <= 1e-6 * np.maximum(np.abs(ratio), 1e-4 * terms))
         & (omega > 1e-7 * scale)
     )
     rows, omega, gain = rows[keep], omega[keep], ratio.real[keep]
@@ -376,6 +382,11 @@ def _single_element_cycles(model: ShimmyModel, vel: np.ndarray) -> _Cycles:
 
     # each N becomes one cycle per amplitude S with N(S) = N (several if N is not monotone)
     k, big_s = _invert_describing(element, gain, grid)
+    # within rounding of V0 the "cycle" is the rest state: N moves its eigenvalue from the
+    # rest linearization's by at most rounding (the sweep's no_cycle there, _AT_V0)
+    shift = np.abs((gain - element.slope_at_rest) * dsdn)
+    off_rest = (shift > _AT_V0 * scale)[k]
+    k, big_s = k[off_rest], big_s[off_rest]
     n_at, slope = _describing_and_slope(element, big_s)
     matched = np.abs(n_at - gain[k]) <= 1e-9 * np.maximum(np.abs(gain[k]), 1e-300)
     u, cu = u[k], u[k] @ c
@@ -432,6 +443,15 @@ def _polyval_iw(desc: np.ndarray, omega: np.ndarray) -> np.ndarray:
     out = np.zeros_like(s)
     for k in range(desc.shape[-1]):
         out = out * s + desc[..., k]
+    return out
+
+
+def _polyval_abs(desc: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """sum_k |c_k| omega^k of polynomials (descending coefficients, batched), omega >= 0:
+    the size of their terms at |s| = omega."""
+    out = np.zeros_like(omega)
+    for k in range(desc.shape[-1]):
+        out = out * omega + np.abs(desc[..., k])
     return out
 
 
