@@ -99,3 +99,34 @@ def reference_amplitude(
     tc = t[up] - xm[up] * (t[up + 1] - t[up]) / (xm[up + 1] - xm[up])
     omega = 2 * np.pi * (len(tc) - 1) / (tc[-1] - tc[0])
     return last, omega
+
+
+# Tests that take seconds each (real processes and signals, Dask clusters, hypothesis over
+# random models, tight DOP853 references far from V0): marked ``slow``, left out of the
+# default run and run by CI on their own (``python -m pytest -m slow``). A module path
+# marks every test in it; a node id prefix marks its cases.
+SLOW = (
+    "tests/test_dask.py",
+    "tests/test_interrupts.py",
+    "tests/test_data_safety.py",
+    "tests/test_random_models.py",
+    "tests/test_continuation.py::test_plot_draws_both_kinds_of_diagram",
+    "tests/test_continuation.py::test_the_gh_point_is_where_re_gamma_crosses_zero",
+    "tests/test_continuation.py::test_the_subcritical_fold_is_located",
+    "tests/test_element_methods.py::test_shooting_against_a_dop853_transient",
+    "tests/test_element_methods.py::test_study_over_element_parameters_equals_plain_sweeps",
+    "tests/test_time_domain.py::test_amplitude_against_dop853[5800.0",
+    "tests/test_time_domain.py::test_amplitude_against_dop853[206.0",
+    "tests/test_time_domain.py::test_amplitude_against_dop853[5000.0",
+    "tests/test_harmonic_balance.py::test_far_from_v0_against_solve_ivp[5000.0",
+    "tests/test_study.py::test_monte_carlo_is_reproducible_by_seed",
+    "tests/test_config_properties.py::test_random_text_as_yaml_raises_only_config_error",
+    "tests/test_bundled_configs.py::test_every_bundled_config_runs[bautin.toml]",
+    "tests/test_shooting.py::test_no_orbit_of_nonzero_amplitude_exactly_at_v0",
+)
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    for item in items:
+        if item.nodeid.startswith(SLOW):
+            item.add_marker(pytest.mark.slow)

@@ -857,7 +857,24 @@ def parse_config(text: str, fmt: str = "TOML", source: str = "<config>") -> Shim
     return config
 
 
+#: Deepest bracket nesting a config may have (none needs more than a few levels).
+MAX_BRACKET_DEPTH = 200
+
+
+def _bracket_depth(text: str) -> int:
+    """Deepest nesting of [ and { in ``text`` (quotes not excluded: a bound, not a parse)."""
+    import numpy as np
+
+    chars = np.frombuffer(text.encode("utf-8", "replace"), dtype=np.uint8)
+    step = np.isin(chars, (ord("["), ord("{"))).astype(np.int64)
+    step -= np.isin(chars, (ord("]"), ord("}")))
+    return int(np.cumsum(step).max(initial=0))
+
+
 def _parse_text(text: str, fmt: str, source: str) -> dict[str, Any]:
+    # a parser takes ~1 s to hit its recursion limit on 5,000 levels: refuse those first
+    if _bracket_depth(text) > MAX_BRACKET_DEPTH:
+        raise ConfigError(f"{source}: {fmt} syntax error: values are nested too deeply")
     try:
         return _parse_text_unguarded(text, fmt, source)
     except RecursionError:
