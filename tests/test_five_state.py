@@ -312,3 +312,27 @@ def test_no_seeds_at_all_gives_rows_not_an_exception(model, tmp_path):
     table = sweep_table(tmp_path, ABOVE)
     assert table.V.tolist() == ABOVE.tolist()
     assert (table.status == "diverged").all()
+
+
+# ---------------------------------------------------------------------- far below V0
+def test_large_slow_orbits_are_solved_with_the_step_they_need(model):
+    # Below V ~ 20 a second, stable cycle exists, theta ~ 10-20 rad with the damper nearly
+    # locked: there its slope 2 C_d |theta_dot| makes the flow 50-70 times stiffer than the
+    # linear scales the step was chosen from (h |lambda| ~ 5-9 at 64 steps per period).
+    # Regression: continued to V = 10 that orbit converged to theta 15.19, unstable (floquet
+    # 1.12), not periodic under DOP853 (9e-4 of its size), where the true orbit is 21.04 and
+    # stable; an orbit is now solved again with the step its own Jacobian needs
+    velocities = np.array([2.0, 5.0, 10.0])
+    orbits, _ = periodic_orbits(model, velocities)
+    large = np.flatnonzero(orbits.converged & (np.nan_to_num(orbits.amplitude[:, OUT]) > 1))
+    assert orbits.velocity_index[large].tolist() == [0, 1, 2]
+    for k in large:
+        v, x0, period = orbits.velocity[k], orbits.initial_state[k], orbits.period[k]
+        x_end, phi, amplitude = flow(v, x0, period, 1e-10)
+        assert np.abs(x_end - x0).max() < 1e-6 * np.abs(amplitude).max(), v
+        mu = np.sort(np.abs(np.linalg.eigvals(phi)))
+        assert orbits.stable[k] and mu[-2] < 1  # stable: every nontrivial |mu| < 1
+    k = large[-1]  # V = 10, against the true orbit
+    truth, true_period = true_orbit(10.0, orbits.initial_state[k], orbits.period[k], 2)
+    np.testing.assert_allclose(orbits.amplitude[k], truth, rtol=1e-5)
+    assert orbits.period[k] == pytest.approx(true_period, rel=1e-7)

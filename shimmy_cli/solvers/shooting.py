@@ -222,6 +222,79 @@ def shoot(
     """
     settings = settings or ShootingSettings()
     model = _at_damper_coefficient(model, damper_coefficient)
+    orbits, group = _shoot(model, velocity, initial_state, period, settings, velocity_index)
+    # The steps follow the linear scales at the guess; along a large orbit a law's slope
+    # (a quadratic damper's 2 C |s|) can make the flow far stiffer: an orbit found with too
+    # long a step is solved again, from itself, with the step that resolves it
+    for _ in range(_RESOLUTION_PASSES):
+        need = _orbit_groups(model, orbits, settings)
+        redo = np.flatnonzero(orbits.converged & (need > group))
+        if redo.size == 0:
+            break
+        again, group[redo] = _shoot(
+            model, orbits.velocity[redo], orbits.initial_state[redo], orbits.period[redo],
+            settings, orbits.velocity_index[redo], need[redo],
+        )  # fmt: skip
+        orbits = _replaced(orbits, redo, again)
+    return orbits
+
+
+#: Times an orbit is solved again with finer steps (each pass at least doubles them).
+_RESOLUTION_PASSES = 3
+
+
+def _orbit_groups(
+    model: ShimmyModel, orbits: PeriodicOrbits, settings: ShootingSettings
+) -> np.ndarray:
+    """Per orbit, the group whose step resolves the Jacobian along it, h |lambda| <= 1 (as
+    :func:`_groups` for the linear system): A + sum_j f_j'(s_j) M^-1 d_j c_j^T at each
+    law's steepest slope over |s_j| up to the orbit's amplitude of c_j . x; 1 where there is
+    no orbit."""
+    group = np.ones(orbits.converged.size, dtype=int)
+    ok = np.flatnonzero(orbits.converged)
+    if ok.size == 0:
+        return group
+    jac = model.raw_state_matrix(orbits.velocity[ok])
+    fractions = np.linspace(0.0, 1.0, 9)
+    for e in model.elements:
+        s = orbits.amplitude[ok] @ np.abs(e.input)  # |c_j . x| <= this on the orbit
+        with np.errstate(all="ignore"):
+            slope = np.nan_to_num(e.slope(np.outer(s, fractions).ravel()).reshape(s.size, -1))
+        steepest = slope[np.arange(s.size), np.argmax(np.abs(slope), axis=1)]
+        jac = jac - steepest[:, None, None] * np.outer(model.mass_inverse @ e.output, e.input)
+    with np.errstate(invalid="ignore", over="ignore"):
+        radius = np.abs(np.linalg.eigvals(np.nan_to_num(jac))).max(axis=-1)
+        per_period = np.ceil(radius * orbits.period[ok])
+        need = np.exp2(np.ceil(np.log2(per_period / settings.steps_per_period - 1e-9)))
+    group[ok] = np.clip(np.nan_to_num(need, nan=1.0, posinf=2.0**MAX_GROUP), 1, 2.0**MAX_GROUP)
+    return group
+
+
+def _replaced(orbits: PeriodicOrbits, index: np.ndarray, new: PeriodicOrbits) -> PeriodicOrbits:
+    """``orbits`` with entries ``index`` replaced by ``new`` (Newton iterations added up)."""
+    fields = {}
+    for key, value in orbits.__dict__.items():
+        if isinstance(value, np.ndarray):
+            value = value.copy()
+            if key == "newton_iterations":
+                value[index] += new.newton_iterations
+            else:
+                value[index] = getattr(new, key)
+            fields[key] = value
+    return PeriodicOrbits(**fields, damper_coefficient=orbits.damper_coefficient)
+
+
+def _shoot(
+    model: ShimmyModel,
+    velocity: np.ndarray,
+    initial_state: np.ndarray,
+    period: np.ndarray,
+    settings: ShootingSettings,
+    velocity_index: np.ndarray | None,
+    min_group: np.ndarray | None = None,
+) -> tuple[PeriodicOrbits, np.ndarray]:
+    """:func:`shoot`'s Newton iterations, each point's steps per period at least
+    ``min_group`` times ``settings.steps_per_period``; the orbits and the groups taken."""
     cd = model.damper_coefficient
     if settings.steps_per_period % 2:
         raise ValueError("steps_per_period must be even (a zero crossing at T/2)")
@@ -236,7 +309,7 @@ def shoot(
             vel, x0.T, t, np.zeros((0, n)), np.zeros((0, n), dtype=complex),
             empty.astype(bool), empty.astype(int), np.full(0, None, dtype=object), cd,
             velocity_index,
-        )  # fmt: skip
+        ), empty.astype(int)  # fmt: skip
     a0 = -model.mass_inverse @ model.stiffness  # A(V) = A0 + V A1, the elements apart
     a1 = -model.mass_inverse @ model.stiffness_velocity
     elements = ElementBatch.from_model(model, 1)
@@ -252,6 +325,8 @@ def shoot(
     active = np.arange(p)
     neutral = neutral_mode_count(model, vel)  # free coordinates: multiplier 1, growth 0
     group = _groups(model, vel, t, settings, elements, neutral)
+    if min_group is not None:
+        group = np.maximum(group, min_group)
     for it in range(settings.max_iterations + 1):
         if active.size == 0:
             break
@@ -341,9 +416,10 @@ def shoot(
             f"(residual {residual[i]:.2g}, next step {step_size[i]:.2g} of the state; near V0 "
             "the orbit is nearly neutral and its amplitude is set by rounding)"
         )
-    return _orbits(
+    orbits = _orbits(
         vel, x0.T, t, amplitude, multipliers, done, iterations, reason, cd, velocity_index, neutral
     )
+    return orbits, group
 
 
 #: 10 eps: a multiplier this close to 1, over step_tol, is 1 to rounding.
