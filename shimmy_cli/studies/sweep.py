@@ -354,17 +354,24 @@ def estimate_study_time(
     load, as :func:`~shimmy_cli.solvers.time_domain.compiled_kernels` chooses: its bulk at
     the rates above over the processes, and the slowest point alone (numpy's per-step cost).
     """
-    total = 0.3  # imports and table output
+    total = 0.85  # imports, critical speeds and the table (measured on the bundled configs)
     works = []
     for model, plan in zip(models, plans, strict=True):
+        batch = ElementBatch.from_model(model, 1)
+        # kinked laws take KINK_REFINEMENT times the steps, friction's shooting 8x
+        refine = KINK_REFINEMENT if batch.kinked else 1
         for method in plan.methods:
             if method == "perturbation":
                 total += plan.n_points / RATES[method]
             elif method == "time_domain":
                 repeat = 1 if plan.damper_scaling else plan.damper_coefficients.size
-                works.append(np.repeat(_time_domain_work(model, plan), repeat))
-            else:
+                works.append(np.repeat(refine * _time_domain_work(model, plan), repeat))
+            elif method == "shooting":  # seeds, Newton passes and continuation: ~0.3 s at least
+                steep = 8 if batch.steep else refine
+                total += 0.3 * steep + plan.velocities.size * steep / RATES[method]
+            else:  # harmonic balance; several elements take its continuation (~0.2 s)
                 total += plan.velocities.size / RATES[method]
+                total += 0.0 if model.only_swept_damper else 0.2
     if works:
         work = np.concatenate(works)
         procs = pool_size(models[0], plans[0], workers) if len(models) == 1 else max(workers, 1)
