@@ -576,6 +576,16 @@ def _flow_rhs(
 
 
 @_jit
+def _euler_stage(y, h, slope, out):
+    """out = y + h slope, per point: an RK4 stage's state."""
+    n, c1, p_count = y.shape
+    for i in range(n):
+        for c in range(c1):
+            for p in range(p_count):
+                out[i, c, p] = y[i, c, p] + h[p] * slope[i, c, p]
+
+
+@_jit
 def _flow_chunk(
     a0, a1, vel, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps, x_end,
     phi_end, f_end, xs, fs,
@@ -613,20 +623,11 @@ def _flow_chunk(
         for i in range(n):
             for p in range(p_count):
                 fs[k, i, p] = k1[i, 0, p]
-        for i in range(n):
-            for c in range(c1):
-                for p in range(p_count):
-                    tmp[i, c, p] = y[i, c, p] + half[p] * k1[i, c, p]
+        _euler_stage(y, half, k1, tmp)
         _flow_rhs(*args, tmp, s, w, k2)
-        for i in range(n):
-            for c in range(c1):
-                for p in range(p_count):
-                    tmp[i, c, p] = y[i, c, p] + half[p] * k2[i, c, p]
+        _euler_stage(y, half, k2, tmp)
         _flow_rhs(*args, tmp, s, w, k3)
-        for i in range(n):
-            for c in range(c1):
-                for p in range(p_count):
-                    tmp[i, c, p] = y[i, c, p] + h[p] * k3[i, c, p]
+        _euler_stage(y, h, k3, tmp)
         _flow_rhs(*args, tmp, s, w, k4)
         for i in range(n):
             for c in range(c1):
