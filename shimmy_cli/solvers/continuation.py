@@ -29,6 +29,7 @@ import numpy as np
 from shimmy_cli.errors import SolverError
 from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
+from shimmy_cli.solvers.linear import neutral_mode_count
 from shimmy_cli.solvers.shooting import ShootingSettings, _flow, _half_period_steps
 from shimmy_cli.solvers.time_domain import hermite_extrema
 
@@ -119,7 +120,9 @@ class _Orbits:
         self.a0 = -model.mass_inverse @ model.stiffness
         self.a1 = -model.mass_inverse @ model.stiffness_velocity
         self.elements = ElementBatch.from_model(model, 1)
+        self._elements2 = self.elements.take(np.array([0, 0]))  # the flow's two points
         self.free = [k for k in range(self.n) if k != self.m]
+        self._neutral: int | None = None  # free coordinates: a property of the model
 
     def unpack(self, u: np.ndarray) -> tuple[np.ndarray, float, float]:
         x0 = np.zeros(self.n)
@@ -129,7 +132,12 @@ class _Orbits:
     def steps(self, u: np.ndarray) -> int:
         """RK4 steps over half a period at u: the sweep's shooting takes the same there."""
         _, t, v = self.unpack(u)
-        return int(_half_period_steps(self.model, np.array([v]), np.array([t]), self.shooting)[0])
+        if self._neutral is None:
+            self._neutral = neutral_mode_count(self.model, np.array([v]))
+        steps = _half_period_steps(
+            self.model, np.array([v]), np.array([t]), self.shooting, self.elements, self._neutral
+        )
+        return int(steps[0])
 
     def flow(self, u: np.ndarray, dv: float, steps: int | None = None) -> tuple[np.ndarray, ...]:
         """G(u), dG/du (n x (n + 1)), -Phi and the orbit's samples, at u and V + dv for dG/dV
@@ -148,10 +156,6 @@ class _Orbits:
         jac[:, -2] = 0.5 * f_end[:, 0]
         jac[:, -1] = (x_end[:, 1] - x_end[:, 0]) / dv
         return g, jac, -phi[:, :, 0], xs[:, :, 0], fs[:, :, 0], h[0]
-
-    @property
-    def _elements2(self) -> ElementBatch:
-        return self.elements.take(np.array([0, 0]))
 
 
 def _amplitude(xs: np.ndarray, fs: np.ndarray, h: float) -> np.ndarray:

@@ -470,11 +470,17 @@ def _groups(
 
 
 def _half_period_steps(
-    model: ShimmyModel, vel: np.ndarray, period: np.ndarray, settings: ShootingSettings
+    model: ShimmyModel,
+    vel: np.ndarray,
+    period: np.ndarray,
+    settings: ShootingSettings,
+    elements: ElementBatch | None = None,
+    neutral: int | None = None,
 ) -> np.ndarray:
-    """RK4 steps over half a period at each (V, T), as :func:`shoot` takes them."""
-    elements = ElementBatch.from_model(model, 1)
-    neutral = neutral_mode_count(model, vel)
+    """RK4 steps over half a period at each (V, T), as :func:`shoot` takes them (the model's
+    ``elements`` batch and ``neutral`` mode count, if the caller has them already)."""
+    elements = ElementBatch.from_model(model, 1) if elements is None else elements
+    neutral = neutral_mode_count(model, vel) if neutral is None else neutral
     return settings.steps_per_period * _groups(model, vel, period, settings, elements, neutral) // 2
 
 
