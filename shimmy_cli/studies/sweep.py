@@ -355,6 +355,9 @@ def estimate_study_time(
     the rates above over the processes, and the slowest point alone (numpy's per-step cost).
     """
     total = 0.85  # imports, critical speeds and the table (measured on the bundled configs)
+    # each further combination of a study: its model, plan and rows (~1.2 ms, measured at
+    # 10,000 and 100,000 samples)
+    total += 1.2e-3 * (len(models) - 1)
     works = []
     for model, plan in zip(models, plans, strict=True):
         batch = ElementBatch.from_model(model, 1)
