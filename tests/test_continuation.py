@@ -163,3 +163,38 @@ def test_a_branch_without_its_hopf_point_starts_from_a_given_cycle(tmp_path):
         "stable",
         "unstable",
     }
+
+
+def test_large_orbits_of_the_subcritical_branch_are_orbits_under_dop853():
+    # Along the large branch the damper's slope 2 C |s| stiffens the flow far past the
+    # linear scales: with steps from those, orbits past V = 4 missed their start by ~3 % under
+    # DOP853 and a symmetry-breaking point (BP) was reported at V = 4.2431 that is not there.
+    from scipy.integrate import solve_ivp
+
+    from shimmy_cli.solvers.continuation import ContinuationSettings
+    from shimmy_cli.solvers.linear import critical_speeds
+    from shimmy_cli.studies.diagram import DiagramSettings, _branch_from_hopf
+
+    _, model = load_model(CONFIGS / "subcritical.toml")
+    hopf = next(c for c in critical_speeds(model, (1.0, 6.0)) if c.kind == "hopf")
+    settings = DiagramSettings(continuation=ContinuationSettings(max_points=2000))
+    branch, _ = _branch_from_hopf(model, hopf, (1.0, 6.0), settings)
+    assert branch is not None and max(branch.V) > 4.0
+    assert not any(s.label == "BP" for s in branch.special)
+    a = -model.mass_inverse @ model.stiffness
+    a1 = -model.mass_inverse @ model.stiffness_velocity
+    e = model.elements[0]
+    b = -e.gain * model.mass_inverse @ e.output
+
+    def rhs(_t, x, v):
+        s = e.input @ x
+        return (a + v * a1) @ x + b * s * abs(s)
+
+    v = np.array(branch.V)
+    for i in [int(np.argmin(np.abs(v - x))) for x in (3.0, 3.8, v.max())]:
+        x0, period = branch.x0[i], branch.period[i]
+        sol = solve_ivp(
+            rhs, (0, period / 2), x0, args=(v[i],), method="DOP853", rtol=1e-11, atol=1e-13
+        )
+        # the symmetric orbit: x(T/2) = -x(0)
+        assert np.abs(sol.y[:, -1] + x0).max() <= 1e-5 * np.abs(x0).max(), v[i]

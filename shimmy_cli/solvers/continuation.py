@@ -30,7 +30,12 @@ from shimmy_cli.errors import SolverError
 from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.linear import neutral_mode_count
-from shimmy_cli.solvers.shooting import ShootingSettings, _flow, _half_period_steps
+from shimmy_cli.solvers.shooting import (
+    ShootingSettings,
+    _flow,
+    _half_period_steps,
+    resolving_group,
+)
 from shimmy_cli.solvers.time_domain import hermite_extrema
 
 __all__ = ["Branch", "ContinuationSettings", "SpecialPoint", "continue_orbits"]
@@ -123,6 +128,7 @@ class _Orbits:
         self._elements2 = self.elements.take(np.array([0, 0]))  # the flow's two points
         self.free = [k for k in range(self.n) if k != self.m]
         self._neutral: int | None = None  # free coordinates: a property of the model
+        self._amplitude: np.ndarray | None = None  # the last flow's max |x|: the orbit's size
 
     def unpack(self, u: np.ndarray) -> tuple[np.ndarray, float, float]:
         x0 = np.zeros(self.n)
@@ -137,6 +143,11 @@ class _Orbits:
         steps = _half_period_steps(
             self.model, np.array([v]), np.array([t]), self.shooting, self.elements, self._neutral
         )
+        if self._amplitude is not None:  # along a large orbit a law's slope stiffens the flow
+            group = resolving_group(
+                self.model, np.array([v]), self._amplitude[None, :], np.array([t]), self.shooting
+            )
+            steps = np.maximum(steps, self.shooting.steps_per_period * group.astype(int) // 2)
         return int(steps[0])
 
     def flow(self, u: np.ndarray, dv: float, steps: int | None = None) -> tuple[np.ndarray, ...]:
@@ -151,6 +162,7 @@ class _Orbits:
         with np.errstate(over="ignore", invalid="ignore"):
             x_end, phi, f_end, xs, fs = _flow(self.a0, self.a1, vel, self._elements2, x, h, steps)
         g = x_end[:, 0] + x0
+        self._amplitude = np.abs(xs[:, :, 0]).max(axis=0)  # half an orbit: max |x| per state
         jac = np.empty((self.n, self.n + 1))
         jac[:, : self.n - 1] = (phi[:, :, 0] + np.eye(self.n))[:, self.free]
         jac[:, -2] = 0.5 * f_end[:, 0]

@@ -254,20 +254,34 @@ def _orbit_groups(
     ok = np.flatnonzero(orbits.converged)
     if ok.size == 0:
         return group
-    jac = model.raw_state_matrix(orbits.velocity[ok])
+    group[ok] = resolving_group(
+        model, orbits.velocity[ok], orbits.amplitude[ok], orbits.period[ok], settings
+    )
+    return group
+
+
+def resolving_group(
+    model: ShimmyModel,
+    velocity: np.ndarray,
+    amplitude: np.ndarray,
+    period: np.ndarray,
+    settings: ShootingSettings,
+) -> np.ndarray:
+    """Per orbit of amplitude (k, n) and period T at V, the step group that resolves the
+    Jacobian along it (:func:`_orbit_groups`)."""
+    jac = model.raw_state_matrix(velocity)
     fractions = np.linspace(0.0, 1.0, 9)
     for e in model.elements:
-        s = orbits.amplitude[ok] @ np.abs(e.input)  # |c_j . x| <= this on the orbit
+        s = amplitude @ np.abs(e.input)  # |c_j . x| <= this on the orbit
         with np.errstate(all="ignore"):
             slope = np.nan_to_num(e.slope(np.outer(s, fractions).ravel()).reshape(s.size, -1))
         steepest = slope[np.arange(s.size), np.argmax(np.abs(slope), axis=1)]
         jac = jac - steepest[:, None, None] * np.outer(model.mass_inverse @ e.output, e.input)
     with np.errstate(invalid="ignore", over="ignore"):
         radius = np.abs(np.linalg.eigvals(np.nan_to_num(jac))).max(axis=-1)
-        per_period = np.ceil(radius * orbits.period[ok])
+        per_period = np.ceil(radius * period)
         need = np.exp2(np.ceil(np.log2(per_period / settings.steps_per_period - 1e-9)))
-    group[ok] = np.clip(np.nan_to_num(need, nan=1.0, posinf=2.0**MAX_GROUP), 1, 2.0**MAX_GROUP)
-    return group
+    return np.clip(np.nan_to_num(need, nan=1.0, posinf=2.0**MAX_GROUP), 1, 2.0**MAX_GROUP)
 
 
 def _replaced(orbits: PeriodicOrbits, index: np.ndarray, new: PeriodicOrbits) -> PeriodicOrbits:
