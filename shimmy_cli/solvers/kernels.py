@@ -263,21 +263,22 @@ def _hermite_extrema(y0, y1, dy0, dy1, h):
 
 
 @_jit
-def _laws(codes, params, ops, consts, stack, q, row, z, col, p0, p1):
-    """z[col + j] = unit_j(q[row + j]) for every element j, points p0..p1 (one loop per
+def _laws(codes, params, ops, consts, stack, q, row, z, col):
+    """z[col + j] = unit_j(q[row + j]) for every element j, every point (one loop per
     element and law: the plain laws vectorize over the points)."""
+    p_count = q.shape[1]
     for j in range(codes.shape[0]):
         code = codes[j]
         if code == 0:
-            for p in range(p0, p1):
+            for p in range(p_count):
                 s = q[row + j, p]
                 z[col + j, p] = s * abs(s)
         elif code == 4:
-            for p in range(p0, p1):
+            for p in range(p_count):
                 s = q[row + j, p]
                 z[col + j, p] = s * s * s
         else:
-            for p in range(p0, p1):
+            for p in range(p_count):
                 z[col + j, p] = _unit(code, j, p, q[row + j, p], params, ops, consts, stack)
 
 
@@ -312,80 +313,79 @@ def _chunk(
     pair_bottom = np.zeros((n, p_count))
     at = np.full(p_count, -10, dtype=np.int64)  # interval of the newest crossing
     total = np.zeros(p_count, dtype=np.int64)
-    p0, p1 = 0, p_count  # a chunk's own arrays: loops from 0 vectorize
     for i in range(n):
-        for p in range(p0, p1):
+        for p in range(p_count):
             z[i, p] = x[i, p]
             envelope[i, p] = abs(x[i, p])
     for k in range(steps + 1):
         # stage-1 inputs and A x, then x' = A x + sum_j b_j g_j(s_1): the sample's slope
         for r in range(n_rows):
-            for p in range(p0, p1):
+            for p in range(p_count):
                 q[r, p] = rows[r, 0, p] * z[0, p]
             for i in range(1, n):
-                for p in range(p0, p1):
+                for p in range(p_count):
                     q[r, p] += rows[r, i, p] * z[i, p]
-        _laws(codes, params, ops, consts, stack, q, 0, z, n, p0, p1)
+        _laws(codes, params, ops, consts, stack, q, 0, z, n)
         for i in range(n):
-            for p in range(p0, p1):
+            for p in range(p_count):
                 d[i, p] = q[4 * e + i, p]
             for j in range(e):
-                for p in range(p0, p1):
+                for p in range(p_count):
                     d[i, p] += bt[i, j, p] * z[n + j, p]
         if record:
             for i in range(n):
-                for p in range(p0, p1):
+                for p in range(p_count):
                     samples[k, i, p] = z[i, p]
                     slopes[k, i, p] = d[i, p]
         if k > 0:
             _interval(
                 x_prev, z, d_prev, d, h, t0, m, k - 1, top, bottom, envelope, ring_time,
                 ring_at, seg_top, seg_bottom, two_top, two_bottom, cur_top, cur_bottom,
-                pair_top, pair_bottom, at, total, p0, p1,
+                pair_top, pair_bottom, at, total,
             )  # fmt: skip
         if k == steps:
             break
         # stages 2-4: each stage's inputs take the earlier stages' g
         for j in range(e):
             for ll in range(e):
-                for p in range(p0, p1):
+                for p in range(p_count):
                     g = z[n + ll, p]
                     q[e + j, p] += sigma[0, j, ll, p] * g
                     q[2 * e + j, p] += sigma[1, j, ll, p] * g
                     q[3 * e + j, p] += sigma[2, j, ll, p] * g
-        _laws(codes, params, ops, consts, stack, q, e, z, n + e, p0, p1)
+        _laws(codes, params, ops, consts, stack, q, e, z, n + e)
         for j in range(e):
             for ll in range(e):
-                for p in range(p0, p1):
+                for p in range(p_count):
                     g = z[n + e + ll, p]
                     q[2 * e + j, p] += sigma[3, j, ll, p] * g
                     q[3 * e + j, p] += sigma[4, j, ll, p] * g
-        _laws(codes, params, ops, consts, stack, q, 2 * e, z, n + 2 * e, p0, p1)
+        _laws(codes, params, ops, consts, stack, q, 2 * e, z, n + 2 * e)
         for j in range(e):
             for ll in range(e):
-                for p in range(p0, p1):
+                for p in range(p_count):
                     q[3 * e + j, p] += sigma[5, j, ll, p] * z[n + 2 * e + ll, p]
-        _laws(codes, params, ops, consts, stack, q, 3 * e, z, n + 3 * e, p0, p1)
+        _laws(codes, params, ops, consts, stack, q, 3 * e, z, n + 3 * e)
         # x+ = P(H) x + sum_i W_i g(s_i)
         for i in range(n):
-            for p in range(p0, p1):
+            for p in range(p_count):
                 x_prev[i, p] = z[i, p]
                 d_prev[i, p] = d[i, p]
         for i in range(n):
-            for p in range(p0, p1):
+            for p in range(p_count):
                 top[i, p] = step[i, 0, p] * x_prev[0, p]
             for j in range(1, n_cols):
                 if j < n:
-                    for p in range(p0, p1):
+                    for p in range(p_count):
                         top[i, p] += step[i, j, p] * x_prev[j, p]
                 else:
-                    for p in range(p0, p1):
+                    for p in range(p_count):
                         top[i, p] += step[i, j, p] * z[j, p]
         for i in range(n):
-            for p in range(p0, p1):
+            for p in range(p_count):
                 z[i, p] = top[i, p]
     for i in range(n):
-        for p in range(p0, p1):
+        for p in range(p_count):
             x_end[i, p] = z[i, p]
     for p in range(p_count):
         number = total[p]
@@ -413,24 +413,24 @@ def _chunk(
 def _interval(
     x_prev, z, d_prev, d, h, t0, m, interval, top, bottom, envelope, ring_time, ring_at,
     seg_top, seg_bottom, two_top, two_bottom, cur_top, cur_bottom, pair_top, pair_bottom, at,
-    total, p0, p1,
+    total,
 ):  # fmt: skip
     """The interval from sample ``interval`` to the next: its Hermite extremes, the envelope,
-    and the upward crossing of x_m that opens a new cycle, for points p0..p1."""
-    n = top.shape[0]
+    and the upward crossing of x_m that opens a new cycle, for every point."""
+    n, p_count = top.shape
     for i in range(n):
-        for p in range(p0, p1):
+        for p in range(p_count):
             y1 = z[i, p]
             top[i, p] = max(x_prev[i, p], y1)
             bottom[i, p] = min(x_prev[i, p], y1)
             a = abs(y1)
             envelope[i, p] = envelope[i, p] if a <= envelope[i, p] else a
-        for p in range(p0, p1):  # the slope turns in a few intervals a cycle: refine those
+        for p in range(p_count):  # the slope turns in a few intervals a cycle: refine those
             if (d_prev[i, p] < 0.0) != (d[i, p] < 0.0) or d_prev[i, p] == 0.0 or d[i, p] == 0.0:
                 top[i, p], bottom[i, p] = _hermite_extrema(
                     x_prev[i, p], z[i, p], d_prev[i, p], d[i, p], h[p]
                 )
-    for p in range(p0, p1):  # a crossing is rare: a scalar scan
+    for p in range(p_count):  # a crossing is rare: a scalar scan
         lo = x_prev[m, p]
         hi = z[m, p]
         if lo < 0.0 and hi >= 0.0:
@@ -468,12 +468,25 @@ def _interval(
                 pair_bottom[i, p] = bottom[i, p]
             total[p] += 1
     for i in range(n):
-        for p in range(p0, p1):
+        for p in range(p_count):
             cur_top[i, p] = max(cur_top[i, p], top[i, p])
             cur_bottom[i, p] = min(cur_bottom[i, p], bottom[i, p])
             nxt = interval == at[p] + 1
             pair_top[i, p] = max(pair_top[i, p], top[i, p]) if nxt else pair_top[i, p]
             pair_bottom[i, p] = min(pair_bottom[i, p], bottom[i, p]) if nxt else pair_bottom[i, p]
+
+
+def _by_chunks(p: int, run, outputs: list[np.ndarray]) -> None:
+    """``run(c, parts)`` for each chunk c of the P points (slices of CHUNK), with fresh
+    contiguous ``parts`` of the ``outputs`` (points last) copied into them afterwards: the
+    kernels' loops over a chunk's points start at 0 (LLVM then drops numba's negative-index
+    checks and vectorizes them) and its coefficients stay in the L1 cache."""
+    for p0 in range(0, p, CHUNK):
+        c = slice(p0, min(p0 + CHUNK, p))
+        parts = [np.empty_like(out[..., c]) for out in outputs]
+        run(c, parts)
+        for out, part in zip(outputs, parts, strict=True):
+            out[..., c] = part
 
 
 def window(
@@ -496,31 +509,21 @@ def window(
     """
     n, p = x.shape
     record = samples is not None
-    x_end = np.empty((n, p))
-    cycles = np.empty((3, n, p))
-    period = np.empty(p)
-    envelope = np.empty((n, p))
+    x_end, cycles = np.empty((n, p)), np.empty((3, n, p))
+    period, envelope = np.empty(p), np.empty((n, p))
     empty = np.empty((0, 0, 0))
-    # a chunk of points at a time, each in contiguous copies: the loops over its points
-    # start at 0 (LLVM then drops numba's negative-index checks and vectorizes them) and its
-    # coefficients stay in the L1 cache
-    for p0 in range(0, p, CHUNK):
-        c = slice(p0, min(p0 + CHUNK, p))
-        part = [np.ascontiguousarray(coef[key][..., c]) for key in ("step", "rows", "sigma", "b")]
-        chunk_samples = np.empty_like(samples[..., c]) if record else empty
-        chunk_slopes = np.empty_like(slopes[..., c]) if record else empty
-        outputs = [np.empty_like(out[..., c]) for out in (x_end, cycles, period, envelope)]
+
+    def run(c: slice, parts: list[np.ndarray]) -> None:
+        recorded = parts[4:] if record else [empty, empty]
         _chunk(
-            *part, laws["codes"], np.ascontiguousarray(laws["params"][..., c]), laws["ops"],
+            *(np.ascontiguousarray(coef[key][..., c]) for key in ("step", "rows", "sigma", "b")),
+            laws["codes"], np.ascontiguousarray(laws["params"][..., c]), laws["ops"],
             laws["consts"], np.ascontiguousarray(x[..., c]), np.ascontiguousarray(h[c]),
-            np.ascontiguousarray(t0[c]), m, steps, record, chunk_samples, chunk_slopes,
-            *outputs,
+            np.ascontiguousarray(t0[c]), m, steps, record, *recorded, *parts[:4],
         )  # fmt: skip
-        for out, value in zip((x_end, cycles, period, envelope), outputs, strict=True):
-            out[..., c] = value
-        if record:
-            samples[..., c] = chunk_samples
-            slopes[..., c] = chunk_slopes
+
+    outputs = [x_end, cycles, period, envelope] + ([samples, slopes] if record else [])
+    _by_chunks(p, run, outputs)
     return x_end, cycles, period, envelope
 
 
@@ -666,18 +669,15 @@ def flow(
     n, p = x0.shape
     out = [np.empty((n, p)), np.empty((n, n, p)), np.empty((n, p))]
     xs, fs = np.empty((steps + 1, n, p)), np.empty((steps + 1, n, p))
-    for p0 in range(0, p, CHUNK):
-        c = slice(p0, min(p0 + CHUNK, p))
-        parts = [np.empty_like(o[..., c]) for o in out]
-        part_xs, part_fs = np.empty_like(xs[..., c]), np.empty_like(fs[..., c])
+
+    def run(c: slice, parts: list[np.ndarray]) -> None:
         _flow_chunk(
             np.ascontiguousarray(a0), np.ascontiguousarray(a1), np.ascontiguousarray(vel[c]),
             np.ascontiguousarray(directions), np.ascontiguousarray(inputs), laws["codes"],
             np.ascontiguousarray(laws["params"][..., :1]), laws["ops"], laws["consts"],
             laws["dops"], laws["dconsts"], np.ascontiguousarray(x0[..., c]),
-            np.ascontiguousarray(h[c]), steps, *parts, part_xs, part_fs,
+            np.ascontiguousarray(h[c]), steps, *parts,
         )  # fmt: skip
-        for o, part in zip(out, parts, strict=True):
-            o[..., c] = part
-        xs[..., c], fs[..., c] = part_xs, part_fs
+
+    _by_chunks(p, run, [*out, xs, fs])
     return out[0], out[1], out[2], xs, fs
