@@ -36,6 +36,7 @@ from shimmy_cli.solvers.time_domain import (
     MAX_GROUP,
     compiled_kernels,
     hermite_extrema,
+    numpy_seconds,
     steps_for_accuracy,
 )
 
@@ -134,7 +135,7 @@ def _flow(
     (n, n, P), x'(end), and the samples and slopes of x (steps + 1, n, P).
     """
     n, p = x0.shape
-    kernels = compiled_kernels(steps * p * (n + 1), 4 * steps)
+    kernels = compiled_kernels(numpy_seconds(steps * p * (n + 1), 4 * steps))
     if kernels is not None:  # the same arithmetic, compiled
         laws = kernels.law_arrays(elements, 1)
         return kernels.flow(

@@ -416,7 +416,7 @@ def time_history(
     coef["h"] = np.array([h])
     buf = np.empty((n_steps + 1, model.n_states, 1))
     buf[0, :, 0] = np.asarray(initial_state, dtype=float).reshape(-1)
-    kernels = compiled_kernels(n_steps, n_steps)
+    kernels = compiled_kernels(numpy_seconds(n_steps, n_steps))
     if kernels is not None:  # the sweep's stepper, compiled
         laws = kernels.law_arrays(elements, 1)
         kernels.window(
@@ -433,13 +433,18 @@ def time_history(
 KERNEL_BREAK_EVEN = 1.0
 
 
-def compiled_kernels(step_points: float = np.inf, sequential_steps: float = np.inf):
+def numpy_seconds(step_points: float, sequential_steps: float) -> float:
+    """What numpy's batched steps would take for ``step_points`` RK4 steps over all points in
+    ``sequential_steps`` batched steps: ~15 us a batched step plus ~5 ns a point and step."""
+    return 15e-6 * sequential_steps + 5e-9 * step_points
+
+
+def compiled_kernels(numpy_work: float = np.inf):
     """The compiled kernels module where it pays, else None (the numpy steps).
 
     ``SHIMMY_KERNELS=numba`` or ``numpy`` forces the choice; by default the kernels run once
-    loaded in this process, or where the work, ``step_points`` RK4 steps over all points in
-    ``sequential_steps`` batched steps, would take numpy more than KERNEL_BREAK_EVEN (numpy
-    costs ~15 us per batched step plus ~5 ns per point and step). Equal to 1e-12.
+    loaded in this process, or where the work would take numpy's steps more than
+    KERNEL_BREAK_EVEN seconds (``numpy_work``, from :func:`numpy_seconds`). Equal to 1e-12.
     """
     choice = os.environ.get("SHIMMY_KERNELS", "auto").strip().lower()
     if choice == "numpy":
@@ -447,8 +452,7 @@ def compiled_kernels(step_points: float = np.inf, sequential_steps: float = np.i
     loaded = sys.modules.get("shimmy_cli.solvers.kernels")
     if loaded is not None:
         return loaded
-    numpy_seconds = 15e-6 * sequential_steps + 5e-9 * step_points
-    if choice != "numba" and numpy_seconds < KERNEL_BREAK_EVEN:
+    if choice != "numba" and numpy_work < KERNEL_BREAK_EVEN:
         return None
     try:
         from shimmy_cli.solvers import kernels
@@ -459,9 +463,9 @@ def compiled_kernels(step_points: float = np.inf, sequential_steps: float = np.i
 
 def prepare_kernels(points: int) -> None:
     """Load the compiled kernels now if a time domain of ``points`` points would pay for them
-    (about 0.2 ms of numpy work a point): a process pool forked afterwards inherits them
-    instead of loading them in every worker."""
-    kernels = compiled_kernels(points * 6000.0, points * 2e-4 / 15e-6)
+    (about 0.23 ms of numpy work a point: 0.2 ms of batched steps, 6,000 steps at 5 ns): a
+    process pool forked afterwards inherits them instead of loading them in every worker."""
+    kernels = compiled_kernels(points * 2.3e-4)
     if kernels is not None:
         kernels.warm()
 
@@ -518,7 +522,8 @@ def _run_group(
     with np.errstate(divide="ignore"):
         folds = np.log(1.0 / settings.rtol) / (np.abs(point["growth"]) * window_time)
     expected = np.clip(np.ceil(folds), state["min_windows"], state["max_windows"])
-    kernels = compiled_kernels(steps * float(expected.sum()), steps * float(expected.max()))
+    work = numpy_seconds(steps * float(expected.sum()), steps * float(expected.max()))
+    kernels = compiled_kernels(work)
     if kernels is not None:
         kernel_laws = kernels.law_arrays(elements, p)
         state["params"] = kernel_laws.pop("params")  # per point: dropped with finished points
