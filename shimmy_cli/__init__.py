@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-__version__ = "0.2.0"
+from shimmy_cli.version import __version__
 
 __all__ = [
     "__version__",

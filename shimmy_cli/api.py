@@ -342,7 +342,7 @@ def sweep_metadata(
     import numpy
     import scipy
 
-    from shimmy_cli import __version__
+    from shimmy_cli.version import __version__
 
     initial = plan.initial_state
     return {
@@ -396,10 +396,10 @@ def stability_chart(config: str | Path | ShimmyConfig) -> pd.DataFrame:
     ConfigError
         An invalid config, or one without ``[sweep.parameters]`` or ``[sweep.samples]``.
     """
-    from shimmy_cli import __version__
     from shimmy_cli.errors import ConfigError
     from shimmy_cli.studies.critical_speed import stability_chart as chart_of
     from shimmy_cli.studies.parameters import models_for, parameter_sets
+    from shimmy_cli.version import __version__
 
     cfg, _, source = _resolve(config)
     sets = parameter_sets(cfg, source, sweep_table=False)
@@ -536,7 +536,7 @@ def plot(
     """
     import pandas as pd
 
-    from shimmy_cli import plotting
+    import shimmy_cli.plotting as plotting
     from shimmy_cli.errors import ConfigError
 
     plotting.require_matplotlib("plot")

@@ -20,8 +20,8 @@ from typing import Annotated, Any, TypeVar
 import typer
 from typer.core import TyperGroup
 
-from shimmy_cli import __version__
 from shimmy_cli.errors import ShimmyError
+from shimmy_cli.version import __version__
 
 
 class _OneLineUsageErrors(TyperGroup):

@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from shimmy_cli import __version__
 from shimmy_cli.errors import ConfigError
 from shimmy_cli.io.atomic import atomic_path
+from shimmy_cli.version import __version__
 
 __all__ = ["Checkpoint", "partial_directory", "sweep_key"]
 
