@@ -399,7 +399,6 @@ def stability_chart(config: str | Path | ShimmyConfig) -> pd.DataFrame:
     from shimmy_cli.errors import ConfigError
     from shimmy_cli.studies.critical_speed import stability_chart as chart_of
     from shimmy_cli.studies.parameters import models_for, parameter_sets
-    from shimmy_cli.version import __version__
 
     cfg, _, source = _resolve(config)
     sets = parameter_sets(cfg, source, sweep_table=False)
@@ -413,14 +412,22 @@ def stability_chart(config: str | Path | ShimmyConfig) -> pd.DataFrame:
     chart = chart_of(
         models, sets.names, sets.values, tuple(settings.velocity_range), settings.grid_points
     )
-    chart.attrs[METADATA_ATTR] = {
+    chart.attrs[METADATA_ATTR] = chart_metadata(cfg, sets, chart.columns)
+    return chart
+
+
+def chart_metadata(cfg: ShimmyConfig, sets: Any, columns: Any) -> dict[str, Any]:
+    """The provenance of a stability chart of the study ``sets`` (Parquet metadata, CSV
+    sidecar), JSON-ready."""
+    from shimmy_cli.version import __version__
+
+    return {
         "shimmy_version": __version__,
         "config": cfg.model_dump(mode="json"),
         "parameters": list(sets.names),
         "sampled": sets.sampled,
-        "units": table_units(cfg, chart.columns),
+        "units": table_units(cfg, columns),
     }
-    return chart
 
 
 def write_table(

@@ -167,7 +167,7 @@ def critical_speed(
     every combination and crossing."""
 
     def work() -> Any:
-        from shimmy_cli.api import critical_speed_report, table_units
+        from shimmy_cli.api import chart_metadata, critical_speed_report
         from shimmy_cli.errors import ConfigError
         from shimmy_cli.io.table import resolve_output, write_table
         from shimmy_cli.io.units import model_units
@@ -192,10 +192,7 @@ def critical_speed(
         models = models_for(cfg, sets, str(config))
         chart = stability_chart(models, sets.names, sets.values, vrange, settings.grid_points)
         if target is not None:
-            meta = {"shimmy_version": __version__, "config": cfg.model_dump(mode="json"),
-                    "parameters": list(sets.names), "sampled": sets.sampled,
-                    "units": table_units(cfg, chart.columns)}  # fmt: skip
-            write_table(chart, target[0], target[1], meta)
+            write_table(chart, target[0], target[1], chart_metadata(cfg, sets, chart.columns))
         return chart, sets, target, model_units(cfg)
 
     result = _guarded(debug, work)
