@@ -79,13 +79,16 @@ def neutral_mode_count(model: ShimmyModel, velocities: np.ndarray) -> int:
 
 
 def neutral_mode_counts(models: list[ShimmyModel], velocities: np.ndarray) -> np.ndarray:
-    """:func:`neutral_mode_count` of many models of one size at the same velocities, in one
-    batched eigenvalue solve (a study's thousands of combinations)."""
+    """:func:`neutral_mode_count` of many models at the same velocities: one batched
+    eigenvalue solve per model size (a study's thousands of combinations)."""
     v = np.atleast_1d(velocities)
-    if not models:
-        return np.zeros(0, dtype=int)
-    a = np.stack([m.state_matrix(v) for m in models])  # (models, V, n, n)
-    return neutral_counts(np.linalg.eigvals(a)).astype(int)
+    counts = np.zeros(len(models), dtype=int)
+    sizes = np.array([m.n_states for m in models])
+    for n in np.unique(sizes):
+        same = np.flatnonzero(sizes == n)
+        a = np.stack([models[i].state_matrix(v) for i in same])  # (models, V, n, n)
+        counts[same] = neutral_counts(np.linalg.eigvals(a))
+    return counts
 
 
 def margin_of(s: np.ndarray, neutral: int | np.ndarray = 0) -> np.ndarray:

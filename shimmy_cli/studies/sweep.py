@@ -350,9 +350,10 @@ def estimate_study_time(
     (their time-domain points share batches and the pool; the other methods run model by
     model), from the benchmark rates.
 
-    The time domain costs the larger of numpy's steps and the compiled kernels less their
+    The time domain costs the cheaper of numpy's steps and the compiled kernels with their
     load, as :func:`~shimmy_cli.solvers.time_domain.compiled_kernels` chooses: its bulk at
-    the rates above over the processes, and the slowest point alone (numpy's per-step cost).
+    the rates above over the processes, and for numpy the slowest point alone (its
+    per-step cost).
     """
     total = 0.85  # imports, critical speeds and the table (measured on the bundled configs)
     # each further combination of a study: its model, plan and rows (~1.2 ms, measured at
@@ -1043,10 +1044,7 @@ def _time_domain_study(
     row_in_family = np.zeros(v.size, dtype=int)
     for k in kinds.values():
         row_in_family[kind == k] = np.arange(int((kind == k).sum()))
-    if (
-        all(np.array_equal(vv, parts[0][0]) for vv, _ in parts)
-        and len({mo.n_states for mo in models}) == 1
-    ):  # one batched solve for every combination
+    if all(np.array_equal(vv, parts[0][0]) for vv, _ in parts):  # one batched solve
         counts = neutral_mode_counts(models, parts[0][0])
     else:
         counts = [neutral_mode_count(mo, vv) for mo, (vv, _) in zip(models, parts, strict=True)]
@@ -1211,12 +1209,8 @@ def run_study(
     its grid.
     """
     first = plan_sweep(config, models[0], methods, source, scheduler=scheduler)
-    same_size = all(m.n_states == models[0].n_states for m in models)
-    counts = (
-        neutral_mode_counts(models, np.linspace(*first.search_range, 64))
-        if same_size
-        else [None] * len(models)
-    )  # one batched solve for every combination, not one each
+    # one batched solve for every combination, not one each
+    counts = neutral_mode_counts(models, np.linspace(*first.search_range, 64))
     plans = [first] + [
         plan_sweep(config, m, methods, source, scheduler=scheduler, neutral_modes=c)
         for m, c in zip(models[1:], counts[1:], strict=True)
