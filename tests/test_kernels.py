@@ -183,3 +183,21 @@ def test_an_expression_law_in_the_shooting_kernel(monkeypatch):
     assert written.converged.all()
     np.testing.assert_allclose(written.amplitude, plain.amplitude, rtol=1e-10)
     np.testing.assert_allclose(written.floquet_max, plain.floquet_max, rtol=1e-8)
+
+
+@pytest.mark.parametrize("config", ["subcritical.toml", "two_dampers.toml", "pivot_freeplay.toml"])
+def test_continuation_flow_in_the_kernel_equals_the_numpy_flow(monkeypatch, config):
+    """The continuation flows two points of one model (V and V + dV): the kernel takes the
+    laws' parameters of the first (a power law's exponent was once taken for both)."""
+    from shimmy_cli.solvers.shooting import _flow
+
+    _, model = load_model(CONFIGS / config)
+    a0 = -model.mass_inverse @ model.stiffness
+    a1 = -model.mass_inverse @ model.stiffness_velocity
+    elements = ElementBatch.from_model(model, 2)
+    x0 = np.zeros((model.n_states, 2))
+    x0[0] = 0.3
+    vel, h = np.array([1.7, 1.7001]), np.full(2, 2e-3)
+    slow, fast = _both(monkeypatch, lambda: _flow(a0, a1, vel, elements, x0, h, 40, {}))
+    for s, f in zip(slow, fast, strict=True):
+        np.testing.assert_allclose(f, s, rtol=1e-12, atol=1e-14 * np.abs(s).max())

@@ -34,7 +34,6 @@ from shimmy_cli.solvers.shooting import (
     ShootingSettings,
     _flow,
     _half_period_steps,
-    resolving_group,
 )
 from shimmy_cli.solvers.time_domain import hermite_extrema
 
@@ -129,6 +128,8 @@ class _Orbits:
         self.free = [k for k in range(self.n) if k != self.m]
         self._neutral: int | None = None  # free coordinates: a property of the model
         self._amplitude: np.ndarray | None = None  # the last flow's max |x|: the orbit's size
+        self._kernel_laws: dict = {}
+        self.plan: int | None = None  # the step plan of the last corrected point
 
     def unpack(self, u: np.ndarray) -> tuple[np.ndarray, float, float]:
         x0 = np.zeros(self.n)
@@ -136,18 +137,16 @@ class _Orbits:
         return x0, float(u[-2]), float(u[-1])
 
     def steps(self, u: np.ndarray) -> int:
-        """RK4 steps over half a period at u: the sweep's shooting takes the same there."""
+        """RK4 steps over half a period at u: the sweep's shooting takes the same there,
+        and along a large orbit (the last flow's) what a law's slope needs."""
         _, t, v = self.unpack(u)
         if self._neutral is None:
             self._neutral = neutral_mode_count(self.model, np.array([v]))
+        amplitude = None if self._amplitude is None else self._amplitude[None, :]
         steps = _half_period_steps(
-            self.model, np.array([v]), np.array([t]), self.shooting, self.elements, self._neutral
-        )
-        if self._amplitude is not None:  # along a large orbit a law's slope stiffens the flow
-            group = resolving_group(
-                self.model, np.array([v]), self._amplitude[None, :], np.array([t]), self.shooting
-            )
-            steps = np.maximum(steps, self.shooting.steps_per_period * group.astype(int) // 2)
+            self.model, np.array([v]), np.array([t]), self.shooting, self.elements,
+            self._neutral, amplitude,
+        )  # fmt: skip
         return int(steps[0])
 
     def flow(self, u: np.ndarray, dv: float, steps: int | None = None) -> tuple[np.ndarray, ...]:
@@ -160,7 +159,9 @@ class _Orbits:
         vel = np.array([v, v + dv])
         h = np.full(2, 0.5 * t / steps)
         with np.errstate(over="ignore", invalid="ignore"):
-            x_end, phi, f_end, xs, fs = _flow(self.a0, self.a1, vel, self._elements2, x, h, steps)
+            x_end, phi, f_end, xs, fs = _flow(
+                self.a0, self.a1, vel, self._elements2, x, h, steps, self._kernel_laws
+            )
         g = x_end[:, 0] + x0
         self._amplitude = np.abs(xs[:, :, 0]).max(axis=0)  # half an orbit: max |x| per state
         jac = np.empty((self.n, self.n + 1))
@@ -303,11 +304,13 @@ def _tangent(jac: np.ndarray, scale: np.ndarray, previous: np.ndarray | None) ->
 
 def _correct_fixed_v(
     orb: _Orbits, u: np.ndarray, dv: float, settings: ContinuationSettings, x_scale: float,
-    iterations: int = 30,
+    iterations: int = 30, steps: int | None = None,
 ) -> tuple[np.ndarray, bool, tuple]:  # fmt: skip
-    """Newton on G at fixed V (the start of a branch), with the step plan of u."""
+    """Newton on G at fixed V (the start of a branch), with the step plan of u (or
+    ``steps``, already known)."""
     u = u.copy()
-    steps = orb.steps(u)
+    steps = orb.steps(u) if steps is None else steps
+    orb.plan = steps
     out = orb.flow(u, dv, steps)
     for _ in range(iterations):
         g, jac = out[0], out[1]
@@ -328,12 +331,17 @@ def _correct_arclength(
     orb: _Orbits, pred: np.ndarray, tangent: np.ndarray, scale: np.ndarray, dv: float,
     settings: ContinuationSettings, iterations: int = 10,
 ) -> tuple[np.ndarray, bool, tuple, int]:  # fmt: skip
-    """Newton on [G(u); t . (u - pred) / scale] = 0, the step plan of the prediction held;
-    if the corrected point's own plan differs, it is corrected again at its V with that one
-    (so that every point is the orbit the sweep's shooting finds at its V)."""
-    u, ok, out, iters = _arclength_newton(orb, pred, tangent, scale, dv, settings, iterations)
-    if ok and orb.steps(u) != orb.steps(pred):
-        u, ok, out = _correct_fixed_v(orb, u, dv, settings, max(scale[0], 1e-300))
+    """Newton on [G(u); t . (u - pred) / scale] = 0, the step plan of the last corrected
+    point held (the plan changes in jumps with V and amplitude, and Newton must not see
+    them); if the new point's own plan differs, it is corrected again at its V with that
+    one (so that every point is the orbit the sweep's shooting finds at its V)."""
+    used = orb.steps(pred) if orb.plan is None else orb.plan
+    u, ok, out, iters = _arclength_newton(orb, pred, tangent, scale, dv, settings, iterations, used)
+    if ok:
+        own = orb.steps(u)
+        if own != used:
+            u, ok, out = _correct_fixed_v(orb, u, dv, settings, max(scale[0], 1e-300), steps=own)
+        orb.plan = own
     return u, ok, out, iters
 
 
@@ -343,11 +351,10 @@ _FLOOR_TOL = 1e-6
 
 def _arclength_newton(
     orb: _Orbits, pred: np.ndarray, tangent: np.ndarray, scale: np.ndarray, dv: float,
-    settings: ContinuationSettings, iterations: int,
+    settings: ContinuationSettings, iterations: int, steps: int,
 ) -> tuple[np.ndarray, bool, tuple, int]:  # fmt: skip
     u = pred.copy()
     size = scale[0]
-    steps = orb.steps(pred)
     last_step = np.inf
     for it in range(1, iterations + 1):
         out = orb.flow(u, dv, steps)
@@ -411,11 +418,11 @@ def _detect(
     """Locate each special point between two consecutive branch points: LP where the
     tangent's V component changes sign, BP and NS where the count of multipliers outside the
     unit circle changes (a pair of complex ones crossing at +-i is a PD of the full orbit)."""
-    (u0, t0, out0), (u1, t1, out1) = before, after
+    (u0, t0, _), (u1, t1, _) = before, after
     labels = []
     if np.sign(t0[-1]) != np.sign(t1[-1]) and t0[-1] != 0:
         labels.append("LP")
-    c0, c1 = _outside(np.linalg.eigvals(out0[2])), _outside(np.linalg.eigvals(out1[2]))
+    c0, c1 = _outside(branch.kappa[-2]), _outside(branch.kappa[-1])  # eigenvalues of -Phi
     labels += [k for k in c0 if c0[k] != c1[k]]
     for label in labels:
         point = _locate(orb, label, u0, t0, u1, scale, dv, settings)

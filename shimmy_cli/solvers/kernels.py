@@ -85,14 +85,16 @@ def expression_program(tree: tuple) -> tuple[np.ndarray, np.ndarray]:
 def law_arrays(elements, size: int) -> dict[str, np.ndarray]:
     """The kernels' view of an :class:`~shimmy_cli.models.batch.ElementBatch`: law codes
     (E,), two parameters per element and point (E, 2, P), expression programs (E, L) of
-    the law (``ops``, ``consts``) and of its slope (``dops``, ``dconsts``)."""
+    the law (``ops``, ``consts``) and of its slope (``dops``, ``dconsts``). A ``size`` below
+    the batch's points takes its first ones (shooting's points share one model's laws)."""
     from shimmy_cli.expressions import Formula
 
     e = elements.count
     codes = np.array([LAW_CODES[law] for law in elements.laws], dtype=np.int64)
     params = np.zeros((e, 2, size))
     programs, slopes = [], []
-    for j, (law, q) in enumerate(zip(elements.laws, elements.parameters, strict=True)):
+    for j, (law, every) in enumerate(zip(elements.laws, elements.parameters, strict=True)):
+        q = {k: np.asarray(v)[..., :size] for k, v in every.items()}
         if law == "power_damper":
             params[j, 0] = q["exponent"]
             params[j, 1] = q.get("regularization", 0.0)

@@ -30,7 +30,7 @@ from shimmy_cli.errors import ModelError, SolverError
 from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.harmonic_balance import harmonic_balance
-from shimmy_cli.solvers.linear import neutral_mode_count, stability_margin
+from shimmy_cli.solvers.linear import margin_of, neutral_mode_count
 from shimmy_cli.solvers.time_domain import (
     KINK_REFINEMENT,
     MAX_GROUP,
@@ -126,18 +126,26 @@ def _flow(
     x0: np.ndarray,
     h: np.ndarray,
     steps: int,
+    kernel_laws: dict | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """RK4 over ``steps`` steps for the orbit and its variational equations, batch layout.
 
     The orbit and Phi travel as one array Y = [x | Phi] of shape (n, n + 1, P), and
     A(V) = A0 + V A1 (Eq. 3), so each stage is two shared matrix products over the whole
     batch, A0 Y + V (A1 Y), rather than P small ones. Returns x(end) (n, P), Phi(end)
-    (n, n, P), x'(end), and the samples and slopes of x (steps + 1, n, P).
+    (n, n, P), x'(end), and the samples and slopes of x (steps + 1, n, P). A caller that
+    flows the same ``elements`` again passes a dict as ``kernel_laws``: the compiled
+    kernels' view of them is kept there.
     """
     n, p = x0.shape
     kernels = compiled_kernels(numpy_seconds(steps * p * (n + 1), 4 * steps))
     if kernels is not None:  # the same arithmetic, compiled
-        laws = kernels.law_arrays(elements, 1)
+        if not kernel_laws:
+            laws = kernels.law_arrays(elements, 1)
+            if kernel_laws is not None:
+                kernel_laws.update(laws)
+        else:
+            laws = kernel_laws
         return kernels.flow(
             a0, a1, vel, elements.directions[0], elements.inputs, laws, x0, np.asarray(h), steps
         )
@@ -270,19 +278,27 @@ def resolving_group(
 ) -> np.ndarray:
     """Per orbit of amplitude (k, n) and period T at V, the step group that resolves the
     Jacobian along it (:func:`_orbit_groups`)."""
+    jac = _orbit_jacobian(model, velocity, amplitude)
+    with np.errstate(invalid="ignore", over="ignore"):
+        radius = np.abs(np.linalg.eigvals(np.nan_to_num(jac))).max(axis=-1)
+        return _group_of(np.ceil(radius * period), settings)
+
+
+#: Where each law's slope is sampled over [0, the orbit's amplitude].
+_FRACTIONS = np.linspace(0.0, 1.0, 9)
+
+
+def _orbit_jacobian(model: ShimmyModel, velocity: np.ndarray, amplitude: np.ndarray) -> np.ndarray:
+    """A + sum_j f_j'(s_j) M^-1 d_j c_j^T per orbit (k, n, n), each law at its steepest slope
+    over |s_j| up to the orbit's amplitude of c_j . x."""
     jac = model.raw_state_matrix(velocity)
-    fractions = np.linspace(0.0, 1.0, 9)
     for e in model.elements:
         s = amplitude @ np.abs(e.input)  # |c_j . x| <= this on the orbit
         with np.errstate(all="ignore"):
-            slope = np.nan_to_num(e.slope(np.outer(s, fractions).ravel()).reshape(s.size, -1))
+            slope = np.nan_to_num(e.slope(np.outer(s, _FRACTIONS).ravel()).reshape(s.size, -1))
         steepest = slope[np.arange(s.size), np.argmax(np.abs(slope), axis=1)]
         jac = jac - steepest[:, None, None] * np.outer(model.mass_inverse @ e.output, e.input)
-    with np.errstate(invalid="ignore", over="ignore"):
-        radius = np.abs(np.linalg.eigvals(np.nan_to_num(jac))).max(axis=-1)
-        per_period = np.ceil(radius * period)
-        need = np.exp2(np.ceil(np.log2(per_period / settings.steps_per_period - 1e-9)))
-    return np.clip(np.nan_to_num(need, nan=1.0, posinf=2.0**MAX_GROUP), 1, 2.0**MAX_GROUP)
+    return jac
 
 
 def _replaced(orbits: PeriodicOrbits, index: np.ndarray, new: PeriodicOrbits) -> PeriodicOrbits:
@@ -328,6 +344,7 @@ def _shoot(
     a0 = -model.mass_inverse @ model.stiffness  # A(V) = A0 + V A1, the elements apart
     a1 = -model.mass_inverse @ model.stiffness_velocity
     elements = ElementBatch.from_model(model, 1)
+    kernel_laws: dict = {}  # the compiled kernels' view of the elements, made once
     size0 = np.abs(x0).max(axis=0)
 
     done = np.zeros(p, dtype=bool)
@@ -354,8 +371,9 @@ def _shoot(
             ids = active[sel]
             with np.errstate(over="ignore", invalid="ignore"):
                 xe, ph, fe, xs, fs = _flow(
-                    a0, a1, vel[ids], elements, x0[:, ids], 0.5 * t[ids] / steps, steps
-                )
+                    a0, a1, vel[ids], elements, x0[:, ids], 0.5 * t[ids] / steps, steps,
+                    kernel_laws,
+                )  # fmt: skip
             x_end[:, sel], phi[:, :, sel], f_end[:, sel] = xe, ph, fe
             samples[int(g)] = (sel, xs, fs, 0.5 * t[ids] / steps)
         res_vec = x_end + x0[:, active]  # the symmetric orbit: x(T/2) = -x(0)
@@ -462,10 +480,18 @@ def _groups(
     settings: ShootingSettings,
     elements: ElementBatch,
     neutral: int,
+    amplitude: np.ndarray | None = None,
 ) -> np.ndarray:
     """Per point, the multiple of ``steps_per_period`` it takes (a power of 2): more near V0,
-    where RK4's own damping would bias the small orbit, and for kinked or steep laws."""
-    growth = stability_margin(model, vel, neutral)
+    where RK4's own damping would bias the small orbit, and for kinked or steep laws; with
+    an orbit's ``amplitude`` (P, n), at least its :func:`resolving_group`. One batched
+    eigenvalue solve for all the matrices."""
+    a = model.state_matrix(vel)
+    matrices = [a, model.raw_state_matrix(vel)]
+    if amplitude is not None:
+        matrices.append(np.nan_to_num(_orbit_jacobian(model, vel, amplitude)))
+    s = np.linalg.eigvals(np.stack(matrices))
+    growth = margin_of(s[0], neutral)
     # a law with a kink (freeplay) costs RK4 orders where the slope jumps, and friction's
     # slope spike (F / s_reg) must be resolved in the variational equations: finer steps
     refine = max(
@@ -474,14 +500,21 @@ def _groups(
     per_period = steps_for_accuracy(2 * np.pi / period, growth, settings.steps_per_period * refine)
     # a mode much faster than the orbit (a stiff model) must be resolved too: h |lambda| <= 1,
     # well inside RK4's stability region (the monodromy was 3e-3 off its trivial multiplier)
-    radius = np.abs(np.linalg.eigvals(model.state_matrix(vel))).max(axis=-1)
-    raw = np.abs(np.linalg.eigvals(model.raw_state_matrix(vel))).max(axis=-1)
-    per_period = np.maximum(per_period, np.ceil(np.maximum(radius, raw) * np.abs(period)))
-    with np.errstate(invalid="ignore", over="ignore"):
+    radius = np.abs(s[:2]).max(axis=-1).max(axis=0)
+    per_period = np.maximum(per_period, np.ceil(radius * np.abs(period)))
+    group = _group_of(per_period, settings)
+    if amplitude is not None:
+        group = np.maximum(group, _group_of(np.ceil(np.abs(s[2]).max(axis=-1) * period), settings))
+    return group.astype(int)
+
+
+def _group_of(per_period: np.ndarray, settings: ShootingSettings) -> np.ndarray:
+    """The power-of-2 multiple of ``steps_per_period`` that gives ``per_period`` steps."""
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         group = np.exp2(np.ceil(np.log2(per_period / settings.steps_per_period - 1e-9)))
-    return np.clip(np.nan_to_num(group, nan=1.0, posinf=2.0**MAX_GROUP), 1, 2.0**MAX_GROUP).astype(
-        int
-    )
+    # NaN -> 1, then clipped to [1, 2^MAX_GROUP] (np.nan_to_num and np.clip, without their
+    # overhead on arrays of one point)
+    return np.minimum(np.maximum(np.where(np.isnan(group), 1.0, group), 1.0), 2.0**MAX_GROUP)
 
 
 def _half_period_steps(
@@ -491,12 +524,15 @@ def _half_period_steps(
     settings: ShootingSettings,
     elements: ElementBatch | None = None,
     neutral: int | None = None,
+    amplitude: np.ndarray | None = None,
 ) -> np.ndarray:
     """RK4 steps over half a period at each (V, T), as :func:`shoot` takes them (the model's
-    ``elements`` batch and ``neutral`` mode count, if the caller has them already)."""
+    ``elements`` batch and ``neutral`` mode count, if the caller has them already), and at
+    least what resolves an orbit of ``amplitude`` (P, n) there (:func:`resolving_group`)."""
     elements = ElementBatch.from_model(model, 1) if elements is None else elements
     neutral = neutral_mode_count(model, vel) if neutral is None else neutral
-    return settings.steps_per_period * _groups(model, vel, period, settings, elements, neutral) // 2
+    group = _groups(model, vel, period, settings, elements, neutral, amplitude)
+    return settings.steps_per_period * group // 2
 
 
 def _at_damper_coefficient(model: ShimmyModel, damper_coefficient: float | None) -> ShimmyModel:

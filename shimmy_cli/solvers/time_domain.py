@@ -149,7 +149,10 @@ def steps_for_accuracy(
     with np.errstate(divide="ignore"):
         theta = (144.0 * tol * np.abs(growth) / omega) ** 0.2  # omega h
         needed = np.ceil(2 * np.pi / theta)
-    return np.clip(np.nan_to_num(needed, nan=minimum, posinf=64 * minimum), minimum, 64 * minimum)
+    # NaN -> minimum, then clipped (np.nan_to_num and np.clip, without their overhead)
+    return np.minimum(
+        np.maximum(np.where(np.isnan(needed), minimum, needed), minimum), 64 * minimum
+    )
 
 
 def _step_plan(
