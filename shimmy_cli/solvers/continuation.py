@@ -35,9 +35,9 @@ from shimmy_cli.solvers.shooting import (
     _flow,
     _half_period_steps,
 )
-from shimmy_cli.solvers.time_domain import hermite_extrema
+from shimmy_cli.solvers.time_domain import compiled_kernels, hermite_extrema, numpy_seconds
 
-__all__ = ["Branch", "ContinuationSettings", "SpecialPoint", "continue_orbits"]
+__all__ = ["Branch", "ContinuationSettings", "SpecialPoint", "continue_orbits", "prepare_kernels"]
 
 
 @dataclass(frozen=True)
@@ -169,6 +169,24 @@ class _Orbits:
         jac[:, -2] = 0.5 * f_end[:, 0]
         jac[:, -1] = (x_end[:, 1] - x_end[:, 0]) / dv
         return g, jac, -phi[:, :, 0], xs[:, :, 0], fs[:, :, 0], h[0]
+
+
+#: Flows of the shooting residual one branch takes (the paper's: 220 for 47 points).
+FLOWS_PER_BRANCH = 250
+
+
+def prepare_kernels(
+    model: ShimmyModel, hopf_velocity: float, period: float, branches: int,
+    shooting: ShootingSettings | None = None,
+) -> None:  # fmt: skip
+    """Load the compiled kernels now if ``branches`` branches born at a Hopf point (V0, T)
+    would take numpy's flow longer than loading them costs: each of a branch's flows is too
+    small to decide alone. Its flows are costed at 2 V0, away from the fine steps at V0."""
+    shooting = shooting or ShootingSettings()
+    n = model.n_states
+    at = np.array([2.0 * hopf_velocity])
+    steps = int(_half_period_steps(model, at, np.array([period]), shooting)[0])
+    compiled_kernels(branches * FLOWS_PER_BRANCH * numpy_seconds(2 * steps * (n + 1), 4 * steps))
 
 
 def _amplitude(xs: np.ndarray, fs: np.ndarray, h: float) -> np.ndarray:

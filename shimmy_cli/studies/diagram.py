@@ -22,7 +22,12 @@ import numpy as np
 
 from shimmy_cli.errors import SolverError
 from shimmy_cli.models.system import ShimmyModel
-from shimmy_cli.solvers.continuation import Branch, ContinuationSettings, continue_orbits
+from shimmy_cli.solvers.continuation import (
+    Branch,
+    ContinuationSettings,
+    continue_orbits,
+    prepare_kernels,
+)
 from shimmy_cli.solvers.linear import (
     Crossing,
     critical_speeds,
@@ -112,6 +117,9 @@ def one_parameter_diagram(
         for c in crossings
     ]  # fmt: skip
     hopf = [c for c in crossings if c.kind == "hopf"]
+    if hopf:
+        prepare_kernels(model, hopf[0].V0, 2 * np.pi / hopf[0].omega0,
+                        len(hopf) + len(start_velocities), settings.shooting)  # fmt: skip
     reached: set[int] = set()  # Hopf points another branch already ended at
     branch_id = 0
     for k, crossing in enumerate(hopf):
@@ -387,6 +395,8 @@ def two_parameter_diagram(
         span = (values[-1] - p_gh) if side > 0 else (p_gh - values[0])
         ps = p_gh + side * span * np.linspace(0, 1, settings.fold_points + 1)[1:] ** 2
         gh = _first_hopf(build(p_gh), velocity_range, grid_points)
+        prepare_kernels(build(p_gh), gh.V0, 2 * np.pi / gh.omega0, settings.fold_points,
+                        settings.shooting)  # fmt: skip
         rows.append(_hopf_row(base, gh, branch=k + 1, point=0, **{name: p_gh}, label="GH")
                     | {"kind": "fold"})  # the fold curve starts at the GH point  # fmt: skip
         for j, p in enumerate(ps):
