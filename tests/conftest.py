@@ -123,6 +123,7 @@ SLOW = (
     "tests/test_config_properties.py::test_random_text_as_yaml_raises_only_config_error",
     "tests/test_bundled_configs.py::test_every_bundled_config_runs[bautin.toml]",
     "tests/test_shooting.py::test_no_orbit_of_nonzero_amplitude_exactly_at_v0",
+    "tests/test_special_points.py::test_freeplay",
 )
 
 
