@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 
 from shimmy_cli.cli import app
 from shimmy_cli.models.build import load_model
+from shimmy_cli.solvers.time_domain import POLISH_PERIODS
 from shimmy_cli.studies.sweep import plan_sweep, run_sweep
 from tests.conftest import CONFIGS
 
@@ -23,6 +24,10 @@ runner = CliRunner()
 def assert_same_table(today: pd.DataFrame, before: pd.DataFrame) -> None:
     assert list(today.columns) == list(before.columns)
     assert len(today) == len(before)
+    # time-domain points still settling after POLISH_PERIODS are solved by Newton's method
+    # since (0.2.0 ran them to 1,235 periods): those rows hold to the method's 1e-3, the
+    # periods simulated only drop, and every other row and column is unchanged to 1e-12
+    polished = (before["method"] == "time_domain") & (before["periods"] > POLISH_PERIODS)
     for col in before.columns:
         old, new = before[col], today[col]
         if pd.api.types.is_numeric_dtype(old) and pd.api.types.is_numeric_dtype(new):
@@ -30,7 +35,12 @@ def assert_same_table(today: pd.DataFrame, before: pd.DataFrame) -> None:
             np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=col)
             # |mu_trivial - 1| is a difference of numbers near 1: rounding, held absolutely
             atol = 1e-12 if col == "floquet_trivial_error" else 0.0
-            np.testing.assert_allclose(b, a, rtol=1e-12, atol=atol, err_msg=col)
+            same = ~polished.to_numpy()
+            np.testing.assert_allclose(b[same], a[same], rtol=1e-12, atol=atol, err_msg=col)
+            if col in ("simulated_time", "periods"):
+                assert np.all(b[~same] <= a[~same]), col
+            else:
+                np.testing.assert_allclose(b[~same], a[~same], rtol=1e-3, err_msg=col)
         else:
             assert old.fillna("").astype(str).tolist() == new.fillna("").astype(str).tolist(), col
 

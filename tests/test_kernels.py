@@ -201,3 +201,16 @@ def test_continuation_flow_in_the_kernel_equals_the_numpy_flow(monkeypatch, conf
     slow, fast = _both(monkeypatch, lambda: _flow(a0, a1, vel, elements, x0, h, 40, {}))
     for s, f in zip(slow, fast, strict=True):
         np.testing.assert_allclose(f, s, rtol=1e-12, atol=1e-14 * np.abs(s).max())
+
+
+def test_the_near_v0_polish_is_the_same_either_way(monkeypatch):
+    """Newton's polish of a slow approach (time_domain._polish) flows each point's own
+    matrices: compiled (kernels.flow) and numpy (_variational_flow) alike."""
+    _, model = load_model(CONFIGS / "nose_gear.toml")
+    v = np.array([196.5, 197.0, 198.5])
+    kick = np.array([0.0, 1e-3, 0.0])
+    slow, fast = _both(monkeypatch, lambda: integrate_to_cycle(model, v, None, kick))
+    np.testing.assert_array_equal(slow.status, fast.status)
+    assert (slow.periods < 250).all()
+    np.testing.assert_allclose(fast.amplitude, slow.amplitude, rtol=1e-10)
+    np.testing.assert_allclose(fast.omega, slow.omega, rtol=1e-12)

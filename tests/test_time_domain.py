@@ -260,3 +260,46 @@ def test_last_cycles_of_known_signals():
     np.testing.assert_array_equal(mixed[:, :, :-1], amps)
     np.testing.assert_array_equal(mixed_period[:-1], period)
     assert np.all(np.isnan(mixed[:, :, -1])) and np.isnan(mixed_period[-1])
+
+
+# ----------------------------------------------------------------- near V0: Newton's polish
+
+V0 = 196.26036  # the paper's first Hopf point (corrected Eq. 42)
+
+
+@pytest.mark.parametrize("distance", [1e-3, 3e-3, 1e-2, 3e-2])
+def test_near_v0_the_kick_settles_on_the_shooting_orbit_within_a_few_hundred_periods(
+    paper_model, distance
+):
+    # Near V0 the transient nears the cycle at ~ the growth rate: from the kick it took
+    # thousands of periods; a point still running after 100 is solved by Newton's method
+    from shimmy_cli.solvers.shooting import periodic_orbits
+
+    v = np.array([V0 * (1.0 + distance)])
+    result = integrate_to_cycle(paper_model, v, None, KICK)
+    orbits, _ = periodic_orbits(paper_model, v)
+    assert result.status[0] == "ok"
+    assert result.periods[0] <= 250
+    np.testing.assert_allclose(result.amplitude[0], orbits.amplitude[0], rtol=1e-4)
+
+
+@pytest.mark.parametrize("distance", [1e-3, 1e-2])
+def test_near_v0_the_oscillator_cycle_against_its_closed_form(distance):
+    from tests.test_shooting import _near_neutral_oscillator
+
+    model = _near_neutral_oscillator()
+    v = np.array([100.0 * (1.0 + distance)])
+    result = integrate_to_cycle(model, v, None, np.array([0.0, 0.05]))
+    assert result.status[0] == "ok"
+    assert result.periods[0] <= 250
+    expected = 3 * np.pi * distance / 8  # first order: relative error O(distance)
+    assert abs(result.amplitude[0, 0] / expected - 1) < 1e-3 + 2 * distance
+
+
+def test_just_below_v0_the_kick_decays_to_rest_within_a_few_hundred_periods(paper_model):
+    # the rest state is stable but the quadratic damper, not the linear rate, sets the decay
+    v = np.array([V0 * (1.0 - 2e-3)])
+    result = integrate_to_cycle(paper_model, v, None, KICK)
+    assert result.status[0] == "no_cycle"
+    assert result.periods[0] <= 250
+    assert np.all(result.amplitude[0] == 0.0)

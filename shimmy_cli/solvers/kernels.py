@@ -543,10 +543,9 @@ def warm() -> None:
 
 
 @_jit
-def _flow_rhs(
-    a, vel_free, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, y, s, w, out
-):
-    """d/dt [x | Phi] = A [x | Phi] + sum_j B_j [g_j(s_j) | g_j'(s_j) c_j . Phi], points last."""
+def _flow_rhs(a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, y, s, w, out):
+    """d/dt [x | Phi] = A [x | Phi] + sum_j B_j [g_j(s_j) | g_j'(s_j) c_j . Phi], points last
+    (each point its own A (n, n, P), directions B (E, n, P) and law parameters)."""
     n, c1, p_count = y.shape
     e = codes.shape[0]
     for i in range(n):
@@ -568,16 +567,14 @@ def _flow_rhs(
         code = codes[j]
         for p in range(p_count):
             x = s[j, 0, p]
-            w[j, 0, p] = _unit(code, j, 0, x, params, ops, consts, stack)
-            slope = _unit_slope(code, j, 0, x, params, dops, dconsts, stack)
+            w[j, 0, p] = _unit(code, j, p, x, params, ops, consts, stack)
+            slope = _unit_slope(code, j, p, x, params, dops, dconsts, stack)
             for c in range(1, c1):
                 w[j, c, p] = slope * s[j, c, p]
         for i in range(n):
-            b = dirs[j, i]
-            if b != 0.0:
-                for c in range(c1):
-                    for p in range(p_count):
-                        out[i, c, p] += b * w[j, c, p]
+            for c in range(c1):
+                for p in range(p_count):
+                    out[i, c, p] += dirs[j, i, p] * w[j, c, p]
 
 
 @_jit
@@ -592,18 +589,13 @@ def _euler_stage(y, h, slope, out):
 
 @_jit
 def _flow_chunk(
-    a0, a1, vel, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps, x_end,
-    phi_end, f_end, xs, fs,
+    a, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps, x_end, phi_end,
+    f_end, xs, fs,
 ):  # fmt: skip
     n, p_count = x0.shape
     e = codes.shape[0]
     c1 = n + 1
     stack = np.empty(max(ops.shape[1], dops.shape[1], 1))
-    a = np.empty((n, n, p_count))
-    for i in range(n):
-        for k in range(n):
-            for p in range(p_count):
-                a[i, k, p] = a0[i, k] + vel[p] * a1[i, k]
     y = np.zeros((n, c1, p_count))
     for i in range(n):
         for p in range(p_count):
@@ -622,7 +614,7 @@ def _flow_chunk(
     for p in range(p_count):
         half[p] = 0.5 * h[p]
         sixth[p] = h[p] / 6.0
-    args = (a, vel, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack)
+    args = (a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack)
     for k in range(steps):
         _flow_rhs(*args, y, s, w, k1)
         for i in range(n):
@@ -654,9 +646,7 @@ def _flow_chunk(
 
 
 def flow(
-    a0: np.ndarray,
-    a1: np.ndarray,
-    vel: np.ndarray,
+    a: np.ndarray,
     directions: np.ndarray,
     inputs: np.ndarray,
     laws: dict[str, np.ndarray],
@@ -666,19 +656,19 @@ def flow(
 ) -> tuple[np.ndarray, ...]:
     """RK4 for the orbits and their variational equations over ``steps`` steps (shooting's
     flow, :func:`~shimmy_cli.solvers.shooting._flow`): x(end) (n, P), Phi(end) (n, n, P),
-    x'(end), and the samples and slopes of x (steps + 1, n, P). One model: A(V) = A0 + V A1
-    and the elements' directions (E, n) and parameters are shared by the points."""
+    x'(end), and the samples and slopes of x (steps + 1, n, P). Every point has its own
+    A (n, n, P), element directions (E, n, P) and law parameters (``laws["params"]``,
+    (E, 2, P)); the inputs c_j (E, n) are shared."""
     n, p = x0.shape
     out = [np.empty((n, p)), np.empty((n, n, p)), np.empty((n, p))]
     xs, fs = np.empty((steps + 1, n, p)), np.empty((steps + 1, n, p))
 
     def run(c: slice, parts: list[np.ndarray]) -> None:
         _flow_chunk(
-            np.ascontiguousarray(a0), np.ascontiguousarray(a1), np.ascontiguousarray(vel[c]),
-            np.ascontiguousarray(directions), np.ascontiguousarray(inputs), laws["codes"],
-            np.ascontiguousarray(laws["params"][..., :1]), laws["ops"], laws["consts"],
-            laws["dops"], laws["dconsts"], np.ascontiguousarray(x0[..., c]),
-            np.ascontiguousarray(h[c]), steps, *parts,
+            np.ascontiguousarray(a[..., c]), np.ascontiguousarray(directions[..., c]),
+            np.ascontiguousarray(inputs), laws["codes"], np.ascontiguousarray(laws["params"][..., c]),
+            laws["ops"], laws["consts"], laws["dops"], laws["dconsts"],
+            np.ascontiguousarray(x0[..., c]), np.ascontiguousarray(h[c]), steps, *parts,
         )  # fmt: skip
 
     _by_chunks(p, run, [*out, xs, fs])

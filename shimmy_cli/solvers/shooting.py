@@ -146,8 +146,13 @@ def _flow(
                 kernel_laws.update(laws)
         else:
             laws = kernel_laws
+        a = a0[:, :, None] + vel * a1[:, :, None]  # A(V) per point, as the kernel's arithmetic
+        directions = np.broadcast_to(
+            elements.directions[0][:, :, None], (*elements.inputs.shape, p)
+        )
+        params = np.broadcast_to(laws["params"][..., :1], (*laws["params"].shape[:2], p))
         return kernels.flow(
-            a0, a1, vel, elements.directions[0], elements.inputs, laws, x0, np.asarray(h), steps
+            a, directions, elements.inputs, {**laws, "params": params}, x0, np.asarray(h), steps
         )
     y = np.empty((n, n + 1, p))
     y[:, 0], y[:, 1:] = x0, np.eye(n)[:, :, None]

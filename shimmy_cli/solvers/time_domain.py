@@ -518,6 +518,9 @@ def _run_group(
         "history": np.full((2, n, p), np.nan),  # last-cycle amplitudes of two previous windows
         "envelope": np.full((n, p), np.nan),
         "decaying": np.zeros(p, dtype=bool),
+        "polish_at": np.maximum(np.ceil(POLISH_PERIODS * period_est / window_time), 1.0),
+        "polish_last": np.maximum(np.ceil(POLISH_PERIODS * period_est / window_time), 1.0)
+        * 2 ** (POLISH_TRIES - 1),
     }
     state.update(_rk4_coefficients(state["a"], state["b"], state["h"], elements.inputs))
     # windows each point should take: the linear rate's e-folds to rtol (near V0, where it
@@ -552,8 +555,23 @@ def _run_group(
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             verdict, cycle_amp, decaying = _judge(cycles, period, envelope, state, settings)
         verdict[(window < state["min_windows"]) & (verdict != _DIVERGED)] = _RUNNING
-        verdict[(window >= state["max_windows"]) & (verdict == _RUNNING)] = _NOT_CONVERGED
         t_end = state["t0"] + steps * h
+        # a slow approach (near V0): Newton's method on the orbit the transient nears
+        due = (verdict == _RUNNING) & (window >= state["polish_at"]) & np.isfinite(period)
+        due &= state["polish_at"] <= state["polish_last"]
+        if due.any() and elements.count:
+            sel = np.flatnonzero(due)
+            found, collapsed, amp, orbit_period = _polish(
+                state, sel, x, period[sel], cycles[2][:, sel], elements, kernels,
+                kernel_laws if kernels is not None else None, m, steps // settings.window_periods,
+            )  # fmt: skip
+            state["polish_at"][sel] *= 2  # the next try, if this one failed
+            at_rest = collapsed & (state["growth"][sel] < 0)  # onto a stable equilibrium only
+            found &= ~collapsed | at_rest
+            verdict[sel[found]] = np.where(at_rest[found], _NO_CYCLE, _OK)
+            cycle_amp[:, sel[found]] = amp[:, found]
+            period[sel[found]] = orbit_period[found]
+        verdict[(window >= state["max_windows"]) & (verdict == _RUNNING)] = _NOT_CONVERGED
 
         done = verdict != _RUNNING
         ids = state["id"][done]
@@ -572,6 +590,179 @@ def _run_group(
             keep = ~done
             state = {key: np.ascontiguousarray(value[..., keep]) for key, value in state.items()}
     return {"amplitude": amplitude, "omega": omega, "status": status, "simulated_time": sim_time}
+
+
+#: Periods after which a point still approaching its cycle is solved for it by Newton's
+#: method (again after twice as many if that fails, POLISH_TRIES in all): near V0 the
+#: approach takes thousands.
+POLISH_PERIODS, POLISH_TRIES = 100.0, 3
+#: Newton's residual on the orbit and its next step, relative to its size (shooting's).
+_POLISH_TOL, _POLISH_STEP = 1e-9, 1e-7
+#: Newton's iterations at most, each one period of the orbit and its variational equations.
+_POLISH_ITERATIONS = 16
+
+
+def _polish(
+    state: dict[str, np.ndarray],
+    sel: np.ndarray,
+    x: np.ndarray,
+    period: np.ndarray,
+    last_cycle: np.ndarray,
+    elements: ElementBatch,
+    kernels,
+    kernel_laws: dict | None,
+    m: int,
+    steps_per_period: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Newton's method on the periodic orbit that points ``sel`` of a window approach, from
+    their states ``x`` now (n, P) and the period of their last cycles, with the window's
+    steps per period: x(T) = x(0) with x_m(0) = 0 (shooting's equations, in full periods),
+    started at the transient's next upward crossing of x_m. Steps are halved where they do
+    not reduce the residual (near V0 the cycle attracts so weakly that a full step from a
+    transient tens of percent off can overshoot).
+
+    An orbit counts only if Newton converged, it attracts (every nontrivial Floquet
+    multiplier inside the unit circle) and the transient's ``last_cycle`` amplitudes (n, k)
+    lie nearer to its amplitudes than those of the window before (so it is the cycle the
+    transient nears); or if Newton collapsed onto the equilibrium while the transient
+    shrinks (the caller checks the equilibrium is stable). Returns which did, which of them
+    collapsed, their amplitudes (n, k) (half of highest minus lowest on the Hermite
+    interpolant; 0 for the collapsed) and periods.
+    """
+    n, k = x.shape[0], sel.size
+    a = state["a"][:, :, sel]
+    directions = np.transpose(state["b"][:, :, sel], (1, 0, 2))  # (E, n, k)
+    part = elements.take(state["id"][sel])
+    params = None if kernels is None else state["params"][..., sel]
+    shape = state["shape"][:, sel]
+    moves = np.isfinite(shape)
+    free = np.array([q for q in range(n) if q != m], dtype=int)
+
+    def flow(i: np.ndarray, x0: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        h = t / steps_per_period
+        if kernels is not None:
+            laws = {**kernel_laws, "params": np.ascontiguousarray(params[..., i])}
+            out = kernels.flow(a[..., i], directions[..., i], elements.inputs, laws, x0, h,
+                               steps_per_period)  # fmt: skip
+        else:
+            out = _variational_flow(a[..., i], directions[..., i], part.take(i), x0, h,
+                                    steps_per_period)  # fmt: skip
+        return (*out, h)
+
+    def newton_step(i: np.ndarray, x0: np.ndarray, t: np.ndarray) -> dict[str, np.ndarray]:
+        """The flow from (x0, T) of points i, its residual in x_m units and Newton's step."""
+        x_end, phi, f_end, xs, fs, h = flow(i, x0, t)
+        residual = x_end - x0
+        matrix = np.empty((i.size, n, n))
+        matrix[:, :, : n - 1] = np.transpose(phi[:, free] - np.eye(n)[:, free, None], (2, 0, 1))
+        matrix[:, :, n - 1] = f_end.T
+        ok = np.all(np.isfinite(matrix), axis=(1, 2)) & np.all(np.isfinite(residual), axis=0)
+        delta = np.zeros((n, i.size))  # the free states' changes, then T's
+        for q in np.flatnonzero(ok):  # a few points: singular ones must not stop the rest
+            try:
+                delta[:, q] = np.linalg.solve(matrix[q], -residual[:, q])
+            except np.linalg.LinAlgError:
+                ok[q] = False
+        norm = np.where(moves[:, i], np.abs(residual) / shape[:, i], 0.0).max(axis=0)
+        return {"x0": x0, "t": t, "phi": phi, "xs": xs, "fs": fs, "h": h, "delta": delta,
+                "ok": ok & np.isfinite(norm), "norm": np.where(ok, norm, np.inf),
+                "size": np.abs(x0).max(axis=0), "residual": np.abs(residual).max(axis=0)}  # fmt: skip
+
+    every = np.arange(k)
+    with np.errstate(all="ignore"):
+        # the start: the transient at its first upward crossing of x_m within a period
+        _, _, _, xs, _, _ = flow(every, np.ascontiguousarray(x[:, sel]), period)
+        xm = xs[:, m]
+        up = (xm[:-1] < 0) & (xm[1:] >= 0)
+        has = up.any(axis=0)
+        j = np.argmax(up, axis=0)
+        w = -xm[j, every] / (xm[j + 1, every] - xm[j, every])
+        start = (1 - w) * xs[j, :, every].T + w * xs[j + 1, :, every].T
+        start[m] = 0.0
+        cur = newton_step(every, np.ascontiguousarray(start), period.copy())
+        cur["ok"] &= has
+        damping = np.ones(k)
+        converged = np.zeros(k, dtype=bool)
+        for _ in range(_POLISH_ITERATIONS):
+            # converged: the residual at rounding and the next step too (near V0 a small
+            # residual alone has passed orbits of half the amplitude)
+            converged = (
+                cur["ok"]
+                & (cur["residual"] <= _POLISH_TOL * cur["size"])
+                & (np.abs(cur["delta"][:-1]).max(axis=0) <= _POLISH_STEP * cur["size"])
+                & (np.abs(cur["delta"][-1]) <= _POLISH_STEP * cur["t"])
+            )
+            i = np.flatnonzero(~converged & cur["ok"] & (damping > 1e-3))
+            if i.size == 0:
+                break
+            step = damping[i] * cur["delta"][:, i]
+            x0 = cur["x0"][:, i].copy()
+            x0[free] += step[:-1]
+            trial = newton_step(i, x0, cur["t"][i] + step[-1])
+            better = trial["ok"] & (trial["norm"] < cur["norm"][i])
+            for key, value in cur.items():
+                value[..., i[better]] = trial[key][..., better]
+            damping[i] = np.where(better, np.minimum(1.0, 2.0 * damping[i]), 0.5 * damping[i])
+        phi = np.where(np.isfinite(cur["phi"]), cur["phi"], 0.0)
+        mu = np.linalg.eigvals(phi.transpose(2, 0, 1))
+        mu[every, np.argmin(np.abs(mu - 1.0), axis=1)] = 0.0  # the trivial multiplier
+        attracts = np.abs(mu).max(axis=1) < 1.0
+        top, bottom = hermite_extrema(cur["xs"], cur["fs"], cur["h"])
+        amplitude = 0.5 * (top.max(axis=0) - bottom.min(axis=0))
+        before = state["history"][1][:, sel]  # the last cycle of the window before
+
+        def apart(cycle: np.ndarray) -> np.ndarray:
+            return np.where(moves, np.abs(amplitude - cycle) / shape, 0.0).max(axis=0)
+
+        nearing = apart(last_cycle) < apart(before)
+        # Newton collapsed onto the equilibrium the transient decays to (slowly, near V0)
+        at_rest = (cur["size"] <= 1e-12 * np.abs(x[:, sel]).max(axis=0)) & nearing
+        amplitude[:, at_rest] = 0.0
+    t = cur["t"]
+    found = converged & attracts & nearing & (t > 0) & np.all(np.isfinite(amplitude), axis=0)
+    return found | at_rest, at_rest, amplitude, t
+
+
+def _variational_flow(
+    a: np.ndarray,
+    directions: np.ndarray,
+    elements: ElementBatch,
+    x0: np.ndarray,
+    h: np.ndarray,
+    steps: int,
+) -> tuple[np.ndarray, ...]:
+    """numpy's RK4 for orbits and their variational equations, every point with its own A
+    (n, n, P), element directions (E, n, P) and parameters (``elements``): as the compiled
+    :func:`~shimmy_cli.solvers.kernels.flow`. Returns x(end), Phi(end), x'(end), and the
+    samples and slopes of x (steps + 1, n, P)."""
+    n, p = x0.shape
+    laws = elements.unit_laws()
+    inputs = elements.inputs
+
+    def rhs(y: np.ndarray) -> np.ndarray:
+        out = np.einsum("ikp,kcp->icp", a, y)
+        for j, (unit, slope) in enumerate(laws):
+            s = np.tensordot(inputs[j], y, axes=(0, 0))  # (n + 1, P)
+            w = np.empty_like(s)
+            w[0] = unit(s[0], elements.parameters[j])
+            w[1:] = slope(s[0], elements.parameters[j]) * s[1:]
+            out += directions[j][:, None, :] * w[None]
+        return out
+
+    y = np.zeros((n, n + 1, p))
+    y[:, 0], y[:, 1:] = x0, np.eye(n)[:, :, None]
+    xs, fs = np.empty((steps + 1, n, p)), np.empty((steps + 1, n, p))
+    xs[0] = x0
+    for k in range(steps):
+        k1 = rhs(y)
+        fs[k] = k1[:, 0]
+        k2 = rhs(y + 0.5 * h * k1)
+        k3 = rhs(y + 0.5 * h * k2)
+        k4 = rhs(y + h * k3)
+        y = y + (2.0 * (k2 + k3) + k1 + k4) * (h / 6.0)
+        xs[k + 1] = y[:, 0]
+    fs[steps] = rhs(y)[:, 0]
+    return y[:, 0], y[:, 1:], fs[steps], xs, fs
 
 
 def _rk4_coefficients(
