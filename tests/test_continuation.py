@@ -16,6 +16,7 @@ from shimmy_cli.models.build import load_model
 from shimmy_cli.solvers.shooting import periodic_orbits
 from shimmy_cli.studies.diagram import one_parameter_diagram
 from tests.conftest import CONFIGS
+from tests.test_special_points import reference_subcritical_fold
 
 runner = CliRunner()
 
@@ -158,7 +159,7 @@ def test_a_branch_without_its_hopf_point_starts_from_a_given_cycle(tmp_path):
     cycle = table[table["kind"] == "cycle"]
     assert cycle["branch"].nunique() == 1  # one branch, not one per cycle found at 1.8
     (lp,) = cycle[cycle["label"] == "LP"]["V"]
-    assert lp == pytest.approx(1.4726973, rel=1e-6)
+    assert lp == pytest.approx(reference_subcritical_fold(), rel=1e-6)  # DOP853's fold
     assert cycle["V"].max() <= 1.9 + 1e-9 and set(cycle["stability"].dropna()) == {
         "stable",
         "unstable",

@@ -5,11 +5,11 @@ each point located by its own root-finder (Brent's method in V on |kappa| - 1 fo
 the extremum of V along the branch for LP). Expected values come from that computation or a
 closed form, never from shimmy's output; shimmy's solvers only supply a starting guess.
 
-Findings (the xfail tests): with the default shooting settings (RK4, 64 steps per period) the
-located V is off the ODE's by 1.0e-6 (the subcritical fold), 1.2e-5 to 1.7e-5 (the NS and PD
-points), and on configs/pivot_freeplay.toml the special points near 17 in/s are not there at
-all. With 256 steps per period the smooth cases meet 1e-6: the error is RK4's, not the
-locator's.
+On the branch's RK4 map (64 steps per period) the located V was off the ODE's by 1.0e-6 (the
+subcritical fold) and 1.2e-5 to 1.7e-5 (the NS and PD points): RK4's own damping of the
+crossing mode. Points are now located on 8 times the steps (continuation.LOCATE_REFINEMENT)
+and meet 1e-6. On configs/pivot_freeplay.toml the special points near 17 in/s are not there
+at all (the xfail test).
 """
 
 from __future__ import annotations
@@ -143,48 +143,23 @@ def test_the_coupled_torus_point_is_not_a_resonance():
 
 # --------------------------------------------------------------------------- V to 1e-6
 
-RK4_FINDING = (
-    "issue #13 finding: shimmy locates special points on the RK4 map of its shooting "
-    "(64 steps per period), not on the ODE: RK4's own damping of the crossing mode shifts "
-    "an NS/PD point by ~1e-5 relative and the subcritical fold by 1.0e-6"
-)
-
-
-@pytest.mark.xfail(
-    strict=True, raises=AssertionError, reason=RK4_FINDING + " (NS: 2.0000341 for 2, 1.7e-5)"
-)
 def test_ns_at_its_closed_form_to_1e_6():
     (ns,) = shimmy_points(DECOUPLED)
     assert ns["V"] == pytest.approx(2.0, rel=1e-6)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason=RK4_FINDING + " (NS: 2.2001011 for 2.2000695, 1.4e-5)",
-)
 def test_coupled_ns_against_dop853_to_1e_6():
     _, v, _ = reference_crossing(COUPLED, ns_test, 2.0, 2.4, 2.1)
     (ns,) = shimmy_points(COUPLED)
     assert ns["V"] == pytest.approx(v, rel=1e-6)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason=RK4_FINDING + " (PD: 2.4437555 for 2.4437274, 1.2e-5)",
-)
 def test_pd_against_dop853_to_1e_6():
     _, v, _ = reference_crossing(PERIOD_DOUBLING, ns_test, 2.0, 3.0, 2.2)
     (pd,) = shimmy_points(PERIOD_DOUBLING)
     assert pd["V"] == pytest.approx(v, rel=1e-6)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason=RK4_FINDING + " (LP: 1.4726973 for 1.4726958, 1.0e-6)",
-)
 def test_subcritical_fold_against_dop853_to_1e_6():
     (lp,) = shimmy_points(SUBCRITICAL)
     assert lp["label"] == "LP"

@@ -130,6 +130,16 @@ class _Orbits:
         self._amplitude: np.ndarray | None = None  # the last flow's max |x|: the orbit's size
         self._kernel_laws: dict = {}
         self.plan: int | None = None  # the step plan of the last corrected point
+        self._finer: _Orbits | None = None
+
+    def finer(self) -> _Orbits:
+        """The same orbits on LOCATE_REFINEMENT times the steps: where special points are
+        located (RK4's own damping of the crossing mode moves them ~1e-5 at the sweep's
+        64 steps a period; at 256, ~1e-8)."""
+        if self._finer is None:
+            spp = self.shooting.steps_per_period * LOCATE_REFINEMENT
+            self._finer = _Orbits(self.model, replace(self.shooting, steps_per_period=spp))
+        return self._finer
 
     def unpack(self, u: np.ndarray) -> tuple[np.ndarray, float, float]:
         x0 = np.zeros(self.n)
@@ -444,8 +454,12 @@ def _detect(
     labels += [k for k in c0 if c0[k] != c1[k]]
     for label in labels:
         point = _locate(orb, label, u0, t0, u1, scale, dv, settings)
+        if point is not None:  # again on finer steps, from where the coarse one lies
+            s = point[-1]
+            point = _locate(orb.finer(), label, u0, t0, u1, scale, dv, settings,
+                            (s, s + 1e-3 * float(np.linalg.norm((u1 - u0) / scale))))  # fmt: skip
         if point is not None:
-            v, period, amplitude, kappa = point
+            v, period, amplitude, kappa, _ = point
             name = label
             if label == "NS":  # kappa = +-i: mu = kappa^2 = -1, a period doubling
                 k = _nontrivial(kappa)
@@ -459,9 +473,11 @@ def _detect(
 def _locate(
     orb: _Orbits, label: str, u0: np.ndarray, t0: np.ndarray, u1: np.ndarray,
     scale: np.ndarray, dv: float, settings: ContinuationSettings,
-) -> tuple[float, float, np.ndarray, np.ndarray] | None:  # fmt: skip
+    start: tuple[float, float] | None = None,
+) -> tuple[float, float, np.ndarray, np.ndarray, float] | None:  # fmt: skip
     """The zero of the label's test function between u0 and u1, by the secant method on the
-    arclength from u0 (each evaluation a corrected point on the branch)."""
+    arclength s from u0 (each evaluation a corrected point on the branch), from the
+    arclengths ``start`` (default: u0 and u1). Returns V, T, the amplitudes, kappa and s."""
     s1 = float(np.linalg.norm((u1 - u0) / scale))
 
     def at(s: float) -> tuple[float, np.ndarray, tuple]:
@@ -478,14 +494,15 @@ def _locate(
         return value, u, out
 
     try:
-        a, b = 0.0, s1
+        a, b = (0.0, s1) if start is None else start
         fa, ua, _ = at(a)
         fb, ub, outb = at(b)
         for _ in range(60):
             if fb == fa:
                 break
             c = b - fb * (b - a) / (fb - fa)
-            if not (min(a, b) - abs(b - a) <= c <= max(a, b) + abs(b - a)):
+            reach = abs(b - a) if start is None else max(abs(b - a), s1)
+            if not (min(a, b) - reach <= c <= max(a, b) + reach):
                 c = 0.5 * (a + b)  # the secant left the bracket: bisect
             fc, uc, outc = at(c)
             a, fa, ua = b, fb, ub
@@ -499,8 +516,10 @@ def _locate(
         # turning into a complex pair, next to a fold): no special point
         return None
     _, t, v = orb.unpack(ub)
-    return v, t, _amplitude(outb[3], outb[4], outb[5]), np.linalg.eigvals(outb[2])
+    return v, t, _amplitude(outb[3], outb[4], outb[5]), np.linalg.eigvals(outb[2]), b
 
 
 #: A located BP, PD or NS has its multiplier this close to the unit circle, or it is none.
 _ON_THE_CIRCLE = 1e-6
+#: Times the branch's steps per period on which special points are located.
+LOCATE_REFINEMENT = 8
