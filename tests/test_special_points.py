@@ -143,6 +143,7 @@ def test_the_coupled_torus_point_is_not_a_resonance():
 
 # --------------------------------------------------------------------------- V to 1e-6
 
+
 def test_ns_at_its_closed_form_to_1e_6():
     (ns,) = shimmy_points(DECOUPLED)
     assert ns["V"] == pytest.approx(2.0, rel=1e-6)
@@ -235,3 +236,24 @@ def test_freeplay_special_points_against_dop853():
     points = shimmy_points(FREEPLAY)
     assert [s["label"] for s in points] == ["LP"]
     assert points[0]["V"] == pytest.approx(branch["fold"], rel=1e-6)
+
+
+def test_a_hopf_point_of_a_rest_state_already_unstable_starts_its_own_branch():
+    # the second mode's pair crosses near V = 1.99 while the first is unstable: the stability
+    # margin does not change sign there, the count of unstable eigenvalues does (2 -> 4)
+    from scipy.optimize import brentq
+
+    _, model = load_model(COUPLED)
+    rows, special = one_parameter_diagram(model, RANGES[COUPLED])
+    hb = sorted(s["V"] for s in special if s["label"] == "HB" and s["branch"] == 0)
+
+    def real_part(v: float, k: int) -> float:  # the k-th largest, from the matrices alone
+        a = -np.linalg.solve(model.mass, model.stiffness + v * model.stiffness_velocity)
+        return float(np.sort(np.linalg.eigvals(a).real)[::-1][k])
+
+    expected = [brentq(real_part, 0.5, 1.5, args=(0,), xtol=1e-14),
+                brentq(real_part, 1.5, 2.5, args=(2,), xtol=1e-14)]  # fmt: skip
+    assert hb == pytest.approx(expected, rel=1e-10)
+    second = [r for r in rows if r["kind"] == "cycle" and r["branch"] == 2 and r["label"] == ""]
+    assert len(second) > 5 and min(r["V"] for r in second) > expected[1]
+    assert {r["stability"] for r in second} == {"unstable"}  # born on an unstable rest state

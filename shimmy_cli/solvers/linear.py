@@ -22,6 +22,7 @@ __all__ = [
     "Crossing",
     "critical_speeds",
     "critical_speeds_batch",
+    "eigenvalue_crossings",
     "eigenvalues",
     "margin_of",
     "neutral_counts",
@@ -150,6 +151,54 @@ def critical_speeds(
             a, b, xtol=1e-13 * max(b, 1.0), rtol=1e-15,
         )  # fmt: skip
         crossings.append(_crossing(eigenvalues(model, v0), neutral, v0, bool(unstable[i + 1])))
+    return crossings
+
+
+def eigenvalue_crossings(
+    model: ShimmyModel,
+    velocity_range: tuple[float, float],
+    grid_points: int = 2001,
+) -> list[Crossing]:
+    """Every velocity in ``velocity_range`` where an eigenvalue (pair) of the rest state
+    crosses the imaginary axis, also where another is unstable already: the Hopf and
+    divergence points of a bifurcation diagram's equilibrium branch (:func:`critical_speeds`
+    holds the crossings of the stability boundary alone, a subset).
+
+    Where the count of unstable eigenvalues rises from c to more between two sampled
+    velocities, the (c + 1)-th largest real part crosses 0 there (falling to c: the same);
+    Brent's method finds it, as :func:`critical_speeds` (for c = 0 the same function, so the
+    same V0). ``direction`` says whether the count rises or falls through V0.
+    """
+    grid = _bracketing_grid(velocity_range, grid_points)
+    neutral = neutral_mode_count(model, grid)
+
+    def real_parts(v: float | np.ndarray) -> np.ndarray:
+        """Real parts, the neutral ones left out (-inf), in decreasing order."""
+        s = np.linalg.eigvals(model.state_matrix(v))
+        real = s.real.copy()
+        if neutral:
+            rank = np.argsort(np.argsort(np.abs(s), axis=-1), axis=-1)
+            real[rank < neutral] = -np.inf
+        return -np.sort(-real, axis=-1)
+
+    counts = (real_parts(grid) > 0).sum(axis=-1)
+    crossings = []
+    for i in np.flatnonzero(counts[:-1] != counts[1:]):
+        a, b = grid[i], grid[i + 1]
+        k = int(min(counts[i], counts[i + 1]))  # the (k + 1)-th largest crosses
+        v0 = brent_root(
+            lambda v, k=k: float(real_parts(v)[k]), a, b, xtol=1e-13 * max(b, 1.0), rtol=1e-15
+        )
+        s = eigenvalues(model, v0)
+        if neutral:
+            s = s[np.argsort(np.abs(s))[neutral:]]
+        scale = max(np.abs(s).max(), 1.0)
+        omega = float(np.abs(s[np.argmin(np.abs(s.real))].imag))  # the crossing one
+        hopf = omega > 1e-9 * scale
+        crossings.append(Crossing(
+            V0=float(v0), omega0=omega if hopf else 0.0, kind="hopf" if hopf else "divergence",
+            direction="destabilizing" if counts[i + 1] > counts[i] else "restabilizing",
+        ))  # fmt: skip
     return crossings
 
 

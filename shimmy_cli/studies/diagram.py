@@ -31,6 +31,7 @@ from shimmy_cli.solvers.continuation import (
 from shimmy_cli.solvers.linear import (
     Crossing,
     critical_speeds,
+    eigenvalue_crossings,
     neutral_mode_count,
     stability_margin,
 )
@@ -109,7 +110,7 @@ def one_parameter_diagram(
     """
     settings = settings or DiagramSettings()
     lo, hi = velocity_range
-    crossings = critical_speeds(model, velocity_range, grid_points)
+    crossings = eigenvalue_crossings(model, velocity_range, grid_points)
     rows = _equilibrium_rows(model, velocity_range, crossings, settings)
     special: list[dict[str, Any]] = [
         {"label": "HB" if c.kind == "hopf" else "BP", "branch": 0, "V": c.V0, "period": (
