@@ -345,27 +345,30 @@ def _continuation_rows(model, engine: str) -> list[dict]:
 
 
 def case_startup(quick: bool) -> list[dict]:
-    exe = [sys.executable, "-m", "shimmy_cli"]
-    rows = []
-    for label, args in (
-        ("shimmy --version", ["--version"]),
-        (
-            "shimmy critical-speed configs/nose_gear.toml",
-            ["critical-speed", str(ROOT / "configs" / "nose_gear.toml")],
-        ),
-    ):
-        times = []
-        for _ in range(3 if quick else 7):
+    """Whole-process wall time of two commands through the installed console script (the one
+    beside this interpreter; ``python -m shimmy_cli`` without one), and of the bare
+    interpreter (``python -c pass``), the yardstick, run in turn with them."""
+    script = Path(sys.executable).with_name("shimmy")
+    exe = [str(script)] if script.is_file() else [sys.executable, "-m", "shimmy_cli"]
+    config = str(ROOT / "configs" / "nose_gear.toml")
+    commands = {
+        "python -c pass (the yardstick)": [sys.executable, "-c", "pass"],
+        "shimmy --version": [*exe, "--version"],
+        "shimmy critical-speed configs/nose_gear.toml": [*exe, "critical-speed", config],
+    }
+    times: dict[str, list[float]] = {label: [] for label in commands}
+    for _ in range(3 if quick else 9):
+        for label, cmd in commands.items():  # in turn: the machine's drift moves all three
             start = time.perf_counter()
-            subprocess.run(exe + args, check=True, capture_output=True)
-            times.append(time.perf_counter() - start)
-        rows.append(
-            dict(
-                case="7 start-up", method=label, points=1, workers=1, wall_s=float(np.median(times)),
-                points_per_s=None, accuracy=None, ns_per_period_point=None, peak_mb=None,
-            )
-        )  # fmt: skip
-    return rows
+            subprocess.run(cmd, check=True, capture_output=True)
+            times[label].append(time.perf_counter() - start)
+    return [
+        dict(
+            case="7 start-up", method=label, points=1, workers=1, wall_s=float(np.median(t)),
+            points_per_s=None, accuracy=None, ns_per_period_point=None, peak_mb=None,
+        )
+        for label, t in times.items()
+    ]  # fmt: skip
 
 
 def case_flops(quick: bool) -> list[dict]:

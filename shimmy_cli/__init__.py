@@ -17,9 +17,9 @@ so ``import shimmy_cli`` and ``shimmy --version`` stay fast.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
-
 from shimmy_cli.version import __version__
+
+TYPE_CHECKING = False  # typing's own flag without importing typing: ~5 ms of `shimmy --version`
 
 __all__ = [
     "__version__",
@@ -37,6 +37,8 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:  # for type checkers and editors; at run time see __getattr__
+    from typing import Any
+
     from shimmy_cli.api import (
         build_model,
         critical_speeds,

@@ -169,7 +169,6 @@ def critical_speed(
     def work() -> Any:
         from shimmy_cli.api import chart_metadata, critical_speed_report
         from shimmy_cli.errors import ConfigError
-        from shimmy_cli.io.table import resolve_output, write_table
         from shimmy_cli.io.units import model_units
         from shimmy_cli.models.build import load_model
         from shimmy_cli.studies.critical_speed import stability_chart
@@ -188,10 +187,16 @@ def critical_speed(
             return critical_speed_report(
                 cfg, model, str(config), vrange, settings.grid_points, verify
             )
-        target = resolve_output(output) if output is not None else None
+        target = None
+        if output is not None:  # only then the table writer (hashlib, the atomic writes)
+            from shimmy_cli.io.table import resolve_output
+
+            target = resolve_output(output)
         models = models_for(cfg, sets, str(config))
         chart = stability_chart(models, sets.names, sets.values, vrange, settings.grid_points)
         if target is not None:
+            from shimmy_cli.io.table import write_table
+
             write_table(chart, target[0], target[1], chart_metadata(cfg, sets, chart.columns))
         return chart, sets, target, model_units(cfg)
 
@@ -1190,5 +1195,6 @@ def _print_crossings(report: dict[str, Any]) -> None:
 
 
 def main() -> None:
-    """Console-script entry point."""
+    """Run the typer app on ``sys.argv`` (the console script, :mod:`shimmy_cli.__main__`,
+    calls it for every command but ``--version``)."""
     app()

@@ -39,7 +39,7 @@ def test_distribution_name_is_not_the_other_projects():
     project = PYPROJECT["project"]
     # "shimmy" on the package index is an unrelated reinforcement-learning project
     assert project["name"] == "landing-gear-shimmy"
-    assert project["scripts"] == {"shimmy": "shimmy_cli.cli:main"}
+    assert project["scripts"] == {"shimmy": "shimmy_cli.__main__:main"}
     assert importlib.metadata.version("landing-gear-shimmy") == __version__
 
 
