@@ -227,9 +227,12 @@ def test_freeplay_reference_branch_above_200_has_no_special_point():
 @pytest.mark.xfail(
     strict=True,
     raises=AssertionError,
-    reason="issue #13 finding: on configs/pivot_freeplay.toml shimmy reports LP at 17.224, "
-    "17.294, 17.022, 17.010 and BP at 17.031 in/s; the DOP853 reference (kinks as events) "
-    "has one LP at 16.99607 in/s and no BP (RK4 across the freeplay kinks)",
+    reason="issue #13 finding: on configs/pivot_freeplay.toml the DOP853 reference (kinks as "
+    "events) has one LP at 16.99607 in/s and no BP. With RK4 steps split at the kinks the "
+    "branch's orbits and multipliers match it (the spurious LPs at 17.22-17.01 and the BP are "
+    "gone), but near the fold Newton converges only linearly (the freeplay spring makes the "
+    "half-period map's entries ~1e5), the corrector crawls, and the branch ends at max_points "
+    "near V = 17.017, before the fold: the LP is not located",
 )
 def test_freeplay_special_points_against_dop853():
     branch = freeplay_branch()
@@ -257,3 +260,17 @@ def test_a_hopf_point_of_a_rest_state_already_unstable_starts_its_own_branch():
     second = [r for r in rows if r["kind"] == "cycle" and r["branch"] == 2 and r["label"] == ""]
     assert len(second) > 5 and min(r["V"] for r in second) > expected[1]
     assert {r["stability"] for r in second} == {"unstable"}  # born on an unstable rest state
+
+
+@pytest.mark.parametrize("v", [60.0, 200.0, 1000.0, 5000.0])
+def test_orbits_and_multipliers_of_freeplay_against_dop853(v):
+    # RK4 steps that straddle freeplay's kinks are split where the input crosses them, each
+    # part with the law held on its side: a straddled step had put the largest multiplier
+    # up to 27 % off (0.789 for 0.622 at V = 100) and the amplitudes 3e-4
+    _, model = load_model(FREEPLAY)
+    ref = Reference.from_config(FREEPLAY)
+    orbits, _ = periodic_orbits(model, np.array([v]))
+    k = int(np.flatnonzero(orbits.converged)[0])
+    orbit = ref.shoot(v, orbits.initial_state[k], float(orbits.period[k]))
+    assert orbits.floquet_max[k] == pytest.approx(np.abs(orbit.nontrivial).max() ** 2, rel=1e-5)
+    np.testing.assert_allclose(orbits.amplitude[k], ref.amplitude(orbit), rtol=1e-6)

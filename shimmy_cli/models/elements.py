@@ -88,11 +88,19 @@ def _power_factor(p: float) -> float:
     return 2.0 / sqrt(pi) * gamma_function((p + 2) / 2) / gamma_function((p + 3) / 2)
 
 
+def _beyond(a: Array, kink: float, q: Params) -> Array:
+    """Whether |s| = ``a`` lies beyond the law's kink: by ``a`` itself, or held on one side
+    by ``q["region"]`` (1 within, 2 beyond), as an integration step across a kink needs on
+    each of its two parts (the law's smooth extension there)."""
+    region = q.get("region", 0)
+    return a > kink if not region else np.full(np.shape(a), region == 2)
+
+
 def _power_unit(s: Array, q: Params) -> Array:
     p, r = q["exponent"], q.get("regularization")
     a = np.abs(s)
     if r:  # below s_reg the law is linear, matching at s_reg (a sub-linear law's slope at 0)
-        return np.where(a > r, np.sign(s) * a**p, s * r ** (p - 1))
+        return np.where(_beyond(a, r, q), np.sign(s) * a**p, s * r ** (p - 1))
     return np.sign(s) * a**p
 
 
@@ -102,7 +110,7 @@ def _power_slope(s: Array, q: Params) -> Array:
     with np.errstate(divide="ignore"):
         slope = p * a ** (p - 1) if p != 1 else np.ones_like(a)
     if r:
-        return np.where(a > r, slope, r ** (p - 1))
+        return np.where(_beyond(a, r, q), slope, r ** (p - 1))
     return slope
 
 
@@ -113,7 +121,7 @@ def _power_describing(big_s: Array, q: Params) -> Array | None:
 
 def _freeplay_unit(s: Array, q: Params) -> Array:
     gap = q["gap"]
-    return np.where(np.abs(s) > gap, s - gap * np.sign(s), 0.0)
+    return np.where(_beyond(np.abs(s), gap, q), s - gap * np.sign(s), 0.0)
 
 
 def _freeplay_describing(big_s: Array, q: Params) -> Array:
@@ -174,7 +182,7 @@ LAWS: dict[str, Law] = {
             "stiffness",
             _freeplay_unit,
             # without a gap the law is the plain spring, slope k at rest too
-            lambda s, q: ((np.abs(s) > q["gap"]) | (q["gap"] == 0)).astype(float),
+            lambda s, q: (_beyond(np.abs(s), q["gap"], q) | (q["gap"] == 0)).astype(float),
             _freeplay_describing,
             kinks=lambda q: (q["gap"],) if q["gap"] > 0 else (),
             degree=lambda q: 1.0 if q["gap"] == 0 else None,

@@ -84,14 +84,15 @@ def expression_program(tree: tuple) -> tuple[np.ndarray, np.ndarray]:
 
 def law_arrays(elements, size: int) -> dict[str, np.ndarray]:
     """The kernels' view of an :class:`~shimmy_cli.models.batch.ElementBatch`: law codes
-    (E,), two parameters per element and point (E, 2, P), expression programs (E, L) of
+    (E,), two parameters per element and point and a region lock (E, 3, P: slot 2 holds a
+    kinked law on one side of its kink, 1 within, 2 beyond, 0 by s), expression programs (E, L) of
     the law (``ops``, ``consts``) and of its slope (``dops``, ``dconsts``). A ``size`` below
     the batch's points takes its first ones (shooting's points share one model's laws)."""
     from shimmy_cli.expressions import Formula
 
     e = elements.count
     codes = np.array([LAW_CODES[law] for law in elements.laws], dtype=np.int64)
-    params = np.zeros((e, 2, size))
+    params = np.zeros((e, 3, size))
     programs, slopes = [], []
     for j, (law, every) in enumerate(zip(elements.laws, elements.parameters, strict=True)):
         q = {k: np.asarray(v)[..., :size] for k, v in every.items()}
@@ -180,6 +181,14 @@ def _run_program(ops, consts, j, s, stack):
 
 
 @_jit
+def _beyond(a, kink, region):
+    """|s| = a beyond the kink: by a, or held on one side (region 1 within, 2 beyond)."""
+    if region == 0.0:
+        return a > kink
+    return region == 2.0
+
+
+@_jit
 def _unit(code, j, p, s, params, ops, consts, stack):
     """unit_j(s) of element j at point p (the law over its gain)."""
     if code == 0:
@@ -190,7 +199,7 @@ def _unit(code, j, p, s, params, ops, consts, stack):
         expo = params[j, 0, p]
         reg = params[j, 1, p]
         a = abs(s)
-        if reg > 0.0 and not a > reg:
+        if reg > 0.0 and not _beyond(a, reg, params[j, 2, p]):
             return s * reg ** (expo - 1.0)
         sign = 0.0 if s == 0.0 else math.copysign(1.0, s)
         return sign * a**expo
@@ -198,7 +207,7 @@ def _unit(code, j, p, s, params, ops, consts, stack):
         return math.tanh(s / params[j, 0, p])
     if code == 3:
         gap = params[j, 0, p]
-        if abs(s) > gap:
+        if _beyond(abs(s), gap, params[j, 2, p]):
             return s - gap * (0.0 if s == 0.0 else math.copysign(1.0, s))
         return 0.0
     if code == 5:
@@ -217,7 +226,7 @@ def _unit_slope(code, j, p, s, params, ops, consts, stack):
         expo = params[j, 0, p]
         reg = params[j, 1, p]
         a = abs(s)
-        if reg > 0.0 and not a > reg:
+        if reg > 0.0 and not _beyond(a, reg, params[j, 2, p]):
             return reg ** (expo - 1.0)
         return 1.0 if expo == 1.0 else expo * a ** (expo - 1.0)
     if code == 2:
@@ -225,7 +234,7 @@ def _unit_slope(code, j, p, s, params, ops, consts, stack):
         return (1.0 - t * t) / params[j, 0, p]
     if code == 3:
         gap = params[j, 0, p]
-        return 1.0 if (abs(s) > gap or gap == 0.0) else 0.0
+        return 1.0 if (_beyond(abs(s), gap, params[j, 2, p]) or gap == 0.0) else 0.0
     if code == 5:
         force, stiffness = params[j, 0, p], params[j, 1, p]
         t = math.tanh(stiffness * s / force)
@@ -534,7 +543,7 @@ def warm() -> None:
     one = np.ones((1, 1, 1))
     coef = {"step": np.ones((1, 5, 1)), "rows": np.ones((5, 1, 1)), "sigma": np.zeros((6, 1, 1, 1))}
     laws = {
-        "codes": np.zeros(1, dtype=np.int64), "params": np.zeros((1, 2, 1)),
+        "codes": np.zeros(1, dtype=np.int64), "params": np.zeros((1, 3, 1)),
         "ops": np.zeros((1, 1), dtype=np.int64), "consts": np.zeros((1, 1)),
     }  # fmt: skip
     window(
@@ -588,9 +597,154 @@ def _euler_stage(y, h, slope, out):
 
 
 @_jit
+def _flow_step(args, y, h, k1, k2, k3, k4, tmp, s, w):
+    """One RK4 step of [x | Phi] for every point, in place; k1 keeps the slopes at its start."""
+    n, c1, p_count = y.shape
+    half = np.empty(p_count)
+    for p in range(p_count):
+        half[p] = 0.5 * h[p]
+    _flow_rhs(*args, y, s, w, k1)
+    _euler_stage(y, half, k1, tmp)
+    _flow_rhs(*args, tmp, s, w, k2)
+    _euler_stage(y, half, k2, tmp)
+    _flow_rhs(*args, tmp, s, w, k3)
+    _euler_stage(y, h, k3, tmp)
+    _flow_rhs(*args, tmp, s, w, k4)
+    for i in range(n):
+        for c in range(c1):
+            for p in range(p_count):
+                y[i, c, p] += (2.0 * (k2[i, c, p] + k3[i, c, p]) + k1[i, c, p] + k4[i, c, p]) * (
+                    h[p] / 6.0
+                )
+
+
+@_jit
+def _kink(code, j, p, params):
+    """Where element j's slope jumps, |s| = this (0: nowhere): freeplay's gap, a power
+    law's regularization."""
+    if code == 3:
+        return params[j, 0, p]
+    if code == 1 and params[j, 1, p] > 0.0:
+        return params[j, 1, p]
+    return 0.0
+
+
+@_jit
+def _field_x(a, dirs, inputs, codes, params, ops, consts, stack, y, p, out):
+    """x' of point p alone (the orbit, not Phi)."""
+    n = y.shape[0]
+    for i in range(n):
+        out[i] = 0.0
+        for k in range(n):
+            out[i] += a[i, k, p] * y[k, 0, p]
+    for j in range(codes.shape[0]):
+        sj = 0.0
+        for k in range(n):
+            sj += inputs[j, k] * y[k, 0, p]
+        g = _unit(codes[j], j, p, sj, params, ops, consts, stack)
+        for i in range(n):
+            out[i] += dirs[j, i, p] * g
+
+
+@_jit
+def _kink_fraction(args, y0, y1, f0, h, p, fx):
+    """Where in the step of point p from y0 to y1 an element's input first crosses a kink
+    (a fraction of the step, on the cubic Hermite interpolant of s), or -1 for none."""
+    a, dirs, inputs, codes, params, ops, consts, _, _, stack = args
+    n = y0.shape[0]
+    best = -1.0
+    element = -1
+    start_beyond = False
+    crossed = 0.0
+    computed = False
+    for j in range(codes.shape[0]):
+        kink = _kink(codes[j], j, p, params)
+        if kink <= 0.0:
+            continue
+        s0 = 0.0
+        s1 = 0.0
+        for k in range(n):
+            s0 += inputs[j, k] * y0[k, 0, p]
+            s1 += inputs[j, k] * y1[k, 0, p]
+        if (abs(s0) - kink) * (abs(s1) - kink) >= 0.0:
+            continue  # no crossing (or both kinks at once: left to the step)
+        if not computed:
+            _field_x(a, dirs, inputs, codes, params, ops, consts, stack, y1, p, fx)
+            computed = True
+        target = kink * (1.0 if (s0 if abs(s0) > kink else s1) > 0.0 else -1.0)
+        d0 = 0.0
+        d1 = 0.0
+        for k in range(n):
+            d0 += inputs[j, k] * f0[k, 0, p]
+            d1 += inputs[j, k] * fx[k]
+        d0 *= h
+        d1 *= h
+        theta = (target - s0) / (s1 - s0)
+        for _ in range(8):  # Newton on the Hermite cubic H(theta) = target
+            t2 = theta * theta
+            t3 = t2 * theta
+            value = (2 * t3 - 3 * t2 + 1) * s0 + (t3 - 2 * t2 + theta) * d0
+            value += (3 * t2 - 2 * t3) * s1 + (t3 - t2) * d1
+            slope = (6 * t2 - 6 * theta) * (s0 - s1) + (3 * t2 - 4 * theta + 1) * d0
+            slope += (3 * t2 - 2 * theta) * d1
+            if slope == 0.0:
+                break
+            theta = min(max(theta - (value - target) / slope, 0.0), 1.0)
+        if 0.0 < theta < 1.0 and (best < 0.0 or theta < best):
+            best = theta
+            element = j
+            start_beyond = abs(s0) > kink
+            crossed = target
+    return best, element, start_beyond, crossed
+
+
+#: Tries of a split step's first part (Newton on where it must end: on the kink).
+_SPLIT_ATTEMPTS = 5
+
+
+@_jit
+def _split_step(one, y0, theta, h, j, start_beyond, target, fx):
+    """The step of one point (``one``: its arrays, views of a single point; y0 (n, n + 1, 1))
+    in two parts, at the fraction theta where element j's input reaches the kink at
+    ``target``, each part with the law held on its side; theta is corrected by Newton's
+    method until the first part ends on the kink (the estimate from the unsplit step is
+    only as good as that step)."""
+    a, dirs, inputs, codes, locked, ops, consts, _, _, stack = one
+    n, c1 = y0.shape[0], y0.shape[1]
+    e = codes.shape[0]
+    k1 = np.empty((n, c1, 1))
+    k2 = np.empty((n, c1, 1))
+    k3 = np.empty((n, c1, 1))
+    k4 = np.empty((n, c1, 1))
+    tmp = np.empty((n, c1, 1))
+    s = np.empty((e, c1, 1))
+    w = np.empty((e, c1, 1))
+    part = y0.copy()
+    for attempt in range(_SPLIT_ATTEMPTS):
+        locked[j, 2, 0] = 2.0 if start_beyond else 1.0
+        part = y0.copy()
+        _flow_step(one, part, np.full(1, theta * h), k1, k2, k3, k4, tmp, s, w)
+        reached = 0.0
+        for k in range(n):
+            reached += inputs[j, k] * part[k, 0, 0]
+        if abs(reached - target) <= 1e-13 * abs(target) or attempt == _SPLIT_ATTEMPTS - 1:
+            break
+        _field_x(a, dirs, inputs, codes, locked, ops, consts, stack, part, 0, fx)
+        rate = 0.0
+        for k in range(n):
+            rate += inputs[j, k] * fx[k]
+        if rate == 0.0:
+            break
+        theta = min(max(theta - (reached - target) / (rate * h), 0.0), 1.0)
+    locked[j, 2, 0] = 1.0 if start_beyond else 2.0
+    _flow_step(one, part, np.full(1, (1.0 - theta) * h), k1, k2, k3, k4, tmp, s, w)
+    return part
+
+
+@_jit
 def _flow_chunk(
-    a, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps, x_end, phi_end,
-    f_end, xs, fs,
+    a, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps, kinked, x_end,
+    phi_end, f_end, xs, fs,
 ):  # fmt: skip
     n, p_count = x0.shape
     e = codes.shape[0]
@@ -607,31 +761,27 @@ def _flow_chunk(
     k3 = np.empty((n, c1, p_count))
     k4 = np.empty((n, c1, p_count))
     tmp = np.empty((n, c1, p_count))
+    before = np.empty((n, c1, p_count))
     s = np.empty((e, c1, p_count))
     w = np.empty((e, c1, p_count))
-    half = np.empty(p_count)
-    sixth = np.empty(p_count)
-    for p in range(p_count):
-        half[p] = 0.5 * h[p]
-        sixth[p] = h[p] / 6.0
+    fx = np.empty(n)
     args = (a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack)
     for k in range(steps):
-        _flow_rhs(*args, y, s, w, k1)
+        if kinked:
+            before[:] = y
+        _flow_step(args, y, h, k1, k2, k3, k4, tmp, s, w)
         for i in range(n):
             for p in range(p_count):
                 fs[k, i, p] = k1[i, 0, p]
-        _euler_stage(y, half, k1, tmp)
-        _flow_rhs(*args, tmp, s, w, k2)
-        _euler_stage(y, half, k2, tmp)
-        _flow_rhs(*args, tmp, s, w, k3)
-        _euler_stage(y, h, k3, tmp)
-        _flow_rhs(*args, tmp, s, w, k4)
-        for i in range(n):
-            for c in range(c1):
-                for p in range(p_count):
-                    y[i, c, p] += (
-                        2.0 * (k2[i, c, p] + k3[i, c, p]) + k1[i, c, p] + k4[i, c, p]
-                    ) * sixth[p]
+        if kinked:  # a step across a kink: again in two, split where the input crosses it
+            for p in range(p_count):
+                theta, j, start_beyond, target = _kink_fraction(args, before, y, k1, h[p], p, fx)
+                if theta > 0.0:
+                    one = (a[:, :, p : p + 1], dirs[:, :, p : p + 1], inputs, codes,
+                           params[:, :, p : p + 1].copy(), ops, consts, dops, dconsts, stack)  # fmt: skip
+                    part = _split_step(one, before[:, :, p : p + 1].copy(), theta, h[p], j,
+                                       start_beyond, target, fx)  # fmt: skip
+                    y[:, :, p] = part[:, :, 0]
         for i in range(n):
             for p in range(p_count):
                 xs[k + 1, i, p] = y[i, 0, p]
@@ -653,22 +803,30 @@ def flow(
     x0: np.ndarray,
     h: np.ndarray,
     steps: int,
+    split_kinks: bool = True,
 ) -> tuple[np.ndarray, ...]:
     """RK4 for the orbits and their variational equations over ``steps`` steps (shooting's
     flow, :func:`~shimmy_cli.solvers.shooting._flow`): x(end) (n, P), Phi(end) (n, n, P),
     x'(end), and the samples and slopes of x (steps + 1, n, P). Every point has its own
     A (n, n, P), element directions (E, n, P) and law parameters (``laws["params"]``,
-    (E, 2, P)); the inputs c_j (E, n) are shared."""
+    (E, 3, P)); the inputs c_j (E, n) are shared. A step across a kinked law's kink is taken
+    in two parts that meet on the kink (``split_kinks``), each with the law on its side:
+    RK4 straddling freeplay's kink had put Floquet multipliers up to 27 % off."""
     n, p = x0.shape
     out = [np.empty((n, p)), np.empty((n, n, p)), np.empty((n, p))]
     xs, fs = np.empty((steps + 1, n, p)), np.empty((steps + 1, n, p))
+    codes, params = laws["codes"], laws["params"]
+    kinked = split_kinks and bool(
+        np.any((codes == 3) & (params[:, 0] > 0).any(axis=-1))
+        or np.any((codes == 1) & (params[:, 1] > 0).any(axis=-1))
+    )
 
     def run(c: slice, parts: list[np.ndarray]) -> None:
         _flow_chunk(
             np.ascontiguousarray(a[..., c]), np.ascontiguousarray(directions[..., c]),
             np.ascontiguousarray(inputs), laws["codes"], np.ascontiguousarray(laws["params"][..., c]),
             laws["ops"], laws["consts"], laws["dops"], laws["dconsts"],
-            np.ascontiguousarray(x0[..., c]), np.ascontiguousarray(h[c]), steps, *parts,
+            np.ascontiguousarray(x0[..., c]), np.ascontiguousarray(h[c]), steps, kinked, *parts,
         )  # fmt: skip
 
     _by_chunks(p, run, [*out, xs, fs])

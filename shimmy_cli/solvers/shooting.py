@@ -28,6 +28,7 @@ import numpy as np
 
 from shimmy_cli.errors import ModelError, SolverError
 from shimmy_cli.models.batch import ElementBatch
+from shimmy_cli.models.elements import LAWS
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.harmonic_balance import harmonic_balance
 from shimmy_cli.solvers.linear import margin_of, neutral_mode_count
@@ -164,7 +165,7 @@ def _flow(
     plain = [r.size == 1 and inputs[j, r[0]] == 1.0 for j, r in enumerate(unit_rows)]
     quadratic = [law == "quadratic_damper" for law in elements.laws]
 
-    def rhs(y: np.ndarray) -> np.ndarray:
+    def rhs(y: np.ndarray, vel: np.ndarray = vel, params: list[dict] = params) -> np.ndarray:
         # d/dt [x | Phi] = A [x | Phi] + sum_j B_j [g_j(s_j) | g_j'(s_j) c_j . Phi]
         flat = y.reshape(n, -1)
         out = (a1 @ flat).reshape(y.shape)
@@ -182,26 +183,125 @@ def _flow(
             out += directions[j] * w
         return out
 
-    xs = np.empty((steps + 1, n, p))
-    fs = np.empty((steps + 1, n, p))
-    xs[0] = x0
-    half, full, sixth = 0.5 * h, h, h / 6.0
-    for k in range(steps):
-        k1 = rhs(y)
-        fs[k] = k1[:, 0]
-        k2 = rhs(y + half * k1)
-        k3 = rhs(y + half * k2)
-        k4 = rhs(y + full * k3)
+    def rk4(y: np.ndarray, h: np.ndarray, vel: np.ndarray = vel, params: list[dict] = params):
+        k1 = rhs(y, vel, params)
+        k2 = rhs(y + 0.5 * h * k1, vel, params)
+        k3 = rhs(y + 0.5 * h * k2, vel, params)
+        k4 = rhs(y + h * k3, vel, params)
         k2 += k3
         k2 *= 2.0
         k2 += k1
         k2 += k4
-        k2 *= sixth
-        y = y + k2
+        k2 *= h / 6.0
+        return y + k2, k1
+
+    kinks = [(j, kink) for j, kink in enumerate(_kinks(elements.laws, params)) if kink > 0]
+    locks = {}  # (element, region of each part): the laws' parameters held on that side
+    for j, _ in kinks:
+        for side in (1, 2):
+            locks[j, side] = [q if i != j else {**q, "region": side} for i, q in enumerate(params)]
+    xs = np.empty((steps + 1, n, p))
+    fs = np.empty((steps + 1, n, p))
+    xs[0] = x0
+    for k in range(steps):
+        y_next, k1 = rk4(y, h)
+        fs[k] = k1[:, 0]
+        if kinks:  # a step across a kink: again in two, split where the input crosses it
+            theta, element, beyond, target = _kink_fractions(
+                y, y_next, k1, h, kinks, inputs, lambda i, z: rhs(z, vel[i])
+            )
+            pairs = {(int(e), bool(b)) for e, b in zip(element, beyond, strict=True) if e >= 0}
+            for j, start in pairs:
+                i = np.flatnonzero((element == j) & (beyond == start))
+                y_next[:, :, i] = _split_steps(
+                    rk4, rhs, y[:, :, i], theta[i], h[i], vel[i], inputs[j], target[i],
+                    locks[j, 2 if start else 1], locks[j, 1 if start else 2],
+                )  # fmt: skip
+        y = y_next
         xs[k + 1] = y[:, 0]
     f_end = rhs(y)[:, 0]
     fs[steps] = f_end
     return y[:, 0], y[:, 1:], f_end, xs, fs
+
+
+def _kinks(laws: tuple[str, ...], params: list[dict]) -> list[float]:
+    """Per element, where its slope jumps, |s| = this (0: nowhere): freeplay's gap, a power
+    law's regularization (as the kernels' _kink)."""
+    return [
+        float(max(LAWS[law].kinks(q), default=0.0)) for law, q in zip(laws, params, strict=True)
+    ]
+
+
+def _kink_fractions(
+    y0: np.ndarray, y1: np.ndarray, f0: np.ndarray, h: np.ndarray,
+    kinks: list[tuple[int, float]], inputs: np.ndarray, field,
+) -> np.ndarray:  # fmt: skip
+    """Per point, where in its step from y0 to y1 an element's input first crosses a kink:
+    the fraction of the step on the cubic Hermite interpolant of s (-1 for none), that
+    element (-1) and whether the step starts beyond the kink (as the kernels'
+    _kink_fraction). ``field(i, y)`` is the right-hand side at points i."""
+    best = np.full(y0.shape[-1], -1.0)
+    element = np.full(y0.shape[-1], -1)
+    beyond = np.zeros(y0.shape[-1], dtype=bool)
+    crossed = np.zeros(y0.shape[-1])
+    slopes = None
+    for j, kink in kinks:
+        s0, s1 = inputs[j] @ y0[:, 0], inputs[j] @ y1[:, 0]
+        i = np.flatnonzero((np.abs(s0) - kink) * (np.abs(s1) - kink) < 0)
+        if i.size == 0:
+            continue
+        if slopes is None:
+            slopes = np.full((y0.shape[0], y0.shape[-1]), np.nan)
+        todo = i[np.isnan(slopes[0, i])]
+        if todo.size:
+            slopes[:, todo] = field(todo, y1[:, :1, todo])[:, 0]
+        s0, s1 = s0[i], s1[i]
+        target = kink * np.where(np.where(np.abs(s0) > kink, s0, s1) > 0, 1.0, -1.0)
+        d0, d1 = h[i] * (inputs[j] @ f0[:, 0, i]), h[i] * (inputs[j] @ slopes[:, i])
+        theta = (target - s0) / (s1 - s0)
+        for _ in range(8):  # Newton on the Hermite cubic H(theta) = target
+            t2, t3 = theta * theta, theta * theta * theta
+            value = (2 * t3 - 3 * t2 + 1) * s0 + (t3 - 2 * t2 + theta) * d0
+            value += (3 * t2 - 2 * t3) * s1 + (t3 - t2) * d1
+            slope = (6 * t2 - 6 * theta) * (s0 - s1) + (3 * t2 - 4 * theta + 1) * d0
+            slope += (3 * t2 - 2 * theta) * d1
+            with np.errstate(divide="ignore", invalid="ignore"):
+                step = np.where(slope != 0.0, (value - target) / slope, 0.0)
+            theta = np.minimum(np.maximum(theta - step, 0.0), 1.0)
+        inside = (theta > 0) & (theta < 1)
+        take = inside & ((best[i] < 0) | (theta < best[i]))
+        best[i[take]] = theta[take]
+        element[i[take]] = j
+        beyond[i[take]] = np.abs(s0[take]) > kink
+        crossed[i[take]] = target[take]
+    return best, element, beyond, crossed
+
+
+def _split_steps(
+    rk4, rhs, y0: np.ndarray, theta: np.ndarray, h: np.ndarray, vel: np.ndarray,
+    c: np.ndarray, target: np.ndarray, before: list[dict], after: list[dict],
+) -> np.ndarray:  # fmt: skip
+    """Steps across a kink in two parts, the law held on its side in each (``before``,
+    ``after``: the laws' parameters so held), theta corrected by Newton's method until the
+    first part ends on the kink c . x = target (as the kernels' _split_step)."""
+    for attempt in range(_SPLIT_ATTEMPTS):
+        part = rk4(y0, theta * h, vel, before)[0]
+        reached = c @ part[:, 0]
+        done = np.abs(reached - target) <= 1e-13 * np.abs(target)
+        if done.all() or attempt == _SPLIT_ATTEMPTS - 1:
+            break
+        rate = c @ rhs(part[:, :1], vel, before)[:, 0]
+        move = ~done & (rate != 0.0)
+        if not move.any():
+            break
+        with np.errstate(divide="ignore", invalid="ignore"):
+            new = np.minimum(np.maximum(theta - (reached - target) / (rate * h), 0.0), 1.0)
+        theta = np.where(move, new, theta)
+    return rk4(part, (1.0 - theta) * h, vel, after)[0]
+
+
+#: Tries of a split step's first part (as the kernels').
+_SPLIT_ATTEMPTS = 5
 
 
 def shoot(

@@ -642,8 +642,9 @@ def _polish(
         h = t / steps_per_period
         if kernels is not None:
             laws = {**kernel_laws, "params": np.ascontiguousarray(params[..., i])}
+            # the window's own RK4, as _variational_flow: steps straddling a kink unsplit
             out = kernels.flow(a[..., i], directions[..., i], elements.inputs, laws, x0, h,
-                               steps_per_period)  # fmt: skip
+                               steps_per_period, split_kinks=False)  # fmt: skip
         else:
             out = _variational_flow(a[..., i], directions[..., i], part.take(i), x0, h,
                                     steps_per_period)  # fmt: skip

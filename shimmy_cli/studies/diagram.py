@@ -338,6 +338,12 @@ def _cycle_rows(
         r["point"] = i
     if branch.status == "not_converged":
         rows[-1].update(status="not_converged", reason=branch.reason)
+    elif branch.status == "max_points":  # stopped short: the table must say where and why
+        rows[-1].update(
+            status="not_converged",
+            reason=f"the branch reached max_points ({len(branch.V)} points) at "
+            f"V = {branch.V[-1]:.6g}; raise [continuation] max_points to follow it further",
+        )
     return rows
 
 
