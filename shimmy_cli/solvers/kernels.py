@@ -114,7 +114,9 @@ def law_arrays(elements, size: int) -> dict[str, np.ndarray]:
         else:
             programs.append((np.zeros(0, dtype=np.int64), np.zeros(0)))
             slopes.append((np.zeros(0, dtype=np.int64), np.zeros(0)))
-    out = {"codes": codes, "params": params}
+    kinked = [law == "freeplay" or (law == "power_damper" and "regularization" in q)
+              for law, q in zip(elements.laws, elements.parameters, strict=True)]  # fmt: skip
+    out = {"codes": codes, "params": params, "kinked": any(kinked)}
     for name, progs in (("", programs), ("d", slopes)):
         length = max([1] + [len(p[0]) for p in progs])
         ops = np.zeros((e, length), dtype=np.int64)
@@ -552,7 +554,9 @@ def warm() -> None:
 
 
 @_jit
-def _flow_rhs(a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, y, s, w, out):
+def _flow_rhs(
+    a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, acting, y, s, w, out
+):  # fmt: skip
     """d/dt [x | Phi] = A [x | Phi] + sum_j B_j [g_j(s_j) | g_j'(s_j) c_j . Phi], points last
     (each point its own A (n, n, P), directions B (E, n, P) and law parameters)."""
     n, c1, p_count = y.shape
@@ -581,9 +585,10 @@ def _flow_rhs(a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack,
             for c in range(1, c1):
                 w[j, c, p] = slope * s[j, c, p]
         for i in range(n):
-            for c in range(c1):
-                for p in range(p_count):
-                    out[i, c, p] += dirs[j, i, p] * w[j, c, p]
+            if acting[j, i]:  # element j acts on state i at some point
+                for c in range(c1):
+                    for p in range(p_count):
+                        out[i, c, p] += dirs[j, i, p] * w[j, c, p]
 
 
 @_jit
@@ -597,12 +602,10 @@ def _euler_stage(y, h, slope, out):
 
 
 @_jit
-def _flow_step(args, y, h, k1, k2, k3, k4, tmp, s, w):
-    """One RK4 step of [x | Phi] for every point, in place; k1 keeps the slopes at its start."""
+def _flow_step(args, y, h, half, sixth, k1, k2, k3, k4, tmp, s, w):
+    """One RK4 step of [x | Phi] for every point, in place (``half`` and ``sixth`` of ``h``);
+    k1 keeps the slopes at its start."""
     n, c1, p_count = y.shape
-    half = np.empty(p_count)
-    for p in range(p_count):
-        half[p] = 0.5 * h[p]
     _flow_rhs(*args, y, s, w, k1)
     _euler_stage(y, half, k1, tmp)
     _flow_rhs(*args, tmp, s, w, k2)
@@ -613,9 +616,9 @@ def _flow_step(args, y, h, k1, k2, k3, k4, tmp, s, w):
     for i in range(n):
         for c in range(c1):
             for p in range(p_count):
-                y[i, c, p] += (2.0 * (k2[i, c, p] + k3[i, c, p]) + k1[i, c, p] + k4[i, c, p]) * (
-                    h[p] / 6.0
-                )
+                y[i, c, p] += (
+                    2.0 * (k2[i, c, p] + k3[i, c, p]) + k1[i, c, p] + k4[i, c, p]
+                ) * sixth[p]
 
 
 @_jit
@@ -650,7 +653,7 @@ def _field_x(a, dirs, inputs, codes, params, ops, consts, stack, y, p, out):
 def _kink_fraction(args, y0, y1, f0, h, p, fx):
     """Where in the step of point p from y0 to y1 an element's input first crosses a kink
     (a fraction of the step, on the cubic Hermite interpolant of s), or -1 for none."""
-    a, dirs, inputs, codes, params, ops, consts, _, _, stack = args
+    a, dirs, inputs, codes, params, ops, consts, _, _, stack, _ = args
     n = y0.shape[0]
     best = -1.0
     element = -1
@@ -709,7 +712,7 @@ def _split_step(one, y0, theta, h, j, start_beyond, target, fx):
     ``target``, each part with the law held on its side; theta is corrected by Newton's
     method until the first part ends on the kink (the estimate from the unsplit step is
     only as good as that step)."""
-    a, dirs, inputs, codes, locked, ops, consts, _, _, stack = one
+    a, dirs, inputs, codes, locked, ops, consts, _, _, stack, _ = one
     n, c1 = y0.shape[0], y0.shape[1]
     e = codes.shape[0]
     k1 = np.empty((n, c1, 1))
@@ -723,7 +726,9 @@ def _split_step(one, y0, theta, h, j, start_beyond, target, fx):
     for attempt in range(_SPLIT_ATTEMPTS):
         locked[j, 2, 0] = 2.0 if start_beyond else 1.0
         part = y0.copy()
-        _flow_step(one, part, np.full(1, theta * h), k1, k2, k3, k4, tmp, s, w)
+        first = theta * h
+        _flow_step(one, part, np.full(1, first), np.full(1, 0.5 * first),
+                   np.full(1, first / 6.0), k1, k2, k3, k4, tmp, s, w)  # fmt: skip
         reached = 0.0
         for k in range(n):
             reached += inputs[j, k] * part[k, 0, 0]
@@ -737,7 +742,9 @@ def _split_step(one, y0, theta, h, j, start_beyond, target, fx):
             break
         theta = min(max(theta - (reached - target) / (rate * h), 0.0), 1.0)
     locked[j, 2, 0] = 1.0 if start_beyond else 2.0
-    _flow_step(one, part, np.full(1, (1.0 - theta) * h), k1, k2, k3, k4, tmp, s, w)
+    rest = (1.0 - theta) * h
+    _flow_step(one, part, np.full(1, rest), np.full(1, 0.5 * rest), np.full(1, rest / 6.0),
+               k1, k2, k3, k4, tmp, s, w)  # fmt: skip
     return part
 
 
@@ -765,11 +772,22 @@ def _flow_chunk(
     s = np.empty((e, c1, p_count))
     w = np.empty((e, c1, p_count))
     fx = np.empty(n)
-    args = (a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack)
+    acting = np.zeros((e, n), dtype=np.bool_)
+    for j in range(e):
+        for i in range(n):
+            for p in range(p_count):
+                if dirs[j, i, p] != 0.0:
+                    acting[j, i] = True
+    half = np.empty(p_count)
+    sixth = np.empty(p_count)
+    for p in range(p_count):
+        half[p] = 0.5 * h[p]
+        sixth[p] = h[p] / 6.0
+    args = (a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, acting)
     for k in range(steps):
         if kinked:
             before[:] = y
-        _flow_step(args, y, h, k1, k2, k3, k4, tmp, s, w)
+        _flow_step(args, y, h, half, sixth, k1, k2, k3, k4, tmp, s, w)
         for i in range(n):
             for p in range(p_count):
                 fs[k, i, p] = k1[i, 0, p]
@@ -778,7 +796,8 @@ def _flow_chunk(
                 theta, j, start_beyond, target = _kink_fraction(args, before, y, k1, h[p], p, fx)
                 if theta > 0.0:
                     one = (a[:, :, p : p + 1], dirs[:, :, p : p + 1], inputs, codes,
-                           params[:, :, p : p + 1].copy(), ops, consts, dops, dconsts, stack)  # fmt: skip
+                           params[:, :, p : p + 1].copy(), ops, consts, dops, dconsts, stack,
+                           acting)  # fmt: skip
                     part = _split_step(one, before[:, :, p : p + 1].copy(), theta, h[p], j,
                                        start_beyond, target, fx)  # fmt: skip
                     y[:, :, p] = part[:, :, 0]
@@ -815,11 +834,7 @@ def flow(
     n, p = x0.shape
     out = [np.empty((n, p)), np.empty((n, n, p)), np.empty((n, p))]
     xs, fs = np.empty((steps + 1, n, p)), np.empty((steps + 1, n, p))
-    codes, params = laws["codes"], laws["params"]
-    kinked = split_kinks and bool(
-        np.any((codes == 3) & (params[:, 0] > 0).any(axis=-1))
-        or np.any((codes == 1) & (params[:, 1] > 0).any(axis=-1))
-    )
+    kinked = split_kinks and laws.get("kinked", True)
 
     def run(c: slice, parts: list[np.ndarray]) -> None:
         _flow_chunk(
@@ -829,5 +844,8 @@ def flow(
             np.ascontiguousarray(x0[..., c]), np.ascontiguousarray(h[c]), steps, kinked, *parts,
         )  # fmt: skip
 
-    _by_chunks(p, run, [*out, xs, fs])
+    if p <= CHUNK:  # one chunk: the outputs are fresh and contiguous already
+        run(slice(0, p), [*out, xs, fs])
+    else:
+        _by_chunks(p, run, [*out, xs, fs])
     return out[0], out[1], out[2], xs, fs

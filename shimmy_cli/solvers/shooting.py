@@ -148,13 +148,14 @@ def _flow(
         else:
             laws = kernel_laws
         a = a0[:, :, None] + vel * a1[:, :, None]  # A(V) per point, as the kernel's arithmetic
-        directions = np.broadcast_to(
-            elements.directions[0][:, :, None], (*elements.inputs.shape, p)
-        )
-        params = np.broadcast_to(laws["params"][..., :1], (*laws["params"].shape[:2], p))
-        return kernels.flow(
-            a, directions, elements.inputs, {**laws, "params": params}, x0, np.asarray(h), steps
-        )
+        wide = laws.get(("points", p))  # the points share the model's directions and laws
+        if wide is None:
+            directions = np.repeat(elements.directions[0][:, :, None], p, axis=2)
+            wide = {**laws, "directions": directions,
+                    "params": np.repeat(laws["params"][..., :1], p, axis=2)}  # fmt: skip
+            if kernel_laws is not None:
+                kernel_laws["points", p] = wide
+        return kernels.flow(a, wide["directions"], elements.inputs, wide, x0, np.asarray(h), steps)
     y = np.empty((n, n + 1, p))
     y[:, 0], y[:, 1:] = x0, np.eye(n)[:, :, None]
     laws = elements.unit_laws()
