@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import difflib
 import re
-import reprlib
 import stat
 import tomllib
 import typing
@@ -27,6 +26,7 @@ from pydantic import (
 )
 
 from shimmy_cli.errors import ConfigError
+from shimmy_cli.io.messages import short as _short
 
 __all__ = [
     "LAW_PARAMETERS",
@@ -60,8 +60,6 @@ MAX_GRID_VALUES = 10**15
 #: Largest velocity accepted anywhere: far beyond any gear in any units, and small enough
 #: that V K1 stays finite.
 MAX_VELOCITY = 1e12
-#: Values a YAML document may expand to through its aliases ("billion laughs").
-MAX_YAML_NODES = 100_000
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -948,14 +946,3 @@ def _describe(err: dict[str, Any], raw: Any = None) -> str:
     if "input" in err and kind not in {"value_error", "assertion_error"}:
         msg = f"{msg}, got {_short(err['input'])}"
     return f"  - {where}: {msg}"
-
-
-_REPR = reprlib.Repr()  # 3.11 takes no keywords
-_REPR.maxlevel, _REPR.maxdict, _REPR.maxlist, _REPR.maxtuple = 2, 4, 4, 4
-_REPR.maxstring, _REPR.maxother, _REPR.maxlong = 50, 50, 40
-
-
-def _short(value: Any) -> str:
-    """A value for a message, bounded however large or deep it is (never the whole value)."""
-    text = _REPR.repr(value)
-    return text if len(text) <= 60 else text[:57] + "..."

@@ -8,7 +8,10 @@ from typing import Any
 
 import yaml
 
-from shimmy_cli.io.config import MAX_YAML_NODES, _short
+from shimmy_cli.io.messages import short as _short
+
+#: Values a YAML document may expand to through its aliases ("billion laughs").
+MAX_YAML_NODES = 100_000
 
 __all__ = ["load_yaml"]
 
