@@ -1065,12 +1065,10 @@ FOUND = [
             "2e-3 V0 and 41 % at 5e-3, harmonic balance 15 % low at 5e-3")),
         id="near-V0-the-branch-bends-first-order-and-harmonic-balance-off",
     ),
+    # freeplay: of the two orbits at V = 7 one had its trivial multiplier 1.8e-2 from 1 and
+    # missed its start by 1.8e-4 under DOP853 until RK4 steps were split at the kinks
     pytest.param(
         _freeplay_orbit, partial(check_orbits, velocities=(7.0,)), NotPeriodic,
-        marks=pytest.mark.xfail(strict=True, raises=NotPeriodic, reason=(
-            "freeplay: of the two orbits at V = 7, one has its trivial multiplier 1.8e-2 from "
-            "1 at 64 steps per period and misses its start by 1.8e-4 of its size under DOP853 "
-            "(continued to V = 2.5 it is 1.25e-2 from 1, DOP853's 6e-6)")),
         id="freeplay-orbit-trivial-multiplier-1-percent-off",
     ),
     pytest.param(

@@ -104,18 +104,20 @@ def test_table_is_tidy(paper_model):
     assert (td.simulated_time > 0).all() and (td.periods[td.status == "ok"] > 8).all()
 
 
-def test_workers_do_not_change_the_table():
+def test_workers_do_not_change_the_table(monkeypatch):
     _, model, plan = make(
         "velocity = { start = 300.0, stop = 1500.0, num = 24 }\nmethods = ['time_domain']",
         "batch_points = 5",  # 5 batches, so the pool is used
     )
+    assert sweep_module.pool_size(model, plan, 2) == 1  # too little work for a pool
+    monkeypatch.setattr(sweep_module, "POOL_BREAK_EVEN", 0.0)
     assert sweep_module.pool_size(model, plan, 2) == 2
     one = run_sweep(model, plan, workers=1)
     two = run_sweep(model, plan, workers=2)
     pd.testing.assert_frame_equal(one, two)
 
 
-def test_batches_hold_one_step_group_each_and_the_pool_counts_them():
+def test_batches_hold_one_step_group_each_and_the_pool_counts_them(monkeypatch):
     """Near V0 the step is refined (a higher group); such points get batches of their own,
     run first, and two batches mean two processes even when the points would fit in one."""
     from shimmy_cli.solvers.time_domain import step_groups
@@ -131,6 +133,7 @@ def test_batches_hold_one_step_group_each_and_the_pool_counts_them():
     assert sorted(np.concatenate(batches).tolist()) == list(range(30))
     assert [len(set(groups[b])) for b in batches] == [1] * len(batches)
     assert groups[batches[0][0]] == groups.max()
+    monkeypatch.setattr(sweep_module, "POOL_BREAK_EVEN", 0.0)  # whatever the work
     assert (
         sweep_module.pool_size(model, plan, 2) == 2 and sweep_module.pool_size(model, plan, 1) == 1
     )

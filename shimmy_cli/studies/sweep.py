@@ -56,6 +56,7 @@ from shimmy_cli.solvers.perturbation import (
 )
 from shimmy_cli.solvers.shooting import ShootingSettings, periodic_orbits
 from shimmy_cli.solvers.time_domain import (
+    KERNEL_BREAK_EVEN,
     KINK_REFINEMENT,
     MAX_REFINED_WORK,
     TimeDomainSettings,
@@ -308,16 +309,41 @@ def plan_sweep(
     )
 
 
-def pool_size(model: ShimmyModel, plan: SweepPlan, workers: int, batches: int | None = None) -> int:
-    """Processes the time domain will really use: 1 (in-process) for one worker or one batch.
+def pool_size(
+    model: ShimmyModel, plan: SweepPlan, workers: int, batches: int | None = None,
+    combinations: int = 1,
+) -> int:  # fmt: skip
+    """Processes the time domain will really use: 1 (in-process) for one worker, one batch,
+    or less work than POOL_BREAK_EVEN seconds (``combinations`` models like ``model``, a
+    study's), where forking a pool costs more than it saves.
 
     ``batches`` is the number of batches left to run (all of the plan's by default)."""
-    if "time_domain" not in plan.methods:
+    if "time_domain" not in plan.methods or workers <= 1:
         return 1
     if batches is None:
         a = model.state_matrix(_time_domain_velocities(model, plan)[0])
         batches = len(time_domain_batches(a, model.phase_state, plan))
-    return 1 if workers <= 1 or batches <= 1 else min(workers, batches)
+    if batches <= 1 or combinations * _time_domain_seconds(model, plan) < POOL_BREAK_EVEN:
+        return 1
+    return min(workers, batches)
+
+
+#: Seconds of time-domain work in one process below which the pool is not used: forking
+#: the workers and collecting their batches costs ~0.1-0.2 s (the 1,000-point benchmark,
+#: 0.07 s of kernel work, took 0.16 s on 2 workers and 0.07 s in-process).
+POOL_BREAK_EVEN = 0.5
+
+
+def _time_domain_seconds(model: ShimmyModel, plan: SweepPlan) -> float:
+    """The time domain's work in one process at the benchmark rates: numpy's steps (their
+    bulk and the slowest point's sequential steps), or the compiled kernels where numpy's
+    would take longer than KERNEL_BREAK_EVEN, as compiled_kernels chooses."""
+    repeat = 1 if plan.damper_scaling else plan.damper_coefficients.size
+    work = _time_domain_work(model, plan)
+    numpy_seconds = repeat * float(work.sum()) / NUMPY_PERIOD_RATE + float(work.max()) * 4e-4
+    if numpy_seconds < KERNEL_BREAK_EVEN:
+        return numpy_seconds
+    return repeat * float(work.sum()) / KERNEL_PERIOD_RATE
 
 
 #: Points per second per process of each method on the bundled example, from
@@ -378,7 +404,7 @@ def estimate_study_time(
                 total += 0.0 if model.only_swept_damper else 0.2
     if works:
         work = np.concatenate(works)
-        procs = pool_size(models[0], plans[0], workers) if len(models) == 1 else max(workers, 1)
+        procs = pool_size(models[0], plans[0], workers, combinations=len(models))
         numpy_seconds = work.sum() / NUMPY_PERIOD_RATE / procs + work.max() * 4e-4
         kernel_seconds = KERNEL_LOAD_SECONDS + work.sum() / KERNEL_PERIOD_RATE / procs
         total += min(numpy_seconds, kernel_seconds)
@@ -1088,7 +1114,7 @@ def _time_domain_study(
         )  # fmt: skip
 
     jobs = {k: job(batches[k]) for k in todo}
-    processes = pool_size(models[0], plan, workers, len(todo))
+    processes = pool_size(models[0], plan, workers, len(todo), combinations=len(models))
     if plan.scheduler is not None and todo:
         _run_dask(jobs, plan.scheduler, store)
     elif processes == 1:
