@@ -499,6 +499,49 @@ def case_study_time_domain(quick: bool) -> list[dict]:
     return rows
 
 
+def case_near_v0(quick: bool) -> list[dict]:
+    """The near-V0 study: 1,000 sampled trails x 10 V in [200, 1100] in/s (V0 195-200 in/s),
+    time domain on 2 workers; the periods its slowest point took, its not_converged points,
+    and its amplitudes against shooting's on the first 100 samples (an independent method)."""
+    import pandas as pd
+
+    from shimmy_cli.io.config import parse_config
+    from shimmy_cli.studies.parameters import models_for, parameter_sets
+    from shimmy_cli.studies.sweep import run_study
+
+    def study(n: int, method: str) -> tuple[pd.DataFrame, float]:
+        base = (ROOT / "configs" / "nose_gear.toml").read_text().split("[sweep]")[0]
+        text = base + (
+            "[sweep]\nvelocity = { start = 200.0, stop = 1100.0, num = 10 }\n"
+            f"methods = ['{method}']\n[sweep.samples]\nn = {n}\nseed = 1\n"
+            '[sweep.samples.parameters]\nmechanical_trail = { distribution = "normal", '
+            "mean = 3.0, std = 0.2 }\n"
+        )
+        cfg = parse_config(text, source="benchmark")
+        sets = parameter_sets(cfg)
+        models = models_for(cfg, sets)
+        start = time.perf_counter()
+        out = run_study(cfg, models, sets.names, sets.values, workers=2)
+        frame = out[0] if isinstance(out, tuple) else out
+        return pd.DataFrame(frame), time.perf_counter() - start
+
+    n = 50 if quick else 1000
+    td, wall = study(n, "time_domain")
+    sh, _ = study(10 if quick else 100, "shooting")
+    both = td.merge(sh, on=["mechanical_trail", "V"], suffixes=("", "_shooting"))
+    ok = (both.status == "ok") & (both.status_shooting == "ok")
+    amps = [c for c in td.columns if c.startswith("amp_")]
+    err = max(float((both[a] / both[a + "_shooting"] - 1).abs()[ok].max()) for a in amps)
+    return [
+        dict(case=f"13 near V0, {n} x 10 V", method="time_domain, 2 workers", points=len(td),
+             workers=2, wall_s=wall, points_per_s=len(td) / wall, accuracy=err,
+             ns_per_period_point=None, peak_mb=peak_mb(),
+             not_ok=int((td.status == "not_converged").sum()),
+             max_periods=float(td.periods.max()),
+             statuses_equal_shooting=bool((both.status == both.status_shooting).all())),
+    ]  # fmt: skip
+
+
 ENGINES = ("numpy", "numba")
 
 CASES = {
@@ -515,6 +558,7 @@ CASES = {
     "continuation": case_continuation,
     "flops": case_flops,
     "first_run": case_first_run,
+    "near_v0": case_near_v0,
 }
 
 
