@@ -170,18 +170,19 @@ def eigenvalue_crossings(
     same V0). ``direction`` says whether the count rises or falls through V0.
     """
     grid = _bracketing_grid(velocity_range, grid_points)
-    neutral = neutral_mode_count(model, grid)
+    spectra = np.linalg.eigvals(model.state_matrix(grid))
+    neutral = int(neutral_counts(spectra))
 
-    def real_parts(v: float | np.ndarray) -> np.ndarray:
+    def real_parts(v: float | np.ndarray, s: np.ndarray | None = None) -> np.ndarray:
         """Real parts, the neutral ones left out (-inf), in decreasing order."""
-        s = np.linalg.eigvals(model.state_matrix(v))
+        s = np.linalg.eigvals(model.state_matrix(v)) if s is None else s
         real = s.real.copy()
         if neutral:
             rank = np.argsort(np.argsort(np.abs(s), axis=-1), axis=-1)
             real[rank < neutral] = -np.inf
         return -np.sort(-real, axis=-1)
 
-    counts = (real_parts(grid) > 0).sum(axis=-1)
+    counts = (real_parts(grid, spectra) > 0).sum(axis=-1)
     crossings = []
     for i in np.flatnonzero(counts[:-1] != counts[1:]):
         a, b = grid[i], grid[i + 1]
