@@ -4,6 +4,8 @@ formula's own numpy evaluation."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -214,3 +216,29 @@ def test_the_near_v0_polish_is_the_same_either_way(monkeypatch):
     assert (slow.periods < 250).all()
     np.testing.assert_allclose(fast.amplitude, slow.amplitude, rtol=1e-10)
     np.testing.assert_allclose(fast.omega, slow.omega, rtol=1e-12)
+
+
+THREE_KINKS = Path(__file__).parent / "data" / "three_kinked_laws.toml"
+
+
+def test_three_kinked_laws_split_alike_either_way(monkeypatch):
+    """Two freeplays and a regularized power damper: numpy's and the compiled flow split
+    the same steps at the same kinks, and the time domain runs a per-point regularization
+    on numpy's steps (it once raised on the truth value of an array)."""
+    from shimmy_cli.solvers.shooting import _flow
+
+    _, model = load_model(THREE_KINKS)
+    a0 = -model.mass_inverse @ model.stiffness
+    a1 = -model.mass_inverse @ model.stiffness_velocity
+    elements = ElementBatch.from_model(model, 5)
+    x0 = np.zeros((model.n_states, 5))
+    x0[2] = np.linspace(0.2, 1.0, 5)
+    vel, h = np.linspace(1.5, 3.0, 5), np.full(5, 5e-3)
+    slow, fast = _both(monkeypatch, lambda: _flow(a0, a1, vel, elements, x0, h, 400, {}))
+    for s, f in zip(slow, fast, strict=True):
+        np.testing.assert_allclose(f, s, rtol=1e-12, atol=1e-13 * np.abs(s).max())
+    v = np.array([1.5, 2.2, 3.0])
+    kick = np.array([0.0, 0.0, 0.5, 0.0])
+    slow, fast = _both(monkeypatch, lambda: integrate_to_cycle(model, v, None, kick))
+    np.testing.assert_array_equal(slow.status, fast.status)
+    np.testing.assert_allclose(fast.amplitude, slow.amplitude, rtol=1e-10)

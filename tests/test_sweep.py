@@ -193,3 +193,20 @@ def test_cli_sweep_writes_provenance(tmp_path):
         "harmonic_balance",
         "time_domain",
     }
+
+
+def test_a_kinked_law_takes_the_pool_however_little_work_is_estimated():
+    # freeplay's time domain varies 100x with the orbit: its estimate is not trusted to keep
+    # a sweep in-process (2,000 pivot_freeplay points once ran 90 s in one process, 47 s on two)
+    from tests.conftest import CONFIGS
+
+    text = (CONFIGS / "pivot_freeplay.toml").read_text().split("[sweep]")[0]
+    cfg = parse_config(
+        text + "[sweep]\nvelocity = { start = 300.0, stop = 900.0, num = 24 }\n"
+        "methods = ['time_domain']\n[time_domain]\nbatch_points = 5\n",
+        source="t.toml",
+    )
+    model = build_model(cfg.model)
+    plan = plan_sweep(cfg, model, source="t.toml")
+    assert sweep_module._time_domain_seconds(model, plan) < sweep_module.POOL_BREAK_EVEN
+    assert sweep_module.pool_size(model, plan, 2) == 2

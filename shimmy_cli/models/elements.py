@@ -99,18 +99,22 @@ def _beyond(a: Array, kink: float, q: Params) -> Array:
 def _power_unit(s: Array, q: Params) -> Array:
     p, r = q["exponent"], q.get("regularization")
     a = np.abs(s)
-    if r:  # below s_reg the law is linear, matching at s_reg (a sub-linear law's slope at 0)
-        return np.where(_beyond(a, r, q), np.sign(s) * a**p, s * r ** (p - 1))
+    # below s_reg the law is linear, matching at s_reg (a sub-linear law's slope at 0)
+    if np.any(r):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            linear = (r > 0) & ~_beyond(a, r, q)  # r may differ point by point
+            return np.where(linear, s * r ** (p - 1), np.sign(s) * a**p)
     return np.sign(s) * a**p
 
 
 def _power_slope(s: Array, q: Params) -> Array:
     p, r = q["exponent"], q.get("regularization")
     a = np.abs(s)
-    with np.errstate(divide="ignore"):
-        slope = p * a ** (p - 1) if p != 1 else np.ones_like(a)
-    if r:
-        return np.where(_beyond(a, r, q), slope, r ** (p - 1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = np.where(p == 1, 1.0, p * a ** (p - 1))  # p may differ point by point
+    if np.any(r):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where((r > 0) & ~_beyond(a, r, q), r ** (p - 1), slope)
     return slope
 
 

@@ -117,9 +117,10 @@ def _nontrivial(kappa: np.ndarray) -> np.ndarray:
 class _Orbits:
     """The shooting residual of one model, for one point at a time, in scaled unknowns."""
 
-    def __init__(self, model: ShimmyModel, shooting: ShootingSettings) -> None:
+    def __init__(self, model: ShimmyModel, shooting: ShootingSettings, refinement: int = 1) -> None:
         self.model = model
         self.shooting = shooting
+        self.refinement = refinement  # times the sweep's shooting steps
         self.n, self.m = model.n_states, model.phase_state
         self.a0 = -model.mass_inverse @ model.stiffness
         self.a1 = -model.mass_inverse @ model.stiffness_velocity
@@ -133,12 +134,13 @@ class _Orbits:
         self._finer: _Orbits | None = None
 
     def finer(self) -> _Orbits:
-        """The same orbits on LOCATE_REFINEMENT times the steps: where special points are
-        located (RK4's own damping of the crossing mode moves them ~1e-5 at the sweep's
-        64 steps a period; at 256, ~1e-8)."""
+        """The same orbits on LOCATE_REFINEMENT times the steps, starting from this one's
+        step plan and last orbit: where special points are located (RK4's own damping of
+        the crossing mode moved NS and PD points 1.2-1.7e-5 at 64 steps a period)."""
         if self._finer is None:
-            spp = self.shooting.steps_per_period * LOCATE_REFINEMENT
-            self._finer = _Orbits(self.model, replace(self.shooting, steps_per_period=spp))
+            self._finer = _Orbits(self.model, self.shooting, self.refinement * LOCATE_REFINEMENT)
+        self._finer.plan = None if self.plan is None else self.plan * LOCATE_REFINEMENT
+        self._finer._amplitude = self._amplitude
         return self._finer
 
     def unpack(self, u: np.ndarray) -> tuple[np.ndarray, float, float]:
@@ -157,7 +159,7 @@ class _Orbits:
             self.model, np.array([v]), np.array([t]), self.shooting, self.elements,
             self._neutral, amplitude,
         )  # fmt: skip
-        return int(steps[0])
+        return int(steps[0]) * self.refinement
 
     def flow(self, u: np.ndarray, dv: float, steps: int | None = None) -> tuple[np.ndarray, ...]:
         """G(u), dG/du (n x (n + 1)), -Phi and the orbit's samples, at u and V + dv for dG/dV
@@ -265,7 +267,9 @@ def continue_orbits(
     base = peak = amp0[orb.m]
     while len(branch.V) < settings.max_points:
         corrected = None
+        held = orb.plan  # the last branch point's: a rejected trial must not change it
         while step >= settings.min_step:
+            orb.plan = held
             pred = u + step * scale * tangent
             new, ok, out_new, iters = _correct_arclength(orb, pred, tangent, scale, dv, settings)
             # x0 = 0 solves G at every (T, V): a step must not jump onto the equilibrium (nor
@@ -452,12 +456,15 @@ def _detect(
         labels.append("LP")
     c0, c1 = _outside(branch.kappa[-2]), _outside(branch.kappa[-1])  # eigenvalues of -Phi
     labels += [k for k in c0 if c0[k] != c1[k]]
+    held = orb.plan  # the branch's last point's, whatever the locating corrects
     for label in labels:
         point = _locate(orb, label, u0, t0, u1, scale, dv, settings)
+        orb.plan = held
         if point is not None:  # again on finer steps, from where the coarse one lies
             s = point[-1]
-            point = _locate(orb.finer(), label, u0, t0, u1, scale, dv, settings,
-                            (s, s + 1e-3 * float(np.linalg.norm((u1 - u0) / scale))))  # fmt: skip
+            fine = _locate(orb.finer(), label, u0, t0, u1, scale, dv, settings,
+                           (s, s + 1e-3 * float(np.linalg.norm((u1 - u0) / scale))))  # fmt: skip
+            point = point if fine is None else fine  # the branch's own steps' point, else
         if point is not None:
             v, period, amplitude, kappa, _ = point
             name = label

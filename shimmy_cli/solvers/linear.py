@@ -159,10 +159,12 @@ def eigenvalue_crossings(
     velocity_range: tuple[float, float],
     grid_points: int = 2001,
 ) -> list[Crossing]:
-    """Every velocity in ``velocity_range`` where an eigenvalue (pair) of the rest state
+    """The velocities in ``velocity_range`` where an eigenvalue (pair) of the rest state
     crosses the imaginary axis, also where another is unstable already: the Hopf and
     divergence points of a bifurcation diagram's equilibrium branch (:func:`critical_speeds`
-    holds the crossings of the stability boundary alone, a subset).
+    holds the crossings of the stability boundary alone, a subset). Per sampled interval
+    the net change of the unstable count is seen: two crossings in one interval show as
+    one, or none if they cancel (raise ``grid_points`` for such a model).
 
     Where the count of unstable eigenvalues rises from c to more between two sampled
     velocities, the (c + 1)-th largest real part crosses 0 there (falling to c: the same);

@@ -236,7 +236,7 @@ def _kinks(laws: tuple[str, ...], params: list[dict]) -> list[float]:
 def _kink_fractions(
     y0: np.ndarray, y1: np.ndarray, f0: np.ndarray, h: np.ndarray,
     kinks: list[tuple[int, float]], inputs: np.ndarray, field,
-) -> np.ndarray:  # fmt: skip
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """Per point, where in its step from y0 to y1 an element's input first crosses a kink:
     the fraction of the step on the cubic Hermite interpolant of s (-1 for none), that
     element (-1) and whether the step starts beyond the kink (as the kernels'

@@ -558,6 +558,7 @@ def _run_group(
         t_end = state["t0"] + steps * h
         # a slow approach (near V0): Newton's method on the orbit the transient nears
         due = (verdict == _RUNNING) & (window >= state["polish_at"]) & np.isfinite(period)
+        due &= window >= state["min_windows"]
         due &= state["polish_at"] <= state["polish_last"]
         if due.any() and elements.count:
             sel = np.flatnonzero(due)
@@ -613,7 +614,7 @@ def _polish(
     kernel_laws: dict | None,
     m: int,
     steps_per_period: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Newton's method on the periodic orbit that points ``sel`` of a window approach, from
     their states ``x`` now (n, P) and the period of their last cycles, with the window's
     steps per period: x(T) = x(0) with x_m(0) = 0 (shooting's equations, in full periods),
@@ -683,16 +684,19 @@ def _polish(
         cur = newton_step(every, np.ascontiguousarray(start), period.copy())
         cur["ok"] &= has
         damping = np.ones(k)
-        converged = np.zeros(k, dtype=bool)
-        for _ in range(_POLISH_ITERATIONS):
-            # converged: the residual at rounding and the next step too (near V0 a small
-            # residual alone has passed orbits of half the amplitude)
-            converged = (
+
+        def done() -> np.ndarray:
+            # the residual at rounding and the next step too (near V0 a small residual
+            # alone has passed orbits of half the amplitude)
+            return (
                 cur["ok"]
                 & (cur["residual"] <= _POLISH_TOL * cur["size"])
                 & (np.abs(cur["delta"][:-1]).max(axis=0) <= _POLISH_STEP * cur["size"])
                 & (np.abs(cur["delta"][-1]) <= _POLISH_STEP * cur["t"])
             )
+
+        for _ in range(_POLISH_ITERATIONS):
+            converged = done()
             i = np.flatnonzero(~converged & cur["ok"] & (damping > 1e-3))
             if i.size == 0:
                 break
@@ -704,6 +708,7 @@ def _polish(
             for key, value in cur.items():
                 value[..., i[better]] = trial[key][..., better]
             damping[i] = np.where(better, np.minimum(1.0, 2.0 * damping[i]), 0.5 * damping[i])
+        converged = done()  # the last step's point too
         phi = np.where(np.isfinite(cur["phi"]), cur["phi"], 0.0)
         mu = np.linalg.eigvals(phi.transpose(2, 0, 1))
         mu[every, np.argmin(np.abs(mu - 1.0), axis=1)] = 0.0  # the trivial multiplier
@@ -734,7 +739,8 @@ def _variational_flow(
 ) -> tuple[np.ndarray, ...]:
     """numpy's RK4 for orbits and their variational equations, every point with its own A
     (n, n, P), element directions (E, n, P) and parameters (``elements``): as the compiled
-    :func:`~shimmy_cli.solvers.kernels.flow`. Returns x(end), Phi(end), x'(end), and the
+    :func:`~shimmy_cli.solvers.kernels.flow` with ``split_kinks=False`` (steps straddling a
+    kink unsplit, as the window's). Returns x(end), Phi(end), x'(end), and the
     samples and slopes of x (steps + 1, n, P)."""
     n, p = x0.shape
     laws = elements.unit_laws()

@@ -341,8 +341,8 @@ def _cycle_rows(
     elif branch.status == "max_points":  # stopped short: the table must say where and why
         rows[-1].update(
             status="not_converged",
-            reason=f"the branch reached max_points ({len(branch.V)} points) at "
-            f"V = {branch.V[-1]:.6g}; raise [continuation] max_points to follow it further",
+            reason=f"the branch reached max_points at V = {branch.V[-1]:.6g}; raise "
+            "[continuation] max_points to follow it further",
         )
     return rows
 

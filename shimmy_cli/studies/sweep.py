@@ -314,8 +314,8 @@ def pool_size(
     combinations: int = 1,
 ) -> int:  # fmt: skip
     """Processes the time domain will really use: 1 (in-process) for one worker, one batch,
-    or less work than POOL_BREAK_EVEN seconds (``combinations`` models like ``model``, a
-    study's), where forking a pool costs more than it saves.
+    or, for smooth laws, less work than POOL_BREAK_EVEN seconds (``combinations`` models
+    like ``model``, a study's), where forking a pool costs more than it saves.
 
     ``batches`` is the number of batches left to run (all of the plan's by default)."""
     if "time_domain" not in plan.methods or workers <= 1:
@@ -323,7 +323,13 @@ def pool_size(
     if batches is None:
         a = model.state_matrix(_time_domain_velocities(model, plan)[0])
         batches = len(time_domain_batches(a, model.phase_state, plan))
-    if batches <= 1 or combinations * _time_domain_seconds(model, plan) < POOL_BREAK_EVEN:
+    if batches <= 1:
+        return 1
+    batch = ElementBatch.from_model(model, 1)
+    # the estimate knows kinked and steep laws least (freeplay's cost varies 100x with the
+    # orbit): those always take the pool
+    smooth = not (batch.kinked or batch.steep)
+    if smooth and combinations * _time_domain_seconds(model, plan) < POOL_BREAK_EVEN:
         return 1
     return min(workers, batches)
 
@@ -404,7 +410,7 @@ def estimate_study_time(
                 total += 0.0 if model.only_swept_damper else 0.2
     if works:
         work = np.concatenate(works)
-        procs = pool_size(models[0], plans[0], workers, combinations=len(models))
+        procs = pool_size(models[0], plans[0], workers) if len(models) == 1 else max(workers, 1)
         numpy_seconds = work.sum() / NUMPY_PERIOD_RATE / procs + work.max() * 4e-4
         kernel_seconds = KERNEL_LOAD_SECONDS + work.sum() / KERNEL_PERIOD_RATE / procs
         total += min(numpy_seconds, kernel_seconds)
