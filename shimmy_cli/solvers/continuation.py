@@ -188,16 +188,16 @@ FLOWS_PER_BRANCH = 250
 
 
 def prepare_kernels(
-    model: ShimmyModel, hopf_velocity: float, period: float, branches: int,
+    model: ShimmyModel, velocity: float, period: float, branches: int,
     shooting: ShootingSettings | None = None,
 ) -> None:  # fmt: skip
-    """Load the compiled kernels now if ``branches`` branches born at a Hopf point (V0, T)
+    """Load the compiled kernels now if ``branches`` branches of orbits of period T near V
     would take numpy's flow longer than loading them costs: each of a branch's flows is too
-    small to decide alone. Its flows are costed at 2 V0, away from the fine steps at V0."""
+    small to decide alone. (A Hopf point's branch is best costed at 2 V0, away from the
+    fine steps at V0.)"""
     shooting = shooting or ShootingSettings()
     n = model.n_states
-    at = np.array([2.0 * hopf_velocity])
-    steps = int(_half_period_steps(model, at, np.array([period]), shooting)[0])
+    steps = int(_half_period_steps(model, np.array([velocity]), np.array([period]), shooting)[0])
     compiled_kernels(branches * FLOWS_PER_BRANCH * numpy_seconds(2 * steps * (n + 1), 4 * steps))
 
 

@@ -32,6 +32,7 @@ from shimmy_cli.solvers.linear import (
     Crossing,
     critical_speeds,
     eigenvalue_crossings,
+    eigenvalues,
     neutral_mode_count,
     stability_margin,
 )
@@ -118,9 +119,14 @@ def one_parameter_diagram(
         for c in crossings
     ]  # fmt: skip
     hopf = [c for c in crossings if c.kind == "hopf"]
-    if hopf:
-        prepare_kernels(model, hopf[0].V0, 2 * np.pi / hopf[0].omega0,
+    if hopf:  # the kernels for all the branches at once, costed away from V0's fine steps
+        prepare_kernels(model, 2.0 * hopf[0].V0, 2 * np.pi / hopf[0].omega0,
                         len(hopf) + len(start_velocities), settings.shooting)  # fmt: skip
+    elif start_velocities:  # branches from given cycles only: costed at the first of them
+        v = float(start_velocities[0])
+        omega = float(np.abs(eigenvalues(model, v).imag).max())
+        if omega > 0:
+            prepare_kernels(model, v, 2 * np.pi / omega, len(start_velocities), settings.shooting)
     reached: set[int] = set()  # Hopf points another branch already ended at
     branch_id = 0
     for k, crossing in enumerate(hopf):
@@ -215,9 +221,19 @@ def _join(back: Branch, ahead: Branch) -> Branch:
     for s in ahead.special:
         joined.special.append(type(s)(s.label, s.V, s.period, s.amplitude, n_back - 1 + s.index))
     failed = [b for b in (back, ahead) if b.status == "not_converged"]
-    joined.status = failed[0].status if failed else ahead.status
+    short = [b for b in (back, ahead) if b.status == "max_points"]
+    joined.status = failed[0].status if failed else "max_points" if short else ahead.status
     joined.reason = failed[0].reason if failed else None
+    if short and not failed:  # the half that stopped short names its own end
+        joined.reason = _short_of_points(short[0])
     return joined
+
+
+def _short_of_points(branch: Branch) -> str:
+    return (
+        f"the branch reached max_points at V = {branch.V[-1]:.6g}; raise [continuation] "
+        "max_points to follow it further"
+    )
 
 
 def _ending_hopf(branch: Branch | None, hopf: list[Crossing], own: int) -> int | None:
@@ -339,11 +355,7 @@ def _cycle_rows(
     if branch.status == "not_converged":
         rows[-1].update(status="not_converged", reason=branch.reason)
     elif branch.status == "max_points":  # stopped short: the table must say where and why
-        rows[-1].update(
-            status="not_converged",
-            reason=f"the branch reached max_points at V = {branch.V[-1]:.6g}; raise "
-            "[continuation] max_points to follow it further",
-        )
+        rows[-1].update(status="not_converged", reason=branch.reason or _short_of_points(branch))
     return rows
 
 
@@ -402,7 +414,7 @@ def two_parameter_diagram(
         span = (values[-1] - p_gh) if side > 0 else (p_gh - values[0])
         ps = p_gh + side * span * np.linspace(0, 1, settings.fold_points + 1)[1:] ** 2
         gh = _first_hopf(build(p_gh), velocity_range, grid_points)
-        prepare_kernels(build(p_gh), gh.V0, 2 * np.pi / gh.omega0, settings.fold_points,
+        prepare_kernels(build(p_gh), 2.0 * gh.V0, 2 * np.pi / gh.omega0, settings.fold_points,
                         settings.shooting)  # fmt: skip
         rows.append(_hopf_row(base, gh, branch=k + 1, point=0, **{name: p_gh}, label="GH")
                     | {"kind": "fold"})  # the fold curve starts at the GH point  # fmt: skip
