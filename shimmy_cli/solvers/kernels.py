@@ -114,9 +114,7 @@ def law_arrays(elements, size: int) -> dict[str, np.ndarray]:
         else:
             programs.append((np.zeros(0, dtype=np.int64), np.zeros(0)))
             slopes.append((np.zeros(0, dtype=np.int64), np.zeros(0)))
-    kinked = [law == "freeplay" or (law == "power_damper" and "regularization" in q)
-              for law, q in zip(elements.laws, elements.parameters, strict=True)]  # fmt: skip
-    out = {"codes": codes, "params": params, "kinked": any(kinked)}
+    out = {"codes": codes, "params": params, "kinked": elements.kinked}
     for name, progs in (("", programs), ("d", slopes)):
         length = max([1] + [len(p[0]) for p in progs])
         ops = np.zeros((e, length), dtype=np.int64)

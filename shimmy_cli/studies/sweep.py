@@ -345,11 +345,17 @@ def _time_domain_seconds(model: ShimmyModel, plan: SweepPlan) -> float:
     bulk and the slowest point's sequential steps), or the compiled kernels where numpy's
     would take longer than KERNEL_BREAK_EVEN, as compiled_kernels chooses."""
     repeat = 1 if plan.damper_scaling else plan.damper_coefficients.size
-    work = _time_domain_work(model, plan)
-    numpy_seconds = repeat * float(work.sum()) / NUMPY_PERIOD_RATE + float(work.max()) * 4e-4
+    work = np.repeat(_time_domain_work(model, plan), repeat)
+    numpy_seconds = _numpy_time_domain_seconds(work, 1)
     if numpy_seconds < KERNEL_BREAK_EVEN:
         return numpy_seconds
-    return repeat * float(work.sum()) / KERNEL_PERIOD_RATE
+    return float(work.sum()) / KERNEL_PERIOD_RATE
+
+
+def _numpy_time_domain_seconds(work: np.ndarray, processes: int) -> float:
+    """numpy's steps for time-domain ``work`` (base-step periods per point): its bulk over
+    the processes, and the slowest point's sequential steps (~0.4 ms a period)."""
+    return float(work.sum()) / NUMPY_PERIOD_RATE / processes + float(work.max()) * 4e-4
 
 
 #: Points per second per process of each method on the bundled example, from
@@ -411,7 +417,7 @@ def estimate_study_time(
     if works:
         work = np.concatenate(works)
         procs = pool_size(models[0], plans[0], workers) if len(models) == 1 else max(workers, 1)
-        numpy_seconds = work.sum() / NUMPY_PERIOD_RATE / procs + work.max() * 4e-4
+        numpy_seconds = _numpy_time_domain_seconds(work, procs)
         kernel_seconds = KERNEL_LOAD_SECONDS + work.sum() / KERNEL_PERIOD_RATE / procs
         total += min(numpy_seconds, kernel_seconds)
     return total
