@@ -316,8 +316,9 @@ def case_continuation(quick: bool) -> list[dict]:
 def _continuation_rows(model, engine: str) -> list[dict]:
     import pandas as pd
 
+    from shimmy_cli.solvers.continuation import ContinuationSettings
     from shimmy_cli.solvers.shooting import periodic_orbits
-    from shimmy_cli.studies.diagram import one_parameter_diagram
+    from shimmy_cli.studies.diagram import DiagramSettings, one_parameter_diagram
 
     one_parameter_diagram(model, (1.0, 2000.0))  # warm up
     start = time.perf_counter()
@@ -334,12 +335,26 @@ def _continuation_rows(model, engine: str) -> list[dict]:
         orbits.amplitude[: len(v)] if len(orbits.amplitude) == len(v) else np.full_like(got, np.nan)
     )
     err = float(np.nanmax(np.abs(got - same) / np.abs(same))) if np.isfinite(same).any() else None
+    # the yardstick: V0 to 1,000 in/s in about 100 points (the whole diagram, the rest
+    # state's branch and its crossings included)
+    dense = DiagramSettings(continuation=ContinuationSettings(max_step=0.1))
+    one_parameter_diagram(model, (1.0, 1000.0), dense)
+    walls = []
+    for _ in range(5):
+        start = time.perf_counter()
+        rows, _ = one_parameter_diagram(model, (1.0, 1000.0), dense)
+        walls.append(time.perf_counter() - start)
+    n_dense = sum(r["kind"] == "cycle" and r["label"] == "" for r in rows)
     return [
         dict(case="11 continuation", method=f"continuation, branch points ({engine})", points=len(v),
              workers=1, wall_s=wall, points_per_s=len(v) / wall, accuracy=err,
              ns_per_period_point=None, peak_mb=peak_mb()),
         dict(case="11 continuation", method=f"shooting sweep at those V ({engine})", points=len(v),
              workers=1, wall_s=shoot_wall, points_per_s=len(v) / shoot_wall, accuracy=None,
+             ns_per_period_point=None, peak_mb=peak_mb()),
+        dict(case="11 continuation", method=f"V0 to 1,000 in/s, max_step 0.1, median of 5 ({engine})",
+             points=n_dense, workers=1, wall_s=float(np.median(walls)),
+             points_per_s=n_dense / float(np.median(walls)), accuracy=None,
              ns_per_period_point=None, peak_mb=peak_mb()),
     ]  # fmt: skip
 

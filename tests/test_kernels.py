@@ -242,3 +242,54 @@ def test_three_kinked_laws_split_alike_either_way(monkeypatch):
     slow, fast = _both(monkeypatch, lambda: integrate_to_cycle(model, v, None, kick))
     np.testing.assert_array_equal(slow.status, fast.status)
     np.testing.assert_allclose(fast.amplitude, slow.amplitude, rtol=1e-10)
+
+
+@pytest.mark.parametrize("config", ["subcritical.toml", "two_dampers.toml", "tire_saturation.toml"])
+def test_the_compiled_corrector_takes_numpy_s_newton_steps(monkeypatch, config):
+    """kernels.arclength_newton is continuation's Newton corrector compiled: from the same
+    predicted point it takes the same iterations to the same orbit as the numpy one."""
+    from shimmy_cli.solvers import continuation
+    from shimmy_cli.solvers.shooting import ShootingSettings, periodic_orbits
+
+    cfg, model = load_model(CONFIGS / config)
+    lo, hi = cfg.critical_speed.velocity_range
+    v = np.linspace(lo, hi, 30)[3:12]
+    orbits, _ = periodic_orbits(model, v)
+    k = int(np.flatnonzero(orbits.converged)[0])
+    settings = continuation.ContinuationSettings(tol=1e-10)
+    runs = []
+    for engine in ("numpy", "numba"):
+        monkeypatch.setenv("SHIMMY_KERNELS", engine)
+        orb = continuation._Orbits(model, ShootingSettings())
+        assert (orb.compiled(64) is None) == (engine == "numpy")
+        u = np.concatenate([orbits.initial_state[k][orb.free], [orbits.period[k], v[k]]])
+        scale = np.concatenate(
+            [np.full(model.n_states - 1, np.abs(u[:-2]).max()), [u[-2], hi - lo]]
+        )
+        tangent = continuation._tangent(orb.flow(u, 1e-5, 64)[1], scale, None)
+        pred = u + 0.05 * scale * tangent  # a step along the branch: Newton has work to do
+        runs.append(
+            continuation._arclength_newton(orb, pred, tangent, scale, 1e-5, settings, 10, 64)
+        )
+    (u0, ok0, out0, it0), (u1, ok1, out1, it1) = runs
+    assert ok0 and ok1 and it0 == it1 > 2
+    np.testing.assert_allclose(u1, u0, rtol=1e-11)
+    size = np.abs(u0[:-2]).max()
+    np.testing.assert_allclose(out1[0], out0[0], atol=1e-12 * size)  # G: at rounding
+    for slow, fast in zip(out0[1:5], out1[1:5], strict=True):  # dG/dV by differences: 1e-9
+        np.testing.assert_allclose(fast, slow, rtol=1e-9, atol=1e-9 * np.abs(slow).max())
+
+
+def test_the_compiled_orbit_amplitude_equals_numpy_s():
+    from shimmy_cli.solvers.time_domain import hermite_extrema
+
+    t = np.linspace(0.0, 1.0, 33)
+    xs = np.stack([np.sin(2 * np.pi * t + 0.3), 0.2 * np.cos(6 * np.pi * t)], axis=1)
+    fs = np.stack(
+        [2 * np.pi * np.cos(2 * np.pi * t + 0.3), -1.2 * np.pi * np.sin(6 * np.pi * t)], 1
+    )
+    h = t[1] - t[0]
+    top, bottom = hermite_extrema(xs[:, :, None], fs[:, :, None], np.array([h]))
+    expected = np.abs(np.maximum(top.max(axis=0), -bottom.min(axis=0)))[:, 0]
+    np.testing.assert_allclose(kernels.orbit_amplitude(xs, fs, h), expected, rtol=1e-15)
+    np.testing.assert_allclose(expected, [1.0, 0.2], rtol=1e-4)  # the Hermite peaks: 1 and 0.2

@@ -132,6 +132,28 @@ class _Orbits:
         self._kernel_laws: dict = {}
         self.plan: int | None = None  # the step plan of the last corrected point
         self._finer: _Orbits | None = None
+        self._kernel_model: tuple | None = None
+
+    def compiled(self, steps: int) -> tuple | None:
+        """The compiled kernels and this model's arrays for their corrector
+        (:func:`~shimmy_cli.solvers.kernels.arclength_newton`), where the flows of ``steps``
+        steps take them (as shooting's flow decides) and no law has a kink, else None."""
+        if self.elements.kinked:
+            return None
+        kernels = compiled_kernels(numpy_seconds(2 * steps * (self.n + 1), 4 * steps))
+        if kernels is None:
+            return None
+        if self._kernel_model is None:
+            laws = kernels.law_arrays(self.elements, 1)
+            two = np.array([0, 0])  # the flow's two points: V and V + dv
+            self._kernel_model = (
+                np.ascontiguousarray(self.a0), np.ascontiguousarray(self.a1),
+                np.ascontiguousarray(self.elements.directions[0][:, :, None][:, :, two]),
+                np.ascontiguousarray(self.elements.inputs, dtype=float), laws["codes"],
+                np.ascontiguousarray(laws["params"][:, :, two]), laws["ops"], laws["consts"],
+                laws["dops"], laws["dconsts"], np.array(self.free, dtype=np.int64),
+            )  # fmt: skip
+        return kernels, self._kernel_model
 
     def finer(self) -> _Orbits:
         """The same orbits on LOCATE_REFINEMENT times the steps, starting from this one's
@@ -202,6 +224,10 @@ def prepare_kernels(
 
 
 def _amplitude(xs: np.ndarray, fs: np.ndarray, h: float) -> np.ndarray:
+    """max |x| per state over the orbit's samples (K + 1, n) and their Hermite cubics."""
+    kernels = compiled_kernels(0.0)  # where loaded already
+    if kernels is not None:
+        return kernels.orbit_amplitude(np.ascontiguousarray(xs), np.ascontiguousarray(fs), h)
     top, bottom = hermite_extrema(xs[:, :, None], fs[:, :, None], np.array([h]))
     return np.abs(np.maximum(top.max(axis=0), -bottom.min(axis=0)))[:, 0]
 
@@ -263,6 +289,7 @@ def continue_orbits(
     if np.sign(grow) != np.sign(direction):
         tangent = -tangent
     _record(branch, orb, u, out)
+    counts = (None, _outside(branch.kappa[-1]))  # of the last two points' multipliers
     step = settings.initial_step
     base = peak = amp0[orb.m]
     while len(branch.V) < settings.max_points:
@@ -300,7 +327,8 @@ def continue_orbits(
         previous = (u, tangent, out)
         u, tangent, out = new, new_tangent, out_new
         _record(branch, orb, u, out)
-        _detect(branch, orb, previous, (u, tangent, out), scale, dv, settings)
+        counts = (counts[1], _outside(branch.kappa[-1]))
+        _detect(branch, orb, previous, (u, tangent, out), counts, scale, dv, settings)
         if settings.stop_at_fold and any(s.label == "LP" for s in branch.special):
             branch.status = "fold"
             break
@@ -326,8 +354,20 @@ def _record(branch: Branch, orb: _Orbits, u: np.ndarray, out: tuple) -> None:
 
 
 def _tangent(jac: np.ndarray, scale: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
-    """Unit null vector of dG/du in scaled variables, oriented along ``previous``."""
-    _, _, vh = np.linalg.svd(jac * scale[None, :])
+    """Unit null vector of dG/du in scaled variables, oriented along ``previous``: from the
+    bordered system [dG/du; previous] t = e_last (Keller's), else the last singular vector."""
+    scaled = jac * scale[None, :]
+    if previous is not None:
+        rhs = np.zeros(scale.size)
+        rhs[-1] = 1.0
+        try:
+            t = np.linalg.solve(np.vstack([scaled, previous]), rhs)
+        except np.linalg.LinAlgError:
+            t = np.full(scale.size, np.nan)
+        norm = np.linalg.norm(t)
+        if np.isfinite(norm) and norm > 0:
+            return t / norm
+    _, _, vh = np.linalg.svd(scaled)
     t = vh[-1]
     if previous is not None and t @ previous < 0:
         t = -t
@@ -385,6 +425,14 @@ def _arclength_newton(
     orb: _Orbits, pred: np.ndarray, tangent: np.ndarray, scale: np.ndarray, dv: float,
     settings: ContinuationSettings, iterations: int, steps: int,
 ) -> tuple[np.ndarray, bool, tuple, int]:  # fmt: skip
+    compiled = orb.compiled(steps)
+    if compiled is not None:  # the same iterations, compiled
+        kernels, model = compiled
+        u, ok, it, g, jac, phi, xs, fs, h = kernels.arclength_newton(
+            model, pred, tangent, scale, dv, settings.tol, _FLOOR_TOL, iterations, steps
+        )
+        orb._amplitude = np.abs(xs).max(axis=0)
+        return u, bool(ok), (g, jac, -phi, xs, fs, h), int(it)
     u = pred.copy()
     size = scale[0]
     last_step = np.inf
@@ -444,17 +492,18 @@ def _test(kappa: np.ndarray, label: str) -> float:
 
 
 def _detect(
-    branch: Branch, orb: _Orbits, before: tuple, after: tuple, scale: np.ndarray, dv: float,
-    settings: ContinuationSettings,
+    branch: Branch, orb: _Orbits, before: tuple, after: tuple, counts: tuple[dict, dict],
+    scale: np.ndarray, dv: float, settings: ContinuationSettings,
 ) -> None:  # fmt: skip
     """Locate each special point between two consecutive branch points: LP where the
     tangent's V component changes sign, BP and NS where the count of multipliers outside the
-    unit circle changes (a pair of complex ones crossing at +-i is a PD of the full orbit)."""
+    unit circle changes (``counts``: :func:`_outside` of both points; a pair of complex
+    ones crossing at +-i is a PD of the full orbit)."""
     (u0, t0, _), (u1, t1, _) = before, after
     labels = []
     if np.sign(t0[-1]) != np.sign(t1[-1]) and t0[-1] != 0:
         labels.append("LP")
-    c0, c1 = _outside(branch.kappa[-2]), _outside(branch.kappa[-1])  # eigenvalues of -Phi
+    c0, c1 = counts  # of the eigenvalues of -Phi
     labels += [k for k in c0 if c0[k] != c1[k]]
     held = orb.plan  # the branch's last point's, whatever the locating corrects
     for label in labels:

@@ -23,7 +23,16 @@ import warnings
 import numba
 import numpy as np
 
-__all__ = ["LAW_CODES", "expression_program", "flow", "law_arrays", "warm", "window"]
+__all__ = [
+    "LAW_CODES",
+    "arclength_newton",
+    "expression_program",
+    "flow",
+    "law_arrays",
+    "orbit_amplitude",
+    "warm",
+    "window",
+]
 
 #: Code of each law in the kernels.
 LAW_CODES = {
@@ -576,12 +585,26 @@ def _flow_rhs(
                     for p in range(p_count):
                         s[j, c, p] += weight * y[k, c, p]
         code = codes[j]
+        if code == 0:  # the paper's damper, vectorized over the points
+            for p in range(p_count):
+                x = s[j, 0, p]
+                w[j, 0, p] = x * abs(x)
+                w[j, 1, p] = 2.0 * abs(x)
+        elif code == 4:
+            for p in range(p_count):
+                x = s[j, 0, p]
+                w[j, 0, p] = x * x * x
+                w[j, 1, p] = 3.0 * x * x
+        else:
+            for p in range(p_count):
+                x = s[j, 0, p]
+                w[j, 0, p] = _unit(code, j, p, x, params, ops, consts, stack)
+                w[j, 1, p] = _unit_slope(code, j, p, x, params, dops, dconsts, stack)
+        for c in range(2, c1):
+            for p in range(p_count):
+                w[j, c, p] = w[j, 1, p] * s[j, c, p]
         for p in range(p_count):
-            x = s[j, 0, p]
-            w[j, 0, p] = _unit(code, j, p, x, params, ops, consts, stack)
-            slope = _unit_slope(code, j, p, x, params, dops, dconsts, stack)
-            for c in range(1, c1):
-                w[j, c, p] = slope * s[j, c, p]
+            w[j, 1, p] *= s[j, 1, p]
         for i in range(n):
             if acting[j, i]:  # element j acts on state i at some point
                 for c in range(c1):
@@ -746,12 +769,123 @@ def _split_step(one, y0, theta, h, j, start_beyond, target, fx):
     return part
 
 
+#: Up to this many points (and no kink) the flow runs point after point: :func:`_few_chunk`.
+_FEW_POINTS = 4
+
+
+@_jit
+def _few_rhs(
+    a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, p, y, out, columns
+):  # fmt: skip
+    """d/dt [x | Phi] of point p alone (:func:`_flow_rhs`), y and out (n, n + 1), in the
+    first ``columns`` columns (1: the orbit alone)."""
+    n = y.shape[0]
+    for i in range(n):
+        for c in range(columns):
+            total = a[i, 0, p] * y[0, c]
+            for k in range(1, n):
+                total += a[i, k, p] * y[k, c]
+            out[i, c] = total
+    for j in range(codes.shape[0]):
+        x = 0.0
+        for k in range(n):
+            if inputs[j, k] != 0.0:
+                x += inputs[j, k] * y[k, 0]
+        code = codes[j]
+        if code == 0:
+            g, slope = x * abs(x), 2.0 * abs(x)
+        elif code == 4:
+            g, slope = x * x * x, 3.0 * x * x
+        else:
+            g = _unit(code, j, p, x, params, ops, consts, stack)
+            slope = _unit_slope(code, j, p, x, params, dops, dconsts, stack)
+        for i in range(n):
+            d = dirs[j, i, p]
+            if d == 0.0:
+                continue
+            out[i, 0] += d * g
+            for c in range(1, columns):
+                sc = 0.0
+                for k in range(n):
+                    if inputs[j, k] != 0.0:
+                        sc += inputs[j, k] * y[k, c]
+                out[i, c] += d * (slope * sc)
+
+
+@_jit
+def _few_chunk(
+    a, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps, x_end, phi_end,
+    f_end, xs, fs, orbit_only,
+):  # fmt: skip
+    """:func:`_flow_chunk` point after point, each point's [x | Phi] (n, n + 1) in arrays of
+    its own: for a few points (continuation flows two) loops over the points cost more to
+    enter than their arithmetic. The same arithmetic in the same order. Points from
+    ``orbit_only`` on integrate x alone (their Phi is NaN): a derivative by differences."""
+    n, p_count = x0.shape
+    c1 = n + 1
+    stack = np.empty(max(ops.shape[1], dops.shape[1], 1))
+    y = np.zeros((n, c1))
+    k1 = np.empty((n, c1))
+    k2 = np.empty((n, c1))
+    k3 = np.empty((n, c1))
+    k4 = np.empty((n, c1))
+    tmp = np.empty((n, c1))
+    for p in range(p_count):
+        y[:] = 0.0
+        for i in range(n):
+            y[i, 0] = x0[i, p]
+            y[i, 1 + i] = 1.0
+            xs[0, i, p] = x0[i, p]
+        cols = 1 if p >= orbit_only else c1
+        hp = h[p]
+        half = 0.5 * hp
+        sixth = hp / 6.0
+        for k in range(steps):
+            _few_rhs(
+                a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, p, y, k1, cols
+            )
+            for i in range(n):
+                for c in range(cols):
+                    tmp[i, c] = y[i, c] + half * k1[i, c]
+            _few_rhs(
+                a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, p, tmp, k2, cols
+            )
+            for i in range(n):
+                for c in range(cols):
+                    tmp[i, c] = y[i, c] + half * k2[i, c]
+            _few_rhs(
+                a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, p, tmp, k3, cols
+            )
+            for i in range(n):
+                for c in range(cols):
+                    tmp[i, c] = y[i, c] + hp * k3[i, c]
+            _few_rhs(
+                a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, p, tmp, k4, cols
+            )
+            for i in range(n):
+                fs[k, i, p] = k1[i, 0]
+                for c in range(cols):
+                    y[i, c] += (2.0 * (k2[i, c] + k3[i, c]) + k1[i, c] + k4[i, c]) * sixth
+                xs[k + 1, i, p] = y[i, 0]
+        _few_rhs(a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, p, y, k1, cols)
+        for i in range(n):
+            x_end[i, p] = y[i, 0]
+            f_end[i, p] = k1[i, 0]
+            fs[steps, i, p] = k1[i, 0]
+            for c in range(n):
+                phi_end[i, c, p] = y[i, 1 + c] if cols > 1 else np.nan
+
+
 @_jit
 def _flow_chunk(
     a, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps, kinked, x_end,
     phi_end, f_end, xs, fs,
 ):  # fmt: skip
     n, p_count = x0.shape
+    if p_count <= _FEW_POINTS and not kinked:
+        _few_chunk(a, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps,
+                   x_end, phi_end, f_end, xs, fs, p_count)  # fmt: skip
+        return
     e = codes.shape[0]
     c1 = n + 1
     stack = np.empty(max(ops.shape[1], dops.shape[1], 1))
@@ -847,3 +981,154 @@ def flow(
     else:
         _by_chunks(p, run, [*out, xs, fs])
     return out[0], out[1], out[2], xs, fs
+
+
+@_jit
+def _solve_in_place(matrix, rhs):
+    """rhs := matrix^-1 rhs by Gaussian elimination with partial pivoting (as LAPACK's
+    dgesv); False if a pivot is zero. ``matrix`` is overwritten."""
+    k = rhs.shape[0]
+    for col in range(k):
+        pivot = col
+        for r in range(col + 1, k):
+            if abs(matrix[r, col]) > abs(matrix[pivot, col]):
+                pivot = r
+        if matrix[pivot, col] == 0.0 or not np.isfinite(matrix[pivot, col]):
+            return False
+        if pivot != col:
+            for c in range(k):
+                matrix[col, c], matrix[pivot, c] = matrix[pivot, c], matrix[col, c]
+            rhs[col], rhs[pivot] = rhs[pivot], rhs[col]
+        for r in range(col + 1, k):
+            factor = matrix[r, col] / matrix[col, col]
+            for c in range(col + 1, k):
+                matrix[r, c] -= factor * matrix[col, c]
+            rhs[r] -= factor * rhs[col]
+    for col in range(k - 1, -1, -1):
+        total = rhs[col]
+        for c in range(col + 1, k):
+            total -= matrix[col, c] * rhs[c]
+        rhs[col] = total / matrix[col, col]
+    return True
+
+
+@_jit
+def _residual_flow(model, u, dv, steps, work):
+    """G(u) and dG/du of continuation's shooting residual into ``work`` (as
+    :meth:`~shimmy_cli.solvers.continuation._Orbits.flow`): x0 and V + dv flowed together,
+    the second point's orbit alone. Laws without kinks only: calling the kink-splitting
+    flow from here would have this kernel compile it again (18 s more on a first run)."""
+    a0, a1, dirs, inputs, codes, params, ops, consts, dops, dconsts, free = model
+    x0, a, h, x_end, phi, f_end, xs, fs, g, jac = work
+    n = a0.shape[0]
+    for i in range(n):
+        x0[i, 0] = 0.0
+    for i in range(n - 1):
+        x0[free[i], 0] = u[i]
+    for i in range(n):
+        x0[i, 1] = x0[i, 0]
+    v = u[n]
+    for i in range(n):
+        for k in range(n):
+            a[i, k, 0] = a0[i, k] + v * a1[i, k]
+            a[i, k, 1] = a0[i, k] + (v + dv) * a1[i, k]
+    h[0] = 0.5 * u[n - 1] / steps
+    h[1] = h[0]
+    _few_chunk(a, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps,
+               x_end, phi, f_end, xs, fs, 1)  # fmt: skip
+    for i in range(n):
+        g[i] = x_end[i, 0] + x0[i, 0]
+        for c in range(n - 1):
+            jac[i, c] = phi[i, free[c], 0] + (1.0 if i == free[c] else 0.0)
+        jac[i, n - 1] = 0.5 * f_end[i, 0]
+        jac[i, n] = (x_end[i, 1] - x_end[i, 0]) / dv
+
+
+@_jit
+def _orbit_size(x0, floor):
+    size = floor
+    for i in range(x0.shape[0]):
+        size = max(size, abs(x0[i, 0]))
+    return size
+
+
+@_jit
+def arclength_newton(model, pred, tangent, scale, dv, tol, floor_tol, iterations, steps):
+    """Continuation's corrector, every iteration compiled: Newton's method on
+    [G(u); t . (u - pred) / scale] = 0 from ``pred`` with ``steps`` RK4 steps a half period
+    (:func:`~shimmy_cli.solvers.continuation._arclength_newton`, the same tests in the same
+    order). ``model`` holds A0, A1, the elements' arrays for two points (laws without kinks)
+    and the free coordinates. Returns u, converged, iterations, and the last flow's G, dG/du, Phi and
+    samples and slopes of x."""
+    n = model[0].shape[0]
+    x0 = np.zeros((n, 2))
+    work = (x0, np.empty((n, n, 2)), np.empty(2), np.empty((n, 2)), np.empty((n, n, 2)),
+            np.empty((n, 2)), np.empty((steps + 1, n, 2)), np.empty((steps + 1, n, 2)),
+            np.empty(n), np.empty((n, n + 1)))  # fmt: skip
+    g, jac = work[8], work[9]
+    full = np.empty((n + 1, n + 1))
+    rhs = np.empty(n + 1)
+    u = pred.copy()
+    size = scale[0]
+    last_step = np.inf
+    status = 0  # 1 converged, -1 failed, 0 out of iterations
+    it = 0
+    while it < iterations:
+        it += 1
+        _residual_flow(model, u, dv, steps, work)
+        if not (np.all(np.isfinite(g)) and np.all(np.isfinite(jac))):
+            status = -1
+            break
+        residual = np.abs(g).max() / _orbit_size(x0, 1e-3 * size)
+        if it > 1 and residual <= tol:
+            status = 1
+            break
+        # an unstable orbit amplifies rounding by its largest multiplier: once Newton's
+        # steps are at rounding, the residual is as small as this orbit allows
+        if it > 1 and last_step <= 1e-11 and residual <= floor_tol:
+            status = 1
+            break
+        along = 0.0
+        for c in range(n + 1):
+            along += tangent[c] * ((u[c] - pred[c]) / scale[c])
+        for r in range(n):
+            for c in range(n + 1):
+                full[r, c] = jac[r, c]
+            rhs[r] = -g[r]
+        for c in range(n + 1):
+            full[n, c] = tangent[c] / scale[c]
+        rhs[n] = -along
+        if not _solve_in_place(full, rhs):
+            status = -1
+            break
+        last_step = 0.0
+        for c in range(n + 1):
+            u[c] += rhs[c]
+            last_step = max(last_step, abs(rhs[c] / scale[c]))
+        if u[n - 1] <= 0.0:
+            status = -1
+            break
+    if status == 0:
+        _residual_flow(model, u, dv, steps, work)
+        ok = np.abs(g).max() <= tol * _orbit_size(x0, 1e-3 * size)
+        status = 1 if ok else -1
+    phi, xs, fs = work[4], work[6], work[7]
+    return (u, status == 1, it, g.copy(), jac.copy(), phi[:, :, 0].copy(), xs[:, :, 0].copy(),
+            fs[:, :, 0].copy(), work[2][0])  # fmt: skip
+
+
+@_jit
+def orbit_amplitude(xs, fs, h):
+    """max |x_i| over the cubic Hermite interpolant of samples ``xs`` and slopes ``fs``
+    (K + 1, n) at step h, per state (continuation's amplitudes, as its numpy form)."""
+    n = xs.shape[1]
+    out = np.empty(n)
+    for i in range(n):
+        top = -np.inf
+        bottom = np.inf
+        for k in range(xs.shape[0] - 1):
+            hi, lo = _hermite_extrema(xs[k, i], xs[k + 1, i], fs[k, i], fs[k + 1, i], h)
+            top = max(top, hi)
+            bottom = min(bottom, lo)
+        out[i] = abs(max(top, -bottom))
+    return out

@@ -394,17 +394,27 @@ def resolving_group(
 _FRACTIONS = np.linspace(0.0, 1.0, 9)
 
 
-def _orbit_jacobian(model: ShimmyModel, velocity: np.ndarray, amplitude: np.ndarray) -> np.ndarray:
+def _orbit_jacobian(
+    model: ShimmyModel, velocity: np.ndarray, amplitude: np.ndarray, raw: np.ndarray | None = None
+) -> np.ndarray:
     """A + sum_j f_j'(s_j) M^-1 d_j c_j^T per orbit (k, n, n), each law at its steepest slope
-    over |s_j| up to the orbit's amplitude of c_j . x."""
-    jac = model.raw_state_matrix(velocity)
+    over |s_j| up to the orbit's amplitude of c_j . x (``raw``: A at ``velocity``, if known)."""
+    jac = model.raw_state_matrix(velocity) if raw is None else raw
     for e in model.elements:
         s = amplitude @ np.abs(e.input)  # |c_j . x| <= this on the orbit
         with np.errstate(all="ignore"):
-            slope = np.nan_to_num(e.slope(np.outer(s, _FRACTIONS).ravel()).reshape(s.size, -1))
-        steepest = slope[np.arange(s.size), np.argmax(np.abs(slope), axis=1)]
-        jac = jac - steepest[:, None, None] * np.outer(model.mass_inverse @ e.output, e.input)
+            slope = _finite(e.slope(np.outer(s, _FRACTIONS).ravel()).reshape(s.size, -1))
+        steepest = np.take_along_axis(slope, np.argmax(np.abs(slope), axis=1)[:, None], 1)
+        jac = jac - steepest[:, :, None] * np.outer(model.mass_inverse @ e.output, e.input)
     return jac
+
+
+_LARGEST = np.finfo(float).max
+
+
+def _finite(x: np.ndarray) -> np.ndarray:
+    """np.nan_to_num(x) (NaN -> 0, +-inf -> +-largest), without its overhead on small arrays."""
+    return np.where(np.isnan(x), 0.0, np.minimum(np.maximum(x, -_LARGEST), _LARGEST))
 
 
 def _replaced(orbits: PeriodicOrbits, index: np.ndarray, new: PeriodicOrbits) -> PeriodicOrbits:
@@ -595,7 +605,7 @@ def _groups(
     a = model.state_matrix(vel)
     matrices = [a, model.raw_state_matrix(vel)]
     if amplitude is not None:
-        matrices.append(np.nan_to_num(_orbit_jacobian(model, vel, amplitude)))
+        matrices.append(_finite(_orbit_jacobian(model, vel, amplitude, matrices[1])))
     s = np.linalg.eigvals(np.stack(matrices))
     growth = margin_of(s[0], neutral)
     # a law with a kink (freeplay) costs RK4 orders where the slope jumps, and friction's
@@ -608,10 +618,9 @@ def _groups(
     # well inside RK4's stability region (the monodromy was 3e-3 off its trivial multiplier)
     radius = np.abs(s[:2]).max(axis=-1).max(axis=0)
     per_period = np.maximum(per_period, np.ceil(radius * np.abs(period)))
-    group = _group_of(per_period, settings)
-    if amplitude is not None:
-        group = np.maximum(group, _group_of(np.ceil(np.abs(s[2]).max(axis=-1) * period), settings))
-    return group.astype(int)
+    if amplitude is not None:  # one _group_of of the larger need (it is monotone, NaN -> 1)
+        per_period = np.fmax(per_period, np.ceil(np.abs(s[2]).max(axis=-1) * period))
+    return _group_of(per_period, settings).astype(int)
 
 
 def _group_of(per_period: np.ndarray, settings: ShootingSettings) -> np.ndarray:
