@@ -217,24 +217,42 @@ def case_first_run(quick: bool) -> list[dict]:
     after an install), and loading them from the cache (every later process)."""
     import tempfile
 
-    code = (
-        "import time; t = time.perf_counter(); from shimmy_cli.solvers import kernels; "
-        "kernels.warm(); print(time.perf_counter() - t)"
-    )
+    # each kernel a first run meets, in the order a user meets them: the time domain's window,
+    # shooting's flow (8 orbits), continuation's corrector (a short branch)
+    code = f"""
+import time
+import numpy as np
+t = time.perf_counter()
+from shimmy_cli.solvers import kernels
+kernels.warm()
+marks = [time.perf_counter()]
+from shimmy_cli.models.build import load_model
+from shimmy_cli.solvers.shooting import periodic_orbits
+from shimmy_cli.studies.diagram import one_parameter_diagram
+model = load_model({str(ROOT / "configs" / "nose_gear.toml")!r})[1]
+marks.append(time.perf_counter())
+periodic_orbits(model, np.linspace(300.0, 1000.0, 8))
+marks.append(time.perf_counter())
+one_parameter_diagram(model, (150.0, 300.0))
+marks.append(time.perf_counter())
+print(marks[0] - t, marks[2] - marks[1], marks[3] - marks[2])
+"""
     rows = []
     with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache, "SHIMMY_KERNELS": "numba"}
         for label in ("compile (empty cache)", "load (cached)"):
             out = subprocess.run(
                 [sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True
             )
-            wall = float(out.stdout.strip().splitlines()[-1])
-            rows.append(
-                dict(
-                    case="12 kernels, first run", method=label, points=1, workers=1,
-                    wall_s=wall, accuracy=None, ns_per_period_point=None, peak_mb=None,
-                )
-            )  # fmt: skip
+            walls = [float(w) for w in out.stdout.strip().splitlines()[-1].split()]
+            for part, wall in zip(("window", "shooting flow", "corrector"), walls, strict=True):
+                rows.append(
+                    dict(
+                        case="12 kernels, first run", method=f"{label}: {part}", points=1,
+                        workers=1, wall_s=wall, accuracy=None, ns_per_period_point=None,
+                        peak_mb=None,
+                    )
+                )  # fmt: skip
     return rows
 
 

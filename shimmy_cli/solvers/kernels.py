@@ -769,7 +769,7 @@ def _split_step(one, y0, theta, h, j, start_beyond, target, fx):
     return part
 
 
-#: Up to this many points (and no kink) the flow runs point after point: :func:`_few_chunk`.
+#: Up to this many points (and no kink) the flow runs point after point (:func:`_few_chunk`).
 _FEW_POINTS = 4
 
 
@@ -882,10 +882,6 @@ def _flow_chunk(
     phi_end, f_end, xs, fs,
 ):  # fmt: skip
     n, p_count = x0.shape
-    if p_count <= _FEW_POINTS and not kinked:
-        _few_chunk(a, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps,
-                   x_end, phi_end, f_end, xs, fs, p_count)  # fmt: skip
-        return
     e = codes.shape[0]
     c1 = n + 1
     stack = np.empty(max(ops.shape[1], dops.shape[1], 1))
@@ -969,12 +965,16 @@ def flow(
     kinked = split_kinks and laws.get("kinked", True)
 
     def run(c: slice, parts: list[np.ndarray]) -> None:
-        _flow_chunk(
+        args = (
             np.ascontiguousarray(a[..., c]), np.ascontiguousarray(directions[..., c]),
             np.ascontiguousarray(inputs), laws["codes"], np.ascontiguousarray(laws["params"][..., c]),
             laws["ops"], laws["consts"], laws["dops"], laws["dconsts"],
-            np.ascontiguousarray(x0[..., c]), np.ascontiguousarray(h[c]), steps, kinked, *parts,
+            np.ascontiguousarray(x0[..., c]), np.ascontiguousarray(h[c]), steps,
         )  # fmt: skip
+        if p <= _FEW_POINTS and not kinked:  # its own entry: compiled only where used
+            _few_chunk(*args, *parts, p)
+        else:
+            _flow_chunk(*args, kinked, *parts)
 
     if p <= CHUNK:  # one chunk: the outputs are fresh and contiguous already
         run(slice(0, p), [*out, xs, fs])
