@@ -231,21 +231,24 @@ from shimmy_cli.solvers.shooting import periodic_orbits
 from shimmy_cli.studies.diagram import one_parameter_diagram
 model = load_model({str(ROOT / "configs" / "nose_gear.toml")!r})[1]
 marks.append(time.perf_counter())
-periodic_orbits(model, np.linspace(300.0, 1000.0, 8))
-marks.append(time.perf_counter())
-one_parameter_diagram(model, (150.0, 300.0))
-marks.append(time.perf_counter())
-print(marks[0] - t, marks[2] - marks[1], marks[3] - marks[2])
+if {not quick}:  # a smoke run compiles the window alone: the rest is a minute more of CI
+    periodic_orbits(model, np.linspace(300.0, 1000.0, 8))
+    marks.append(time.perf_counter())
+    one_parameter_diagram(model, (150.0, 300.0))
+    marks.append(time.perf_counter())
+walls = [marks[0] - t] + [b - a for a, b in zip(marks[1:-1], marks[2:])]
+print(*walls)
 """
     rows = []
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache, "SHIMMY_KERNELS": "numba"}
-        for label in ("compile (empty cache)", "load (cached)"):
+        for label in ("compile (empty cache)", "load (cached) and run"):
             out = subprocess.run(
                 [sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True
             )
             walls = [float(w) for w in out.stdout.strip().splitlines()[-1].split()]
-            for part, wall in zip(("window", "shooting flow", "corrector"), walls, strict=True):
+            parts = ("window", "shooting flow", "corrector")[: len(walls)]
+            for part, wall in zip(parts, walls, strict=True):
                 rows.append(
                     dict(
                         case="12 kernels, first run", method=f"{label}: {part}", points=1,

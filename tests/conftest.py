@@ -114,6 +114,7 @@ SLOW = (
     "tests/test_continuation.py::test_the_gh_point_is_where_re_gamma_crosses_zero",
     "tests/test_continuation.py::test_the_subcritical_fold_is_located",
     "tests/test_element_methods.py::test_shooting_against_a_dop853_transient",
+    "tests/test_element_methods.py::test_time_domain_against_a_dop853_transient",
     "tests/test_element_methods.py::test_study_over_element_parameters_equals_plain_sweeps",
     "tests/test_time_domain.py::test_amplitude_against_dop853[5800.0",
     "tests/test_time_domain.py::test_amplitude_against_dop853[206.0",

@@ -293,3 +293,66 @@ def test_the_compiled_orbit_amplitude_equals_numpy_s():
     expected = np.abs(np.maximum(top.max(axis=0), -bottom.min(axis=0)))[:, 0]
     np.testing.assert_allclose(kernels.orbit_amplitude(xs, fs, h), expected, rtol=1e-15)
     np.testing.assert_allclose(expected, [1.0, 0.2], rtol=1e-4)  # the Hermite peaks: 1 and 0.2
+
+
+@pytest.mark.parametrize("config", ["nose_gear.toml", "tire_saturation.toml", "two_dampers.toml"])
+def test_a_few_points_flow_as_they_do_in_a_batch(config):
+    """Up to four points the flow runs point after point (kernels._few_chunk): bit for bit
+    what the batched loop (_flow_chunk) gives the same points among others."""
+    _, model = load_model(CONFIGS / config)
+    n = model.n_states
+    elements = ElementBatch.from_model(model, 6)
+    laws = kernels.law_arrays(elements, 6)
+    vel = np.linspace(1.0, 3.0, 6)
+    a0 = -model.mass_inverse @ model.stiffness
+    a1 = -model.mass_inverse @ model.stiffness_velocity
+    a = a0[:, :, None] + vel * a1[:, :, None]
+    directions = np.repeat(elements.directions[0][:, :, None], 6, axis=2)
+    directions[:, :, 1] = 0.0  # no element at point 1: the others' states still take 0 * g
+    x0 = np.outer(np.linspace(0.1, 0.4, n), np.ones(6))
+    h = np.full(6, 1e-3)
+    batch = kernels.flow(a, directions, elements.inputs, laws, x0, h, 50, split_kinks=False)
+    few = {"params": laws["params"][..., :3]}
+    alone = kernels.flow(
+        a[..., :3], directions[..., :3], elements.inputs, {**laws, **few}, x0[:, :3], h[:3], 50,
+        split_kinks=False,
+    )  # fmt: skip
+    for together, apart in zip(batch, alone, strict=True):
+        np.testing.assert_array_equal(apart, together[..., :3])
+
+
+def test_a_law_that_blows_up_blows_up_alike_in_a_few_points():
+    """A power damper of exponent 0.5 has an infinite slope at 0: where one point has no
+    damper its state still takes 0 * inf in the batch, and in a few points alike."""
+    _, model = load_model(CONFIGS / "nose_gear.toml")
+    elements = ElementBatch.from_model(model, 5)
+    laws = kernels.law_arrays(elements, 5)
+    laws["codes"] = np.array([kernels.LAW_CODES["power_damper"]])
+    laws["params"][0, 0] = 0.5
+    a = np.repeat((-model.mass_inverse @ model.stiffness)[:, :, None], 5, axis=2)
+    directions = np.repeat(elements.directions[0][:, :, None], 5, axis=2)
+    directions[:, :, 1] = 0.0
+    x0 = np.zeros((model.n_states, 5))
+    h = np.full(5, 1e-3)
+    batch = kernels.flow(a, directions, elements.inputs, laws, x0, h, 4, split_kinks=False)
+    params = {"params": laws["params"][..., :2]}
+    two = kernels.flow(
+        a[..., :2], directions[..., :2], elements.inputs, {**laws, **params}, x0[:, :2], h[:2], 4,
+        split_kinks=False,
+    )  # fmt: skip
+    assert np.isnan(batch[1][..., 1]).any()
+    np.testing.assert_array_equal(two[1], batch[1][..., :2])
+
+
+def test_finite_is_nan_to_num():
+    from shimmy_cli.solvers.shooting import _finite
+
+    x = np.array([[np.nan, np.inf, -np.inf, 1.5, -0.0, 1e308]])
+    np.testing.assert_array_equal(_finite(x), np.nan_to_num(x))
+
+
+def test_a_blown_up_orbit_has_no_compiled_amplitude():
+    xs = np.array([[0.0, 1.0], [np.nan, 2.0], [0.5, 3.0]])
+    fs = np.ones_like(xs)
+    got = kernels.orbit_amplitude(xs, fs, 0.1)
+    assert np.isnan(got[0]) and got[1] == 3.0

@@ -360,12 +360,15 @@ def _tangent(jac: np.ndarray, scale: np.ndarray, previous: np.ndarray | None) ->
     if previous is not None:
         rhs = np.zeros(scale.size)
         rhs[-1] = 1.0
-        try:
-            t = np.linalg.solve(np.vstack([scaled, previous]), rhs)
-        except np.linalg.LinAlgError:
-            t = np.full(scale.size, np.nan)
-        norm = np.linalg.norm(t)
-        if np.isfinite(norm) and norm > 0:
+        with np.errstate(all="ignore"):
+            try:
+                t = np.linalg.solve(np.vstack([scaled, previous]), rhs)
+            except np.linalg.LinAlgError:
+                t = np.full(scale.size, np.nan)
+            norm = np.linalg.norm(t)
+            # a nearly singular border (dG/du of rank below n) gives no null vector: the SVD
+            null = np.abs(scaled @ t).max() <= 1e-8 * np.abs(scaled).max() * norm
+        if np.isfinite(norm) and norm > 0 and t @ previous > 0 and null:
             return t / norm
     _, _, vh = np.linalg.svd(scaled)
     t = vh[-1]

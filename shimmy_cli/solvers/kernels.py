@@ -774,11 +774,10 @@ _FEW_POINTS = 4
 
 
 @_jit
-def _few_rhs(
-    a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, p, y, out, columns
-):  # fmt: skip
-    """d/dt [x | Phi] of point p alone (:func:`_flow_rhs`), y and out (n, n + 1), in the
-    first ``columns`` columns (1: the orbit alone)."""
+def _few_rhs(args, p, y, out, columns):
+    """d/dt [x | Phi] of point p alone (:func:`_flow_rhs`, ``args`` its arrays), y and out
+    (n, n + 1), in the first ``columns`` columns (1: the orbit alone)."""
+    a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, acting = args
     n = y.shape[0]
     for i in range(n):
         for c in range(columns):
@@ -800,9 +799,9 @@ def _few_rhs(
             g = _unit(code, j, p, x, params, ops, consts, stack)
             slope = _unit_slope(code, j, p, x, params, dops, dconsts, stack)
         for i in range(n):
-            d = dirs[j, i, p]
-            if d == 0.0:
+            if not acting[j, i]:  # as _flow_rhs: 0 * inf is NaN at a state others act on
                 continue
+            d = dirs[j, i, p]
             out[i, 0] += d * g
             for c in range(1, columns):
                 sc = 0.0
@@ -830,6 +829,13 @@ def _few_chunk(
     k3 = np.empty((n, c1))
     k4 = np.empty((n, c1))
     tmp = np.empty((n, c1))
+    acting = np.zeros((codes.shape[0], n), dtype=np.bool_)
+    for j in range(codes.shape[0]):
+        for i in range(n):
+            for p in range(p_count):
+                if dirs[j, i, p] != 0.0:
+                    acting[j, i] = True
+    args = (a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, acting)
     for p in range(p_count):
         y[:] = 0.0
         for i in range(n):
@@ -841,33 +847,25 @@ def _few_chunk(
         half = 0.5 * hp
         sixth = hp / 6.0
         for k in range(steps):
-            _few_rhs(
-                a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, p, y, k1, cols
-            )
+            _few_rhs(args, p, y, k1, cols)
             for i in range(n):
                 for c in range(cols):
                     tmp[i, c] = y[i, c] + half * k1[i, c]
-            _few_rhs(
-                a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, p, tmp, k2, cols
-            )
+            _few_rhs(args, p, tmp, k2, cols)
             for i in range(n):
                 for c in range(cols):
                     tmp[i, c] = y[i, c] + half * k2[i, c]
-            _few_rhs(
-                a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, p, tmp, k3, cols
-            )
+            _few_rhs(args, p, tmp, k3, cols)
             for i in range(n):
                 for c in range(cols):
                     tmp[i, c] = y[i, c] + hp * k3[i, c]
-            _few_rhs(
-                a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, p, tmp, k4, cols
-            )
+            _few_rhs(args, p, tmp, k4, cols)
             for i in range(n):
                 fs[k, i, p] = k1[i, 0]
                 for c in range(cols):
                     y[i, c] += (2.0 * (k2[i, c] + k3[i, c]) + k1[i, c] + k4[i, c]) * sixth
                 xs[k + 1, i, p] = y[i, 0]
-        _few_rhs(a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, p, y, k1, cols)
+        _few_rhs(args, p, y, k1, cols)
         for i in range(n):
             x_end[i, p] = y[i, 0]
             f_end[i, p] = k1[i, 0]
@@ -985,8 +983,8 @@ def flow(
 
 @_jit
 def _solve_in_place(matrix, rhs):
-    """rhs := matrix^-1 rhs by Gaussian elimination with partial pivoting (as LAPACK's
-    dgesv); False if a pivot is zero. ``matrix`` is overwritten."""
+    """rhs := matrix^-1 rhs by Gaussian elimination with partial pivoting (LAPACK's pivots,
+    not its rounding); False if a pivot is zero or not finite. ``matrix`` is overwritten."""
     k = rhs.shape[0]
     for col in range(k):
         pivot = col
@@ -1046,6 +1044,7 @@ def _residual_flow(model, u, dv, steps, work):
 
 @_jit
 def _orbit_size(x0, floor):
+    """max |x0| of the first point, at least ``floor``."""
     size = floor
     for i in range(x0.shape[0]):
         size = max(size, abs(x0[i, 0]))
@@ -1058,8 +1057,8 @@ def arclength_newton(model, pred, tangent, scale, dv, tol, floor_tol, iterations
     [G(u); t . (u - pred) / scale] = 0 from ``pred`` with ``steps`` RK4 steps a half period
     (:func:`~shimmy_cli.solvers.continuation._arclength_newton`, the same tests in the same
     order). ``model`` holds A0, A1, the elements' arrays for two points (laws without kinks)
-    and the free coordinates. Returns u, converged, iterations, and the last flow's G, dG/du, Phi and
-    samples and slopes of x."""
+    and the free coordinates. Returns u, converged, iterations, and the last flow's G, dG/du,
+    Phi and samples and slopes of x."""
     n = model[0].shape[0]
     x0 = np.zeros((n, 2))
     work = (x0, np.empty((n, n, 2)), np.empty(2), np.empty((n, 2)), np.empty((n, n, 2)),
@@ -1126,6 +1125,9 @@ def orbit_amplitude(xs, fs, h):
     for i in range(n):
         top = -np.inf
         bottom = np.inf
+        if not (np.all(np.isfinite(xs[:, i])) and np.all(np.isfinite(fs[:, i]))):
+            out[i] = np.nan  # as numpy's: a blown-up orbit has no amplitude
+            continue
         for k in range(xs.shape[0] - 1):
             hi, lo = _hermite_extrema(xs[k, i], xs[k + 1, i], fs[k, i], fs[k + 1, i], h)
             top = max(top, hi)
