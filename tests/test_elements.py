@@ -283,7 +283,9 @@ def test_expression_bounds_are_quick_errors(text):
         Formula(text, "s", {})
     with pytest.raises(ModelError) as info:
         element("expression", expression=text)
-    assert time.perf_counter() - start < 0.5
+    # bounded time, not speed: these are refused in milliseconds, and a limit of 0.5 s failed
+    # once on a loaded CI machine (0.52 s)
+    assert time.perf_counter() - start < 5.0
     assert info.value.key == "elements.e.expression"
     assert len(str(info.value)) < 300  # the text is shortened in the message
 
@@ -295,7 +297,7 @@ def test_expression_within_the_bounds_builds_quickly():
     e = element("expression", expression=text)
     e.describing(np.geomspace(1e-3, 1e3, 200))
     check_slope(e, 1.0)
-    assert time.perf_counter() - start < 1.0
+    assert time.perf_counter() - start < 5.0  # 0.1 s; an exponential derivative takes far more
 
 
 # --------------------------------------------------------------------------- describing functions
