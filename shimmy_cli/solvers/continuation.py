@@ -34,6 +34,7 @@ from shimmy_cli.solvers.shooting import (
     ShootingSettings,
     _flow,
     _half_period_steps,
+    _shared_laws,
 )
 from shimmy_cli.solvers.time_domain import compiled_kernels, hermite_extrema, numpy_seconds
 
@@ -143,15 +144,13 @@ class _Orbits:
         kernels = compiled_kernels(numpy_seconds(2 * steps * (self.n + 1), 4 * steps))
         if kernels is None:
             return None
-        if self._kernel_model is None:
-            laws = kernels.law_arrays(self.elements, 1)
-            two = np.array([0, 0])  # the flow's two points: V and V + dv
+        if self._kernel_model is None:  # the flow's two points: V and V + dv, as in flow()
+            laws = _shared_laws(kernels, self.elements, 2, self._kernel_laws)
             self._kernel_model = (
-                np.ascontiguousarray(self.a0), np.ascontiguousarray(self.a1),
-                np.ascontiguousarray(self.elements.directions[0][:, :, None][:, :, two]),
+                np.ascontiguousarray(self.a0), np.ascontiguousarray(self.a1), laws["directions"],
                 np.ascontiguousarray(self.elements.inputs, dtype=float), laws["codes"],
-                np.ascontiguousarray(laws["params"][:, :, two]), laws["ops"], laws["consts"],
-                laws["dops"], laws["dconsts"], np.array(self.free, dtype=np.int64),
+                laws["params"], laws["ops"], laws["consts"], laws["dops"], laws["dconsts"],
+                np.array(self.free, dtype=np.int64),
             )  # fmt: skip
         return kernels, self._kernel_model
 

@@ -769,6 +769,19 @@ def _split_step(one, y0, theta, h, j, start_beyond, target, fx):
     return part
 
 
+@_jit
+def _acting(dirs):
+    """(E, n): whether element j acts on state i at some point of directions (E, n, P)."""
+    e, n, p_count = dirs.shape
+    acting = np.zeros((e, n), dtype=np.bool_)
+    for j in range(e):
+        for i in range(n):
+            for p in range(p_count):
+                if dirs[j, i, p] != 0.0:
+                    acting[j, i] = True
+    return acting
+
+
 #: Up to this many points (and no kink) the flow runs point after point (:func:`_few_chunk`).
 _FEW_POINTS = 4
 
@@ -798,17 +811,18 @@ def _few_rhs(args, p, y, out, columns):
         else:
             g = _unit(code, j, p, x, params, ops, consts, stack)
             slope = _unit_slope(code, j, p, x, params, dops, dconsts, stack)
+        # every state others act on, as _flow_rhs: there 0 * inf is NaN
         for i in range(n):
-            if not acting[j, i]:  # as _flow_rhs: 0 * inf is NaN at a state others act on
-                continue
-            d = dirs[j, i, p]
-            out[i, 0] += d * g
-            for c in range(1, columns):
-                sc = 0.0
-                for k in range(n):
-                    if inputs[j, k] != 0.0:
-                        sc += inputs[j, k] * y[k, c]
-                out[i, c] += d * (slope * sc)
+            if acting[j, i]:
+                out[i, 0] += dirs[j, i, p] * g
+        for c in range(1, columns):
+            sc = 0.0
+            for k in range(n):
+                if inputs[j, k] != 0.0:
+                    sc += inputs[j, k] * y[k, c]
+            for i in range(n):
+                if acting[j, i]:
+                    out[i, c] += dirs[j, i, p] * (slope * sc)
 
 
 @_jit
@@ -829,12 +843,7 @@ def _few_chunk(
     k3 = np.empty((n, c1))
     k4 = np.empty((n, c1))
     tmp = np.empty((n, c1))
-    acting = np.zeros((codes.shape[0], n), dtype=np.bool_)
-    for j in range(codes.shape[0]):
-        for i in range(n):
-            for p in range(p_count):
-                if dirs[j, i, p] != 0.0:
-                    acting[j, i] = True
+    acting = _acting(dirs)
     args = (a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, acting)
     for p in range(p_count):
         y[:] = 0.0
@@ -898,12 +907,7 @@ def _flow_chunk(
     s = np.empty((e, c1, p_count))
     w = np.empty((e, c1, p_count))
     fx = np.empty(n)
-    acting = np.zeros((e, n), dtype=np.bool_)
-    for j in range(e):
-        for i in range(n):
-            for p in range(p_count):
-                if dirs[j, i, p] != 0.0:
-                    acting[j, i] = True
+    acting = _acting(dirs)
     half = np.empty(p_count)
     sixth = np.empty(p_count)
     for p in range(p_count):

@@ -141,20 +141,8 @@ def _flow(
     n, p = x0.shape
     kernels = compiled_kernels(numpy_seconds(steps * p * (n + 1), 4 * steps))
     if kernels is not None:  # the same arithmetic, compiled
-        if not kernel_laws:
-            laws = kernels.law_arrays(elements, 1)
-            if kernel_laws is not None:
-                kernel_laws.update(laws)
-        else:
-            laws = kernel_laws
         a = a0[:, :, None] + vel * a1[:, :, None]  # A(V) per point, as the kernel's arithmetic
-        wide = laws.get(("points", p))  # the points share the model's directions and laws
-        if wide is None:
-            directions = np.repeat(elements.directions[0][:, :, None], p, axis=2)
-            wide = {**laws, "directions": directions,
-                    "params": np.repeat(laws["params"][..., :1], p, axis=2)}  # fmt: skip
-            if kernel_laws is not None:
-                kernel_laws["points", p] = wide
+        wide = _shared_laws(kernels, elements, p, kernel_laws)
         return kernels.flow(a, wide["directions"], elements.inputs, wide, x0, np.asarray(h), steps)
     y = np.empty((n, n + 1, p))
     y[:, 0], y[:, 1:] = x0, np.eye(n)[:, :, None]
@@ -223,6 +211,26 @@ def _flow(
     f_end = rhs(y)[:, 0]
     fs[steps] = f_end
     return y[:, 0], y[:, 1:], f_end, xs, fs
+
+
+def _shared_laws(kernels, elements: ElementBatch, p: int, kernel_laws: dict | None) -> dict:
+    """The kernels' law arrays of ``elements``' first point, with its directions, for ``p``
+    points that share them (shooting's points share one model); ``kernel_laws``, if given,
+    keeps them for the next call."""
+    if not kernel_laws:
+        laws = kernels.law_arrays(elements, 1)
+        if kernel_laws is not None:
+            kernel_laws.update(laws)
+    else:
+        laws = kernel_laws
+    wide = laws.get(("points", p))
+    if wide is None:
+        directions = np.repeat(elements.directions[0][:, :, None], p, axis=2)
+        wide = {**laws, "directions": directions,
+                "params": np.repeat(laws["params"][..., :1], p, axis=2)}  # fmt: skip
+        if kernel_laws is not None:
+            kernel_laws["points", p] = wide
+    return wide
 
 
 def _kinks(laws: tuple[str, ...], params: list[dict]) -> list[float]:

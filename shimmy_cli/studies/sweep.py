@@ -8,9 +8,9 @@ never an exception that ends the sweep.
 
 The time-domain method runs in fixed-size batches (the same batches whatever the worker
 count, so results do not depend on it), in-process for one worker, one batch or little work
-(:func:`pool_size`), otherwise in a process pool with an explicit start context: ``fork`` on Linux (the workers inherit the
-imported modules instead of importing numpy and scipy again, which halves a 1,000-point
-sweep), ``spawn`` elsewhere.
+(:func:`pool_size`), otherwise in a process pool with an explicit start context: ``fork``
+on Linux (the workers inherit the imported modules instead of importing numpy and scipy
+again, which halves a 1,000-point sweep), ``spawn`` elsewhere.
 """
 
 from __future__ import annotations
