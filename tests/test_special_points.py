@@ -8,8 +8,7 @@ closed form, never from shimmy's output; shimmy's solvers only supply a starting
 On the branch's RK4 map (64 steps per period) the located V was off the ODE's by 1.0e-6 (the
 subcritical fold) and 1.2e-5 to 1.7e-5 (the NS and PD points): RK4's own damping of the
 crossing mode. Points are now located on 8 times the steps (continuation.LOCATE_REFINEMENT)
-and meet 1e-6. On configs/pivot_freeplay.toml the special points near 17 in/s are not there
-at all (the xfail test).
+and meet 1e-6, as does configs/pivot_freeplay.toml's fold near 17 in/s.
 """
 
 from __future__ import annotations
@@ -46,8 +45,9 @@ def shimmy_points(path: Path, steps_per_period: int | None = None) -> list[dict]
         settings = DiagramSettings()
         if steps_per_period:
             settings = DiagramSettings(shooting=ShootingSettings(steps_per_period=steps_per_period))
-        _, special = one_parameter_diagram(model, RANGES[path], settings)
+        rows, special = one_parameter_diagram(model, RANGES[path], settings)
         _diagrams[key] = [s for s in special if s["branch"] > 0 and s["label"] != "HB"]
+        _diagrams[key, "rows"] = rows
     return _diagrams[key]
 
 
@@ -224,21 +224,21 @@ def test_freeplay_reference_branch_above_200_has_no_special_point():
     assert np.abs(k).max() > 0.8  # and nearly neutral towards the Hopf point
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="issue #13 finding: on configs/pivot_freeplay.toml the DOP853 reference (kinks as "
-    "events) has one LP at 16.99607 in/s and no BP. With RK4 steps split at the kinks the "
-    "branch's orbits and multipliers match it (the spurious LPs at 17.22-17.01 and the BP are "
-    "gone), but near the fold Newton converges only linearly (the freeplay spring makes the "
-    "half-period map's entries ~1e5), the corrector crawls, and the branch ends at max_points "
-    "near V = 17.017, before the fold: the LP is not located",
-)
 def test_freeplay_special_points_against_dop853():
+    # the DOP853 reference (kinks as events) has one LP at 16.99607 in/s and no BP; RK4 steps
+    # split at the kinks give the same orbits. dG/dV's difference step is relative to the
+    # point's own V (a step fixed at the branch's start, 6,178 in/s, was 36 ppm of V near the
+    # fold: Newton converged linearly there, crawled, and the branch ended before the fold)
     branch = freeplay_branch()
     points = shimmy_points(FREEPLAY)
     assert [s["label"] for s in points] == ["LP"]
     assert points[0]["V"] == pytest.approx(branch["fold"], rel=1e-6)
+    # traced through it: stable down to the fold, unstable past it, with V rising again
+    cycle = [r for r in _diagrams[(FREEPLAY, None), "rows"] if r["branch"] == 1 and not r["label"]]
+    at = next(i for i, r in enumerate(cycle) if r["V"] > cycle[i - 1]["V"] and i > 1) - 1
+    assert {r["stability"] for r in cycle[: at - 1]} == {"stable"}
+    assert {r["stability"] for r in cycle[at + 1 :]} == {"unstable"}
+    assert len(cycle) - at > 10 and cycle[-1]["V"] > points[0]["V"] * (1 + 1e-3)
 
 
 def test_a_hopf_point_of_a_rest_state_already_unstable_starts_its_own_branch():

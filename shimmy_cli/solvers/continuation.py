@@ -271,7 +271,7 @@ def continue_orbits(
     lo, hi = velocity_range
     x_scale = max(float(np.abs(x0).max()), 1e-300)
     scale = np.concatenate([np.full(n - 1, x_scale), [period, max(hi - lo, 1e-12)]])
-    dv = 1e-7 * max(abs(velocity), 1.0)
+    dv = _velocity_step(velocity)
     branch = Branch()
 
     # the start, corrected at its V
@@ -294,6 +294,7 @@ def continue_orbits(
     while len(branch.V) < settings.max_points:
         corrected = None
         held = orb.plan  # the last branch point's: a rejected trial must not change it
+        dv = _velocity_step(u[-1])
         while step >= settings.min_step:
             orb.plan = held
             pred = u + step * scale * tangent
@@ -341,6 +342,12 @@ def continue_orbits(
             branch.status = "hopf"  # the orbit shrinks back onto the equilibrium
             break
     return branch
+
+
+def _velocity_step(v: float) -> float:
+    """dV of the forward difference dG/dV at V: relative to V itself (a branch from a Hopf
+    point at 6,178 in/s folds near 17 in/s, where that point's dV was 36 ppm of V)."""
+    return 1e-7 * max(abs(v), 1.0)
 
 
 def _record(branch: Branch, orb: _Orbits, u: np.ndarray, out: tuple) -> None:
