@@ -366,6 +366,7 @@ def _continuation_rows(model, engine: str) -> list[dict]:
         rows, _ = one_parameter_diagram(model, (1.0, 1000.0), dense)
         walls.append(time.perf_counter() - start)
     n_dense = sum(r["kind"] == "cycle" and r["label"] == "" for r in rows)
+    yardstick = _auto_rows(model, n_dense, dense) if engine == "numba" else []
     return [
         dict(case="11 continuation", method=f"continuation, branch points ({engine})", points=len(v),
              workers=1, wall_s=wall, points_per_s=len(v) / wall, accuracy=err,
@@ -377,6 +378,82 @@ def _continuation_rows(model, engine: str) -> list[dict]:
              points=n_dense, workers=1, wall_s=float(np.median(walls)),
              points_per_s=n_dense / float(np.median(walls)), accuracy=None,
              ns_per_period_point=None, peak_mb=peak_mb()),
+        *yardstick,
+    ]  # fmt: skip
+
+
+def _auto_rows(model, n_dense: int, dense) -> list[dict]:
+    """The issue's yardstick in the same run: AUTO-07p (bifpy's native path) on the same
+    branch, the paper's gear from its Hopf point to 1,000 in/s in about 100 points, against
+    shimmy's branch alone (the rest state's branch left out, as AUTO's restart leaves it).
+    Nothing where bifpy (it needs gfortran) is not installed."""
+    try:
+        from bifpy import auto
+    except ImportError:
+        return []
+    from shimmy_cli.models.batch import ElementBatch
+    from shimmy_cli.solvers.linear import eigenvalue_crossings
+    from shimmy_cli.studies.diagram import _branch_from_hopf
+
+    elements = ElementBatch.from_model(model, 1)
+    if elements.laws != ("quadratic_damper",):
+        return []
+    n = model.n_states
+    a0 = (-model.mass_inverse @ model.stiffness).tolist()
+    a1 = (-model.mass_inverse @ model.stiffness_velocity).tolist()
+    d, c = elements.directions[0, 0].tolist(), elements.inputs[0].tolist()
+
+    def field(state, parameters):  # x' = A(V) x + d s|s|, s = c . x: the paper's Eq. 3
+        s = sum(c[k] * state[k] for k in range(n))
+        return [
+            sum((a0[i][k] + parameters[0] * a1[i][k]) * state[k] for k in range(n))
+            + d[i] * s * abs(s)
+            for i in range(n)
+        ]
+
+    def start(state, parameters, t):
+        for k in range(n):
+            state[k] = 0.0
+        parameters[0] = 100.0
+
+    common = dict(ndim=n, npar=1, ilp=1, a0=-1e300, a1=1e300, epsl=1e-8, epsu=1e-8, epss=1e-6,
+                  jac=0, iid=0, iplt=0, rl0=1.0, rl1=1000.0)  # fmt: skip
+    rest = auto.run(field, start, dict(common, ips=auto.IPS_EQUILIBRIUM, nmx=200, isp=1, ds=1.0,
+                    dsmin=1e-3, dsmax=50.0), icu=[1], transpile=True)  # fmt: skip
+    hopf = next(p for b in rest.branches for p in b.points
+                if p.point_type == auto.PointType.HOPF_BIFURCATION)  # fmt: skip
+    orbits = dict(common, ips=auto.IPS_PERIODIC_ORBIT, nmx=150, ntst=20, ncol=4, iad=3, isp=2,
+                  mxbf=10, iads=1, itmx=9, itnw=5, nwtn=3, ds=1.0, dsmin=1e-4, dsmax=20.0)  # fmt: skip
+
+    def branch(settings: dict):
+        return auto.restart(field, settings, hopf, icu=[1, auto.PERIOD_INDEX], transpile=True,
+                            isw=auto.ISW_HOPF_TO_PERIODIC_ORBIT)  # fmt: skip
+
+    branch(orbits)  # the native executable built once
+    crossing = next(c for c in eigenvalue_crossings(model, (1.0, 1000.0), 2001) if c.kind == "hopf")
+    ours, theirs, fixed = [], [], []
+    for _ in range(5):  # in turn: the machine's load changes alike for both
+        start_t = time.perf_counter()
+        _branch_from_hopf(model, crossing, (1.0, 1000.0), dense)
+        ours.append(time.perf_counter() - start_t)
+        start_t = time.perf_counter()
+        result = branch(orbits)
+        theirs.append(time.perf_counter() - start_t)
+        start_t = time.perf_counter()
+        branch(dict(orbits, nmx=2))  # the call's own cost: its process, files and parsing
+        fixed.append(time.perf_counter() - start_t)
+    n_auto = sum(len(b.points) for b in result.branches)
+    row = dict(case="11 continuation", workers=1, accuracy=None, ns_per_period_point=None,
+               peak_mb=peak_mb())  # fmt: skip
+    return [
+        dict(row, method="V0 to 1,000 in/s, max_step 0.1, the branch alone, median of 5 (numba)",
+             points=n_dense, wall_s=float(np.median(ours)),
+             points_per_s=n_dense / float(np.median(ours))),
+        dict(row, method="AUTO-07p (bifpy, native), the same branch, NTST 20, median of 5",
+             points=n_auto, wall_s=float(np.median(theirs)),
+             points_per_s=n_auto / float(np.median(theirs))),
+        dict(row, method="AUTO-07p, a 2-point run (the call's fixed cost), median of 5",
+             points=2, wall_s=float(np.median(fixed)), points_per_s=2 / float(np.median(fixed))),
     ]  # fmt: skip
 
 
