@@ -345,7 +345,8 @@ def _chunk(
             for i in range(1, n):
                 for p in range(p_count):
                     q[r, p] += rows[r, i, p] * z[i, p]
-        _laws(codes, params, ops, consts, stack, q, 0, z, n)
+        # row 0 as an int64: a literal 0 would compile _laws a second time
+        _laws(codes, params, ops, consts, stack, q, e - e, z, n)
         for i in range(n):
             for p in range(p_count):
                 d[i, p] = q[4 * e + i, p]
@@ -728,11 +729,11 @@ _SPLIT_ATTEMPTS = 5
 
 @_jit
 def _split_step(one, y0, theta, h, j, start_beyond, target, fx):
-    """The step of one point (``one``: its arrays, views of a single point; y0 (n, n + 1, 1))
-    in two parts, at the fraction theta where element j's input reaches the kink at
-    ``target``, each part with the law held on its side; theta is corrected by Newton's
-    method until the first part ends on the kink (the estimate from the unsplit step is
-    only as good as that step)."""
+    """The step of one point (``one``: C-ordered copies of its arrays; y0 (n, n + 1, 1)) in
+    two parts, at the fraction theta where element j's input reaches the kink at ``target``,
+    each part with the law held on its side; theta is corrected by Newton's method until the
+    first part ends on the kink (the estimate from the unsplit step is only as good as that
+    step)."""
     a, dirs, inputs, codes, locked, ops, consts, _, _, stack, _ = one
     n, c1 = y0.shape[0], y0.shape[1]
     e = codes.shape[0]
@@ -755,7 +756,8 @@ def _split_step(one, y0, theta, h, j, start_beyond, target, fx):
             reached += inputs[j, k] * part[k, 0, 0]
         if abs(reached - target) <= 1e-13 * abs(target) or attempt == _SPLIT_ATTEMPTS - 1:
             break
-        _field_x(a, dirs, inputs, codes, locked, ops, consts, stack, part, 0, fx)
+        # point 0, as an int64 and not the literal 0 (which would compile _field_x again)
+        _field_x(a, dirs, inputs, codes, locked, ops, consts, stack, part, y0.shape[2] - 1, fx)
         rate = 0.0
         for k in range(n):
             rate += inputs[j, k] * fx[k]
@@ -925,7 +927,8 @@ def _flow_chunk(
             for p in range(p_count):
                 theta, j, start_beyond, target = _kink_fraction(args, before, y, k1, h[p], p, fx)
                 if theta > 0.0:
-                    one = (a[:, :, p : p + 1], dirs[:, :, p : p + 1], inputs, codes,
+                    # copies: C-ordered as args' arrays, so that the callees compile once
+                    one = (a[:, :, p : p + 1].copy(), dirs[:, :, p : p + 1].copy(), inputs, codes,
                            params[:, :, p : p + 1].copy(), ops, consts, dops, dconsts, stack,
                            acting)  # fmt: skip
                     part = _split_step(one, before[:, :, p : p + 1].copy(), theta, h[p], j,
@@ -1036,8 +1039,9 @@ def _residual_flow(model, u, dv, steps, work):
             a[i, k, 1] = a0[i, k] + (v + dv) * a1[i, k]
     h[0] = 0.5 * u[n - 1] / steps
     h[1] = h[0]
+    # the second point's orbit alone, from an int64 1 (a literal 1 would compile it again)
     _few_chunk(a, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps,
-               x_end, phi, f_end, xs, fs, 1)  # fmt: skip
+               x_end, phi, f_end, xs, fs, x0.shape[1] - 1)  # fmt: skip
     for i in range(n):
         g[i] = x_end[i, 0] + x0[i, 0]
         for c in range(n - 1):
