@@ -480,6 +480,59 @@ def _fold_text(fold: Any, velocity: str | None = None) -> str:
     return f"a stable and an unstable cycle meet between V = {lo:g} and {hi:g}{unit}"
 
 
+def _diagram_written(
+    debug: bool, run: Callable[[], tuple[Any, ...]], cfg: Any, out: Path, out_fmt: str,
+    config: Path, start: float,
+) -> tuple[Any, ...]:  # fmt: skip
+    """``shimmy continue``'s diagram computed and written, a signal meanwhile ending it with
+    the sweep's codes and nothing at ``out`` unless the table is whole."""
+    import time
+
+    try:
+        frame, special, used = _guarded(debug, run, interrupts=False)
+    except KeyboardInterrupt as exc:
+        code, name = _signal_code(exc)
+        typer.echo(f"interrupted ({name}): nothing was written to {out}", err=True)
+        raise typer.Exit(code) from None
+    wall = time.perf_counter() - start
+
+    def save() -> Path:
+        import numpy
+        import scipy
+
+        from shimmy_cli.io.table import write_table
+
+        metadata = {
+            "table": "continuation",
+            "shimmy_version": __version__,
+            "numpy_version": numpy.__version__,
+            "scipy_version": scipy.__version__,
+            "config_file": str(config),
+            "config": cfg.model_dump(mode="json"),
+            **used,
+            "special_points": special,
+            "units": _table_units(cfg, frame.columns),
+        }
+        return write_table(frame, out, out_fmt, metadata)
+
+    from shimmy_cli.io.atomic import signals_deferred
+
+    finished: list[Path] = []
+    try:
+        with signals_deferred():  # a signal now is held until the table is whole
+            finished.append(_guarded(debug, save))
+    except KeyboardInterrupt as exc:
+        code, name = _signal_code(exc)
+        done = (
+            f"the table was complete: wrote {len(frame)} rows to {finished[0]}"
+            if finished
+            else f"nothing was written to {out}"
+        )
+        typer.echo(f"interrupted ({name}) while writing the table; {done}", err=True)
+        raise typer.Exit(code) from None
+    return frame, special, used, wall, finished[0]
+
+
 def _interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
     """The KeyboardInterrupt an exception was raised while handling, if any."""
     seen: set[int] = set()
@@ -630,29 +683,17 @@ def continue_branches(
 
         return diagram_table(cfg, model, str(config), second, pair)
 
-    frame, special, used = _guarded(debug, run)
-    wall = time.perf_counter() - start
-
-    def save() -> Path:
-        import numpy
-        import scipy
-
-        from shimmy_cli.io.table import write_table
-
-        metadata = {
-            "table": "continuation",
-            "shimmy_version": __version__,
-            "numpy_version": numpy.__version__,
-            "scipy_version": scipy.__version__,
-            "config_file": str(config),
-            "config": cfg.model_dump(mode="json"),
-            **used,
-            "special_points": special,
-            "units": _table_units(cfg, frame.columns),
-        }
-        return write_table(frame, out, out_fmt, metadata)
-
-    written = _guarded(debug, save)
+    previous = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    _last_signal.clear()
+    signal.signal(signal.SIGTERM, _terminate)  # as for sweeps: SIGTERM stops it as Ctrl-C does
+    signal.signal(signal.SIGINT, _interrupt)
+    try:
+        frame, special, used, wall, written = _diagram_written(
+            debug, run, cfg, out, out_fmt, config, start
+        )
+    finally:
+        signal.signal(signal.SIGTERM, previous[0])
+        signal.signal(signal.SIGINT, previous[1])
     if not quiet:
         from shimmy_cli.io.units import model_units
 

@@ -199,3 +199,33 @@ def test_large_orbits_of_the_subcritical_branch_are_orbits_under_dop853():
         )
         # the symmetric orbit: x(T/2) = -x(0)
         assert np.abs(sol.y[:, -1] + x0).max() <= 1e-5 * np.abs(x0).max(), v[i]
+
+
+def test_a_branch_stopped_short_says_where_and_why_and_the_table_is_written(tmp_path):
+    config = tmp_path / "short.toml"
+    config.write_text(
+        (CONFIGS / "pivot_freeplay.toml").read_text() + "\n[continuation]\nmax_points = 10\n"
+    )
+    out = tmp_path / "short.csv"
+    r = runner.invoke(app, ["continue", str(config), "-o", str(out)])
+    assert r.exit_code == 0, r.stderr
+    table = pd.read_csv(out)
+    cycle = table[table["kind"] == "cycle"]
+    assert (cycle["label"].isna()).sum() == 10  # the ten points it has, written
+    last = cycle.iloc[-1]
+    assert last["status"] == "not_converged" and "max_points" in last["reason"]
+    assert f"branch 1 stops at V = {last['V']:.6g}" in r.stderr
+    assert (cycle.iloc[:-1]["status"] == "ok").all()
+
+
+def test_a_branch_whose_newton_fails_is_a_row_with_its_reason():
+    from shimmy_cli.solvers.continuation import ContinuationSettings
+    from shimmy_cli.studies.diagram import DiagramSettings
+
+    _, model = load_model(CONFIGS / "nose_gear.toml")
+    impossible = DiagramSettings(continuation=ContinuationSettings(tol=1e-300))  # below rounding
+    rows, special = one_parameter_diagram(model, (1.0, 1000.0), impossible)
+    cycle = [r for r in rows if r["kind"] == "cycle"]
+    assert cycle[-1]["status"] == "not_converged" and "Newton" in cycle[-1]["reason"]
+    assert [(s["label"], s["branch"]) for s in special] == [("HB", 0)]
+    assert {r["status"] for r in rows if r["kind"] == "equilibrium"} == {"ok"}

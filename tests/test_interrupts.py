@@ -195,3 +195,25 @@ def test_an_error_raised_while_ctrl_c_unwinds_is_still_an_interrupt():
     assert caught.value.exit_code == 130
     with pytest.raises(KeyboardInterrupt):
         _guarded(False, work, interrupts=False)
+
+
+@pytest.mark.parametrize(
+    "sig, code, name", [(signal.SIGINT, 130, "SIGINT"), (signal.SIGTERM, 143, "SIGTERM")]
+)
+def test_interrupted_continue_leaves_nothing_at_the_output(tmp_path, sig, code, name):
+    # a branch of 100,000 points (pivot_freeplay's, past its fold) runs for many minutes
+    config = tmp_path / "long.toml"
+    config.write_text(
+        (CONFIGS / "pivot_freeplay.toml").read_text() + "\n[continuation]\nmax_points = 100000\n"
+    )
+    out = tmp_path / "diagram.parquet"
+    cmd = [sys.executable, "-m", "shimmy_cli", "continue", str(config), "-o", str(out)]
+    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+    time.sleep(6.0)  # past the imports and the rest state (about 2 s): inside the branch
+    assert proc.poll() is None, "the diagram ended before it could be interrupted"
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == code, err
+    assert f"interrupted ({name}): nothing was written to {out}" in err
+    assert "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["long.toml"]
