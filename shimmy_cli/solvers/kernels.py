@@ -917,8 +917,11 @@ def _flow_chunk(
         sixth[p] = h[p] / 6.0
     args = (a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, acting)
     for k in range(steps):
-        if kinked:
-            before[:] = y
+        if kinked:  # loops, not before[:] = y: numba's slice assignment costs seconds to compile
+            for i in range(n):
+                for c in range(c1):
+                    for p in range(p_count):
+                        before[i, c, p] = y[i, c, p]
         _flow_step(args, y, h, half, sixth, k1, k2, k3, k4, tmp, s, w)
         for i in range(n):
             for p in range(p_count):
@@ -933,7 +936,9 @@ def _flow_chunk(
                            acting)  # fmt: skip
                     part = _split_step(one, before[:, :, p : p + 1].copy(), theta, h[p], j,
                                        start_beyond, target, fx)  # fmt: skip
-                    y[:, :, p] = part[:, :, 0]
+                    for i in range(n):
+                        for c in range(c1):
+                            y[i, c, p] = part[i, c, 0]
         for i in range(n):
             for p in range(p_count):
                 xs[k + 1, i, p] = y[i, 0, p]
