@@ -267,3 +267,32 @@ def test_no_orbit_of_nonzero_amplitude_exactly_at_v0():
     r = shoot(model, np.full(2, 100.0), np.array([[0.0, 1e-9], [0.0, 1e-6]]), np.full(2, 2 * np.pi))
     assert not r.converged.any()
     assert all("nearly neutral" in reason or "collapsed" in reason for reason in r.reason)
+
+
+@pytest.mark.parametrize("config", sorted(p.name for p in CONFIGS.glob("*.toml")))
+def test_one_point_plan_equals_the_batched_plan(config):
+    # continuation's step plan of one orbit (Python floats, one eigenvalue call) against the
+    # batched numpy plan shooting takes, over V, T and orbit sizes from 1e-6 to 1e4 (and
+    # none, an infinite and a NaN one)
+    from shimmy_cli.models.batch import ElementBatch
+    from shimmy_cli.models.build import load_model
+    from shimmy_cli.solvers.linear import neutral_mode_count
+    from shimmy_cli.solvers.shooting import OnePointPlan, _half_period_steps
+
+    cfg, model = load_model(CONFIGS / config)
+    settings, elements = ShootingSettings(), ElementBatch.from_model(model, 1)
+    lo, hi = cfg.critical_speed.velocity_range
+    neutral = neutral_mode_count(model, np.array([lo]))
+    plan = OnePointPlan(model, settings, elements, neutral)
+    rng = np.random.default_rng(7)
+    sizes = [None, np.full(model.n_states, np.inf), np.full(model.n_states, np.nan)]
+    sizes += [np.exp(rng.uniform(-14, 9, model.n_states)) for _ in range(57)]
+    for amplitude in sizes:
+        v = float(np.exp(rng.uniform(np.log(max(lo, 1e-3)), np.log(hi))))
+        t = float(np.exp(rng.uniform(np.log(1e-3), np.log(10.0))))
+        with np.errstate(all="ignore"):  # the batched plan's inf and NaN orbits warn
+            batched = _half_period_steps(
+                model, np.array([v]), np.array([t]), settings, elements, neutral,
+                None if amplitude is None else amplitude[None, :],
+            )  # fmt: skip
+        assert plan.half_period_steps(v, t, amplitude) == int(batched[0]), (v, t, amplitude)

@@ -31,6 +31,7 @@ from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.linear import neutral_mode_count
 from shimmy_cli.solvers.shooting import (
+    OnePointPlan,
     ShootingSettings,
     _flow,
     _half_period_steps,
@@ -128,7 +129,7 @@ class _Orbits:
         self.elements = ElementBatch.from_model(model, 1)
         self._elements2 = self.elements.take(np.array([0, 0]))  # the flow's two points
         self.free = [k for k in range(self.n) if k != self.m]
-        self._neutral: int | None = None  # free coordinates: a property of the model
+        self._plan: OnePointPlan | None = None  # the step plan (its free coordinates counted)
         self._amplitude: np.ndarray | None = None  # the last flow's max |x|: the orbit's size
         self._kernel_laws: dict = {}
         self.plan: int | None = None  # the step plan of the last corrected point
@@ -173,14 +174,10 @@ class _Orbits:
         """RK4 steps over half a period at u: the sweep's shooting takes the same there,
         and along a large orbit (the last flow's) what a law's slope needs."""
         _, t, v = self.unpack(u)
-        if self._neutral is None:
-            self._neutral = neutral_mode_count(self.model, np.array([v]))
-        amplitude = None if self._amplitude is None else self._amplitude[None, :]
-        steps = _half_period_steps(
-            self.model, np.array([v]), np.array([t]), self.shooting, self.elements,
-            self._neutral, amplitude,
-        )  # fmt: skip
-        return int(steps[0]) * self.refinement
+        if self._plan is None:
+            neutral = neutral_mode_count(self.model, np.array([v]))
+            self._plan = OnePointPlan(self.model, self.shooting, self.elements, neutral)
+        return self._plan.half_period_steps(v, t, self._amplitude) * self.refinement
 
     def flow(self, u: np.ndarray, dv: float, steps: int | None = None) -> tuple[np.ndarray, ...]:
         """G(u), dG/du (n x (n + 1)), -Phi and the orbit's samples, at u and V + dv for dG/dV
@@ -479,11 +476,18 @@ def _arclength_newton(
 
 
 def _outside(kappa: np.ndarray) -> dict[str, int]:
-    """How many nontrivial kappa lie outside the unit circle: real negative, complex."""
-    k = _nontrivial(kappa)
-    real = np.abs(k.imag) <= 1e-7 * np.maximum(np.abs(k), 1e-300)
-    out = np.abs(k) > 1.0
-    return {"BP": int(np.sum(out & real & (k.real < 0))), "NS": int(np.sum(out & ~real))}
+    """How many nontrivial kappa lie outside the unit circle: real negative, complex (in
+    Python numbers: a point's few multipliers cost numpy more to enter than to count)."""
+    k = kappa.tolist()
+    del k[min(range(len(k)), key=lambda i: abs(k[i] - 1.0))]  # _nontrivial
+    counts = {"BP": 0, "NS": 0}
+    for z in k:
+        if abs(z) > 1.0:
+            if abs(z.imag) > 1e-7 * max(abs(z), 1e-300):
+                counts["NS"] += 1
+            elif z.real < 0:
+                counts["BP"] += 1
+    return counts
 
 
 def _test(kappa: np.ndarray, label: str) -> float:

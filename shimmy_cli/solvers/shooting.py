@@ -22,6 +22,7 @@ Asymmetric orbits (which come in pairs x, -x) are not sought.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,7 @@ from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.harmonic_balance import harmonic_balance
 from shimmy_cli.solvers.linear import margin_of, neutral_mode_count
 from shimmy_cli.solvers.time_domain import (
+    DISCRETIZATION_TOLERANCE,
     KINK_REFINEMENT,
     MAX_GROUP,
     compiled_kernels,
@@ -656,6 +658,72 @@ def _half_period_steps(
     neutral = neutral_mode_count(model, vel) if neutral is None else neutral
     group = _groups(model, vel, period, settings, elements, neutral, amplitude)
     return settings.steps_per_period * group // 2
+
+
+def _ceil(x: float) -> float:
+    """np.ceil of a float: NaN and inf as they are."""
+    return float(math.ceil(x)) if math.isfinite(x) else x
+
+
+class OnePointPlan:
+    """:func:`_half_period_steps` of one point at a time, (V, T) and an orbit's amplitude,
+    for continuation's one orbit a step: the same matrices, one eigenvalue call, the rest in
+    Python floats (a quarter of the batched numpy's cost at one point; tests hold the two
+    equal)."""
+
+    def __init__(
+        self, model: ShimmyModel, settings: ShootingSettings, elements: ElementBatch, neutral: int
+    ) -> None:
+        minv = model.mass_inverse
+        self.model, self.minv, self.neutral = model, minv, neutral
+        self.raw_differs = not np.array_equal(model.linear_stiffness, model.stiffness)
+        self.terms = [
+            (e, np.abs(e.input), np.outer(minv @ e.output, e.input)) for e in model.elements
+        ]
+        refine = max(
+            KINK_REFINEMENT if elements.kinked else 1, STEEP_REFINEMENT if elements.steep else 1
+        )
+        self.minimum = float(settings.steps_per_period * refine)
+        self.steps_per_period = settings.steps_per_period
+
+    def half_period_steps(
+        self, velocity: float, period: float, amplitude: np.ndarray | None
+    ) -> int:
+        k_v = velocity * self.model.stiffness_velocity
+        a = -self.minv @ (self.model.linear_stiffness + k_v)  # state_matrix, raw_state_matrix
+        raw = -self.minv @ (self.model.stiffness + k_v) if self.raw_differs else a
+        matrices = [a, raw] if self.raw_differs else [a]
+        if amplitude is not None:  # _orbit_jacobian of one orbit
+            jac = raw
+            with np.errstate(all="ignore"):  # a blown-up orbit's inf and NaN: _finite below
+                for e, weights, outer in self.terms:
+                    slope = _finite(e.slope((amplitude @ weights) * _FRACTIONS))
+                    jac = jac - slope[np.argmax(np.abs(slope))] * outer
+            matrices.append(_finite(jac))
+        s = np.linalg.eigvals(np.stack(matrices))
+        if not self.raw_differs:  # raw is a: its eigenvalues are a's
+            s = np.concatenate([s[:1], s])
+        growth = abs(float(margin_of(s[0], self.neutral)))
+        # steps_for_accuracy in floats, NaN and inf as numpy has them
+        omega = 2 * math.pi / period if period != 0 else math.inf
+        base = 144.0 * DISCRETIZATION_TOLERANCE * growth / omega
+        theta = base**0.2 if base >= 0 else math.nan
+        needed = _ceil(2 * math.pi / theta if theta != 0 else math.inf)
+        per_period = self.minimum if math.isnan(needed) else needed
+        per_period = min(max(per_period, self.minimum), 64 * self.minimum)
+        radius = max(float(np.abs(s[0]).max()), float(np.abs(s[1]).max()))
+        cap = _ceil(radius * abs(period))  # np.maximum: NaN wins
+        per_period = cap if math.isnan(cap) else max(per_period, cap)
+        if amplitude is not None:  # np.fmax: NaN loses
+            orbit = _ceil(float(np.abs(s[2]).max()) * period)
+            per_period = orbit if math.isnan(per_period) else per_period
+            per_period = per_period if math.isnan(orbit) else max(per_period, orbit)
+        ratio = per_period / self.steps_per_period - 1e-9  # _group_of: NaN -> 1, clipped
+        if math.isnan(ratio) or ratio <= 0:
+            group = 1.0
+        else:
+            group = min(max(2.0 ** _ceil(math.log2(ratio)), 1.0), 2.0**MAX_GROUP)
+        return int(self.steps_per_period * int(group) // 2)
 
 
 def _at_damper_coefficient(model: ShimmyModel, damper_coefficient: float | None) -> ShimmyModel:
