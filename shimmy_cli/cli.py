@@ -395,29 +395,13 @@ def sweep(
         metadata = sweep_metadata(cfg, model, plan, frame, str(config), n_workers)
         return write_table(frame, out, out_fmt, metadata)
 
-    from shimmy_cli.io.atomic import signals_deferred
-
-    finished: list[Path] = []
-    try:
-        # a signal now is held until the table is whole and the checkpoints gone: both
-        # signals finish the new table, and the message says so
-        with signals_deferred():
-            finished.append(_guarded(debug, save))
-            if checkpoint is not None:
-                checkpoint.remove()
-    except KeyboardInterrupt as exc:
-        code, name = _signal_code(exc)
-        done = (
-            f"the table was complete: wrote {len(frame)} rows to {finished[0]}"
-            if finished
-            else f"nothing was written to {out}"
+    try:  # the checkpoints go only once the table is whole
+        written = _written_whole(
+            debug, save, len(frame), out, checkpoint.remove if checkpoint is not None else None
         )
-        typer.echo(f"interrupted ({name}) while writing the table; {done}", err=True)
-        raise typer.Exit(code) from None
     finally:
         signal.signal(signal.SIGTERM, previous)
         signal.signal(signal.SIGINT, previous_int)
-    written = finished[0]
     failed = int(frame.status.isin(["not_converged", "diverged"]).sum())
     from shimmy_cli.io.units import model_units
 
@@ -515,22 +499,33 @@ def _diagram_written(
         }
         return write_table(frame, out, out_fmt, metadata)
 
+    return frame, special, used, wall, _written_whole(debug, save, len(frame), out)
+
+
+def _written_whole(
+    debug: bool, save: Callable[[], Path], rows: int, out: Path,
+    then: Callable[[], None] | None = None,
+) -> Path:  # fmt: skip
+    """``save()`` (and ``then()``) with SIGINT and SIGTERM held until the table is whole: a
+    signal meanwhile finishes it, then exits with the signal's code, saying so."""
     from shimmy_cli.io.atomic import signals_deferred
 
     finished: list[Path] = []
     try:
-        with signals_deferred():  # a signal now is held until the table is whole
+        with signals_deferred():
             finished.append(_guarded(debug, save))
+            if then is not None:
+                then()
     except KeyboardInterrupt as exc:
         code, name = _signal_code(exc)
         done = (
-            f"the table was complete: wrote {len(frame)} rows to {finished[0]}"
+            f"the table was complete: wrote {rows} rows to {finished[0]}"
             if finished
             else f"nothing was written to {out}"
         )
         typer.echo(f"interrupted ({name}) while writing the table; {done}", err=True)
         raise typer.Exit(code) from None
-    return frame, special, used, wall, finished[0]
+    return finished[0]
 
 
 def _interrupt_behind(exc: BaseException) -> KeyboardInterrupt | None:
