@@ -7,13 +7,15 @@ Heavy modules are imported inside the commands so that ``shimmy --version`` star
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import signal
 import sys
+import threading
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
@@ -349,59 +351,52 @@ def sweep(
     if reused and not quiet:
         typer.echo(f"resuming: {reused} finished batches in {partial}", err=True)
     start = time.perf_counter()
-    previous = signal.getsignal(signal.SIGTERM)
-    previous_int = signal.getsignal(signal.SIGINT)
-    _last_signal.clear()
-    signal.signal(signal.SIGTERM, _terminate)  # until the table is written, SIGTERM is Ctrl-C
-    signal.signal(signal.SIGINT, _interrupt)  # the same, remembering which came last
-    try:
-        points = plan.n_points * len(models)
-        with _ProgressReporter(quiet, points, len(plan.methods)) as progress:
+    with _signals_stop_the_run():  # until the table is written, SIGTERM is Ctrl-C
+        try:
+            points = plan.n_points * len(models)
+            with _ProgressReporter(quiet, points, len(plan.methods)) as progress:
 
-            def run() -> Any:
-                from shimmy_cli.studies.sweep import run_study, run_sweep
+                def run() -> Any:
+                    from shimmy_cli.studies.sweep import run_study, run_sweep
 
-                if sets is None:
-                    return run_sweep(model, plan, n_workers, progress, checkpoint)
-                return run_study(
-                    cfg, models, sets.names, sets.values, n_workers, chosen, str(config),
-                    progress, checkpoint, plan.scheduler,
-                )  # fmt: skip
+                    if sets is None:
+                        return run_sweep(model, plan, n_workers, progress, checkpoint)
+                    return run_study(
+                        cfg, models, sets.names, sets.values, n_workers, chosen, str(config),
+                        progress, checkpoint, plan.scheduler,
+                    )  # fmt: skip
 
-            frame = _guarded(debug, run, interrupts=False)
-    except KeyboardInterrupt as exc:
-        code, name = _signal_code(exc)
-        kept = (
-            f"{len(list(partial.rglob('batch_*.npz')))} finished batches are kept in {partial}; "
-            if partial is not None and partial.exists()
-            else ""
-        )
-        import shlex
+                frame = _guarded(debug, run, interrupts=False)
+        except KeyboardInterrupt as exc:
+            code, name = _signal_code(exc)
+            kept = (
+                f"{len(list(partial.rglob('batch_*.npz')))} finished batches are kept in {partial}; "
+                if partial is not None and partial.exists()
+                else ""
+            )
+            import shlex
 
-        args = shlex.join(sys.argv[1:] if "--resume" in sys.argv else [*sys.argv[1:], "--resume"])
-        typer.echo(
-            f"interrupted ({name}): {kept}nothing was written to {out}. Resume with: shimmy {args}",
-            err=True,
-        )
-        signal.signal(signal.SIGTERM, previous)
-        signal.signal(signal.SIGINT, previous_int)
-        raise typer.Exit(code) from None
-    wall = time.perf_counter() - start
+            args = shlex.join(
+                sys.argv[1:] if "--resume" in sys.argv else [*sys.argv[1:], "--resume"]
+            )
+            typer.echo(
+                f"interrupted ({name}): {kept}nothing was written to {out}. Resume with: shimmy {args}",
+                err=True,
+            )
+            raise typer.Exit(code) from None
+        wall = time.perf_counter() - start
 
-    def save() -> Path:
-        from shimmy_cli.api import sweep_metadata
-        from shimmy_cli.io.table import write_table
+        def save() -> Path:
+            from shimmy_cli.api import sweep_metadata
+            from shimmy_cli.io.table import write_table
 
-        metadata = sweep_metadata(cfg, model, plan, frame, str(config), n_workers)
-        return write_table(frame, out, out_fmt, metadata)
+            metadata = sweep_metadata(cfg, model, plan, frame, str(config), n_workers)
+            return write_table(frame, out, out_fmt, metadata)
 
-    try:  # the checkpoints go only once the table is whole
+        # the checkpoints go only once the table is whole
         written = _written_whole(
             debug, save, len(frame), out, checkpoint.remove if checkpoint is not None else None
         )
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-        signal.signal(signal.SIGINT, previous_int)
     failed = int(frame.status.isin(["not_converged", "diverged"]).sum())
     from shimmy_cli.io.units import model_units
 
@@ -500,6 +495,31 @@ def _diagram_written(
         return write_table(frame, out, out_fmt, metadata)
 
     return frame, special, used, wall, _written_whole(debug, save, len(frame), out)
+
+
+@contextlib.contextmanager
+def _signals_stop_the_run() -> Iterator[None]:
+    """Within the block SIGTERM and SIGINT raise (``_Terminated``, KeyboardInterrupt), the
+    last one remembered for the exit code; outside the main thread, where handlers cannot be
+    set, the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _last_signal.clear()
+    # a handler installed outside Python reads as None and could not be put back: leave it
+    previous = {
+        sig: handler
+        for sig in (signal.SIGTERM, signal.SIGINT)
+        if (handler := signal.getsignal(sig)) is not None
+    }
+    for sig, handler in ((signal.SIGTERM, _terminate), (signal.SIGINT, _interrupt)):
+        if sig in previous:
+            signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _written_whole(
@@ -678,17 +698,10 @@ def continue_branches(
 
         return diagram_table(cfg, model, str(config), second, pair)
 
-    previous = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
-    _last_signal.clear()
-    signal.signal(signal.SIGTERM, _terminate)  # as for sweeps: SIGTERM stops it as Ctrl-C does
-    signal.signal(signal.SIGINT, _interrupt)
-    try:
+    with _signals_stop_the_run():  # as for sweeps: SIGTERM stops it as Ctrl-C does
         frame, special, used, wall, written = _diagram_written(
             debug, run, cfg, out, out_fmt, config, start
         )
-    finally:
-        signal.signal(signal.SIGTERM, previous[0])
-        signal.signal(signal.SIGINT, previous[1])
     if not quiet:
         from shimmy_cli.io.units import model_units
 

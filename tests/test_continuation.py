@@ -226,6 +226,33 @@ def test_a_branch_whose_newton_fails_is_a_row_with_its_reason():
     impossible = DiagramSettings(continuation=ContinuationSettings(tol=1e-300))  # below rounding
     rows, special = one_parameter_diagram(model, (1.0, 1000.0), impossible)
     cycle = [r for r in rows if r["kind"] == "cycle"]
-    assert cycle[-1]["status"] == "not_converged" and "Newton" in cycle[-1]["reason"]
+    assert cycle[-1]["status"] == "not_converged"
+    assert cycle[-1]["reason"] == "Newton failed at the start"
     assert [(s["label"], s["branch"]) for s in special] == [("HB", 0)]
     assert {r["status"] for r in rows if r["kind"] == "equilibrium"} == {"ok"}
+
+
+def test_continue_and_sweep_run_outside_the_main_thread(tmp_path):
+    # a thread cannot set signal handlers: the commands run there without them
+    import threading
+
+    sweep = tmp_path / "small.toml"
+    sweep.write_text(
+        (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]
+        + "[sweep]\nvelocity = { start = 300.0, stop = 400.0, num = 2 }\nmethods = ['shooting']\n"
+    )
+    commands = {
+        "continue": ["continue", str(CONFIGS / "subcritical.toml"), "-o", str(tmp_path / "d.csv")],
+        "sweep": ["sweep", str(sweep), "-o", str(tmp_path / "s.csv")],
+    }
+    results = {}
+
+    def run(name: str) -> None:
+        results[name] = runner.invoke(app, [*commands[name], "-q"])
+
+    for name in commands:
+        worker = threading.Thread(target=run, args=(name,))
+        worker.start()
+        worker.join(timeout=300)
+        assert results[name].exit_code == 0, (name, results[name].stderr)
+    assert (tmp_path / "d.csv").exists() and (tmp_path / "s.csv").exists()

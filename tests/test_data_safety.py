@@ -174,6 +174,35 @@ def test_a_signal_while_the_table_is_written_finishes_it_and_says_so(
     assert not (tmp_path / "big.csv.partial").exists()
 
 
+@pytest.mark.parametrize(
+    "sig, code, name", [(signal.SIGINT, 130, "SIGINT"), (signal.SIGTERM, 143, "SIGTERM")]
+)
+def test_a_signal_while_the_diagram_is_written_finishes_it_and_says_so(
+    tmp_path, monkeypatch, sig, code, name
+):
+    import pandas as pd
+
+    out = tmp_path / "diagram.csv"
+    out.write_text("the previous table\n")
+    real = pd.DataFrame.to_csv
+
+    def interrupted(self, *args, **kwargs):
+        os.kill(os.getpid(), sig)  # arrives mid-write
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(pd.DataFrame, "to_csv", interrupted)
+    before = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
+    r = runner.invoke(app, ["continue", str(CONFIGS / "subcritical.toml"), "-o", str(out), "-q"])
+    assert r.exit_code == code, r.stderr
+    rows = pd.read_csv(out).shape[0]  # the new table, whole
+    assert rows > 10
+    assert r.stderr.strip() == (
+        f"interrupted ({name}) while writing the table; the table was complete: wrote {rows} "
+        f"rows to {out}"
+    )
+    assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before
+
+
 def test_the_marker_is_what_makes_a_directory_shimmys(tmp_path):
     directory = tmp_path / "x.parquet.partial"
     Checkpoint(directory, "k").remove()

@@ -197,6 +197,14 @@ def test_an_error_raised_while_ctrl_c_unwinds_is_still_an_interrupt():
         _guarded(False, work, interrupts=False)
 
 
+def _catches_sigterm(status: Path) -> bool:
+    """Whether the process of /proc/<pid>/status has a handler for SIGTERM."""
+    for line in status.read_text().splitlines():
+        if line.startswith("SigCgt:"):
+            return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+    return False
+
+
 @pytest.mark.parametrize(
     "sig, code, name", [(signal.SIGINT, 130, "SIGINT"), (signal.SIGTERM, 143, "SIGTERM")]
 )
@@ -209,7 +217,12 @@ def test_interrupted_continue_leaves_nothing_at_the_output(tmp_path, sig, code, 
     out = tmp_path / "diagram.parquet"
     cmd = [sys.executable, "-m", "shimmy_cli", "continue", str(config), "-o", str(out)]
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
-    time.sleep(6.0)  # past the imports and the rest state (about 2 s): inside the branch
+    # inside the run once it catches SIGTERM (its handler is set as the diagram starts)
+    status, deadline = Path(f"/proc/{proc.pid}/status"), time.monotonic() + 60
+    while status.exists() and not _catches_sigterm(status):
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.02)
+    time.sleep(0.5 if status.exists() else 6.0)  # without /proc: past the imports
     assert proc.poll() is None, "the diagram ended before it could be interrupted"
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)

@@ -273,7 +273,7 @@ def test_no_orbit_of_nonzero_amplitude_exactly_at_v0():
 def test_one_point_plan_equals_the_batched_plan(config):
     # continuation's step plan of one orbit (Python floats, one eigenvalue call) against the
     # batched numpy plan shooting takes, over V, T and orbit sizes from 1e-6 to 1e4 (and
-    # none, an infinite and a NaN one)
+    # none, an infinite and a NaN one; T infinite, 0 and NaN)
     from shimmy_cli.models.batch import ElementBatch
     from shimmy_cli.models.build import load_model
     from shimmy_cli.solvers.linear import neutral_mode_count
@@ -287,9 +287,10 @@ def test_one_point_plan_equals_the_batched_plan(config):
     rng = np.random.default_rng(7)
     sizes = [None, np.full(model.n_states, np.inf), np.full(model.n_states, np.nan)]
     sizes += [np.exp(rng.uniform(-14, 9, model.n_states)) for _ in range(57)]
-    for amplitude in sizes:
+    periods = [np.inf, 0.0, np.nan] + [None] * 57  # else drawn
+    for amplitude, period in zip(sizes, periods, strict=True):
         v = float(np.exp(rng.uniform(np.log(max(lo, 1e-3)), np.log(hi))))
-        t = float(np.exp(rng.uniform(np.log(1e-3), np.log(10.0))))
+        t = float(np.exp(rng.uniform(np.log(1e-3), np.log(10.0)))) if period is None else period
         with np.errstate(all="ignore"):  # the batched plan's inf and NaN orbits warn
             batched = _half_period_steps(
                 model, np.array([v]), np.array([t]), settings, elements, neutral,

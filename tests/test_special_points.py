@@ -235,7 +235,9 @@ def test_freeplay_special_points_against_dop853():
     assert points[0]["V"] == pytest.approx(branch["fold"], rel=1e-6)
     # traced through it: stable down to the fold, unstable past it, with V rising again
     cycle = [r for r in _diagrams[(FREEPLAY, None), "rows"] if r["branch"] == 1 and not r["label"]]
-    at = next(i for i, r in enumerate(cycle) if r["V"] > cycle[i - 1]["V"] and i > 1) - 1
+    rising = [i for i in range(2, len(cycle)) if cycle[i]["V"] > cycle[i - 1]["V"]]
+    assert rising, "V never rises again: the branch does not pass the fold"
+    at = rising[0] - 1
     assert {r["stability"] for r in cycle[: at - 1]} == {"stable"}
     assert {r["stability"] for r in cycle[at + 1 :]} == {"unstable"}
     assert len(cycle) - at > 10 and cycle[-1]["V"] > points[0]["V"] * (1 + 1e-3)

@@ -291,10 +291,10 @@ def continue_orbits(
     while len(branch.V) < settings.max_points:
         corrected = None
         held = orb.plan  # the last branch point's: a rejected trial must not change it
-        dv = _velocity_step(u[-1])
         while step >= settings.min_step:
             orb.plan = held
             pred = u + step * scale * tangent
+            dv = _velocity_step(pred[-1])
             new, ok, out_new, iters = _correct_arclength(orb, pred, tangent, scale, dv, settings)
             # x0 = 0 solves G at every (T, V): a step must not jump onto the equilibrium (nor
             # so far that the orbit's size changes threefold)
@@ -475,15 +475,20 @@ def _arclength_newton(
 # --------------------------------------------------------------------------- special points
 
 
+#: A multiplier is real where its imaginary part is below this fraction of its modulus.
+_REAL = 1e-7
+
+
 def _outside(kappa: np.ndarray) -> dict[str, int]:
     """How many nontrivial kappa lie outside the unit circle: real negative, complex (in
-    Python numbers: a point's few multipliers cost numpy more to enter than to count)."""
+    Python numbers: a point's few multipliers cost numpy more to enter than to count). The
+    kappa are finite (eigenvalues of a finite -Phi): NaN would sort unlike np.argmin's."""
     k = kappa.tolist()
-    del k[min(range(len(k)), key=lambda i: abs(k[i] - 1.0))]  # _nontrivial
+    del k[min(range(len(k)), key=lambda i: abs(k[i] - 1.0))]  # as _nontrivial
     counts = {"BP": 0, "NS": 0}
     for z in k:
         if abs(z) > 1.0:
-            if abs(z.imag) > 1e-7 * max(abs(z), 1e-300):
+            if abs(z.imag) > _REAL * max(abs(z), 1e-300):
                 counts["NS"] += 1
             elif z.real < 0:
                 counts["BP"] += 1
@@ -494,7 +499,7 @@ def _test(kappa: np.ndarray, label: str) -> float:
     """A function of the multipliers that changes sign at the label's crossing: the real
     negative kappa nearest -1 (BP), the complex kappa nearest the unit circle (NS, PD)."""
     k = _nontrivial(kappa)
-    real = np.abs(k.imag) <= 1e-7 * np.maximum(np.abs(k), 1e-300)
+    real = np.abs(k.imag) <= _REAL * np.maximum(np.abs(k), 1e-300)
     pick = k[real & (k.real < 0)].real if label == "BP" else k[~real]
     if pick.size == 0:
         return np.nan
@@ -532,7 +537,7 @@ def _detect(
             name = label
             if label == "NS":  # kappa = +-i: mu = kappa^2 = -1, a period doubling
                 k = _nontrivial(kappa)
-                k = k[np.abs(k.imag) > 1e-7 * np.abs(k)]
+                k = k[np.abs(k.imag) > _REAL * np.abs(k)]
                 near = k[np.argmin(np.abs(np.abs(k) - 1.0))] if k.size else 0j
                 if abs(abs(np.angle(near)) - np.pi / 2) < 1e-3:
                     name = "PD"

@@ -346,7 +346,7 @@ def _chunk(
                 for p in range(p_count):
                     q[r, p] += rows[r, i, p] * z[i, p]
         # row 0 as an int64: a literal 0 would compile _laws a second time
-        _laws(codes, params, ops, consts, stack, q, e - e, z, n)
+        _laws(codes, params, ops, consts, stack, q, np.int64(0), z, n)
         for i in range(n):
             for p in range(p_count):
                 d[i, p] = q[4 * e + i, p]
@@ -729,11 +729,11 @@ _SPLIT_ATTEMPTS = 5
 
 @_jit
 def _split_step(one, y0, theta, h, j, start_beyond, target, fx):
-    """The step of one point (``one``: C-ordered copies of its arrays; y0 (n, n + 1, 1)) in
-    two parts, at the fraction theta where element j's input reaches the kink at ``target``,
-    each part with the law held on its side; theta is corrected by Newton's method until the
-    first part ends on the kink (the estimate from the unsplit step is only as good as that
-    step)."""
+    """The step of one point (``one``: its arrays, C-ordered, A, directions and parameters
+    copied out of the batch's; y0 (n, n + 1, 1)) in two parts, at the fraction theta where
+    element j's input reaches the kink at ``target``, each part with the law held on its
+    side; theta is corrected by Newton's method until the first part ends on the kink (the
+    estimate from the unsplit step is only as good as that step)."""
     a, dirs, inputs, codes, locked, ops, consts, _, _, stack, _ = one
     n, c1 = y0.shape[0], y0.shape[1]
     e = codes.shape[0]
@@ -756,8 +756,8 @@ def _split_step(one, y0, theta, h, j, start_beyond, target, fx):
             reached += inputs[j, k] * part[k, 0, 0]
         if abs(reached - target) <= 1e-13 * abs(target) or attempt == _SPLIT_ATTEMPTS - 1:
             break
-        # point 0, as an int64 and not the literal 0 (which would compile _field_x again)
-        _field_x(a, dirs, inputs, codes, locked, ops, consts, stack, part, y0.shape[2] - 1, fx)
+        # point 0 as an int64: a literal 0 would compile _field_x a second time
+        _field_x(a, dirs, inputs, codes, locked, ops, consts, stack, part, np.int64(0), fx)
         rate = 0.0
         for k in range(n):
             rate += inputs[j, k] * fx[k]
@@ -1046,7 +1046,7 @@ def _residual_flow(model, u, dv, steps, work):
     h[1] = h[0]
     # the second point's orbit alone, from an int64 1 (a literal 1 would compile it again)
     _few_chunk(a, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps,
-               x_end, phi, f_end, xs, fs, x0.shape[1] - 1)  # fmt: skip
+               x_end, phi, f_end, xs, fs, np.int64(1))  # fmt: skip
     for i in range(n):
         g[i] = x_end[i, 0] + x0[i, 0]
         for c in range(n - 1):

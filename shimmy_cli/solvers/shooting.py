@@ -34,13 +34,13 @@ from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.harmonic_balance import harmonic_balance
 from shimmy_cli.solvers.linear import margin_of, neutral_mode_count
 from shimmy_cli.solvers.time_domain import (
-    DISCRETIZATION_TOLERANCE,
     KINK_REFINEMENT,
     MAX_GROUP,
     compiled_kernels,
     hermite_extrema,
     numpy_seconds,
     steps_for_accuracy,
+    steps_for_accuracy_of_one,
 )
 
 __all__ = ["PeriodicOrbits", "ShootingSettings", "periodic_orbits", "shoot"]
@@ -668,7 +668,7 @@ def _ceil(x: float) -> float:
 class OnePointPlan:
     """:func:`_half_period_steps` of one point at a time, (V, T) and an orbit's amplitude,
     for continuation's one orbit a step: the same matrices, one eigenvalue call, the rest in
-    Python floats (a quarter of the batched numpy's cost at one point; tests hold the two
+    Python floats (about half the batched numpy's cost at one point; tests hold the two
     equal)."""
 
     def __init__(
@@ -703,14 +703,9 @@ class OnePointPlan:
         s = np.linalg.eigvals(np.stack(matrices))
         if not self.raw_differs:  # raw is a: its eigenvalues are a's
             s = np.concatenate([s[:1], s])
-        growth = abs(float(margin_of(s[0], self.neutral)))
-        # steps_for_accuracy in floats, NaN and inf as numpy has them
+        growth = float(margin_of(s[0], self.neutral))
         omega = 2 * math.pi / period if period != 0 else math.inf
-        base = 144.0 * DISCRETIZATION_TOLERANCE * growth / omega
-        theta = base**0.2 if base >= 0 else math.nan
-        needed = _ceil(2 * math.pi / theta if theta != 0 else math.inf)
-        per_period = self.minimum if math.isnan(needed) else needed
-        per_period = min(max(per_period, self.minimum), 64 * self.minimum)
+        per_period = steps_for_accuracy_of_one(omega, growth, self.minimum)
         radius = max(float(np.abs(s[0]).max()), float(np.abs(s[1]).max()))
         cap = _ceil(radius * abs(period))  # np.maximum: NaN wins
         per_period = cap if math.isnan(cap) else max(per_period, cap)

@@ -22,6 +22,7 @@ left out of the settling test.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 from dataclasses import asdict, dataclass
@@ -147,12 +148,30 @@ def steps_for_accuracy(
     must shrink as V -> V0. At least ``minimum``; at most 64 times that.
     """
     with np.errstate(divide="ignore"):
-        theta = (144.0 * tol * np.abs(growth) / omega) ** 0.2  # omega h
+        theta = (_RK4_DAMPING * tol * np.abs(growth) / omega) ** 0.2  # omega h
         needed = np.ceil(2 * np.pi / theta)
     # NaN -> minimum, then clipped (np.nan_to_num and np.clip, without their overhead)
     return np.minimum(
-        np.maximum(np.where(np.isnan(needed), minimum, needed), minimum), 64 * minimum
+        np.maximum(np.where(np.isnan(needed), minimum, needed), minimum), _MOST * minimum
     )
+
+
+def steps_for_accuracy_of_one(
+    omega: float, growth: float, minimum: float, tol: float = DISCRETIZATION_TOLERANCE
+) -> float:
+    """:func:`steps_for_accuracy` of one point in Python floats, NaN and inf as numpy has
+    them (continuation's step plan: numpy costs more to enter than this to compute)."""
+    num = _RK4_DAMPING * tol * abs(growth)
+    base = (math.inf if num > 0 else math.nan) if omega == 0 else num / omega
+    theta = base**0.2 if base >= 0 else math.nan  # a negative base: numpy's NaN
+    needed = 2 * math.pi / theta if theta != 0 else math.inf
+    needed = float(math.ceil(needed)) if math.isfinite(needed) else needed
+    return min(max(minimum if math.isnan(needed) else needed, minimum), _MOST * minimum)
+
+
+#: RK4's damping of omega: omega (omega h)^5 / _RK4_DAMPING per unit time; steps at most
+#: _MOST times the minimum.
+_RK4_DAMPING, _MOST = 144.0, 64
 
 
 def _step_plan(
