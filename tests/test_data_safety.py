@@ -145,16 +145,17 @@ def test_two_live_runs_on_one_output_do_not_both_proceed(tmp_path):
     assert out.exists() and not partial.exists()
 
 
+@pytest.mark.parametrize("command", ["sweep", "continue"])
 @pytest.mark.parametrize(
     "sig, code, name", [(signal.SIGINT, 130, "SIGINT"), (signal.SIGTERM, 143, "SIGTERM")]
 )
 def test_a_signal_while_the_table_is_written_finishes_it_and_says_so(
-    tmp_path, monkeypatch, sig, code, name
+    tmp_path, monkeypatch, command, sig, code, name
 ):
     import pandas as pd
 
     config = tmp_path / "g.toml"
-    config.write_text(SMALL)
+    config.write_text(SMALL if command == "sweep" else (CONFIGS / "subcritical.toml").read_text())
     out = tmp_path / "big.csv"
     out.write_text("the previous table\n")
     real = pd.DataFrame.to_csv
@@ -164,42 +165,16 @@ def test_a_signal_while_the_table_is_written_finishes_it_and_says_so(
         return real(self, *args, **kwargs)
 
     monkeypatch.setattr(pd.DataFrame, "to_csv", interrupted)
-    r = runner.invoke(app, ["sweep", str(config), "-o", str(out), "-q"])
-    assert r.exit_code == code, r.stderr
-    assert r.stderr.strip() == (
-        f"interrupted ({name}) while writing the table; the table was complete: wrote 2 rows "
-        f"to {out}"
-    )
-    assert pd.read_csv(out).shape[0] == 2  # the new table, whole: the same choice for both
-    assert not (tmp_path / "big.csv.partial").exists()
-
-
-@pytest.mark.parametrize(
-    "sig, code, name", [(signal.SIGINT, 130, "SIGINT"), (signal.SIGTERM, 143, "SIGTERM")]
-)
-def test_a_signal_while_the_diagram_is_written_finishes_it_and_says_so(
-    tmp_path, monkeypatch, sig, code, name
-):
-    import pandas as pd
-
-    out = tmp_path / "diagram.csv"
-    out.write_text("the previous table\n")
-    real = pd.DataFrame.to_csv
-
-    def interrupted(self, *args, **kwargs):
-        os.kill(os.getpid(), sig)  # arrives mid-write
-        return real(self, *args, **kwargs)
-
-    monkeypatch.setattr(pd.DataFrame, "to_csv", interrupted)
     before = signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)
-    r = runner.invoke(app, ["continue", str(CONFIGS / "subcritical.toml"), "-o", str(out), "-q"])
+    r = runner.invoke(app, [command, str(config), "-o", str(out), "-q"])
     assert r.exit_code == code, r.stderr
-    rows = pd.read_csv(out).shape[0]  # the new table, whole
-    assert rows > 10
+    rows = pd.read_csv(out).shape[0]  # the new table, whole: the same choice for both
+    assert rows == 2 if command == "sweep" else rows > 10
     assert r.stderr.strip() == (
         f"interrupted ({name}) while writing the table; the table was complete: wrote {rows} "
         f"rows to {out}"
     )
+    assert not (tmp_path / "big.csv.partial").exists()
     assert (signal.getsignal(signal.SIGTERM), signal.getsignal(signal.SIGINT)) == before
 
 
