@@ -135,6 +135,7 @@ class _Orbits:
         self.plan: int | None = None  # the step plan of the last corrected point
         self._finer: _Orbits | None = None
         self._kernel_model: tuple | None = None
+        self.spent = 0.0  # what this branch's flows have cost numpy's steps (estimated), s
 
     def compiled(self, steps: int) -> tuple | None:
         """The compiled kernels and this model's arrays for their corrector
@@ -142,7 +143,7 @@ class _Orbits:
         steps take them (as shooting's flow decides) and no law has a kink, else None."""
         if self.elements.kinked:
             return None
-        kernels = compiled_kernels(numpy_seconds(2 * steps * (self.n + 1), 4 * steps))
+        kernels = compiled_kernels(_flow_seconds(self.elements, self.n, steps))
         if kernels is None:
             return None
         if self._kernel_model is None:  # the flow's two points: V and V + dv, as in flow()
@@ -185,6 +186,10 @@ class _Orbits:
         a correction: the step plan changes in jumps with V, and Newton must not see them."""
         x0, t, v = self.unpack(u)
         steps = self.steps(u) if steps is None else steps
+        # a branch longer than foreseen loads the kernels once its numpy work has paid for
+        # loading them (no flow alone is large enough to decide)
+        self.spent += _flow_seconds(self.elements, self.n, steps)
+        compiled_kernels(self.spent)
         x = np.stack([x0, x0], axis=1)
         vel = np.array([v, v + dv])
         h = np.full(2, 0.5 * t / steps)
@@ -214,9 +219,17 @@ def prepare_kernels(
     small to decide alone. (A Hopf point's branch is best costed at 2 V0, away from the
     fine steps at V0.)"""
     shooting = shooting or ShootingSettings()
-    n = model.n_states
     steps = int(_half_period_steps(model, np.array([velocity]), np.array([period]), shooting)[0])
-    compiled_kernels(branches * FLOWS_PER_BRANCH * numpy_seconds(2 * steps * (n + 1), 4 * steps))
+    elements = ElementBatch.from_model(model, 1)
+    compiled_kernels(branches * FLOWS_PER_BRANCH * _flow_seconds(elements, model.n_states, steps))
+
+
+def _flow_seconds(elements: ElementBatch, n: int, steps: int) -> float:
+    """What one flow of the shooting residual (two points, ``steps`` steps) costs numpy's
+    steps: a law off the paper damper's closed path adds about twice that damper's flow
+    (the power damper of configs/two_dampers.toml, 442 against 142 us a step)."""
+    generic = sum(law != "quadratic_damper" for law in elements.laws)
+    return numpy_seconds(2 * steps * (n + 1), 4 * steps) * (1 + 2 * generic)
 
 
 def _amplitude(xs: np.ndarray, fs: np.ndarray, h: float) -> np.ndarray:
