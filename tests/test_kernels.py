@@ -4,6 +4,7 @@ formula's own numpy evaluation."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -356,3 +357,20 @@ def test_a_blown_up_orbit_has_no_compiled_amplitude():
     fs = np.ones_like(xs)
     got = kernels.orbit_amplitude(xs, fs, 0.1)
     assert np.isnan(got[0]) and got[1] == 3.0
+
+
+def test_numpy_work_too_small_to_decide_alone_adds_up_to_loading_the_kernels(monkeypatch):
+    # a sweep's shooting groups, a branch's flows: each below the break-even, together above
+    import shimmy_cli.solvers as solvers
+    from shimmy_cli.solvers import time_domain
+
+    monkeypatch.delenv("SHIMMY_KERNELS", raising=False)
+    monkeypatch.setattr(time_domain, "_numpy_spent", 0.0)
+    monkeypatch.delitem(sys.modules, "shimmy_cli.solvers.kernels")  # as in a new process
+    monkeypatch.setattr(solvers, "kernels", solvers.kernels)  # put back after the re-import
+    third = time_domain.KERNEL_BREAK_EVEN / 3 * 1.01
+    assert time_domain.compiled_kernels(third) is None  # a forecast spends nothing
+    assert time_domain.compiled_kernels(third, spend=True) is None
+    assert time_domain.compiled_kernels(third, spend=True) is None
+    assert time_domain._numpy_spent == pytest.approx(2 * third)
+    assert time_domain.compiled_kernels(third) is not None  # what it ran, and this, pay

@@ -37,7 +37,12 @@ from shimmy_cli.solvers.shooting import (
     _half_period_steps,
     _shared_laws,
 )
-from shimmy_cli.solvers.time_domain import compiled_kernels, hermite_extrema, numpy_seconds
+from shimmy_cli.solvers.time_domain import (
+    compiled_kernels,
+    hermite_extrema,
+    numpy_seconds,
+    slow_law_count,
+)
 
 __all__ = ["Branch", "ContinuationSettings", "SpecialPoint", "continue_orbits", "prepare_kernels"]
 
@@ -135,7 +140,6 @@ class _Orbits:
         self.plan: int | None = None  # the step plan of the last corrected point
         self._finer: _Orbits | None = None
         self._kernel_model: tuple | None = None
-        self.spent = 0.0  # what this branch's flows have cost numpy's steps (estimated), s
 
     def compiled(self, steps: int) -> tuple | None:
         """The compiled kernels and this model's arrays for their corrector
@@ -186,10 +190,6 @@ class _Orbits:
         a correction: the step plan changes in jumps with V, and Newton must not see them."""
         x0, t, v = self.unpack(u)
         steps = self.steps(u) if steps is None else steps
-        # a branch longer than foreseen loads the kernels once its numpy work has paid for
-        # loading them (no flow alone is large enough to decide)
-        self.spent += _flow_seconds(self.elements, self.n, steps)
-        compiled_kernels(self.spent)
         x = np.stack([x0, x0], axis=1)
         vel = np.array([v, v + dv])
         h = np.full(2, 0.5 * t / steps)
@@ -226,10 +226,8 @@ def prepare_kernels(
 
 def _flow_seconds(elements: ElementBatch, n: int, steps: int) -> float:
     """What one flow of the shooting residual (two points, ``steps`` steps) costs numpy's
-    steps: a law off the paper damper's closed path adds about twice that damper's flow
-    (the power damper of configs/two_dampers.toml, 442 against 142 us a step)."""
-    generic = sum(law != "quadratic_damper" for law in elements.laws)
-    return numpy_seconds(2 * steps * (n + 1), 4 * steps) * (1 + 2 * generic)
+    steps (as shooting's flow costs it)."""
+    return numpy_seconds(2 * steps * (n + 1), 4 * steps, slow_law_count(elements))
 
 
 def _amplitude(xs: np.ndarray, fs: np.ndarray, h: float) -> np.ndarray:

@@ -39,6 +39,7 @@ from shimmy_cli.solvers.time_domain import (
     compiled_kernels,
     hermite_extrema,
     numpy_seconds,
+    slow_law_count,
     steps_for_accuracy,
     steps_for_accuracy_of_one,
 )
@@ -141,7 +142,9 @@ def _flow(
     kernels' view of them is kept there.
     """
     n, p = x0.shape
-    kernels = compiled_kernels(numpy_seconds(steps * p * (n + 1), 4 * steps))
+    kernels = compiled_kernels(
+        numpy_seconds(steps * p * (n + 1), 4 * steps, slow_law_count(elements)), spend=True
+    )
     if kernels is not None:  # the same arithmetic, compiled
         a = a0[:, :, None] + vel * a1[:, :, None]  # A(V) per point, as the kernel's arithmetic
         wide = _shared_laws(kernels, elements, p, kernel_laws)

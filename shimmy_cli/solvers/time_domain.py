@@ -438,7 +438,9 @@ def time_history(
     coef["h"] = np.array([h])
     buf = np.empty((n_steps + 1, model.n_states, 1))
     buf[0, :, 0] = np.asarray(initial_state, dtype=float).reshape(-1)
-    kernels = compiled_kernels(numpy_seconds(n_steps, n_steps))
+    kernels = compiled_kernels(
+        numpy_seconds(n_steps, n_steps, slow_law_count(elements)), spend=True
+    )
     if kernels is not None:  # the sweep's stepper, compiled
         laws = kernels.law_arrays(elements, 1)
         kernels.window(
@@ -453,28 +455,44 @@ def time_history(
 #: Estimated seconds of numpy work past which loading the compiled kernels (numba's import
 #: and its cached code, about 1.5 s once per process) pays.
 KERNEL_BREAK_EVEN = 1.0
+#: The numpy work (estimated, s) this process has run while the kernels were not loaded.
+_numpy_spent = 0.0
 
 
-def numpy_seconds(step_points: float, sequential_steps: float) -> float:
+def numpy_seconds(step_points: float, sequential_steps: float, slow_laws: int = 0) -> float:
     """What numpy's batched steps would take for ``step_points`` RK4 steps over all points in
-    ``sequential_steps`` batched steps: ~15 us a batched step plus ~5 ns a point and step."""
-    return 15e-6 * sequential_steps + 5e-9 * step_points
+    ``sequential_steps`` batched steps: ~15 us a batched step plus ~5 ns a point and step,
+    and twice that again for each of ``slow_laws`` laws off the paper damper's closed path
+    (:func:`slow_law_count`; a power damper's shooting flow cost 3.1x the paper damper's)."""
+    return (15e-6 * sequential_steps + 5e-9 * step_points) * (1 + 2 * slow_laws)
 
 
-def compiled_kernels(numpy_work: float = np.inf):
+def slow_law_count(elements: ElementBatch) -> int:
+    """The elements whose law numpy's steps evaluate by a call per stage: all but the paper's
+    velocity-squared damper."""
+    return sum(law != "quadratic_damper" for law in elements.laws)
+
+
+def compiled_kernels(numpy_work: float = np.inf, spend: bool = False):
     """The compiled kernels module where it pays, else None (the numpy steps).
 
     ``SHIMMY_KERNELS=numba`` or ``numpy`` forces the choice; by default the kernels run once
     loaded in this process, or where the work would take numpy's steps more than
-    KERNEL_BREAK_EVEN seconds (``numpy_work``, from :func:`numpy_seconds`). Equal to 1e-12.
+    KERNEL_BREAK_EVEN seconds (``numpy_work``, from :func:`numpy_seconds`), together with
+    the numpy work this process ran already where the caller ``spend`` s it on None (a
+    sweep's shooting groups, a branch's flows: each alone too small to decide). Equal to
+    1e-12.
     """
+    global _numpy_spent
     choice = os.environ.get("SHIMMY_KERNELS", "auto").strip().lower()
     if choice == "numpy":
         return None
     loaded = sys.modules.get("shimmy_cli.solvers.kernels")
     if loaded is not None:
         return loaded
-    if choice != "numba" and numpy_work < KERNEL_BREAK_EVEN:
+    if choice != "numba" and numpy_work + _numpy_spent < KERNEL_BREAK_EVEN:
+        if spend:
+            _numpy_spent += numpy_work
         return None
     try:
         from shimmy_cli.solvers import kernels
@@ -547,8 +565,9 @@ def _run_group(
     with np.errstate(divide="ignore"):
         folds = np.log(1.0 / settings.rtol) / (np.abs(point["growth"]) * window_time)
     expected = np.clip(np.ceil(folds), state["min_windows"], state["max_windows"])
-    work = numpy_seconds(steps * float(expected.sum()), steps * float(expected.max()))
-    kernels = compiled_kernels(work)
+    slow = slow_law_count(elements)
+    work = numpy_seconds(steps * float(expected.sum()), steps * float(expected.max()), slow)
+    kernels = compiled_kernels(work, spend=True)
     if kernels is not None:
         kernel_laws = kernels.law_arrays(elements, p)
         state["params"] = kernel_laws.pop("params")  # per point: dropped with finished points
