@@ -36,13 +36,9 @@ from shimmy_cli.solvers.shooting import (
     _flow,
     _half_period_steps,
     _shared_laws,
+    flow_seconds,
 )
-from shimmy_cli.solvers.time_domain import (
-    compiled_kernels,
-    hermite_extrema,
-    numpy_seconds,
-    slow_law_count,
-)
+from shimmy_cli.solvers.time_domain import compiled_kernels, hermite_extrema
 
 __all__ = ["Branch", "ContinuationSettings", "SpecialPoint", "continue_orbits", "prepare_kernels"]
 
@@ -147,7 +143,7 @@ class _Orbits:
         steps take them (as shooting's flow decides) and no law has a kink, else None."""
         if self.elements.kinked:
             return None
-        kernels = compiled_kernels(_flow_seconds(self.elements, self.n, steps))
+        kernels = compiled_kernels(flow_seconds(self.elements, self.n, 2, steps))
         if kernels is None:
             return None
         if self._kernel_model is None:  # the flow's two points: V and V + dv, as in flow()
@@ -221,13 +217,7 @@ def prepare_kernels(
     shooting = shooting or ShootingSettings()
     steps = int(_half_period_steps(model, np.array([velocity]), np.array([period]), shooting)[0])
     elements = ElementBatch.from_model(model, 1)
-    compiled_kernels(branches * FLOWS_PER_BRANCH * _flow_seconds(elements, model.n_states, steps))
-
-
-def _flow_seconds(elements: ElementBatch, n: int, steps: int) -> float:
-    """What one flow of the shooting residual (two points, ``steps`` steps) costs numpy's
-    steps (as shooting's flow costs it)."""
-    return numpy_seconds(2 * steps * (n + 1), 4 * steps, slow_law_count(elements))
+    compiled_kernels(branches * FLOWS_PER_BRANCH * flow_seconds(elements, model.n_states, 2, steps))
 
 
 def _amplitude(xs: np.ndarray, fs: np.ndarray, h: float) -> np.ndarray:

@@ -142,9 +142,7 @@ def _flow(
     kernels' view of them is kept there.
     """
     n, p = x0.shape
-    kernels = compiled_kernels(
-        numpy_seconds(steps * p * (n + 1), 4 * steps, slow_law_count(elements)), spend=True
-    )
+    kernels = compiled_kernels(flow_seconds(elements, n, p, steps), spend=True)
     if kernels is not None:  # the same arithmetic, compiled
         a = a0[:, :, None] + vel * a1[:, :, None]  # A(V) per point, as the kernel's arithmetic
         wide = _shared_laws(kernels, elements, p, kernel_laws)
@@ -216,6 +214,12 @@ def _flow(
     f_end = rhs(y)[:, 0]
     fs[steps] = f_end
     return y[:, 0], y[:, 1:], f_end, xs, fs
+
+
+def flow_seconds(elements: ElementBatch, n: int, p: int, steps: int) -> float:
+    """What :func:`_flow` of ``p`` orbits of ``n`` states over ``steps`` steps costs numpy's
+    steps (estimated, s): the kernels take it where that pays."""
+    return numpy_seconds(steps * p * (n + 1), 4 * steps, slow_law_count(elements))
 
 
 def _shared_laws(kernels, elements: ElementBatch, p: int, kernel_laws: dict | None) -> dict:
@@ -695,7 +699,7 @@ class OnePointPlan:
         k_v = velocity * self.model.stiffness_velocity
         a = -self.minv @ (self.model.linear_stiffness + k_v)  # state_matrix, raw_state_matrix
         raw = -self.minv @ (self.model.stiffness + k_v) if self.raw_differs else a
-        matrices = [a, raw] if self.raw_differs else [a]
+        matrices = [a, raw] if self.raw_differs else [a]  # raw's eigenvalues are a's else
         if amplitude is not None:  # _orbit_jacobian of one orbit
             jac = raw
             with np.errstate(all="ignore"):  # a blown-up orbit's inf and NaN: _finite below
@@ -704,16 +708,14 @@ class OnePointPlan:
                     jac = jac - slope[np.argmax(np.abs(slope))] * outer
             matrices.append(_finite(jac))
         s = np.linalg.eigvals(np.stack(matrices))
-        if not self.raw_differs:  # raw is a: its eigenvalues are a's
-            s = np.concatenate([s[:1], s])
         growth = float(margin_of(s[0], self.neutral))
         omega = 2 * math.pi / period if period != 0 else math.inf
         per_period = steps_for_accuracy_of_one(omega, growth, self.minimum)
-        radius = max(float(np.abs(s[0]).max()), float(np.abs(s[1]).max()))
+        radius = max(float(np.abs(s[0]).max()), float(np.abs(s[int(self.raw_differs)]).max()))
         cap = _ceil(radius * abs(period))  # np.maximum: NaN wins
         per_period = cap if math.isnan(cap) else max(per_period, cap)
         if amplitude is not None:  # np.fmax: NaN loses
-            orbit = _ceil(float(np.abs(s[2]).max()) * period)
+            orbit = _ceil(float(np.abs(s[-1]).max()) * period)
             per_period = orbit if math.isnan(per_period) else per_period
             per_period = per_period if math.isnan(orbit) else max(per_period, orbit)
         ratio = per_period / self.steps_per_period - 1e-9  # _group_of: NaN -> 1, clipped
