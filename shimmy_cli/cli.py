@@ -500,24 +500,24 @@ def _diagram_written(
 @contextlib.contextmanager
 def _signals_stop_the_run() -> Iterator[None]:
     """Within the block SIGTERM and SIGINT raise (``_Terminated``, KeyboardInterrupt), the
-    last one remembered for the exit code; outside the main thread, where handlers cannot be
-    set, the block runs as it is."""
+    last one remembered for the exit code, and again until taken (SIGALRM times it);
+    outside the main thread, where handlers cannot be set, the block runs as it is."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     _last_signal.clear()
     # a handler installed outside Python reads as None and could not be put back: leave it
-    previous = {
-        sig: handler
-        for sig in (signal.SIGTERM, signal.SIGINT)
-        if (handler := signal.getsignal(sig)) is not None
-    }
-    for sig, handler in ((signal.SIGTERM, _terminate), (signal.SIGINT, _interrupt)):
-        if sig in previous:
-            signal.signal(sig, handler)
+    ours = {signal.SIGTERM: _terminate, signal.SIGINT: _interrupt}
+    if _RETRIES:
+        ours[signal.SIGALRM] = _stop_again
+    previous = {sig: handler for sig in ours if (handler := signal.getsignal(sig)) is not None}
+    for sig in previous:
+        signal.signal(sig, ours[sig])
     try:
         yield
     finally:
+        if _RETRIES:
+            signal.setitimer(signal.ITIMER_REAL, 0)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
 
@@ -567,19 +567,40 @@ class _Terminated(KeyboardInterrupt):
 _last_signal: list[int] = []
 
 
+#: Seconds after which a stop is raised again until the run has taken it: a KeyboardInterrupt
+#: raised inside a weakref callback or a finalizer (an import's module lock) is dropped.
+_STOP_RETRY = 0.5
+_RETRIES = hasattr(signal, "setitimer")
+
+
+def _stop(signum: int) -> None:
+    """Raise the stop of signal ``signum``, and again every _STOP_RETRY s until it is taken
+    (:func:`_signal_code` says it is)."""
+    if _RETRIES:
+        signal.setitimer(signal.ITIMER_REAL, _STOP_RETRY)
+    raise _Terminated() if signum == signal.SIGTERM else KeyboardInterrupt
+
+
 def _terminate(signum: int, frame: object) -> None:
     _last_signal.append(signum)
-    raise _Terminated()
+    _stop(signum)
 
 
 def _interrupt(signum: int, frame: object) -> None:
     _last_signal.append(signum)
-    raise KeyboardInterrupt
+    _stop(signum)
+
+
+def _stop_again(signum: int, frame: object) -> None:  # SIGALRM: the stop not taken yet
+    if _last_signal:
+        _stop(_last_signal[-1])
 
 
 def _signal_code(exc: BaseException) -> tuple[int, str]:
     """Exit code and name of the signal that stopped a sweep: the last one received (SIGINT
-    then SIGTERM exits 143 and says SIGTERM)."""
+    then SIGTERM exits 143 and says SIGTERM). The stop is taken: it is not raised again."""
+    if _RETRIES:
+        signal.setitimer(signal.ITIMER_REAL, 0)
     last = _last_signal[-1] if _last_signal else None
     if last is None:
         last = signal.SIGTERM if isinstance(exc, _Terminated) else signal.SIGINT

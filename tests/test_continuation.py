@@ -4,6 +4,7 @@ in two parameters; against a fine natural-parameter scan, the sweep's shooting, 
 from __future__ import annotations
 
 import json
+import signal
 
 import numpy as np
 import pandas as pd
@@ -256,3 +257,26 @@ def test_continue_and_sweep_run_outside_the_main_thread(tmp_path):
         worker.join(timeout=300)
         assert results[name].exit_code == 0, (name, results[name].stderr)
     assert (tmp_path / "d.csv").exists() and (tmp_path / "s.csv").exists()
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_stop_dropped_inside_a_callback_is_raised_again():
+    # a KeyboardInterrupt raised in a weakref callback (an import's module lock) is dropped:
+    # an interrupted continue ran on (CI, 2026-12-17); the stop is raised again until taken
+    import time
+    import weakref
+
+    from shimmy_cli import cli
+
+    class Owner:
+        pass
+
+    started = time.monotonic()
+    with pytest.raises(KeyboardInterrupt), cli._signals_stop_the_run():
+        owner = Owner()
+        ref = weakref.ref(owner, lambda _: cli._interrupt(2, None))  # noqa: F841
+        del owner  # the callback's KeyboardInterrupt is dropped ("Exception ignored in")
+        while time.monotonic() - started < 5.0:
+            time.sleep(0.01)
+    assert time.monotonic() - started < 2.0  # raised again, not run to the end
+    assert signal.getsignal(signal.SIGALRM) is signal.SIG_DFL
