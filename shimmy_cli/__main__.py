@@ -28,6 +28,9 @@ def main() -> None:
     # at exit the interpreter's last collection walks every object typer, pydantic and numpy
     # made (~0.13 s of each command); the process frees them anyway: spare it that walk
     atexit.register(gc.freeze)
+    # pydantic looks for plugins in every installed distribution's entry points (~10 ms):
+    # the command line's validation has none to run, unless the environment says otherwise
+    os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
     from shimmy_cli.cli import main as run
 
     run()

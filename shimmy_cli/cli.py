@@ -8,6 +8,7 @@ Heavy modules are imported inside the commands so that ``shimmy --version`` star
 from __future__ import annotations
 
 import contextlib
+import copy
 import json
 import math
 import os
@@ -1267,4 +1268,12 @@ def _print_crossings(report: dict[str, Any]) -> None:
 def main() -> None:
     """Run the typer app on ``sys.argv`` (the console script, :mod:`shimmy_cli.__main__`,
     calls it for every command but ``--version``)."""
+    name = sys.argv[1] if len(sys.argv) > 1 else None
+    named = [c for c in app.registered_commands if c.name == name]
+    if named and not any(k.endswith("_COMPLETE") for k in os.environ):
+        # a command named first: typer builds that command's parser alone (~20 ms of start-up)
+        one = copy.copy(app)
+        one.registered_commands = named
+        one()
+        return
     app()

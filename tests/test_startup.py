@@ -19,7 +19,7 @@ NOT_FOR_VERSION = ("typer", "pydantic", "pydantic_core", "numpy", "rich", "yaml"
 #: Never needed by `critical-speed` on a TOML config without -o.
 NOT_FOR_CRITICAL_SPEED = (
     "pandas", "scipy", "pyarrow", "numba", "matplotlib", "dask", "distributed", "yaml",
-    "shimmy_cli.io.table", "shimmy_cli.io.yaml_reader", "shimmy_cli.studies.sweep",
+    "shimmy_cli.io.table", "shimmy_cli.io.yaml_reader", "shimmy_cli.studies.sweep", "numpy.ma",
 )  # fmt: skip
 
 
@@ -73,3 +73,26 @@ def test_critical_speed_imports_no_table_or_plotting_library():
     )
     assert r.returncode == 0 and "Stability-boundary crossings" in r.stdout, r.stderr[-2000:]
     assert names.isdisjoint(NOT_FOR_CRITICAL_SPEED), names & set(NOT_FOR_CRITICAL_SPEED)
+
+
+def test_a_command_named_first_is_parsed_alone(monkeypatch, capsys):
+    """`shimmy critical-speed ...` builds that command's parser only: the same output and
+    exit as the whole command group's, and the group itself left whole."""
+    import typer.testing
+
+    from shimmy_cli import cli
+
+    commands = list(cli.app.registered_commands)
+    for args in (["critical-speed", "configs/nose_gear.toml", "--json"], ["validate", "--bogus"]):
+        whole = typer.testing.CliRunner().invoke(cli.app, args)
+        monkeypatch.setattr(sys, "argv", ["shimmy", *args])
+        monkeypatch.chdir(ROOT)
+        try:
+            cli.main()
+            code = 0
+        except SystemExit as exc:
+            code = exc.code
+        out = capsys.readouterr()
+        assert code == whole.exit_code, (args, out)
+        assert (out.out or out.err).strip() == whole.output.strip(), args
+        assert cli.app.registered_commands == commands

@@ -211,7 +211,11 @@ def _bracketing_grid(velocity_range: tuple[float, float], grid_points: int) -> n
     if not (0 <= lo < hi and np.isfinite(hi)):
         raise ValueError(f"velocity_range must satisfy 0 <= low < high, got {velocity_range}")
     grid = np.linspace(lo, hi, grid_points)
-    return np.union1d(grid, np.geomspace(lo, hi, grid_points)) if lo > 0 else grid
+    if lo == 0:
+        return grid
+    # np.union1d's result, without the numpy.ma import its np.unique costs (~10 ms of start-up)
+    both = np.sort(np.concatenate([grid, np.geomspace(lo, hi, grid_points)]))
+    return both[np.concatenate([[True], both[1:] != both[:-1]])]
 
 
 def _crossing(s: np.ndarray, neutral: int, v0: float, rising: bool) -> Crossing:
