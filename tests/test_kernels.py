@@ -374,3 +374,32 @@ def test_numpy_work_too_small_to_decide_alone_adds_up_to_loading_the_kernels(mon
     assert time_domain.compiled_kernels(third, spend=True) is None
     assert time_domain._numpy_spent == pytest.approx(2 * third)
     assert time_domain.compiled_kernels(third) is not None  # what it ran, and this, pay
+
+
+@pytest.mark.parametrize("config", ["nose_gear.toml", "pivot_freeplay.toml"])
+def test_threads_share_a_batch_to_the_same_numbers(monkeypatch, config):
+    """A batch of several chunks (CHUNK points each) shared among threads: every output of
+    every point equal to one thread's, bit for bit (each chunk is integrated alone)."""
+    from shimmy_cli.solvers.time_domain import integrate_points
+
+    cfg, model = load_model(CONFIGS / config)
+    v = np.linspace(*cfg.critical_speed.velocity_range, 2 * kernels.CHUNK + 37)[1:]
+    x0 = np.zeros(model.n_states)
+    x0[model.output_state] = 1e-3
+    monkeypatch.setenv("SHIMMY_KERNELS", "numba")
+    calls = []
+    window = kernels.window
+    monkeypatch.setattr(kernels, "window", lambda *a, **k: calls.append(k) or window(*a, **k))
+
+    def run(threads):
+        return integrate_points(
+            model.state_matrix(v), ElementBatch.from_model(model, v.size), model.phase_state,
+            x0, None, 0, model.raw_state_matrix(v), model.large_amplitude_state_matrix(v),
+            threads,
+        )  # fmt: skip
+
+    one, three = run(1), run(3)
+    assert {k["threads"] for k in calls} == {1, 3}  # the kernels' windows took the threads
+    for key in ("amplitude", "omega", "simulated_time", "periods"):
+        np.testing.assert_array_equal(getattr(three, key), getattr(one, key))
+    assert list(three.status) == list(one.status)

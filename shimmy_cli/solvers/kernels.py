@@ -18,7 +18,9 @@ Layouts follow the time domain's: per-point arrays carry the points on the last 
 from __future__ import annotations
 
 import math
+import os
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -497,17 +499,53 @@ def _interval(
             pair_bottom[i, p] = min(pair_bottom[i, p], bottom[i, p]) if nxt else pair_bottom[i, p]
 
 
-def _by_chunks(p: int, run, outputs: list[np.ndarray]) -> None:
+def _by_chunks(p: int, run, outputs: list[np.ndarray], threads: int = 1) -> None:
     """``run(c, parts)`` for each chunk c of the P points (slices of CHUNK), with fresh
     contiguous ``parts`` of the ``outputs`` (points last) copied into them afterwards: the
     kernels' loops over a chunk's points start at 0 (LLVM then drops numba's negative-index
-    checks and vectorizes them) and its coefficients stay in the L1 cache."""
-    for p0 in range(0, p, CHUNK):
-        c = slice(p0, min(p0 + CHUNK, p))
-        parts = [np.empty_like(out[..., c]) for out in outputs]
-        run(c, parts)
-        for out, part in zip(outputs, parts, strict=True):
-            out[..., c] = part
+    checks and vectorizes them) and its coefficients stay in the L1 cache. The chunks are
+    shared among ``threads`` threads, this one included (the kernels release the GIL)."""
+
+    def chunks(starts: range) -> None:
+        for p0 in starts:
+            c = slice(p0, min(p0 + CHUNK, p))
+            parts = [np.empty_like(out[..., c]) for out in outputs]
+            run(c, parts)
+            for out, part in zip(outputs, parts, strict=True):
+                out[..., c] = part
+
+    starts = range(0, p, CHUNK)
+    threads = max(1, min(threads, len(starts)))
+    if threads == 1:
+        chunks(starts)
+        return
+    helpers = _helper_threads(threads - 1)
+    shares = [helpers.submit(chunks, starts[k::threads]) for k in range(1, threads)]
+    try:
+        chunks(starts[::threads])
+    finally:
+        for share in shares:
+            share.result()
+
+
+_helpers: tuple[int, ThreadPoolExecutor] | None = None
+
+
+def _helper_threads(count: int) -> ThreadPoolExecutor:
+    """Threads that run kernels beside the caller's, started once per process."""
+    global _helpers
+    if _helpers is None or _helpers[0] < count:
+        _helpers = (count, ThreadPoolExecutor(count, thread_name_prefix="shimmy-kernel"))
+    return _helpers[1]
+
+
+def _forget_helpers() -> None:  # a forked child has none of its parent's threads
+    global _helpers
+    _helpers = None
+
+
+if hasattr(os, "register_at_fork"):  # POSIX
+    os.register_at_fork(after_in_child=_forget_helpers)
 
 
 def window(
@@ -520,8 +558,10 @@ def window(
     steps: int,
     samples: np.ndarray | None = None,
     slopes: np.ndarray | None = None,
+    threads: int = 1,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """One window of ``steps`` RK4 steps for every point, from ``x`` (n, P) at times ``t0``.
+    """One window of ``steps`` RK4 steps for every point, from ``x`` (n, P) at times ``t0``,
+    its chunks of points shared among ``threads`` threads (the same numbers).
 
     Returns the state at the end (n, P), the amplitudes of the last three whole cycles
     (3, n, P; NaN where fewer than four upward crossings of x_m), their mean period (P,) and
@@ -544,7 +584,7 @@ def window(
         )  # fmt: skip
 
     outputs = [x_end, cycles, period, envelope] + ([samples, slopes] if record else [])
-    _by_chunks(p, run, outputs)
+    _by_chunks(p, run, outputs, threads)
     return x_end, cycles, period, envelope
 
 

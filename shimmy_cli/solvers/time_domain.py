@@ -43,6 +43,7 @@ __all__ = [
     "integrate_to_cycle",
     "prepare_kernels",
     "step_groups",
+    "step_plan",
     "steps_for_accuracy",
     "time_history",
 ]
@@ -174,20 +175,24 @@ def steps_for_accuracy_of_one(
 _RK4_DAMPING, _MOST = 144.0, 64
 
 
-def _step_plan(
+def step_plan(
     a: np.ndarray,
     m: int,
     settings: TimeDomainSettings,
     neutral: int | np.ndarray = 0,
     raw: np.ndarray | None = None,
     large: np.ndarray | None = None,
-    kinked: bool = False,
+    kinked: bool | np.ndarray = False,
 ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
     """The linear scales, the RK4 step and the window group of every point of A (P, n, n),
     the linearization at rest; ``raw``, the matrices without the elements, if they differ
     (an element's stiffness or damping at rest), also bounds the step, and ``large``, the
     linear system of large amplitudes (freeplay's spring), bounds both: the step resolves
-    the faster of the two shimmy modes, a window holds whole cycles of the slower."""
+    the faster of the two shimmy modes, a window holds whole cycles of the slower. Points
+    whose laws have a kink (``kinked``, one flag or one per point) take finer steps.
+
+    Each point's plan is its own (the eigenvalues of its matrices alone): a plan of many
+    points is the plans of its parts, so that a sweep's batches can take theirs from it."""
     lin = _linear_scales(a, m, neutral)
     lin["omega_step"] = lin["omega"]
     for other in (raw, large):
@@ -200,7 +205,7 @@ def _step_plan(
         lin["omega"] = np.minimum(lin["omega"], omega)
     # the bias may use the settling tolerance: together they stay well inside 0.1 %; a law
     # with a kink (freeplay) costs RK4 an order at each crossing, so it takes finer steps
-    minimum = settings.steps_per_period * (KINK_REFINEMENT if kinked else 1)
+    minimum = settings.steps_per_period * np.where(kinked, KINK_REFINEMENT, 1)
     steps = steps_for_accuracy(lin["omega"], lin["growth"], minimum, settings.rtol)
     dt = 2 * np.pi / (lin.pop("omega_step") * steps)
     dt = np.minimum(dt, 1.5 / np.maximum(lin["radius"], 1e-300))  # RK4 stays accurate and stable
@@ -226,7 +231,7 @@ def step_groups(
     points by group lets a process pool run them side by side.
     """
     settings = settings or TimeDomainSettings()
-    return _step_plan(
+    return step_plan(
         state_matrices, damper_state, settings, neutral, raw_matrices, large_matrices, kinked
     )[2]
 
@@ -280,6 +285,8 @@ def integrate_points(
     neutral: int | np.ndarray = 0,
     raw_matrices: np.ndarray | None = None,
     large_matrices: np.ndarray | None = None,
+    threads: int = 1,
+    plan: tuple[dict[str, np.ndarray], np.ndarray, np.ndarray] | None = None,
 ) -> TimeDomainResult:
     """:func:`integrate_to_cycle` for points that each carry their own matrices, so that one
     batch can hold points of different models (a parameter study).
@@ -305,6 +312,12 @@ def integrate_points(
         The linear system large amplitudes see
         (:meth:`~shimmy_cli.models.system.ShimmyModel.large_amplitude_state_matrix`), where
         it differs from the one at rest.
+    threads : int
+        Threads of this process that share the compiled kernels' windows (the same numbers;
+        numpy's steps run in one).
+    plan : (dict, array, array), optional
+        These points' :func:`step_plan`, where it is known already (a sweep's batching
+        computed it for all its points).
     """
     settings = settings or TimeDomainSettings()
     a = np.asarray(state_matrices, dtype=float)
@@ -316,9 +329,9 @@ def integrate_points(
     if not np.all(np.isfinite(x0)) or not np.all(np.abs(x0).max(axis=1) > 0):
         raise ModelError("the initial state must be finite and not all zero", key="initial_state")
     large = None if large_matrices is None else np.asarray(large_matrices, dtype=float)
-    lin, dt, group = _step_plan(
-        a, m, settings, neutral, raw if differs else None, large, elements.kinked
-    )
+    if plan is None:
+        plan = step_plan(a, m, settings, neutral, raw if differs else None, large, elements.kinked)
+    lin, dt, group = plan
 
     out = {
         "amplitude": np.full((p, n), np.nan),
@@ -336,7 +349,7 @@ def integrate_points(
             for key, value in values.items():
                 point[f"law{j}:{key}"] = value
         point["h"] = dt[i]
-        result = _run_group(point, x0[i].T, part, m, window_steps * 2**g, settings)
+        result = _run_group(point, x0[i].T, part, m, window_steps * 2**g, settings, threads)
         for key, value in result.items():
             out[key][i] = value
     period = 2 * np.pi / np.where(np.isfinite(out["omega"]), out["omega"], lin["omega"])
@@ -517,6 +530,7 @@ def _run_group(
     m: int,
     steps: int,
     settings: TimeDomainSettings,
+    threads: int = 1,
 ) -> dict[str, np.ndarray]:
     """Integrate one group of points sharing the number of steps per window.
 
@@ -579,7 +593,7 @@ def _run_group(
         if kernels is not None:  # one compiled pass: steps, last three cycles, envelope
             x, cycles, period, envelope = kernels.window(
                 state, {**kernel_laws, "params": state["params"]}, state["x"], h, state["t0"],
-                m, steps,
+                m, steps, threads=threads,
             )  # fmt: skip
         else:
             buf = np.empty((steps + 1, n, state["id"].size))  # contiguous: a view would stride

@@ -63,6 +63,7 @@ from shimmy_cli.solvers.time_domain import (
     integrate_points,
     prepare_kernels,
     step_groups,
+    step_plan,
     steps_for_accuracy,
 )
 
@@ -1098,7 +1099,10 @@ def _time_domain_study(
     kinked = np.concatenate(
         [np.full(vv.size, e.kinked) for e, (vv, _) in zip(element_parts, parts, strict=True)]
     )
-    batches = time_domain_batches(a, m, plan, neutral, raw, kind, large, kinked)
+    # every point's step plan once: the batching's groups, and each batch's plan
+    raw_differs = not np.array_equal(raw, a)
+    steps = step_plan(a, m, plan.time_domain, neutral, raw if raw_differs else None, large, kinked)
+    batches = time_domain_batches(a, m, plan, neutral, raw, kind, large, kinked, steps[2])
 
     def points(k: int) -> np.ndarray:
         return np.stack([owner[batches[k]], v[batches[k]], cd[batches[k]]], axis=1)
@@ -1118,15 +1122,19 @@ def _time_domain_study(
         else:
             store(k, saved, fresh=False)
 
+    processes = pool_size(models[0], plan, workers, len(todo), combinations=len(models))
+    # a batch run in this process shares its windows among the workers' cores as threads
+    threads = workers if processes == 1 and plan.scheduler is None else 1
+
     def job(i: np.ndarray) -> tuple[Any, ...]:
         elements = families[int(kind[i[0]])].take(row_in_family[i])
         return (
             a[i], elements, m, x0[i], plan.time_domain, neutral[i], raw[i],
-            None if large is None else large[i],
+            None if large is None else large[i], threads,
+            ({key: value[..., i] for key, value in steps[0].items()}, steps[1][i], steps[2][i]),
         )  # fmt: skip
 
     jobs = {k: job(batches[k]) for k in todo}
-    processes = pool_size(models[0], plan, workers, len(todo), combinations=len(models))
     if plan.scheduler is not None and todo:
         _run_dask(jobs, plan.scheduler, store)
     elif processes == 1:
@@ -1196,6 +1204,7 @@ def time_domain_batches(
     family: np.ndarray | None = None,
     large_matrices: np.ndarray | None = None,
     kinked: np.ndarray | None = None,
+    groups: np.ndarray | None = None,
 ) -> list[np.ndarray]:
     """Point indices of each time-domain batch: at most ``batch_points`` points of one step
     group (:func:`~shimmy_cli.solvers.time_domain.step_groups`), the finest-stepped groups first,
@@ -1203,12 +1212,13 @@ def time_domain_batches(
 
     A batch runs as long as its slowest point, and groups within a batch run one after the
     other; batching by group lets the pool run them side by side, longest first.
+    ``groups``: the points' groups, where their step plan is known already.
     """
-    groups = step_groups(
-        state_matrices, phase_state, plan.time_domain, neutral, raw_matrices, large_matrices
-    )
-    if kinked is not None:  # laws with kinks take KINK_REFINEMENT times the steps: 2 groups up
-        groups = groups + np.where(kinked, int(np.log2(KINK_REFINEMENT)), 0)
+    if groups is None:
+        groups = step_groups(
+            state_matrices, phase_state, plan.time_domain, neutral, raw_matrices,
+            large_matrices, False if kinked is None else kinked,
+        )  # fmt: skip
     family = np.zeros(groups.size, dtype=int) if family is None else family
     batches = []
     for g in np.unique(groups)[::-1]:
