@@ -376,7 +376,9 @@ def test_numpy_work_too_small_to_decide_alone_adds_up_to_loading_the_kernels(mon
     assert time_domain.compiled_kernels(third) is not None  # what it ran, and this, pay
 
 
-@pytest.mark.parametrize("config", ["nose_gear.toml", "pivot_freeplay.toml"])
+@pytest.mark.parametrize(
+    "config", ["nose_gear.toml", pytest.param("pivot_freeplay.toml", marks=pytest.mark.slow)]
+)
 def test_threads_share_a_batch_to_the_same_numbers(monkeypatch, config):
     """A batch of several chunks (CHUNK points each) shared among threads: every output of
     every point equal to one thread's, bit for bit (each chunk is integrated alone)."""

@@ -5,6 +5,7 @@ interpreter under ``-X importtime`` and the modules it imported are checked by n
 """
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -94,5 +95,9 @@ def test_a_command_named_first_is_parsed_alone(monkeypatch, capsys):
             code = exc.code
         out = capsys.readouterr()
         assert code == whole.exit_code, (args, out)
-        assert (out.out or out.err).strip() == whole.output.strip(), args
+        # the program's name in "(see ... --help)" is how pytest was started, in-process
+        same = [
+            re.sub(r"\(see .* --help\)", "", x).strip() for x in (out.out or out.err, whole.output)
+        ]
+        assert same[0] == same[1], args
         assert cli.app.registered_commands == commands
