@@ -275,7 +275,8 @@ def sweep(
         typer.Option(
             "--workers",
             min=1,
-            help="Worker processes for the time domain (default: CPUs available).",
+            help="Workers for the time domain: processes, or threads where it runs in one "
+            "process (default: CPUs available).",
         ),
     ] = None,
     methods: Annotated[

@@ -405,3 +405,22 @@ def test_threads_share_a_batch_to_the_same_numbers(monkeypatch, config):
     for key in ("amplitude", "omega", "simulated_time", "periods"):
         np.testing.assert_array_equal(getattr(three, key), getattr(one, key))
     assert list(three.status) == list(one.status)
+
+
+def test_a_fork_finds_no_helper_threads(monkeypatch):
+    """The helpers a threaded window started end before a fork (a process pool forked after
+    an in-process sweep), so that no child is forked from a process with threads; they
+    start again when next needed."""
+    import os
+    import threading
+
+    monkeypatch.setenv("SHIMMY_KERNELS", "numba")
+    kernels._helper_threads(1).submit(lambda: None).result()
+    helpers = lambda: [t for t in threading.enumerate() if t.name.startswith("shimmy-kernel")]  # noqa: E731
+    assert helpers()
+    pid = os.fork()
+    if pid == 0:  # the child leaves at once
+        os._exit(0)
+    os.waitpid(pid, 0)
+    assert not helpers() and kernels._helpers is None  # ended before the fork
+    kernels._helper_threads(1).submit(lambda: None).result()

@@ -539,13 +539,17 @@ def _helper_threads(count: int) -> ThreadPoolExecutor:
     return _helpers[1]
 
 
-def _forget_helpers() -> None:  # a forked child has none of its parent's threads
+def _end_helpers() -> None:
+    """Before a fork (a process pool's workers): the helpers, idle between windows, end, so
+    that no child is forked from a process with threads; they start again when next needed."""
     global _helpers
-    _helpers = None
+    if _helpers is not None:
+        _helpers[1].shutdown(wait=True)
+        _helpers = None
 
 
 if hasattr(os, "register_at_fork"):  # POSIX
-    os.register_at_fork(after_in_child=_forget_helpers)
+    os.register_at_fork(before=_end_helpers)
 
 
 def window(
