@@ -424,3 +424,32 @@ def test_a_fork_finds_no_helper_threads(monkeypatch):
     os.waitpid(pid, 0)
     assert not helpers() and kernels._helpers is None  # ended before the fork
     kernels._helper_threads(1).submit(lambda: None).result()
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(2, 6), st.integers(0, 2**32 - 1), st.floats(-0.9, 0.9))
+def test_the_compiled_tangent_is_numpy_s(n, seed, tilt):
+    """kernels.bordered_tangent against continuation's numpy tangent (the bordered solve,
+    then the SVD where that is no null vector): the same unit vector; no border, refused."""
+    import os
+
+    from shimmy_cli.solvers import continuation
+
+    rng = np.random.default_rng(seed)
+    jac = rng.normal(size=(n, n + 1))
+    scale = np.exp(rng.normal(size=n + 1))
+    null = np.linalg.svd(jac * scale)[2][-1]
+    previous = null + tilt * rng.normal(size=n + 1) / np.sqrt(n + 1)
+    previous *= np.sign(previous @ null) or 1.0
+    old = os.environ.get("SHIMMY_KERNELS")
+    os.environ["SHIMMY_KERNELS"] = "numpy"
+    try:
+        expected = continuation._tangent(jac, scale, previous)
+    finally:
+        os.environ.pop("SHIMMY_KERNELS") if old is None else os.environ.update(SHIMMY_KERNELS=old)
+    t, ok = kernels.bordered_tangent(jac, scale, previous)
+    assert ok  # a full-rank dG/du and a border along its null vector
+    np.testing.assert_allclose(t, expected, atol=1e-12)
+    np.testing.assert_allclose(np.abs(jac * scale @ t).max(), 0.0, atol=1e-12)
+    # no border (a zero row): the bordered matrix is singular, refused (numpy takes the SVD)
+    assert not kernels.bordered_tangent(jac, scale, np.zeros(n + 1))[1]

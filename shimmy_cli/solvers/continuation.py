@@ -171,10 +171,15 @@ class _Orbits:
         x0[self.free] = u[: self.n - 1]
         return x0, float(u[-2]), float(u[-1])
 
+    @staticmethod
+    def size(u: np.ndarray) -> float:
+        """max |x(0)| of u: of its free coordinates (the phase state's is 0)."""
+        return float(np.abs(u[:-2]).max(initial=0.0))
+
     def steps(self, u: np.ndarray) -> int:
         """RK4 steps over half a period at u: the sweep's shooting takes the same there,
         and along a large orbit (the last flow's) what a law's slope needs."""
-        _, t, v = self.unpack(u)
+        t, v = float(u[-2]), float(u[-1])
         if self._plan is None:
             neutral = neutral_mode_count(self.model, np.array([v]))
             self._plan = OnePointPlan(self.model, self.shooting, self.elements, neutral)
@@ -299,8 +304,7 @@ def continue_orbits(
             new, ok, out_new, iters = _correct_arclength(orb, pred, tangent, scale, dv, settings)
             # x0 = 0 solves G at every (T, V): a step must not jump onto the equilibrium (nor
             # so far that the orbit's size changes threefold)
-            size_new = float(np.abs(orb.unpack(new)[0]).max())
-            size_old = float(np.abs(orb.unpack(u)[0]).max())
+            size_new, size_old = orb.size(new), orb.size(u)
             if ok and size_old / 3 <= size_new <= 3 * size_old:
                 corrected = (new, out_new, iters)
                 break
@@ -315,7 +319,7 @@ def continue_orbits(
             break
         new, out_new, iters = corrected
         # states weigh by the orbit's own size as it grows or shrinks
-        size = max(float(np.abs(orb.unpack(new)[0]).max()), 1e-3 * x_scale)
+        size = max(orb.size(new), 1e-3 * x_scale)
         old_scale, scale = scale, scale.copy()
         scale[: n - 1] = size
         new_tangent = _tangent(out_new[1], scale, tangent * old_scale / scale)
@@ -360,6 +364,11 @@ def _record(branch: Branch, orb: _Orbits, u: np.ndarray, out: tuple) -> None:
 def _tangent(jac: np.ndarray, scale: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
     """Unit null vector of dG/du in scaled variables, oriented along ``previous``: from the
     bordered system [dG/du; previous] t = e_last (Keller's), else the last singular vector."""
+    kernels = compiled_kernels(0.0) if previous is not None else None  # where loaded already
+    if kernels is not None:
+        t, ok = kernels.bordered_tangent(jac, scale, previous)
+        if ok:
+            return t
     scaled = jac * scale[None, :]
     if previous is not None:
         rhs = np.zeros(scale.size)

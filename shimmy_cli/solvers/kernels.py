@@ -28,6 +28,7 @@ import numpy as np
 __all__ = [
     "LAW_CODES",
     "arclength_newton",
+    "bordered_tangent",
     "expression_program",
     "flow",
     "law_arrays",
@@ -1171,6 +1172,45 @@ def arclength_newton(model, pred, tangent, scale, dv, tol, floor_tol, iterations
     phi, xs, fs = work[4], work[6], work[7]
     return (u, status == 1, it, g.copy(), jac.copy(), phi[:, :, 0].copy(), xs[:, :, 0].copy(),
             fs[:, :, 0].copy(), work[2][0])  # fmt: skip
+
+
+@_jit
+def bordered_tangent(jac, scale, previous):
+    """Continuation's tangent from the bordered system [dG/du * scale; previous] t = e_last
+    (:func:`~shimmy_cli.solvers.continuation._tangent`, the same tests): the unit t and
+    True, or False where it is no null vector there (the caller then takes the SVD's)."""
+    n, k = jac.shape
+    full = np.empty((k, k))
+    rhs = np.zeros(k)
+    biggest = 0.0
+    for r in range(n):
+        for c in range(k):
+            full[r, c] = jac[r, c] * scale[c]
+            biggest = max(biggest, abs(full[r, c]))
+    for c in range(k):
+        full[n, c] = previous[c]
+    rhs[n] = 1.0
+    t = np.full(k, np.nan)
+    if not _solve_in_place(full.copy(), rhs):
+        return t, False
+    norm = 0.0
+    along = 0.0
+    for c in range(k):
+        norm += rhs[c] * rhs[c]
+        along += rhs[c] * previous[c]
+    norm = math.sqrt(norm)
+    residual = 0.0
+    for r in range(n):
+        total = 0.0
+        for c in range(k):
+            total += full[r, c] * rhs[c]
+        residual = max(residual, abs(total))
+    null = residual <= 1e-8 * biggest * norm
+    if not (np.isfinite(norm) and norm > 0.0 and along > 0.0 and null):
+        return t, False
+    for c in range(k):
+        t[c] = rhs[c] / norm
+    return t, True
 
 
 @_jit
