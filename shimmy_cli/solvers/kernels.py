@@ -536,6 +536,7 @@ def _helper_threads(count: int) -> ThreadPoolExecutor:
     """Threads that run kernels beside the caller's, started once per process."""
     global _helpers
     if _helpers is None or _helpers[0] < count:
+        # fewer than now asked for: the old pool's threads end once it is collected
         _helpers = (count, ThreadPoolExecutor(count, thread_name_prefix="shimmy-kernel"))
     return _helpers[1]
 

@@ -222,7 +222,7 @@ def step_groups(
     neutral: int | np.ndarray = 0,
     raw_matrices: np.ndarray | None = None,
     large_matrices: np.ndarray | None = None,
-    kinked: bool = False,
+    kinked: bool | np.ndarray = False,
 ) -> np.ndarray:
     """The window group of every point: group g integrates windows of 2^g times
     ``steps_per_period * window_periods`` steps (g > 0 near V0, where the step must shrink).

@@ -1101,8 +1101,8 @@ def _time_domain_study(
     )
     # every point's step plan once: the batching's groups, and each batch's plan
     raw_differs = not np.array_equal(raw, a)
-    steps = step_plan(a, m, plan.time_domain, neutral, raw if raw_differs else None, large, kinked)
-    batches = time_domain_batches(a, m, plan, neutral, raw, kind, large, kinked, steps[2])
+    plans = step_plan(a, m, plan.time_domain, neutral, raw if raw_differs else None, large, kinked)
+    batches = time_domain_batches(a, m, plan, neutral, raw, kind, large, kinked, plans[2])
 
     def points(k: int) -> np.ndarray:
         return np.stack([owner[batches[k]], v[batches[k]], cd[batches[k]]], axis=1)
@@ -1131,7 +1131,7 @@ def _time_domain_study(
         return (
             a[i], elements, m, x0[i], plan.time_domain, neutral[i], raw[i],
             None if large is None else large[i], threads,
-            ({key: value[..., i] for key, value in steps[0].items()}, steps[1][i], steps[2][i]),
+            ({key: value[..., i] for key, value in plans[0].items()}, plans[1][i], plans[2][i]),
         )  # fmt: skip
 
     jobs = {k: job(batches[k]) for k in todo}
