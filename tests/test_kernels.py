@@ -377,21 +377,25 @@ def test_numpy_work_too_small_to_decide_alone_adds_up_to_loading_the_kernels(mon
 
 
 @pytest.mark.parametrize(
-    "config", ["nose_gear.toml", pytest.param("pivot_freeplay.toml", marks=pytest.mark.slow)]
+    "config, velocities",
+    [
+        ("nose_gear.toml", (400.0, 3000.0)),  # one step group: four chunks at once
+        pytest.param("pivot_freeplay.toml", None, marks=pytest.mark.slow),
+    ],
 )
-def test_threads_share_a_batch_to_the_same_numbers(monkeypatch, config):
+def test_threads_share_a_batch_to_the_same_numbers(monkeypatch, config, velocities):
     """A batch of several chunks (CHUNK points each) shared among threads: every output of
     every point equal to one thread's, bit for bit (each chunk is integrated alone)."""
     from shimmy_cli.solvers.time_domain import integrate_points
 
     cfg, model = load_model(CONFIGS / config)
-    v = np.linspace(*cfg.critical_speed.velocity_range, 2 * kernels.CHUNK + 37)[1:]
+    v = np.linspace(*(velocities or cfg.critical_speed.velocity_range), 3 * kernels.CHUNK + 20)
     x0 = np.zeros(model.n_states)
     x0[model.output_state] = 1e-3
     monkeypatch.setenv("SHIMMY_KERNELS", "numba")
-    calls = []
-    window = kernels.window
-    monkeypatch.setattr(kernels, "window", lambda *a, **k: calls.append(k) or window(*a, **k))
+    asked = []
+    helper_threads = kernels._helper_threads
+    monkeypatch.setattr(kernels, "_helper_threads", lambda k: asked.append(k) or helper_threads(k))
 
     def run(threads):
         return integrate_points(
@@ -400,23 +404,27 @@ def test_threads_share_a_batch_to_the_same_numbers(monkeypatch, config):
             threads,
         )  # fmt: skip
 
-    one, three = run(1), run(3)
-    assert {k["threads"] for k in calls} == {1, 3}  # the kernels' windows took the threads
+    one = run(1)
+    assert not asked
+    three = run(3)
+    assert 2 in asked  # two helpers beside this thread: three chunks or more at once
     for key in ("amplitude", "omega", "simulated_time", "periods"):
         np.testing.assert_array_equal(getattr(three, key), getattr(one, key))
     assert list(three.status) == list(one.status)
 
 
-def test_a_fork_finds_no_helper_threads(monkeypatch):
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="no fork here")
+def test_a_fork_finds_no_helper_threads():
     """The helpers a threaded window started end before a fork (a process pool forked after
     an in-process sweep), so that no child is forked from a process with threads; they
     start again when next needed."""
     import os
     import threading
 
-    monkeypatch.setenv("SHIMMY_KERNELS", "numba")
+    def helpers() -> list:
+        return [t for t in threading.enumerate() if t.name.startswith("shimmy-kernel")]
+
     kernels._helper_threads(1).submit(lambda: None).result()
-    helpers = lambda: [t for t in threading.enumerate() if t.name.startswith("shimmy-kernel")]  # noqa: E731
     assert helpers()
     pid = os.fork()
     if pid == 0:  # the child leaves at once
@@ -432,6 +440,7 @@ def test_the_compiled_tangent_is_numpy_s(n, seed, tilt):
     """kernels.bordered_tangent against continuation's numpy tangent (the bordered solve,
     then the SVD where that is no null vector): the same unit vector; no border, refused."""
     import os
+    from unittest import mock
 
     from shimmy_cli.solvers import continuation
 
@@ -441,15 +450,19 @@ def test_the_compiled_tangent_is_numpy_s(n, seed, tilt):
     null = np.linalg.svd(jac * scale)[2][-1]
     previous = null + tilt * rng.normal(size=n + 1) / np.sqrt(n + 1)
     previous *= np.sign(previous @ null) or 1.0
-    old = os.environ.get("SHIMMY_KERNELS")
-    os.environ["SHIMMY_KERNELS"] = "numpy"
-    try:
+    with mock.patch.dict(os.environ, {"SHIMMY_KERNELS": "numpy"}):
         expected = continuation._tangent(jac, scale, previous)
-    finally:
-        os.environ.pop("SHIMMY_KERNELS") if old is None else os.environ.update(SHIMMY_KERNELS=old)
     t, ok = kernels.bordered_tangent(jac, scale, previous)
     assert ok  # a full-rank dG/du and a border along its null vector
     np.testing.assert_allclose(t, expected, atol=1e-12)
     np.testing.assert_allclose(np.abs(jac * scale @ t).max(), 0.0, atol=1e-12)
-    # no border (a zero row): the bordered matrix is singular, refused (numpy takes the SVD)
+    # refused, where numpy's bordered solve is no null vector either and it takes the SVD:
+    # no border (a singular bordered matrix), dG/du of rank n - 1 (two null directions)
     assert not kernels.bordered_tangent(jac, scale, np.zeros(n + 1))[1]
+    low = jac.copy()
+    low[-1] = low[0]  # rank n - 1
+    assert not kernels.bordered_tangent(low, scale, previous)[1]
+    with mock.patch.dict(os.environ, {"SHIMMY_KERNELS": "numba"}):
+        loaded = continuation._tangent(low, scale, previous)
+    with mock.patch.dict(os.environ, {"SHIMMY_KERNELS": "numpy"}):
+        np.testing.assert_array_equal(loaded, continuation._tangent(low, scale, previous))

@@ -79,15 +79,20 @@ def test_critical_speed_imports_no_table_or_plotting_library():
 def test_a_command_named_first_is_parsed_alone(monkeypatch, capsys):
     """`shimmy critical-speed ...` builds that command's parser only: the same output and
     exit as the whole command group's, and the group itself left whole."""
+    import typer.main
     import typer.testing
 
     from shimmy_cli import cli
 
     commands = list(cli.app.registered_commands)
+    monkeypatch.chdir(ROOT)
+    built = []
+    get_command = typer.main.get_command
+    monkeypatch.setattr(typer.main, "get_command", lambda a: built.append(a) or get_command(a))
     for args in (["critical-speed", "configs/nose_gear.toml", "--json"], ["validate", "--bogus"]):
         whole = typer.testing.CliRunner().invoke(cli.app, args)
         monkeypatch.setattr(sys, "argv", ["shimmy", *args])
-        monkeypatch.chdir(ROOT)
+        built.clear()
         try:
             cli.main()
             code = 0
@@ -101,3 +106,4 @@ def test_a_command_named_first_is_parsed_alone(monkeypatch, capsys):
         ]
         assert same[0] == same[1], args
         assert cli.app.registered_commands == commands
+        assert [c.name for a in built for c in a.registered_commands] == args[:1]  # alone

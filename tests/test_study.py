@@ -230,3 +230,37 @@ def test_study_is_each_combination_swept_alone_and_resumes(tmp_path):
     pd.testing.assert_frame_equal(resumed, study)
     with pytest.raises(ConfigError, match="another config or other settings"):
         Checkpoint(directory, sweep_key(models[:3], plan), resume=True)
+
+
+def test_a_study_of_freeplay_gaps_gives_each_gap_its_own_sweep(monkeypatch):
+    """Gaps of 0 and 1 mrad share the freeplay law, yet only the second has a kink (and
+    finer steps): a gapless point near V0, in the same step group, shares no batch with
+    them (a batch's kink flag is each of its points'), and each gap's rows equal its sweep
+    alone."""
+    from shimmy_cli.io.config import parse_config
+    from shimmy_cli.studies import sweep as sweep_module
+    from shimmy_cli.studies.parameters import models_for, parameter_sets
+    from shimmy_cli.studies.sweep import plan_sweep, run_study, run_sweep
+
+    batch = sweep_module._time_domain_batch
+    gaps = []  # per batch, the gaps of its points
+    monkeypatch.setattr(
+        sweep_module, "_time_domain_batch",
+        lambda job: gaps.append(set(job[1].parameters[1]["gap"] > 0)) or batch(job),
+    )  # fmt: skip
+
+    text = BASE + (
+        '[[model.elements]]\nname = "collar"\nlaw = "freeplay"\ninput = "theta"\n'
+        "stiffness = 1.0\ngap = 0.001\n"
+        "[sweep]\nvelocity = [196.262, 196.265, 196.27, 196.28, 600.0]\nmethods = ['time_domain']\n"
+        '[sweep.parameters]\n"collar.gap" = [0.0, 0.001]\n'
+    )
+    cfg = parse_config(text, source="gaps.toml")
+    sets = parameter_sets(cfg)
+    models = models_for(cfg, sets)
+    study = run_study(cfg, models, sets.names, sets.values)
+    for model, gap in zip(models, sets.values[:, 0], strict=True):
+        alone = run_sweep(model, plan_sweep(cfg, model))
+        mine = study[study["collar.gap"] == gap].drop(columns="collar.gap")
+        pd.testing.assert_frame_equal(mine.reset_index(drop=True), alone, rtol=1e-10)
+    assert {True} in gaps and {False} in gaps and all(len(g) == 1 for g in gaps), gaps

@@ -319,7 +319,7 @@ def test_a_step_plan_of_many_points_is_the_plans_of_its_parts():
     kinked = np.arange(v.size) % 3 == 0
     settings = TimeDomainSettings()
     whole = step_plan(a, model.phase_state, settings, 0, raw, large, kinked)
-    assert len(set(whole[2][kinked]) | set(whole[2][~kinked])) > 1
+    assert set(whole[2][kinked]) != set(whole[2][~kinked])  # the flags matter here
     for part in (np.arange(0, 41, 2), np.arange(7, 30), np.array([40])):
         flag = kinked[part] if part.size > 1 else bool(kinked[part[0]])
         alone = step_plan(a[part], model.phase_state, settings, 0, raw[part], large[part], flag)

@@ -19,8 +19,9 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import warnings
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
 
 import numba
 import numpy as np
@@ -29,6 +30,7 @@ __all__ = [
     "LAW_CODES",
     "arclength_newton",
     "bordered_tangent",
+    "end_helper_threads",
     "expression_program",
     "flow",
     "law_arrays",
@@ -520,38 +522,52 @@ def _by_chunks(p: int, run, outputs: list[np.ndarray], threads: int = 1) -> None
     if threads == 1:
         chunks(starts)
         return
+    stop = threading.Event()  # set on an error or Ctrl-C: the others stop after their chunk
+
+    def share(part: range) -> None:
+        try:
+            for p0 in part:
+                if stop.is_set():
+                    return
+                chunks(range(p0, p0 + 1))
+        except BaseException:
+            stop.set()
+            raise
+
     helpers = _helper_threads(threads - 1)
-    shares = [helpers.submit(chunks, starts[k::threads]) for k in range(1, threads)]
+    shares = [helpers.submit(share, starts[k::threads]) for k in range(1, threads)]
     try:
-        chunks(starts[::threads])
+        share(starts[::threads])
     finally:
-        for share in shares:
-            share.result()
+        wait(shares)
+    for done in shares:
+        done.result()  # a helper's error, where this thread had none
 
 
 _helpers: tuple[int, ThreadPoolExecutor] | None = None
 
 
 def _helper_threads(count: int) -> ThreadPoolExecutor:
-    """Threads that run kernels beside the caller's, started once per process."""
+    """Threads that run kernels beside the caller's: started when first needed, and again
+    after :func:`end_helper_threads` or when more are asked for."""
     global _helpers
     if _helpers is None or _helpers[0] < count:
-        # fewer than now asked for: the old pool's threads end once it is collected
+        end_helper_threads()
         _helpers = (count, ThreadPoolExecutor(count, thread_name_prefix="shimmy-kernel"))
     return _helpers[1]
 
 
-def _end_helpers() -> None:
-    """Before a fork (a process pool's workers): the helpers, idle between windows, end, so
-    that no child is forked from a process with threads; they start again when next needed."""
+def end_helper_threads() -> None:
+    """End the helper threads (idle between windows): before a process pool is forked, so
+    that no worker is forked from a process with threads; they start again when needed."""
     global _helpers
     if _helpers is not None:
         _helpers[1].shutdown(wait=True)
         _helpers = None
 
 
-if hasattr(os, "register_at_fork"):  # POSIX
-    os.register_at_fork(before=_end_helpers)
+if hasattr(os, "register_at_fork"):  # POSIX: whoever forks, the child has one thread
+    os.register_at_fork(before=end_helper_threads)
 
 
 def window(
@@ -1181,6 +1197,9 @@ def bordered_tangent(jac, scale, previous):
     (:func:`~shimmy_cli.solvers.continuation._tangent`, the same tests): the unit t and
     True, or False where it is no null vector there (the caller then takes the SVD's)."""
     n, k = jac.shape
+    t = np.full(k, np.nan)
+    if n != k - 1 or previous.shape[0] != k or scale.shape[0] != k:
+        return t, False
     full = np.empty((k, k))
     rhs = np.zeros(k)
     biggest = 0.0
@@ -1191,7 +1210,6 @@ def bordered_tangent(jac, scale, previous):
     for c in range(k):
         full[n, c] = previous[c]
     rhs[n] = 1.0
-    t = np.full(k, np.nan)
     if not _solve_in_place(full.copy(), rhs):
         return t, False
     norm = 0.0

@@ -215,7 +215,9 @@ def _bracketing_grid(velocity_range: tuple[float, float], grid_points: int) -> n
         return grid
     # np.union1d's result, without the numpy.ma import its np.unique costs (~10 ms of start-up)
     both = np.sort(np.concatenate([grid, np.geomspace(lo, hi, grid_points)]))
-    return both[np.concatenate([[True], both[1:] != both[:-1]])]
+    keep = np.ones(both.size, dtype=bool)
+    keep[1:] = both[1:] != both[:-1]
+    return both[keep]
 
 
 def _crossing(s: np.ndarray, neutral: int, v0: float, rising: bool) -> Crossing:

@@ -192,7 +192,31 @@ def step_plan(
     whose laws have a kink (``kinked``, one flag or one per point) take finer steps.
 
     Each point's plan is its own (the eigenvalues of its matrices alone): a plan of many
-    points is the plans of its parts, so that a sweep's batches can take theirs from it."""
+    points is the plans of its parts, so that a sweep's batches can take theirs from it.
+
+    Parameters
+    ----------
+    a : (P, n, n) array
+        A = -M^-1 K(V), the linearization at rest (Eq. 3).
+    m : int
+        The phase state.
+    settings : TimeDomainSettings
+    neutral : int or (P,) int array
+        Eigenvalues neutral at every velocity (free coordinates), left out of the growth.
+    raw, large : (P, n, n) arrays, optional
+        As :func:`integrate_points`' ``raw_matrices`` and ``large_matrices``.
+    kinked : bool or (P,) bool array
+
+    Returns
+    -------
+    scales : dict of arrays
+        Per point: ``omega`` (rad/s), ``radius`` and ``growth`` (1/s), the mode ``shape``
+        (n, P).
+    step : (P,) array
+        The RK4 step h, s.
+    group : (P,) int array
+        Windows of 2^group times the base steps.
+    """
     lin = _linear_scales(a, m, neutral)
     lin["omega_step"] = lin["omega"]
     for other in (raw, large):
@@ -316,8 +340,9 @@ def integrate_points(
         Threads of this process that share the compiled kernels' windows (the same numbers;
         numpy's steps run in one).
     plan : (dict, array, array), optional
-        These points' :func:`step_plan`, where it is known already (a sweep's batching
-        computed it for all its points).
+        These points' :func:`step_plan` (from the same settings, matrices, neutral counts
+        and kink flag), where it is known already: a sweep's batching computed it for all
+        its points.
     """
     settings = settings or TimeDomainSettings()
     a = np.asarray(state_matrices, dtype=float)
@@ -332,6 +357,8 @@ def integrate_points(
     if plan is None:
         plan = step_plan(a, m, settings, neutral, raw if differs else None, large, elements.kinked)
     lin, dt, group = plan
+    if dt.shape != (p,) or group.shape != (p,):
+        raise ValueError(f"plan: one step and group per point expected ({p}), got {dt.shape}")
 
     out = {
         "amplitude": np.full((p, n), np.nan),
@@ -517,10 +544,13 @@ def compiled_kernels(numpy_work: float = np.inf, spend: bool = False):
 def prepare_kernels(points: int) -> None:
     """Load the compiled kernels now if a time domain of ``points`` points would pay for them
     (about 0.23 ms of numpy work a point: 0.2 ms of batched steps, 6,000 steps at 5 ns): a
-    process pool forked afterwards inherits them instead of loading them in every worker."""
+    process pool forked afterwards inherits them instead of loading them in every worker.
+    Their helper threads end first: the pool forks from one thread, whose blocked signals
+    then reach no other."""
     kernels = compiled_kernels(points * 2.3e-4)
     if kernels is not None:
         kernels.warm()
+        kernels.end_helper_threads()
 
 
 def _run_group(

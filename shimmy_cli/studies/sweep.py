@@ -335,9 +335,10 @@ def pool_size(
     return min(workers, batches)
 
 
-#: Seconds of time-domain work in one process below which the pool is not used: forking
-#: the workers and collecting their batches costs ~0.1-0.2 s (the 1,000-point benchmark,
-#: 0.07 s of kernel work, took 0.16 s on 2 workers and 0.07 s in-process).
+#: Seconds of time-domain work in one process below which the pool is not used (the
+#: windows share the workers' cores as threads there): forking the workers and collecting
+#: their batches costs ~0.1-0.2 s (the 1,000-point benchmark, 0.07 s of kernel work, took
+#: 0.16 s on 2 workers and 0.07 s in-process, one thread).
 POOL_BREAK_EVEN = 0.5
 
 
@@ -1102,7 +1103,10 @@ def _time_domain_study(
     # every point's step plan once: the batching's groups, and each batch's plan
     raw_differs = not np.array_equal(raw, a)
     plans = step_plan(a, m, plan.time_domain, neutral, raw if raw_differs else None, large, kinked)
-    batches = time_domain_batches(a, m, plan, neutral, raw, kind, large, kinked, plans[2])
+    # a batch's points share their laws and whether one has a kink (a study's freeplay gaps of
+    # 0 and 0.5 mrad share laws): its steps, and so every point's result, are the point's own
+    batches = time_domain_batches(a, m, plan, neutral, raw, 2 * kind + kinked, large, kinked,
+                                  plans[2])  # fmt: skip
 
     def points(k: int) -> np.ndarray:
         return np.stack([owner[batches[k]], v[batches[k]], cd[batches[k]]], axis=1)
