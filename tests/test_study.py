@@ -192,9 +192,7 @@ def test_study_is_each_combination_swept_alone_and_resumes(tmp_path):
     """The combinations share time-domain batches and one batch of critical speeds; each still
     gets its own model's answer, and an interrupted study resumes to the same table."""
     from shimmy_cli.io.checkpoint import Checkpoint, sweep_key
-    from shimmy_cli.io.config import parse_config
-    from shimmy_cli.studies.parameters import models_for, parameter_sets
-    from shimmy_cli.studies.sweep import plan_sweep, run_study, run_sweep
+    from shimmy_cli.studies.sweep import plan_sweep, run_study
 
     text = (
         BASE
@@ -203,14 +201,7 @@ def test_study_is_each_combination_swept_alone_and_resumes(tmp_path):
         "[sweep.parameters]\nmechanical_trail = [2.0, 2.5, 3.0, 3.5]\n"
         "[time_domain]\nbatch_points = 4\n"
     )
-    cfg = parse_config(text, source="study.toml")
-    sets = parameter_sets(cfg)
-    models = models_for(cfg, sets)
-    study = run_study(cfg, models, sets.names, sets.values)
-    for model, trail in zip(models, sets.values[:, 0], strict=True):
-        alone = run_sweep(model, plan_sweep(cfg, model))
-        mine = study[study.mechanical_trail == trail].drop(columns="mechanical_trail")
-        pd.testing.assert_frame_equal(mine.reset_index(drop=True), alone, rtol=1e-10)
+    cfg, models, sets, study = _each_combination_as_swept_alone(text)
 
     plan = plan_sweep(cfg, models[0])
     directory = tmp_path / "partial"
@@ -237,10 +228,7 @@ def test_a_study_of_freeplay_gaps_gives_each_gap_its_own_sweep(monkeypatch):
     finer steps): a gapless point near V0, in the same step group, shares no batch with
     them (a batch's kink flag is each of its points'), and each gap's rows equal its sweep
     alone."""
-    from shimmy_cli.io.config import parse_config
     from shimmy_cli.studies import sweep as sweep_module
-    from shimmy_cli.studies.parameters import models_for, parameter_sets
-    from shimmy_cli.studies.sweep import plan_sweep, run_study, run_sweep
 
     batch = sweep_module._time_domain_batch
     gaps = []  # per batch, the gaps of its points
@@ -255,12 +243,24 @@ def test_a_study_of_freeplay_gaps_gives_each_gap_its_own_sweep(monkeypatch):
         "[sweep]\nvelocity = [196.262, 196.265, 196.27, 196.28, 600.0]\nmethods = ['time_domain']\n"
         '[sweep.parameters]\n"collar.gap" = [0.0, 0.001]\n'
     )
-    cfg = parse_config(text, source="gaps.toml")
+    _each_combination_as_swept_alone(text)
+    assert {True} in gaps and {False} in gaps and all(len(g) == 1 for g in gaps), gaps
+
+
+def _each_combination_as_swept_alone(text: str) -> tuple:
+    """The study of a config with one parameter axis, each combination's rows checked equal
+    to its own sweep's; returns the config, models, parameter sets and the study."""
+    from shimmy_cli.io.config import parse_config
+    from shimmy_cli.studies.parameters import models_for, parameter_sets
+    from shimmy_cli.studies.sweep import plan_sweep, run_study, run_sweep
+
+    cfg = parse_config(text, source="study.toml")
     sets = parameter_sets(cfg)
     models = models_for(cfg, sets)
     study = run_study(cfg, models, sets.names, sets.values)
-    for model, gap in zip(models, sets.values[:, 0], strict=True):
+    name = sets.names[0]
+    for model, value in zip(models, sets.values[:, 0], strict=True):
         alone = run_sweep(model, plan_sweep(cfg, model))
-        mine = study[study["collar.gap"] == gap].drop(columns="collar.gap")
+        mine = study[study[name] == value].drop(columns=name)
         pd.testing.assert_frame_equal(mine.reset_index(drop=True), alone, rtol=1e-10)
-    assert {True} in gaps and {False} in gaps and all(len(g) == 1 for g in gaps), gaps
+    return cfg, models, sets, study
