@@ -509,7 +509,7 @@ def _signals_stop_the_run() -> Iterator[None]:
         return
     _last_signal.clear()
     # a handler installed outside Python reads as None and could not be put back: leave it
-    ours = {signal.SIGTERM: _terminate, signal.SIGINT: _interrupt}
+    ours = {signal.SIGTERM: _interrupt, signal.SIGINT: _interrupt}
     if _RETRIES:
         ours[signal.SIGALRM] = _stop_again
     previous = {sig: handler for sig in ours if (handler := signal.getsignal(sig)) is not None}
@@ -583,12 +583,7 @@ def _stop(signum: int) -> None:
     raise _Terminated() if signum == signal.SIGTERM else KeyboardInterrupt
 
 
-def _terminate(signum: int, frame: object) -> None:
-    _last_signal.append(signum)
-    _stop(signum)
-
-
-def _interrupt(signum: int, frame: object) -> None:
+def _interrupt(signum: int, frame: object) -> None:  # SIGINT and SIGTERM, the last remembered
     _last_signal.append(signum)
     _stop(signum)
 

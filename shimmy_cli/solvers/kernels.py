@@ -508,32 +508,27 @@ def _by_chunks(p: int, run, outputs: list[np.ndarray], threads: int = 1) -> None
     kernels' loops over a chunk's points start at 0 (LLVM then drops numba's negative-index
     checks and vectorizes them) and its coefficients stay in the L1 cache. The chunks are
     shared among ``threads`` threads, this one included (the kernels release the GIL)."""
-
-    def chunks(starts: range) -> None:
-        for p0 in starts:
-            c = slice(p0, min(p0 + CHUNK, p))
-            parts = [np.empty_like(out[..., c]) for out in outputs]
-            run(c, parts)
-            for out, part in zip(outputs, parts, strict=True):
-                out[..., c] = part
-
-    starts = range(0, p, CHUNK)
-    threads = max(1, min(threads, len(starts)))
-    if threads == 1:
-        chunks(starts)
-        return
     stop = threading.Event()  # set on an error or Ctrl-C: the others stop after their chunk
 
-    def share(part: range) -> None:
+    def share(starts: range) -> None:
         try:
-            for p0 in part:
+            for p0 in starts:
                 if stop.is_set():
                     return
-                chunks(range(p0, p0 + 1))
+                c = slice(p0, min(p0 + CHUNK, p))
+                parts = [np.empty_like(out[..., c]) for out in outputs]
+                run(c, parts)
+                for out, part in zip(outputs, parts, strict=True):
+                    out[..., c] = part
         except BaseException:
             stop.set()
             raise
 
+    starts = range(0, p, CHUNK)
+    threads = max(1, min(threads, len(starts)))
+    if threads == 1:
+        share(starts)
+        return
     helpers = _helper_threads(threads - 1)
     shares = [helpers.submit(share, starts[k::threads]) for k in range(1, threads)]
     try:
