@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.linalg import eigvals
 
 from shimmy_cli.models.system import ShimmyModel
-from shimmy_cli.solvers.linear import critical_speeds, eigenvalues, stability_margin
+from shimmy_cli.solvers.linear import critical_speeds, eigenvalues, spectra, stability_margin
 from tests.conftest import paper_matrices
 
 
@@ -91,3 +93,36 @@ def test_a_neutral_coordinate_changes_nothing(paper_model):
     assert [c.kind for c in with_free] == ["hopf", "hopf"]
     np.testing.assert_allclose([c.V0 for c in with_free], [c.V0 for c in plain], rtol=1e-10)
     assert [c.direction for c in with_free] == [c.direction for c in plain]
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.integers(1, 6),
+    st.integers(1, 4),
+    st.sampled_from(["general", "symmetric", "triangular", "zero"]),
+    st.integers(0, 2**32 - 1),
+)
+def test_spectra_equal_numpy_eigvals_bit_for_bit(n, count, kind, seed):
+    # real spectra (symmetric, triangular, zero) come back real, as numpy's do
+    a = np.random.default_rng(seed).normal(size=(count, n, n)) * 10.0 ** (seed % 7 - 3)
+    if kind == "symmetric":
+        a = a + a.transpose(0, 2, 1)
+    elif kind == "triangular":
+        a = np.triu(a)
+    elif kind == "zero":
+        a = np.zeros_like(a)
+    got, want = spectra(a), np.linalg.eigvals(a)
+    assert got.dtype == want.dtype and got.shape == want.shape
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(spectra(a[0]), np.linalg.eigvals(a[0]))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_spectra_refuse_what_numpy_refuses(bad):
+    a = np.eye(3)
+    a[1, 2] = bad
+    with pytest.raises(np.linalg.LinAlgError):
+        spectra(a)
+    with pytest.raises(np.linalg.LinAlgError):
+        spectra(np.ones((2, 3)))
+    assert spectra(np.zeros((0, 3, 3))).shape == np.linalg.eigvals(np.zeros((0, 3, 3))).shape

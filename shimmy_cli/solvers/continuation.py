@@ -29,7 +29,7 @@ import numpy as np
 from shimmy_cli.errors import SolverError
 from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
-from shimmy_cli.solvers.linear import neutral_mode_count
+from shimmy_cli.solvers.linear import neutral_mode_count, spectra
 from shimmy_cli.solvers.shooting import (
     OnePointPlan,
     ShootingSettings,
@@ -294,19 +294,26 @@ def continue_orbits(
     counts = (None, _outside(branch.kappa[-1]))  # of the last two points' multipliers
     step = settings.initial_step
     base = peak = amp0[orb.m]
+    last = None  # the point before and the step from it: Newton starts on a parabola
     while len(branch.V) < settings.max_points:
         corrected = None
         held = orb.plan  # the last branch point's: a rejected trial must not change it
         while step >= settings.min_step:
-            orb.plan = held
             pred = u + step * scale * tangent
             dv = _velocity_step(pred[-1])
-            new, ok, out_new, iters = _correct_arclength(orb, pred, tangent, scale, dv, settings)
-            # x0 = 0 solves G at every (T, V): a step must not jump onto the equilibrium (nor
-            # so far that the orbit's size changes threefold)
-            size_new, size_old = orb.size(new), orb.size(u)
-            if ok and size_old / 3 <= size_new <= 3 * size_old:
-                corrected = (new, out_new, iters)
+            starts = [None] if last is None else [_start(last, u, tangent, scale, step), None]
+            for start in starts:  # from the tangent line where the bent start fails
+                orb.plan = held
+                new, ok, out_new, iters = _correct_arclength(
+                    orb, pred, tangent, scale, dv, settings, start=start
+                )
+                # x0 = 0 solves G at every (T, V): a step must not jump onto the equilibrium
+                # (nor so far that the orbit's size changes threefold)
+                size_new, size_old = orb.size(new), orb.size(u)
+                if ok and size_old / 3 <= size_new <= 3 * size_old:
+                    corrected = (new, out_new, iters)
+                    break
+            if corrected is not None:
                 break
             step *= 0.5
         if corrected is None:
@@ -326,6 +333,7 @@ def continue_orbits(
         if not lo <= new[-1] <= hi:  # past the end of the range: the branch ends before it
             branch.status = "range"
             break
+        last = (u, step)
         previous = (u, tangent, out)
         u, tangent, out = new, new_tangent, out_new
         _record(branch, orb, u, out)
@@ -346,6 +354,20 @@ def continue_orbits(
     return branch
 
 
+def _start(
+    last: tuple, u: np.ndarray, tangent: np.ndarray, scale: np.ndarray, step: float
+) -> np.ndarray:
+    """Newton's start for the step from u: the parabola through u along its tangent and
+    through the point before (``last``: that point and the step from it), at ``step``,
+    moved onto the corrector's plane t . (start - pred) / scale = 0 (Newton's first
+    iteration would do that anyway). Its error is O(step^3), the tangent line's O(step^2):
+    a third of the paper's branch points need one Newton iteration fewer."""
+    before, h = last
+    pred = u + step * scale * tangent
+    off = (step / h) ** 2 * (before - u + h * scale * tangent) / scale
+    return pred + scale * (off - tangent * (tangent @ off))
+
+
 def _velocity_step(v: float) -> float:
     """dV of the forward difference dG/dV at V: relative to V itself (a branch from a Hopf
     point at 6,178 in/s folds near 17 in/s, where that point's dV was 36 ppm of V)."""
@@ -358,7 +380,7 @@ def _record(branch: Branch, orb: _Orbits, u: np.ndarray, out: tuple) -> None:
     branch.period.append(t)
     branch.x0.append(x0)
     branch.amplitude.append(_amplitude(out[3], out[4], out[5]))
-    branch.kappa.append(np.linalg.eigvals(out[2]))
+    branch.kappa.append(spectra(out[2]))
 
 
 def _tangent(jac: np.ndarray, scale: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
@@ -417,14 +439,18 @@ def _correct_fixed_v(
 
 def _correct_arclength(
     orb: _Orbits, pred: np.ndarray, tangent: np.ndarray, scale: np.ndarray, dv: float,
-    settings: ContinuationSettings, iterations: int = 10,
+    settings: ContinuationSettings, iterations: int = 10, start: np.ndarray | None = None,
 ) -> tuple[np.ndarray, bool, tuple, int]:  # fmt: skip
-    """Newton on [G(u); t . (u - pred) / scale] = 0, the step plan of the last corrected
-    point held (the plan changes in jumps with V and amplitude, and Newton must not see
-    them); if the new point's own plan differs, it is corrected again at its V with that
-    one (so that every point is the orbit the sweep's shooting finds at its V)."""
+    """Newton on [G(u); t . (u - pred) / scale] = 0 from ``start`` (default ``pred``), the
+    step plan of the last corrected point held (the plan changes in jumps with V and
+    amplitude, and Newton must not see them); if the new point's own plan differs, it is
+    corrected again at its V with that one (so that every point is the orbit the sweep's
+    shooting finds at its V)."""
     used = orb.steps(pred) if orb.plan is None else orb.plan
-    u, ok, out, iters = _arclength_newton(orb, pred, tangent, scale, dv, settings, iterations, used)
+    start = pred if start is None else start
+    u, ok, out, iters = _arclength_newton(
+        orb, pred, tangent, scale, dv, settings, iterations, used, start
+    )
     if ok:
         own = orb.steps(u)
         if own != used:
@@ -439,17 +465,28 @@ _FLOOR_TOL = 1e-6
 
 def _arclength_newton(
     orb: _Orbits, pred: np.ndarray, tangent: np.ndarray, scale: np.ndarray, dv: float,
-    settings: ContinuationSettings, iterations: int, steps: int,
+    settings: ContinuationSettings, iterations: int, steps: int, start: np.ndarray | None = None,
 ) -> tuple[np.ndarray, bool, tuple, int]:  # fmt: skip
+    start = pred if start is None else start
     compiled = orb.compiled(steps)
     if compiled is not None:  # the same iterations, compiled
         kernels, model = compiled
         u, ok, it, g, jac, phi, xs, fs, h = kernels.arclength_newton(
-            model, pred, tangent, scale, dv, settings.tol, _FLOOR_TOL, iterations, steps
+            model,
+            pred,
+            start,
+            tangent,
+            scale,
+            dv,
+            settings.tol,
+            _FLOOR_TOL,
+            iterations,
+            steps,
+            kernels.compiled_sizes(orb.n),
         )
         orb._amplitude = np.abs(xs).max(axis=0)
         return u, bool(ok), (g, jac, -phi, xs, fs, h), int(it)
-    u = pred.copy()
+    u = start.copy()
     size = scale[0]
     last_step = np.inf
     for it in range(1, iterations + 1):
@@ -569,10 +606,7 @@ def _locate(
         u, ok, out, _ = _correct_arclength(orb, pred, t0, scale, dv, settings)
         if not ok:
             raise SolverError("corrector failed while locating a special point")
-        if label == "LP":
-            value = _tangent(out[1], scale, t0)[-1]
-        else:
-            value = _test(np.linalg.eigvals(out[2]), label)
+        value = _tangent(out[1], scale, t0)[-1] if label == "LP" else _test(spectra(out[2]), label)
         if not np.isfinite(value):
             raise SolverError("the crossing multiplier is not there")
         return value, u, out
@@ -600,7 +634,7 @@ def _locate(
         # turning into a complex pair, next to a fold): no special point
         return None
     _, t, v = orb.unpack(ub)
-    return v, t, _amplitude(outb[3], outb[4], outb[5]), np.linalg.eigvals(outb[2]), b
+    return v, t, _amplitude(outb[3], outb[4], outb[5]), spectra(outb[2]), b
 
 
 #: A located BP, PD or NS has its multiplier this close to the unit circle, or it is none.

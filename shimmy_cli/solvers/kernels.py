@@ -30,6 +30,7 @@ __all__ = [
     "LAW_CODES",
     "arclength_newton",
     "bordered_tangent",
+    "compiled_sizes",
     "end_helper_threads",
     "expression_program",
     "flow",
@@ -845,14 +846,22 @@ def _acting(dirs):
 _FEW_POINTS = 4
 
 
-@_jit
-def _few_rhs(args, p, y, out, columns):
+def compiled_sizes(n: int) -> tuple:
+    """The sizes of the few-point flow for n states as tuples, whose lengths (n, n + 1, 1)
+    numba compiles in: a kernel given these is compiled once per n and its loops over the
+    states and columns unroll (the paper's two-point flow 2.6x faster)."""
+    return ((0.0,) * n, (0.0,) * (n + 1), (0.0,))
+
+
+@_jit(inline="always")
+def _few_rhs(args, p, y, out, columns, states):
     """d/dt [x | Phi] of point p alone (:func:`_flow_rhs`, ``args`` its arrays), y and out
-    (n, n + 1), in the first ``columns`` columns (1: the orbit alone)."""
+    (n, n + 1), in its first ``len(columns)`` columns (1: the orbit alone), n = len(states)
+    (arrays or tuples: :func:`compiled_sizes`). Inlined: a call per stage cost as much."""
     a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, acting = args
-    n = y.shape[0]
+    n = len(states)
     for i in range(n):
-        for c in range(columns):
+        for c in range(len(columns)):
             total = a[i, 0, p] * y[0, c]
             for k in range(1, n):
                 total += a[i, k, p] * y[k, c]
@@ -874,7 +883,7 @@ def _few_rhs(args, p, y, out, columns):
         for i in range(n):
             if acting[j, i]:
                 out[i, 0] += dirs[j, i, p] * g
-        for c in range(1, columns):
+        for c in range(1, len(columns)):
             sc = 0.0
             for k in range(n):
                 if inputs[j, k] != 0.0:
@@ -885,61 +894,72 @@ def _few_rhs(args, p, y, out, columns):
 
 
 @_jit
+def _few_steps(args, p, y, k1, k2, k3, k4, tmp, hp, steps, xs, fs, columns, states):
+    """``steps`` RK4 steps of point p's [x | Phi] in its first ``len(columns)`` columns,
+    then its slope at the end into k1."""
+    n = len(states)
+    half = 0.5 * hp
+    sixth = hp / 6.0
+    for k in range(steps):
+        _few_rhs(args, p, y, k1, columns, states)
+        for i in range(n):
+            for c in range(len(columns)):
+                tmp[i, c] = y[i, c] + half * k1[i, c]
+        _few_rhs(args, p, tmp, k2, columns, states)
+        for i in range(n):
+            for c in range(len(columns)):
+                tmp[i, c] = y[i, c] + half * k2[i, c]
+        _few_rhs(args, p, tmp, k3, columns, states)
+        for i in range(n):
+            for c in range(len(columns)):
+                tmp[i, c] = y[i, c] + hp * k3[i, c]
+        _few_rhs(args, p, tmp, k4, columns, states)
+        for i in range(n):
+            fs[k, i, p] = k1[i, 0]
+            for c in range(len(columns)):
+                y[i, c] += (2.0 * (k2[i, c] + k3[i, c]) + k1[i, c] + k4[i, c]) * sixth
+            xs[k + 1, i, p] = y[i, 0]
+    _few_rhs(args, p, y, k1, columns, states)
+
+
+@_jit
 def _few_chunk(
     a, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps, x_end, phi_end,
-    f_end, xs, fs, orbit_only,
+    f_end, xs, fs, orbit_only, sizes,
 ):  # fmt: skip
     """:func:`_flow_chunk` point after point, each point's [x | Phi] (n, n + 1) in arrays of
     its own: for a few points (continuation flows two) loops over the points cost more to
     enter than their arithmetic. The same arithmetic in the same order. Points from
-    ``orbit_only`` on integrate x alone (their Phi is NaN): a derivative by differences."""
-    n, p_count = x0.shape
-    c1 = n + 1
+    ``orbit_only`` on integrate x alone (their Phi is NaN): a derivative by differences.
+    ``sizes``: arrays of n, n + 1 and 1 (one compile for every n) or
+    :func:`compiled_sizes` (one for each n, faster)."""
+    states, full, one = sizes
+    n = len(states)
     stack = np.empty(max(ops.shape[1], dops.shape[1], 1))
-    y = np.zeros((n, c1))
-    k1 = np.empty((n, c1))
-    k2 = np.empty((n, c1))
-    k3 = np.empty((n, c1))
-    k4 = np.empty((n, c1))
-    tmp = np.empty((n, c1))
+    y = np.zeros((n, n + 1))
+    k1 = np.empty((n, n + 1))
+    k2 = np.empty((n, n + 1))
+    k3 = np.empty((n, n + 1))
+    k4 = np.empty((n, n + 1))
+    tmp = np.empty((n, n + 1))
     acting = _acting(dirs)
     args = (a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, acting)
-    for p in range(p_count):
+    for p in range(x0.shape[1]):
         y[:] = 0.0
         for i in range(n):
             y[i, 0] = x0[i, p]
             y[i, 1 + i] = 1.0
             xs[0, i, p] = x0[i, p]
-        cols = 1 if p >= orbit_only else c1
-        hp = h[p]
-        half = 0.5 * hp
-        sixth = hp / 6.0
-        for k in range(steps):
-            _few_rhs(args, p, y, k1, cols)
-            for i in range(n):
-                for c in range(cols):
-                    tmp[i, c] = y[i, c] + half * k1[i, c]
-            _few_rhs(args, p, tmp, k2, cols)
-            for i in range(n):
-                for c in range(cols):
-                    tmp[i, c] = y[i, c] + half * k2[i, c]
-            _few_rhs(args, p, tmp, k3, cols)
-            for i in range(n):
-                for c in range(cols):
-                    tmp[i, c] = y[i, c] + hp * k3[i, c]
-            _few_rhs(args, p, tmp, k4, cols)
-            for i in range(n):
-                fs[k, i, p] = k1[i, 0]
-                for c in range(cols):
-                    y[i, c] += (2.0 * (k2[i, c] + k3[i, c]) + k1[i, c] + k4[i, c]) * sixth
-                xs[k + 1, i, p] = y[i, 0]
-        _few_rhs(args, p, y, k1, cols)
+        if p >= orbit_only:  # apart: as tuples, the two columns' sizes are two types
+            _few_steps(args, p, y, k1, k2, k3, k4, tmp, h[p], steps, xs, fs, one, states)
+        else:
+            _few_steps(args, p, y, k1, k2, k3, k4, tmp, h[p], steps, xs, fs, full, states)
         for i in range(n):
             x_end[i, p] = y[i, 0]
             f_end[i, p] = k1[i, 0]
             fs[steps, i, p] = k1[i, 0]
             for c in range(n):
-                phi_end[i, c, p] = y[i, 1 + c] if cols > 1 else np.nan
+                phi_end[i, c, p] = y[i, 1 + c] if p < orbit_only else np.nan
 
 
 @_jit
@@ -1039,7 +1059,7 @@ def flow(
             np.ascontiguousarray(x0[..., c]), np.ascontiguousarray(h[c]), steps,
         )  # fmt: skip
         if p <= _FEW_POINTS and not kinked:  # its own entry: compiled only where used
-            _few_chunk(*args, *parts, p)
+            _few_chunk(*args, *parts, p, (np.empty(n), np.empty(n + 1), np.empty(1)))
         else:
             _flow_chunk(*args, kinked, *parts)
 
@@ -1080,14 +1100,14 @@ def _solve_in_place(matrix, rhs):
 
 
 @_jit
-def _residual_flow(model, u, dv, steps, work):
+def _residual_flow(model, u, dv, steps, work, sizes):
     """G(u) and dG/du of continuation's shooting residual into ``work`` (as
     :meth:`~shimmy_cli.solvers.continuation._Orbits.flow`): x0 and V + dv flowed together,
     the second point's orbit alone. Laws without kinks only: calling the kink-splitting
     flow from here would have this kernel compile it again (18 s more on a first run)."""
     a0, a1, dirs, inputs, codes, params, ops, consts, dops, dconsts, free = model
     x0, a, h, x_end, phi, f_end, xs, fs, g, jac = work
-    n = a0.shape[0]
+    n = len(sizes[0])
     for i in range(n):
         x0[i, 0] = 0.0
     for i in range(n - 1):
@@ -1103,7 +1123,7 @@ def _residual_flow(model, u, dv, steps, work):
     h[1] = h[0]
     # the second point's orbit alone, from an int64 1 (a literal 1 would compile it again)
     _few_chunk(a, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps,
-               x_end, phi, f_end, xs, fs, np.int64(1))  # fmt: skip
+               x_end, phi, f_end, xs, fs, np.int64(1), sizes)  # fmt: skip
     for i in range(n):
         g[i] = x_end[i, 0] + x0[i, 0]
         for c in range(n - 1):
@@ -1122,14 +1142,17 @@ def _orbit_size(x0, floor):
 
 
 @_jit
-def arclength_newton(model, pred, tangent, scale, dv, tol, floor_tol, iterations, steps):
+def arclength_newton(
+    model, pred, start, tangent, scale, dv, tol, floor_tol, iterations, steps, sizes
+):  # fmt: skip
     """Continuation's corrector, every iteration compiled: Newton's method on
-    [G(u); t . (u - pred) / scale] = 0 from ``pred`` with ``steps`` RK4 steps a half period
+    [G(u); t . (u - pred) / scale] = 0 from ``start`` with ``steps`` RK4 steps a half period
     (:func:`~shimmy_cli.solvers.continuation._arclength_newton`, the same tests in the same
     order). ``model`` holds A0, A1, the elements' arrays for two points (laws without kinks)
-    and the free coordinates. Returns u, converged, iterations, and the last flow's G, dG/du,
-    Phi and samples and slopes of x."""
-    n = model[0].shape[0]
+    and the free coordinates; ``sizes`` are :func:`compiled_sizes` (n, the states, compiled in:
+    the flows' loops unroll). Returns u, converged, iterations,
+    and the last flow's G, dG/du, Phi and samples and slopes of x."""
+    n = len(sizes[0])
     x0 = np.zeros((n, 2))
     work = (x0, np.empty((n, n, 2)), np.empty(2), np.empty((n, 2)), np.empty((n, n, 2)),
             np.empty((n, 2)), np.empty((steps + 1, n, 2)), np.empty((steps + 1, n, 2)),
@@ -1137,14 +1160,14 @@ def arclength_newton(model, pred, tangent, scale, dv, tol, floor_tol, iterations
     g, jac = work[8], work[9]
     full = np.empty((n + 1, n + 1))
     rhs = np.empty(n + 1)
-    u = pred.copy()
+    u = start.copy()
     size = scale[0]
     last_step = np.inf
     status = 0  # 1 converged, -1 failed, 0 out of iterations
     it = 0
     while it < iterations:
         it += 1
-        _residual_flow(model, u, dv, steps, work)
+        _residual_flow(model, u, dv, steps, work, sizes)
         if not (np.all(np.isfinite(g)) and np.all(np.isfinite(jac))):
             status = -1
             break
@@ -1178,7 +1201,7 @@ def arclength_newton(model, pred, tangent, scale, dv, tol, floor_tol, iterations
             status = -1
             break
     if status == 0:
-        _residual_flow(model, u, dv, steps, work)
+        _residual_flow(model, u, dv, steps, work, sizes)
         ok = np.abs(g).max() <= tol * _orbit_size(x0, 1e-3 * size)
         status = 1 if ok else -1
     phi, xs, fs = work[4], work[6], work[7]

@@ -27,8 +27,14 @@ __all__ = [
     "margin_of",
     "neutral_counts",
     "neutral_mode_count",
+    "spectra",
     "stability_margin",
 ]
+
+try:  # numpy's own eigenvalue routine, which np.linalg.eigvals calls after its checks
+    from numpy.linalg._umath_linalg import eigvals as _eigvals_gufunc
+except ImportError:  # pragma: no cover - a numpy that moved it: np.linalg.eigvals throughout
+    _eigvals_gufunc = None
 
 
 @dataclass(frozen=True)
@@ -60,6 +66,25 @@ def eigenvalues(model: ShimmyModel, velocities: float | np.ndarray) -> np.ndarra
     s = np.linalg.eigvals(model.state_matrix(velocities))
     order = np.argsort(-s.real, axis=-1, kind="stable")
     return np.take_along_axis(s, order, axis=-1)
+
+
+def spectra(matrices: np.ndarray) -> np.ndarray:
+    """Eigenvalues of real matrices (..., n, n): ``np.linalg.eigvals``, bit for bit, without
+    the 25 us its checks cost on a few small matrices (a branch point's step plan and
+    multipliers); numpy's own call wherever those checks would fail or LAPACK does."""
+    a = np.asarray(matrices, dtype=float)
+    if (
+        _eigvals_gufunc is None
+        or a.ndim < 2
+        or a.shape[-1] != a.shape[-2]
+        or a.size == 0
+        or not np.isfinite(a).all()
+    ):
+        return np.linalg.eigvals(a)  # its errors and its empty results
+    w = _eigvals_gufunc(a, signature="d->D")
+    if np.isnan(w).any():  # LAPACK did not converge: numpy's LinAlgError
+        return np.linalg.eigvals(a)
+    return w if w.imag.any() else w.real  # real where every imaginary part is 0, as numpy
 
 
 #: Eigenvalues within this fraction of the spectral radius of 0 are neutral (a free

@@ -32,7 +32,7 @@ from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.elements import LAWS
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.harmonic_balance import harmonic_balance
-from shimmy_cli.solvers.linear import margin_of, neutral_mode_count
+from shimmy_cli.solvers.linear import margin_of, neutral_mode_count, spectra
 from shimmy_cli.solvers.time_domain import (
     KINK_REFINEMENT,
     MAX_GROUP,
@@ -434,6 +434,16 @@ def _finite(x: np.ndarray) -> np.ndarray:
     return np.where(np.isnan(x), 0.0, np.minimum(np.maximum(x, -_LARGEST), _LARGEST))
 
 
+def _steepest(slope: np.ndarray) -> float:
+    """``_finite(slope)`` at its largest modulus (the first of equals), in Python floats."""
+    best, steepest = -1.0, 0.0
+    for value in slope.tolist():
+        value = 0.0 if value != value else min(max(value, -_LARGEST), _LARGEST)
+        if abs(value) > best:
+            best, steepest = abs(value), value
+    return steepest
+
+
 def _replaced(orbits: PeriodicOrbits, index: np.ndarray, new: PeriodicOrbits) -> PeriodicOrbits:
     """``orbits`` with entries ``index`` replaced by ``new`` (Newton iterations added up)."""
     fields = {}
@@ -623,7 +633,7 @@ def _groups(
     matrices = [a, model.raw_state_matrix(vel)]
     if amplitude is not None:
         matrices.append(_finite(_orbit_jacobian(model, vel, amplitude, matrices[1])))
-    s = np.linalg.eigvals(np.stack(matrices))
+    s = spectra(np.stack(matrices))
     growth = margin_of(s[0], neutral)
     # a law with a kink (freeplay) costs RK4 orders where the slope jumps, and friction's
     # slope spike (F / s_reg) must be resolved in the variational equations: finer steps
@@ -704,10 +714,9 @@ class OnePointPlan:
             jac = raw
             with np.errstate(all="ignore"):  # a blown-up orbit's inf and NaN: _finite below
                 for e, weights, outer in self.terms:
-                    slope = _finite(e.slope((amplitude @ weights) * _FRACTIONS))
-                    jac = jac - slope[np.argmax(np.abs(slope))] * outer
-            matrices.append(_finite(jac))
-        s = np.linalg.eigvals(np.stack(matrices))
+                    jac = jac - _steepest(e.slope((amplitude @ weights) * _FRACTIONS)) * outer
+            matrices.append(jac if np.isfinite(jac).all() else _finite(jac))
+        s = spectra(np.stack(matrices))
         growth = float(margin_of(s[0], self.neutral))
         omega = 2 * math.pi / period if period != 0 else math.inf
         per_period = steps_for_accuracy_of_one(omega, growth, self.minimum)
