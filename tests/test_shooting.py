@@ -269,7 +269,11 @@ def test_no_orbit_of_nonzero_amplitude_exactly_at_v0():
     assert all("nearly neutral" in reason or "collapsed" in reason for reason in r.reason)
 
 
-@pytest.mark.parametrize("config", sorted(p.name for p in CONFIGS.glob("*.toml")))
+@pytest.mark.parametrize(
+    "config",
+    sorted(CONFIGS.glob("*.toml")) + sorted((CONFIGS.parent / "tests" / "data").glob("*.toml")),
+    ids=lambda path: path.name,
+)
 def test_one_point_plan_equals_the_batched_plan(config):
     # continuation's step plan of one orbit (Python floats, one eigenvalue call) against the
     # batched numpy plan shooting takes, over V, T and orbit sizes from 1e-6 to 1e4 (and
@@ -279,7 +283,7 @@ def test_one_point_plan_equals_the_batched_plan(config):
     from shimmy_cli.solvers.linear import neutral_mode_count
     from shimmy_cli.solvers.shooting import OnePointPlan, _half_period_steps
 
-    cfg, model = load_model(CONFIGS / config)
+    cfg, model = load_model(config)
     settings, elements = ShootingSettings(), ElementBatch.from_model(model, 1)
     lo, hi = cfg.critical_speed.velocity_range
     neutral = neutral_mode_count(model, np.array([lo]))

@@ -22,6 +22,7 @@ and located by the secant method on the arclength, each evaluation a corrected b
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -173,8 +174,14 @@ class _Orbits:
 
     @staticmethod
     def size(u: np.ndarray) -> float:
-        """max |x(0)| of u: of its free coordinates (the phase state's is 0)."""
-        return float(np.abs(u[:-2]).max(initial=0.0))
+        """max |x(0)| of u: of its free coordinates (the phase state's is 0); NaN if one is,
+        as numpy's max (in Python floats: three a point cost numpy more to enter)."""
+        size = 0.0
+        for value in u[:-2].tolist():
+            if value != value:
+                return math.nan
+            size = max(size, abs(value))
+        return size
 
     def steps(self, u: np.ndarray) -> int:
         """RK4 steps over half a period at u: the sweep's shooting takes the same there,
@@ -196,7 +203,7 @@ class _Orbits:
         h = np.full(2, 0.5 * t / steps)
         with np.errstate(over="ignore", invalid="ignore"):
             x_end, phi, f_end, xs, fs = _flow(
-                self.a0, self.a1, vel, self._elements2, x, h, steps, self._kernel_laws
+                self.a0, self.a1, vel, self._elements2, x, h, steps, self._kernel_laws, True
             )
         g = x_end[:, 0] + x0
         self._amplitude = np.abs(xs[:, :, 0]).max(axis=0)  # half an orbit: max |x| per state

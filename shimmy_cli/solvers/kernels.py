@@ -1038,6 +1038,7 @@ def flow(
     h: np.ndarray,
     steps: int,
     split_kinks: bool = True,
+    unrolled: bool = False,
 ) -> tuple[np.ndarray, ...]:
     """RK4 for the orbits and their variational equations over ``steps`` steps (shooting's
     flow, :func:`~shimmy_cli.solvers.shooting._flow`): x(end) (n, P), Phi(end) (n, n, P),
@@ -1045,8 +1046,10 @@ def flow(
     A (n, n, P), element directions (E, n, P) and law parameters (``laws["params"]``,
     (E, 3, P)); the inputs c_j (E, n) are shared. A step across a kinked law's kink is taken
     in two parts that meet on the kink (``split_kinks``), each with the law on its side:
-    RK4 straddling freeplay's kink had put Floquet multipliers up to 27 % off."""
+    RK4 straddling freeplay's kink had put Floquet multipliers up to 27 % off. ``unrolled``:
+    up to four points, with n compiled in (:func:`compiled_sizes`: a compile per n)."""
     n, p = x0.shape
+    sizes = compiled_sizes(n) if unrolled else (np.empty(n), np.empty(n + 1), np.empty(1))
     out = [np.empty((n, p)), np.empty((n, n, p)), np.empty((n, p))]
     xs, fs = np.empty((steps + 1, n, p)), np.empty((steps + 1, n, p))
     kinked = split_kinks and laws.get("kinked", True)
@@ -1059,7 +1062,7 @@ def flow(
             np.ascontiguousarray(x0[..., c]), np.ascontiguousarray(h[c]), steps,
         )  # fmt: skip
         if p <= _FEW_POINTS and not kinked:  # its own entry: compiled only where used
-            _few_chunk(*args, *parts, p, (np.empty(n), np.empty(n + 1), np.empty(1)))
+            _few_chunk(*args, *parts, p, sizes)
         else:
             _flow_chunk(*args, kinked, *parts)
 

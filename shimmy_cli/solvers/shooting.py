@@ -131,6 +131,7 @@ def _flow(
     h: np.ndarray,
     steps: int,
     kernel_laws: dict | None = None,
+    unrolled: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """RK4 over ``steps`` steps for the orbit and its variational equations, batch layout.
 
@@ -139,14 +140,18 @@ def _flow(
     batch, A0 Y + V (A1 Y), rather than P small ones. Returns x(end) (n, P), Phi(end)
     (n, n, P), x'(end), and the samples and slopes of x (steps + 1, n, P). A caller that
     flows the same ``elements`` again passes a dict as ``kernel_laws``: the compiled
-    kernels' view of them is kept there.
+    kernels' view of them is kept there; ``unrolled``, for a few points, compiles n in
+    (continuation's flows: :func:`~shimmy_cli.solvers.kernels.compiled_sizes`).
     """
     n, p = x0.shape
     kernels = compiled_kernels(flow_seconds(elements, n, p, steps), spend=True)
     if kernels is not None:  # the same arithmetic, compiled
         a = a0[:, :, None] + vel * a1[:, :, None]  # A(V) per point, as the kernel's arithmetic
         wide = _shared_laws(kernels, elements, p, kernel_laws)
-        return kernels.flow(a, wide["directions"], elements.inputs, wide, x0, np.asarray(h), steps)
+        return kernels.flow(
+            a, wide["directions"], elements.inputs, wide, x0, np.asarray(h), steps,
+            unrolled=unrolled,
+        )  # fmt: skip
     y = np.empty((n, n + 1, p))
     y[:, 0], y[:, 1:] = x0, np.eye(n)[:, :, None]
     laws = elements.unit_laws()
@@ -702,6 +707,7 @@ class OnePointPlan:
         )
         self.minimum = float(settings.steps_per_period * refine)
         self.steps_per_period = settings.steps_per_period
+        self._matrices = np.empty((3, model.n_states, model.n_states))
 
     def half_period_steps(
         self, velocity: float, period: float, amplitude: np.ndarray | None
@@ -709,22 +715,30 @@ class OnePointPlan:
         k_v = velocity * self.model.stiffness_velocity
         a = -self.minv @ (self.model.linear_stiffness + k_v)  # state_matrix, raw_state_matrix
         raw = -self.minv @ (self.model.stiffness + k_v) if self.raw_differs else a
-        matrices = [a, raw] if self.raw_differs else [a]  # raw's eigenvalues are a's else
+        matrices = self._matrices  # a, raw (if it differs: else its eigenvalues are a's), jac
+        matrices[0] = a
+        count = 1
+        if self.raw_differs:
+            matrices[1] = raw
+            count = 2
         if amplitude is not None:  # _orbit_jacobian of one orbit
             jac = raw
             with np.errstate(all="ignore"):  # a blown-up orbit's inf and NaN: _finite below
                 for e, weights, outer in self.terms:
                     jac = jac - _steepest(e.slope((amplitude @ weights) * _FRACTIONS)) * outer
-            matrices.append(jac if np.isfinite(jac).all() else _finite(jac))
-        s = spectra(np.stack(matrices))
-        growth = float(margin_of(s[0], self.neutral))
+            matrices[count] = jac if np.isfinite(jac).all() else _finite(jac)
+            count += 1
+        s = spectra(matrices[:count])  # finite: spectra raises where they would not be
+        radii = np.abs(s).max(axis=-1).tolist()  # numpy's |z| (Python's differs in the last bit)
+        neutral = self.neutral  # none: the largest real part in Python floats (s is finite)
+        growth = float(margin_of(s[0], neutral)) if neutral else max(s[0].real.tolist())
         omega = 2 * math.pi / period if period != 0 else math.inf
         per_period = steps_for_accuracy_of_one(omega, growth, self.minimum)
-        radius = max(float(np.abs(s[0]).max()), float(np.abs(s[int(self.raw_differs)]).max()))
+        radius = max(radii[0], radii[int(self.raw_differs)])
         cap = _ceil(radius * abs(period))  # np.maximum: NaN wins
         per_period = cap if math.isnan(cap) else max(per_period, cap)
         if amplitude is not None:  # np.fmax: NaN loses
-            orbit = _ceil(float(np.abs(s[-1]).max()) * period)
+            orbit = _ceil(radii[-1] * period)
             per_period = orbit if math.isnan(per_period) else per_period
             per_period = per_period if math.isnan(orbit) else max(per_period, orbit)
         ratio = per_period / self.steps_per_period - 1e-9  # _group_of: NaN -> 1, clipped
