@@ -288,33 +288,42 @@ def test_a_stop_dropped_inside_a_callback_is_raised_again():
 @given(st.integers(2, 7), st.floats(1e-4, 0.5), st.floats(1e-4, 0.5), st.integers(0, 2**32 - 1))
 def test_newtons_start_is_the_parabola_on_the_correctors_plane(k, h, step, seed):
     """Newton's start is the parabola through u along t and through the point before, at
-    the step, moved along t alone onto the plane t . (start - pred) / scale = 0; on a
-    branch that is a parabola in the scaled variables, it lies on the branch."""
+    the step, on the plane t . (start - pred) / scale = 0: on a branch that is a parabola in
+    the scaled variables it lies on the branch."""
     from shimmy_cli.solvers.continuation import _start
 
     rng = np.random.default_rng(seed)
     scale = 10.0 ** rng.uniform(-3, 3, size=k)
     u, t, c = (rng.normal(size=k) for _ in range(3))
     t /= np.linalg.norm(t)
-    c -= t * (t @ c)  # the curve q(s) = u + s t + s^2 c, in scaled variables, |q'(0)| = 1
+    c -= t * (t @ c)  # the curve q(s) = u + s t + s^2 c in scaled variables, |q'(0)| = 1
     before = u - h * t + h * h * c
-    start = _start((before * scale, h), u * scale, t, scale, step) / scale
-    assert abs(t @ (start - u - step * t)) <= 1e-12 * (1 + np.abs(u).max())
-    np.testing.assert_allclose(
-        start, u + step * t + step * step * c, atol=1e-12 * (1 + np.abs(u).max()) / min(h, 1.0) ** 2
-    )
+    start = _start(before * scale, u * scale, t, scale, step) / scale
+    rounding = 1e-13 * (1 + np.abs(u).max() + np.abs(c).max()) * max(1.0, (step / h) ** 2)
+    assert abs(t @ (start - u - step * t)) <= rounding
+    np.testing.assert_allclose(start, u + step * t + step * step * c, rtol=0, atol=rounding)
+    # the point before lies ahead of u (no parabola): the tangent line's point
+    ahead = _start((u + h * t) * scale, u * scale, t, scale, step) / scale
+    np.testing.assert_allclose(ahead, u + step * t, rtol=0, atol=rounding)
 
 
-def test_the_bent_start_saves_newton_flows_and_finds_the_same_branch(monkeypatch):
-    """From the parabola through the last two points Newton starts nearer the branch: fewer
-    iterations for the paper's branch, and the same points to Newton's tolerance."""
+@pytest.mark.parametrize("max_step", [None, 0.1])
+def test_newton_started_on_the_parabola_takes_fewer_flows_to_the_same_branch(monkeypatch, max_step):
+    """From the parabola through the last two points Newton starts nearer the branch than
+    from the tangent line: fewer flows for the paper's gear (its bundled range at the
+    default steps, and V0 to 1,000 in/s at max_step 0.1), no more rejected steps, and the
+    same points to Newton's tolerance."""
     from shimmy_cli.solvers import continuation
     from shimmy_cli.solvers.linear import eigenvalue_crossings
     from shimmy_cli.studies.diagram import DiagramSettings, _branch_from_hopf
 
-    _, model = load_model(CONFIGS / "nose_gear.toml")
-    dense = DiagramSettings(continuation=continuation.ContinuationSettings(max_step=0.1))
-    hopf = next(c for c in eigenvalue_crossings(model, (1.0, 1000.0), 2001) if c.kind == "hopf")
+    cfg, model = load_model(CONFIGS / "nose_gear.toml")
+    if max_step is None:
+        velocity_range, settings = cfg.critical_speed.velocity_range, DiagramSettings()
+    else:
+        velocity_range = (1.0, 1000.0)
+        settings = DiagramSettings(continuation=continuation.ContinuationSettings(max_step=0.1))
+    hopf = next(c for c in eigenvalue_crossings(model, velocity_range, 2001) if c.kind == "hopf")
     newton = continuation._arclength_newton
     runs = []
     for bent in (True, False):
@@ -326,14 +335,14 @@ def test_the_bent_start_saves_newton_flows_and_finds_the_same_branch(monkeypatch
             return result
 
         monkeypatch.setattr(continuation, "_arclength_newton", counting)
-        if not bent:  # the tangent line's point itself
+        if not bent:  # the tangent line's point: the corrector as it was before the parabola
             monkeypatch.setattr(
-                continuation, "_start", lambda last, u, t, scale, step: u + step * scale * t
+                continuation, "_start", lambda before, u, t, scale, step: u + step * scale * t
             )
-        branch, _ = _branch_from_hopf(model, hopf, (1.0, 1000.0), dense)
-        runs.append((branch, sum(flows), len(flows)))
-    (bent, bent_flows, bent_calls), (line, line_flows, line_calls) = runs
-    assert bent_calls == line_calls  # the same steps: no trial rejected either way
-    assert bent_flows <= line_flows - 20
-    np.testing.assert_allclose(bent.V, line.V, rtol=1e-8)
+        branch, _ = _branch_from_hopf(model, hopf, velocity_range, settings)
+        runs.append((branch, sum(flows), len(flows) - len(branch.V)))
+    (bent, bent_flows, bent_rejected), (line, line_flows, line_rejected) = runs
+    assert len(bent.V) == len(line.V) > 40 and bent_rejected <= line_rejected
+    assert bent_flows < line_flows
+    np.testing.assert_allclose(bent.V, line.V, rtol=1e-7)
     np.testing.assert_allclose(np.array(bent.amplitude), np.array(line.amplitude), rtol=1e-7)

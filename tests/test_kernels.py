@@ -272,7 +272,17 @@ def test_the_compiled_corrector_takes_numpy_s_newton_steps(monkeypatch, config):
         runs.append(
             continuation._arclength_newton(orb, pred, tangent, scale, 1e-5, settings, 10, 64)
         )
-    (u0, ok0, out0, it0), (u1, ok1, out1, it1) = runs
+        # from a start off pred's plane Newton still ends on it (the plane is pred's)
+        start = pred + 0.01 * scale * tangent
+        off = continuation._arclength_newton(
+            orb, pred, tangent, scale, 1e-5, settings, 10, 64, start
+        )
+        assert off[1] and abs(tangent @ ((off[0] - pred) / scale)) < 1e-9
+        np.testing.assert_allclose(off[0], runs[-1][0], rtol=1e-7)
+        runs.append(off)
+    (u0, ok0, out0, it0), off0, (u1, ok1, out1, it1), off1 = runs
+    assert off0[3] == off1[3]
+    np.testing.assert_allclose(off1[0], off0[0], rtol=1e-11)
     assert ok0 and ok1 and it0 == it1 > 2
     np.testing.assert_allclose(u1, u0, rtol=1e-11)
     size = np.abs(u0[:-2]).max()

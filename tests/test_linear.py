@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -126,3 +128,30 @@ def test_spectra_refuse_what_numpy_refuses(bad):
     with pytest.raises(np.linalg.LinAlgError):
         spectra(np.ones((2, 3)))
     assert spectra(np.zeros((0, 3, 3))).shape == np.linalg.eigvals(np.zeros((0, 3, 3))).shape
+
+
+def test_spectra_fail_where_lapack_does_as_numpy_does_and_silently():
+    # finite, but LAPACK does not converge (a blown-up orbit's Jacobian, clipped to the
+    # largest float): numpy's LinAlgError, and no warning of the failure's float flags
+    big = np.finfo(float).max
+    a = np.array(
+        [
+            [-0.41399562265454154, big, -0.8195156015101923],
+            [-big, 0.8757949584302469, -0.5738688725994918],
+            [-0.307976369110124, 0.8101915162471502, -0.0979617849660991],
+        ]
+    )
+    with pytest.raises(np.linalg.LinAlgError):
+        np.linalg.eigvals(a)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(np.linalg.LinAlgError):
+            spectra(a)
+
+
+def test_spectra_of_other_types_are_numpys():
+    a = np.random.default_rng(3).normal(size=(2, 3, 3))
+    for typed in (a.astype(np.float32), a.astype(complex), (a * 10).astype(int)):
+        got, want = spectra(typed), np.linalg.eigvals(typed)
+        assert got.dtype == want.dtype
+        np.testing.assert_array_equal(got, want)

@@ -203,8 +203,9 @@ class _Orbits:
         h = np.full(2, 0.5 * t / steps)
         with np.errstate(over="ignore", invalid="ignore"):
             x_end, phi, f_end, xs, fs = _flow(
-                self.a0, self.a1, vel, self._elements2, x, h, steps, self._kernel_laws, True
-            )
+                self.a0, self.a1, vel, self._elements2, x, h, steps, self._kernel_laws,
+                unrolled=True,
+            )  # fmt: skip
         g = x_end[:, 0] + x0
         self._amplitude = np.abs(xs[:, :, 0]).max(axis=0)  # half an orbit: max |x| per state
         jac = np.empty((self.n, self.n + 1))
@@ -301,16 +302,19 @@ def continue_orbits(
     counts = (None, _outside(branch.kappa[-1]))  # of the last two points' multipliers
     step = settings.initial_step
     base = peak = amp0[orb.m]
-    last = None  # the point before and the step from it: Newton starts on a parabola
+    before = None  # the point before u: Newton starts on the parabola through it
     while len(branch.V) < settings.max_points:
-        corrected = None
         held = orb.plan  # the last branch point's: a rejected trial must not change it
-        while step >= settings.min_step:
-            pred = u + step * scale * tangent
-            dv = _velocity_step(pred[-1])
-            starts = [None] if last is None else [_start(last, u, tangent, scale, step), None]
-            for start in starts:  # from the tangent line where the bent start fails
+        # halving from the parabola's start, then (where that failed even at the smallest
+        # step) from the tangent line's, as before the parabola: no branch ends sooner
+        corrected, tried = None, step
+        for bent in (True, False) if before is not None else (False,):
+            step = tried
+            while corrected is None and step >= settings.min_step:
+                pred = u + step * scale * tangent
+                dv = _velocity_step(pred[-1])
                 orb.plan = held
+                start = _start(before, u, tangent, scale, step) if bent else None
                 new, ok, out_new, iters = _correct_arclength(
                     orb, pred, tangent, scale, dv, settings, start=start
                 )
@@ -319,10 +323,10 @@ def continue_orbits(
                 size_new, size_old = orb.size(new), orb.size(u)
                 if ok and size_old / 3 <= size_new <= 3 * size_old:
                     corrected = (new, out_new, iters)
-                    break
+                else:
+                    step *= 0.5
             if corrected is not None:
                 break
-            step *= 0.5
         if corrected is None:
             mu = float(np.abs(_nontrivial(branch.kappa[-1])).max(initial=0.0)) ** 2
             branch.status = "not_converged"
@@ -340,7 +344,7 @@ def continue_orbits(
         if not lo <= new[-1] <= hi:  # past the end of the range: the branch ends before it
             branch.status = "range"
             break
-        last = (u, step)
+        before = u
         previous = (u, tangent, out)
         u, tangent, out = new, new_tangent, out_new
         _record(branch, orb, u, out)
@@ -362,16 +366,18 @@ def continue_orbits(
 
 
 def _start(
-    last: tuple, u: np.ndarray, tangent: np.ndarray, scale: np.ndarray, step: float
+    before: np.ndarray, u: np.ndarray, tangent: np.ndarray, scale: np.ndarray, step: float
 ) -> np.ndarray:
-    """Newton's start for the step from u: the parabola through u along its tangent and
-    through the point before (``last``: that point and the step from it), at ``step``,
-    moved onto the corrector's plane t . (start - pred) / scale = 0 (Newton's first
-    iteration would do that anyway). Its error is O(step^3), the tangent line's O(step^2):
-    a third of the paper's branch points need one Newton iteration fewer."""
-    before, h = last
+    """Newton's start for the step from u: the parabola through u along its tangent t and
+    through the point ``before`` (at arclength -h along t, h = -t . (before - u) / scale),
+    at ``step``, moved onto the corrector's plane t . (start - pred) / scale = 0 (Newton's
+    first iteration would do that anyway); the tangent line's point where h is not > 0."""
     pred = u + step * scale * tangent
-    off = (step / h) ** 2 * (before - u + h * scale * tangent) / scale
+    back = (before - u) / scale
+    h = -float(tangent @ back)
+    if not h > 0:
+        return pred
+    off = (step / h) ** 2 * (back + h * tangent)
     return pred + scale * (off - tangent * (tangent @ off))
 
 
@@ -454,7 +460,6 @@ def _correct_arclength(
     corrected again at its V with that one (so that every point is the orbit the sweep's
     shooting finds at its V)."""
     used = orb.steps(pred) if orb.plan is None else orb.plan
-    start = pred if start is None else start
     u, ok, out, iters = _arclength_newton(
         orb, pred, tangent, scale, dv, settings, iterations, used, start
     )

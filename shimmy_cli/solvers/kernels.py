@@ -1152,10 +1152,12 @@ def arclength_newton(
     [G(u); t . (u - pred) / scale] = 0 from ``start`` with ``steps`` RK4 steps a half period
     (:func:`~shimmy_cli.solvers.continuation._arclength_newton`, the same tests in the same
     order). ``model`` holds A0, A1, the elements' arrays for two points (laws without kinks)
-    and the free coordinates; ``sizes`` are :func:`compiled_sizes` (n, the states, compiled in:
-    the flows' loops unroll). Returns u, converged, iterations,
-    and the last flow's G, dG/du, Phi and samples and slopes of x."""
+    and the free coordinates; ``sizes`` are :func:`compiled_sizes` (n, the states, compiled
+    in: the flows' loops unroll). Returns u, converged, iterations, and the last flow's G,
+    dG/du, Phi and samples and slopes of x."""
     n = len(sizes[0])
+    if model[0].shape[0] != n or pred.shape[0] != n + 1 or start.shape[0] != n + 1:
+        raise ValueError("arclength_newton: sizes are not the model's")
     x0 = np.zeros((n, 2))
     work = (x0, np.empty((n, n, 2)), np.empty(2), np.empty((n, 2)), np.empty((n, n, 2)),
             np.empty((n, 2)), np.empty((steps + 1, n, 2)), np.empty((steps + 1, n, 2)),

@@ -69,19 +69,21 @@ def eigenvalues(model: ShimmyModel, velocities: float | np.ndarray) -> np.ndarra
 
 
 def spectra(matrices: np.ndarray) -> np.ndarray:
-    """Eigenvalues of real matrices (..., n, n): ``np.linalg.eigvals``, bit for bit, without
-    the 25 us its checks cost on a few small matrices (a branch point's step plan and
-    multipliers); numpy's own call wherever those checks would fail or LAPACK does."""
-    a = np.asarray(matrices, dtype=float)
+    """Eigenvalues of matrices (..., n, n): ``np.linalg.eigvals``, bit for bit, without the
+    20 us its checks cost on a few small float64 matrices (a branch point's step plan and
+    multipliers); numpy's own call for other types and wherever its checks or LAPACK fail."""
+    a = np.asarray(matrices)
     if (
         _eigvals_gufunc is None
+        or a.dtype != np.float64  # numpy's own result types
         or a.ndim < 2
         or a.shape[-1] != a.shape[-2]
         or a.size == 0
         or not np.isfinite(a).all()
     ):
         return np.linalg.eigvals(a)  # its errors and its empty results
-    w = _eigvals_gufunc(a, signature="d->D")
+    with np.errstate(all="ignore"):  # as numpy's: LAPACK's failure flags no warning
+        w = _eigvals_gufunc(a, signature="d->D")
     if np.isnan(w).any():  # LAPACK did not converge: numpy's LinAlgError
         return np.linalg.eigvals(a)
     return w if w.imag.any() else w.real  # real where every imaginary part is 0, as numpy
@@ -284,7 +286,7 @@ def critical_speeds_batch(
     k0 = np.stack([m.linear_stiffness for m in models])  # the linearization at rest
     k1 = np.stack([m.stiffness_velocity for m in models])
 
-    def spectra(rows: np.ndarray, v: np.ndarray) -> np.ndarray:
+    def state_spectra(rows: np.ndarray, v: np.ndarray) -> np.ndarray:
         # eigenvalues of A = -M^-1 (K0 + V K1), rows x velocities
         a = -minv[rows, None] @ (k0[rows, None] + v[..., None, None] * k1[rows, None])
         return np.linalg.eigvals(a)
@@ -294,7 +296,7 @@ def critical_speeds_batch(
     unstable = np.zeros((len(models), grid.size), dtype=bool)
     for start in range(0, len(models), per_chunk):
         rows = np.arange(start, min(start + per_chunk, len(models)))
-        s = spectra(rows, np.broadcast_to(grid, (rows.size, grid.size)))
+        s = state_spectra(rows, np.broadcast_to(grid, (rows.size, grid.size)))
         neutral[rows] = neutral_counts(s)
         unstable[rows] = margin_of(s, neutral[rows, None]) > 0
     model_of, left = np.nonzero(unstable[:, :-1] != unstable[:, 1:])
@@ -302,12 +304,12 @@ def critical_speeds_batch(
     rising = unstable[model_of, left + 1]  # unstable at b: the margin goes - to +
     for _ in range(64):  # halvings: the bracket falls below rounding of V
         mid = 0.5 * (a + b)
-        up = margin_of(spectra(model_of, mid[:, None])[:, 0], neutral[model_of]) > 0
+        up = margin_of(state_spectra(model_of, mid[:, None])[:, 0], neutral[model_of]) > 0
         go_left = up == rising  # the sign at mid matches b's: the root is in [a, mid]
         b = np.where(go_left, mid, b)
         a = np.where(go_left, a, mid)
     v0 = 0.5 * (a + b)
-    s = spectra(model_of, v0[:, None])[:, 0]
+    s = state_spectra(model_of, v0[:, None])[:, 0]
     out: list[list[Crossing]] = [[] for _ in models]
     for k, i in enumerate(model_of):
         out[i].append(_crossing(s[k], int(neutral[i]), v0[k], bool(rising[k])))

@@ -728,7 +728,7 @@ class OnePointPlan:
                     jac = jac - _steepest(e.slope((amplitude @ weights) * _FRACTIONS)) * outer
             matrices[count] = jac if np.isfinite(jac).all() else _finite(jac)
             count += 1
-        s = spectra(matrices[:count])  # finite: spectra raises where they would not be
+        s = spectra(matrices[:count])  # of finite matrices (spectra raises else): no NaN
         radii = np.abs(s).max(axis=-1).tolist()  # numpy's |z| (Python's differs in the last bit)
         neutral = self.neutral  # none: the largest real part in Python floats (s is finite)
         growth = float(margin_of(s[0], neutral)) if neutral else max(s[0].real.tolist())
