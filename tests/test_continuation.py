@@ -346,3 +346,20 @@ def test_newton_started_on_the_parabola_takes_fewer_flows_to_the_same_branch(mon
     assert bent_flows < line_flows
     np.testing.assert_allclose(bent.V, line.V, rtol=1e-7)
     np.testing.assert_allclose(np.array(bent.amplitude), np.array(line.amplitude), rtol=1e-7)
+
+
+def test_a_branch_whose_orbit_leaves_the_phase_state_at_rest_says_so():
+    """The decoupled model's second Hopf point (V = 2) starts the q2 mode's cycle with q1 at
+    rest: x_q1' = 0 all along fixes no phase, so the branch is refused with that reason
+    instead of continued on a singular Newton system (it had turned at once, or failed)."""
+    from tests.test_special_points import DECOUPLED
+
+    _, model = load_model(DECOUPLED)
+    rows, special = one_parameter_diagram(model, (0.1, 4.0))
+    second = [r for r in rows if r["kind"] == "cycle" and r["branch"] == 2]
+    assert second[0]["label"] == "HB" and second[0]["V"] == pytest.approx(2.0, rel=1e-9)
+    assert second[-1]["status"] == "not_converged"
+    assert "leaves the phase state q1_dot at rest" in second[-1]["reason"]
+    assert not [s for s in special if s["branch"] == 2]  # (its HB is the rest state's, branch 0)
+    first = [r for r in rows if r["kind"] == "cycle" and r["branch"] == 1]
+    assert len(first) > 20 and first[-1]["status"] == "ok"

@@ -41,7 +41,14 @@ from shimmy_cli.solvers.shooting import (
 )
 from shimmy_cli.solvers.time_domain import compiled_kernels, hermite_extrema
 
-__all__ = ["Branch", "ContinuationSettings", "SpecialPoint", "continue_orbits", "prepare_kernels"]
+__all__ = [
+    "START_FAILED",
+    "Branch",
+    "ContinuationSettings",
+    "SpecialPoint",
+    "continue_orbits",
+    "prepare_kernels",
+]
 
 
 @dataclass(frozen=True)
@@ -285,13 +292,20 @@ def continue_orbits(
     dv = _velocity_step(velocity)
     branch = Branch()
 
-    # the start, corrected at its V
+    # the start, corrected at its V: to an orbit of about its size (x0 = 0 solves G too)
     u, ok, out = _correct_fixed_v(orb, u, dv, settings, x_scale)
-    if not ok:
-        branch.status, branch.reason = "not_converged", "Newton failed at the start"
+    if not (ok and x_scale / 3 <= orb.size(u) <= 3 * x_scale):
+        branch.status, branch.reason = "not_converged", START_FAILED
         return branch
     tangent = _tangent(out[1], scale, None)
     amp0 = _amplitude(out[3], out[4], out[5])
+    if not amp0[orb.m] > 1e-8 * amp0.max():  # x_m = 0 all along: the section fixes no phase
+        branch.status = "not_converged"
+        branch.reason = (
+            f"the orbit leaves the phase state {model.states[orb.m]} at rest: shooting's "
+            "section through it fixes no phase"
+        )
+        return branch
     # orient: the phase state's amplitude grows along +direction
     probe = u + 1e-3 * scale * tangent
     _, _, trial = _correct_fixed_v(orb, probe, dv, settings, x_scale, iterations=3)
@@ -379,6 +393,10 @@ def _start(
         return pred
     off = (step / h) ** 2 * (back + h * tangent)
     return pred + scale * (off - tangent * (tangent @ off))
+
+
+#: A branch's reason where Newton did not converge at its start (a better start may).
+START_FAILED = "Newton failed at the start"
 
 
 def _velocity_step(v: float) -> float:

@@ -23,6 +23,7 @@ import numpy as np
 from shimmy_cli.errors import SolverError
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.continuation import (
+    START_FAILED,
     Branch,
     ContinuationSettings,
     continue_orbits,
@@ -38,7 +39,7 @@ from shimmy_cli.solvers.linear import (
 )
 from shimmy_cli.solvers.perturbation import multiple_scales, perturbation_cycles
 from shimmy_cli.solvers.roots import brent_root
-from shimmy_cli.solvers.shooting import ShootingSettings, shoot
+from shimmy_cli.solvers.shooting import ShootingSettings
 
 __all__ = [
     "DiagramSettings",
@@ -276,14 +277,15 @@ def _branch_from_hopf(
     velocity_range: tuple[float, float],
     settings: DiagramSettings,
 ) -> tuple[Branch | None, str | None]:
-    """The cycle branch of a Hopf point: started on the converged first-order cycle just
-    past V0 on its side, continued away from V0."""
+    """The cycle branch of a Hopf point: started from the first-order cycle just past V0 on
+    its side (continuation corrects it at its V first), continued away from V0."""
     try:
         ms = multiple_scales(model, crossing)
     except SolverError as exc:
         return None, str(exc)
     side = 1.0 if ms.cycle_side == "above" else -1.0
     offset = settings.start_offset
+    branch = None
     for _ in range(6):  # closer to V0 where the first-order cycle is not good enough to converge
         v = crossing.V0 * (1.0 + side * offset)
         cycles = perturbation_cycles(ms, np.array([v]))
@@ -291,17 +293,15 @@ def _branch_from_hopf(
             m = model.phase_state
             phase = abs(ms.u[m]) / ms.u[m] if abs(ms.u[m]) > 0 else 1.0
             guess = (2.0 * cycles.a[0] * ms.u * phase).imag  # x_m = 0, rising
-            orbit = shoot(
-                model, np.array([v]), guess[None, :], np.array([2 * np.pi / cycles.omega[0]]),
-                None, settings.shooting,
+            branch = continue_orbits(
+                model, guess, float(2 * np.pi / cycles.omega[0]), v, velocity_range, +1.0,
+                settings.continuation, settings.shooting,
             )  # fmt: skip
-            if orbit.converged[0]:
-                branch = continue_orbits(
-                    model, orbit.initial_state[0], float(orbit.period[0]), v, velocity_range,
-                    +1.0, settings.continuation, settings.shooting,
-                )  # fmt: skip
+            if branch.V or branch.reason != START_FAILED:  # started, or never will
                 return branch, None
         offset *= 0.3
+    if branch is not None:  # every start failed: the last one's reason
+        return branch, None
     return None, "no cycle converged near the Hopf point (Newton failed from the first-order cycle)"
 
 
