@@ -893,6 +893,14 @@ def _few_rhs(args, p, y, out, columns, states):
                     out[i, c] += dirs[j, i, p] * (slope * sc)
 
 
+@_jit(inline="always")
+def _stage_input(tmp, y, weight, k, columns, states):
+    """tmp = y + weight k, in the first ``len(columns)`` columns: the next RK4 stage's input."""
+    for i in range(len(states)):
+        for c in range(len(columns)):
+            tmp[i, c] = y[i, c] + weight * k[i, c]
+
+
 @_jit
 def _few_steps(args, p, y, k1, k2, k3, k4, tmp, hp, steps, xs, fs, columns, states):
     """``steps`` RK4 steps of point p's [x | Phi] in its first ``len(columns)`` columns,
@@ -902,17 +910,11 @@ def _few_steps(args, p, y, k1, k2, k3, k4, tmp, hp, steps, xs, fs, columns, stat
     sixth = hp / 6.0
     for k in range(steps):
         _few_rhs(args, p, y, k1, columns, states)
-        for i in range(n):
-            for c in range(len(columns)):
-                tmp[i, c] = y[i, c] + half * k1[i, c]
+        _stage_input(tmp, y, half, k1, columns, states)
         _few_rhs(args, p, tmp, k2, columns, states)
-        for i in range(n):
-            for c in range(len(columns)):
-                tmp[i, c] = y[i, c] + half * k2[i, c]
+        _stage_input(tmp, y, half, k2, columns, states)
         _few_rhs(args, p, tmp, k3, columns, states)
-        for i in range(n):
-            for c in range(len(columns)):
-                tmp[i, c] = y[i, c] + hp * k3[i, c]
+        _stage_input(tmp, y, hp, k3, columns, states)
         _few_rhs(args, p, tmp, k4, columns, states)
         for i in range(n):
             fs[k, i, p] = k1[i, 0]
