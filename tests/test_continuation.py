@@ -363,3 +363,21 @@ def test_a_branch_whose_orbit_leaves_the_phase_state_at_rest_says_so():
     assert not [s for s in special if s["branch"] == 2]  # (its HB is the rest state's, branch 0)
     first = [r for r in rows if r["kind"] == "cycle" and r["branch"] == 1]
     assert len(first) > 20 and first[-1]["status"] == "ok"
+
+
+def test_a_start_that_collapses_onto_the_rest_state_is_refused():
+    """x0 = 0 solves the shooting residual at every T and V: below the paper's V0, where
+    no cycle exists, Newton at fixed V takes a small guess onto the rest state (its x0
+    comes out ~1e-23). The branch is refused at its start instead of continued along it."""
+    from shimmy_cli.solvers import continuation
+
+    _, model = load_model(CONFIGS / "nose_gear.toml")
+    x0 = np.array([0.0, 1e-3, 1e-3])  # theta_dot, the phase state, at 0
+    orb = continuation._Orbits(model, continuation.ShootingSettings())
+    u = np.concatenate([x0[orb.free], [0.02, 150.0]])
+    settings = continuation.ContinuationSettings(tol=1e-9)
+    collapsed, ok, _ = continuation._correct_fixed_v(orb, u, 1.5e-5, settings, 1e-3)
+    assert ok and orb.size(collapsed) < 1e-15  # converged, onto x0 = 0
+    branch = continuation.continue_orbits(model, x0, 0.02, 150.0, (1.0, 1000.0), 1.0)
+    assert branch.V == [] and branch.status == "not_converged"
+    assert branch.reason == continuation.START_FAILED
