@@ -323,8 +323,7 @@ def _chunk(
     d = np.empty((n, p_count))  # x' at the current sample
     x_prev = np.empty((n, p_count))
     d_prev = np.empty((n, p_count))
-    top = np.empty((n, p_count))  # extremes of the Hermite interpolant on the last interval
-    bottom = np.empty((n, p_count))
+    x_next = np.empty((n, p_count))
     # the last five upward crossings of x_m, in a ring: time, interval, and the extremes of
     # the segment each opens (to the next crossing) and of its own and the next interval
     ring_time = np.empty((5, p_count))
@@ -339,6 +338,8 @@ def _chunk(
     pair_bottom = np.zeros((n, p_count))
     at = np.full(p_count, -10, dtype=np.int64)  # interval of the newest crossing
     total = np.zeros(p_count, dtype=np.int64)
+    crossed = np.zeros(p_count, dtype=np.bool_)  # _interval's scratch
+    prev_at = np.zeros(p_count, dtype=np.int64)
     for i in range(n):
         for p in range(p_count):
             z[i, p] = x[i, p]
@@ -366,9 +367,9 @@ def _chunk(
                     slopes[k, i, p] = d[i, p]
         if k > 0:
             _interval(
-                x_prev, z, d_prev, d, h, t0, m, k - 1, top, bottom, envelope, ring_time,
-                ring_at, seg_top, seg_bottom, two_top, two_bottom, cur_top, cur_bottom,
-                pair_top, pair_bottom, at, total,
+                x_prev, z, d_prev, d, h, t0, m, k - 1, envelope, ring_time, ring_at, seg_top,
+                seg_bottom, two_top, two_bottom, cur_top, cur_bottom, pair_top, pair_bottom,
+                at, total, crossed, prev_at,
             )  # fmt: skip
         if k == steps:
             break
@@ -400,17 +401,17 @@ def _chunk(
                 d_prev[i, p] = d[i, p]
         for i in range(n):
             for p in range(p_count):
-                top[i, p] = step[i, 0, p] * x_prev[0, p]
+                x_next[i, p] = step[i, 0, p] * x_prev[0, p]
             for j in range(1, n_cols):
                 if j < n:
                     for p in range(p_count):
-                        top[i, p] += step[i, j, p] * x_prev[j, p]
+                        x_next[i, p] += step[i, j, p] * x_prev[j, p]
                 else:
                     for p in range(p_count):
-                        top[i, p] += step[i, j, p] * z[j, p]
+                        x_next[i, p] += step[i, j, p] * z[j, p]
         for i in range(n):
             for p in range(p_count):
-                z[i, p] = top[i, p]
+                z[i, p] = x_next[i, p]
     for i in range(n):
         for p in range(p_count):
             x_end[i, p] = z[i, p]
@@ -438,40 +439,21 @@ def _chunk(
 
 @_jit
 def _interval(
-    x_prev, z, d_prev, d, h, t0, m, interval, top, bottom, envelope, ring_time, ring_at,
-    seg_top, seg_bottom, two_top, two_bottom, cur_top, cur_bottom, pair_top, pair_bottom, at,
-    total,
+    x_prev, z, d_prev, d, h, t0, m, interval, envelope, ring_time, ring_at, seg_top,
+    seg_bottom, two_top, two_bottom, cur_top, cur_bottom, pair_top, pair_bottom, at, total,
+    crossed, prev_at,
 ):  # fmt: skip
     """The interval from sample ``interval`` to the next: its Hermite extremes, the envelope,
-    and the upward crossing of x_m that opens a new cycle, for every point."""
-    n, p_count = top.shape
-    for i in range(n):
-        for p in range(p_count):
-            y1 = z[i, p]
-            top[i, p] = max(x_prev[i, p], y1)
-            bottom[i, p] = min(x_prev[i, p], y1)
-            a = abs(y1)
-            envelope[i, p] = envelope[i, p] if a <= envelope[i, p] else a
-        for p in range(p_count):  # the slope turns in a few intervals a cycle: refine those
-            if (d_prev[i, p] < 0.0) != (d[i, p] < 0.0) or d_prev[i, p] == 0.0 or d[i, p] == 0.0:
-                top[i, p], bottom[i, p] = _hermite_extrema(
-                    x_prev[i, p], z[i, p], d_prev[i, p], d[i, p], h[p]
-                )
-    for p in range(p_count):  # a crossing is rare: a scalar scan
+    and the upward crossing of x_m that opens a new cycle, for every point. One pass over the
+    states after the crossings' scan (``crossed``, ``prev_at``: its per-point scratch): four
+    passes through arrays of the chunk had cost two thirds of a window."""
+    n, p_count = cur_top.shape
+    for p in range(p_count):  # a crossing is rare: a scalar scan, its extremes below
         lo = x_prev[m, p]
         hi = z[m, p]
-        if lo < 0.0 and hi >= 0.0:
+        crossed[p] = lo < 0.0 and hi >= 0.0
+        if crossed[p]:
             hp = h[p]
-            if total[p] > 0:
-                last = (total[p] - 1) % 5
-                for i in range(n):
-                    if interval == at[p] + 1:
-                        pair_top[i, p] = max(pair_top[i, p], top[i, p])
-                        pair_bottom[i, p] = min(pair_bottom[i, p], bottom[i, p])
-                    seg_top[last, i, p] = cur_top[i, p]
-                    seg_bottom[last, i, p] = cur_bottom[i, p]
-                    two_top[last, i, p] = pair_top[i, p]
-                    two_bottom[last, i, p] = pair_bottom[i, p]
             g0 = hp * d_prev[m, p]
             g1 = hp * d[m, p]
             s = -lo / (hi - lo)
@@ -487,20 +469,40 @@ def _interval(
             slot = total[p] % 5
             ring_time[slot, p] = t0[p] + (interval + s) * hp
             ring_at[slot, p] = interval
+            prev_at[p] = at[p]
             at[p] = interval
-            for i in range(n):
-                cur_top[i, p] = top[i, p]
-                cur_bottom[i, p] = bottom[i, p]
-                pair_top[i, p] = top[i, p]
-                pair_bottom[i, p] = bottom[i, p]
             total[p] += 1
     for i in range(n):
         for p in range(p_count):
-            cur_top[i, p] = max(cur_top[i, p], top[i, p])
-            cur_bottom[i, p] = min(cur_bottom[i, p], bottom[i, p])
-            nxt = interval == at[p] + 1
-            pair_top[i, p] = max(pair_top[i, p], top[i, p]) if nxt else pair_top[i, p]
-            pair_bottom[i, p] = min(pair_bottom[i, p], bottom[i, p]) if nxt else pair_bottom[i, p]
+            y0 = x_prev[i, p]
+            y1 = z[i, p]
+            top = max(y0, y1)
+            bottom = min(y0, y1)
+            a = abs(y1)
+            envelope[i, p] = envelope[i, p] if a <= envelope[i, p] else a
+            # the slope turns in a few intervals a cycle: refine those
+            if (d_prev[i, p] < 0.0) != (d[i, p] < 0.0) or d_prev[i, p] == 0.0 or d[i, p] == 0.0:
+                top, bottom = _hermite_extrema(y0, y1, d_prev[i, p], d[i, p], h[p])
+            if crossed[p]:  # it opens a segment, and closes the last crossing's
+                if total[p] > 1:
+                    last = (total[p] - 2) % 5
+                    pair_high, pair_low = pair_top[i, p], pair_bottom[i, p]
+                    if interval == prev_at[p] + 1:
+                        pair_high, pair_low = max(pair_high, top), min(pair_low, bottom)
+                    seg_top[last, i, p] = cur_top[i, p]
+                    seg_bottom[last, i, p] = cur_bottom[i, p]
+                    two_top[last, i, p] = pair_high
+                    two_bottom[last, i, p] = pair_low
+                cur_top[i, p] = top
+                cur_bottom[i, p] = bottom
+                pair_top[i, p] = top
+                pair_bottom[i, p] = bottom
+            else:
+                cur_top[i, p] = max(cur_top[i, p], top)
+                cur_bottom[i, p] = min(cur_bottom[i, p], bottom)
+                if interval == at[p] + 1:
+                    pair_top[i, p] = max(pair_top[i, p], top)
+                    pair_bottom[i, p] = min(pair_bottom[i, p], bottom)
 
 
 def _by_chunks(p: int, run, outputs: list[np.ndarray], threads: int = 1) -> None:

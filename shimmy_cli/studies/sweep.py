@@ -45,6 +45,7 @@ from shimmy_cli.solvers.linear import (
     critical_speeds,
     critical_speeds_batch,
     margin_of,
+    neutral_counts,
     neutral_mode_count,
     neutral_mode_counts,
 )
@@ -312,13 +313,14 @@ def plan_sweep(
 
 def pool_size(
     model: ShimmyModel, plan: SweepPlan, workers: int, batches: int | None = None,
-    combinations: int = 1,
+    combinations: int = 1, spectra: np.ndarray | None = None,
 ) -> int:  # fmt: skip
     """Processes the time domain will really use: 1 (in-process) for one worker, one batch,
     or, for smooth laws, less work than POOL_BREAK_EVEN seconds (``combinations`` models
     like ``model``, a study's), where forking a pool costs more than it saves.
 
-    ``batches`` is the number of batches left to run (all of the plan's by default)."""
+    ``batches`` is the number of batches left to run (all of the plan's by default);
+    ``spectra``, the eigenvalues of A at the plan's velocities, if the caller has them."""
     if "time_domain" not in plan.methods or workers <= 1:
         return 1
     if batches is None:
@@ -330,7 +332,7 @@ def pool_size(
     # the estimate knows kinked and steep laws least (freeplay's cost varies 100x with the
     # orbit): those always take the pool
     smooth = not (batch.kinked or batch.steep)
-    if smooth and combinations * _time_domain_seconds(model, plan) < POOL_BREAK_EVEN:
+    if smooth and combinations * _time_domain_seconds(model, plan, spectra) < POOL_BREAK_EVEN:
         return 1
     return min(workers, batches)
 
@@ -342,12 +344,14 @@ def pool_size(
 POOL_BREAK_EVEN = 0.5
 
 
-def _time_domain_seconds(model: ShimmyModel, plan: SweepPlan) -> float:
+def _time_domain_seconds(
+    model: ShimmyModel, plan: SweepPlan, spectra: np.ndarray | None = None
+) -> float:
     """The time domain's work in one process at the benchmark rates: numpy's steps (their
     bulk and the slowest point's sequential steps), or the compiled kernels where numpy's
     would take longer than KERNEL_BREAK_EVEN, as compiled_kernels chooses."""
     repeat = 1 if plan.damper_scaling else plan.damper_coefficients.size
-    work = np.repeat(_time_domain_work(model, plan), repeat)
+    work = np.repeat(_time_domain_work(model, plan, spectra), repeat)
     numpy_seconds = _numpy_time_domain_seconds(work, 1)
     if numpy_seconds < KERNEL_BREAK_EVEN:
         return numpy_seconds
@@ -368,11 +372,14 @@ RATES = {"perturbation": 5e5, "harmonic_balance": 8e4, "time_domain": 6e3, "shoo
 NUMPY_PERIOD_RATE, KERNEL_PERIOD_RATE, KERNEL_LOAD_SECONDS = 3e5, 1e6, 1.5
 
 
-def _time_domain_work(model: ShimmyModel, plan: SweepPlan) -> np.ndarray:
+def _time_domain_work(
+    model: ShimmyModel, plan: SweepPlan, spectra: np.ndarray | None = None
+) -> np.ndarray:
     """Per velocity, the periods the time domain should take, in base-step periods: about
     nine time constants 1 / |growth| (ln 1e4), at least ~24, at most max_periods, times the
-    step's refinement near V0 (``steps_for_accuracy``)."""
-    s = np.linalg.eigvals(model.state_matrix(plan.velocities))
+    step's refinement near V0 (``steps_for_accuracy``); ``spectra``: A's eigenvalues at the
+    plan's velocities, if known."""
+    s = np.linalg.eigvals(model.state_matrix(plan.velocities)) if spectra is None else spectra
     lead = s[np.arange(s.shape[0]), s.real.argmax(axis=1)]
     cycles = np.abs(lead.imag) / (2 * np.pi) / np.maximum(np.abs(lead.real), 1e-12)
     td = plan.time_domain
@@ -1084,7 +1091,11 @@ def _time_domain_study(
     row_in_family = np.zeros(v.size, dtype=int)
     for k in kinds.values():
         row_in_family[kind == k] = np.arange(int((kind == k).sum()))
-    if all(np.array_equal(vv, parts[0][0]) for vv, _ in parts):  # one batched solve
+    spectra = None  # one sweep's: its neutral modes and the pool's estimate share them
+    if len(models) == 1:
+        spectra = np.linalg.eigvals(a)
+        counts = [int(neutral_counts(spectra))]
+    elif all(np.array_equal(vv, parts[0][0]) for vv, _ in parts):  # one batched solve
         counts = neutral_mode_counts(models, parts[0][0])
     else:
         counts = [neutral_mode_count(mo, vv) for mo, (vv, _) in zip(models, parts, strict=True)]
@@ -1126,7 +1137,9 @@ def _time_domain_study(
         else:
             store(k, saved, fresh=False)
 
-    processes = pool_size(models[0], plan, workers, len(todo), combinations=len(models))
+    # the first C_d's points are the plan's velocities, in order (_grid: C_d slowest)
+    at_plan = None if spectra is None else spectra[: plan.velocities.size]
+    processes = pool_size(models[0], plan, workers, len(todo), len(models), at_plan)
     # a batch run in this process shares its windows among the workers' cores as threads
     threads = workers if processes == 1 and plan.scheduler is None else 1
 
