@@ -294,7 +294,7 @@ def continue_orbits(
 
     # the start, corrected at its V: to an orbit of about its size (x0 = 0 solves G too)
     u, ok, out = _correct_fixed_v(orb, u, dv, settings, x_scale)
-    if not (ok and x_scale / 3 <= orb.size(u) <= 3 * x_scale):
+    if not (ok and _of_about(x_scale, orb.size(u))):
         branch.status, branch.reason = "not_converged", START_FAILED
         return branch
     tangent = _tangent(out[1], scale, None)
@@ -334,8 +334,7 @@ def continue_orbits(
                 )
                 # x0 = 0 solves G at every (T, V): a step must not jump onto the equilibrium
                 # (nor so far that the orbit's size changes threefold)
-                size_new, size_old = orb.size(new), orb.size(u)
-                if ok and size_old / 3 <= size_new <= 3 * size_old:
+                if ok and _of_about(orb.size(u), orb.size(new)):
                     corrected = (new, out_new, iters)
                 else:
                     step *= 0.5
@@ -377,6 +376,11 @@ def continue_orbits(
             branch.status = "hopf"  # the orbit shrinks back onto the equilibrium
             break
     return branch
+
+
+def _of_about(size: float, other: float) -> bool:
+    """Whether an orbit of size ``other`` is within a factor 3 of ``size`` (not NaN)."""
+    return size / 3 <= other <= 3 * size
 
 
 def _start(
@@ -524,9 +528,7 @@ def _arclength_newton(
         g, jac = out[0], out[1]
         if not np.all(np.isfinite(g)) or not np.all(np.isfinite(jac)):
             return u, False, out, it
-        x0, _, _ = orb.unpack(u)
-        orbit_size = max(float(np.abs(x0).max()), 1e-3 * size)
-        residual = np.abs(g).max() / orbit_size
+        residual = np.abs(g).max() / max(orb.size(u), 1e-3 * size)
         if it > 1 and residual <= settings.tol:
             return u, True, out, it
         # an unstable orbit amplifies rounding by its largest multiplier: once Newton's steps
@@ -544,8 +546,7 @@ def _arclength_newton(
         if u[-2] <= 0:
             return u, False, out, it
     out = orb.flow(u, dv, steps)
-    x0, _, _ = orb.unpack(u)
-    ok = np.abs(out[0]).max() <= settings.tol * max(float(np.abs(x0).max()), 1e-3 * size)
+    ok = np.abs(out[0]).max() <= settings.tol * max(orb.size(u), 1e-3 * size)
     return u, bool(ok), out, iterations
 
 
