@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from shimmy_cli.models.elements import Element
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers import kernels
 from shimmy_cli.solvers.time_domain import (
+    _judge,
     _rk4_coefficients,
     _rk4_steps,
     integrate_to_cycle,
@@ -493,3 +495,57 @@ def test_the_compiled_tangent_is_numpy_s(n, seed, tilt):
         loaded = continuation._tangent(low, scale, previous)
     with mock.patch.dict(os.environ, {"SHIMMY_KERNELS": "numpy"}):
         np.testing.assert_array_equal(loaded, continuation._tangent(low, scale, previous))
+
+
+def _judge_inputs(seed: int, n: int, p: int, still: float, bad: float) -> tuple:
+    """A window's cycles and a state for the settling test: cycles near a drifting cycle
+    (measured ratios, noise, decays, blow-ups), some states out of the mode (NaN shape),
+    some numbers NaN or inf."""
+    rng = np.random.default_rng(seed)
+    base = rng.uniform(0.1, 2.0, (n, p))
+    drift = base * rng.choice([0.0, 1e-6, 1e-3, 0.1], (n, p))
+    ratio = rng.choice([0.3, 0.9, 1.0, 1.5, -0.5], (1, p))
+    older = base + drift / ratio**2
+    previous = base + drift / ratio
+    a = [
+        base * rng.choice([1.0, 0.98], (1, p)) ** k + rng.normal(0, 1e-9, (n, p)) for k in (2, 1, 0)
+    ]
+    cycles = np.stack(a)
+    period = rng.choice([0.02, 0.05, np.nan], p)
+    envelope = np.abs(base) * rng.choice([1.0, 1e-14, 1e3], (1, p))
+    shape = rng.uniform(0.2, 1.5, (n, p))
+    shape[rng.random((n, p)) < still] = np.nan
+    shape[0, rng.random(p) < 0.5] = 1.0
+    growth = rng.choice([-5.0, -0.1, 0.0, 0.2], p) * rng.uniform(0.5, 1.5, p)
+    window_time = rng.uniform(0.01, 0.2, p)
+    state = {
+        "shape": shape, "growth": growth, "history": np.stack([older, previous]),
+        "window_time": window_time, "size0": rng.choice([1.0, 1e6], p),
+        "envelope": envelope * rng.choice([1.0, 1.02, np.exp(-0.1 * 5 * 0.05)], (1, p)),
+        "limit": rng.choice([10.0, 1e9], p), "decaying": rng.random(p) < 0.5,
+    }  # fmt: skip
+    # a third decays at the linear rate (per cycle, or by the envelope where no period)
+    rest = rng.random(p) < 1 / 3
+    with np.errstate(invalid="ignore"):
+        cycles[1][:, rest] = (cycles[2] * np.exp(-growth * period))[:, rest]
+    state["envelope"][:, rest] = (envelope * np.exp(-growth * window_time))[:, rest]
+    for array in (cycles, envelope, state["history"]):
+        flat = array.reshape(-1)
+        hit = rng.random(flat.size) < bad
+        flat[hit] = rng.choice([np.nan, np.inf, -np.inf, 0.0], int(hit.sum()))
+    return cycles, period, envelope, state
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1), st.integers(1, 5), st.integers(1, 300),
+    st.sampled_from([0.0, 0.3]), st.sampled_from([0.0, 0.02]),
+    st.sampled_from([1e-4, 3e-3]),
+)  # fmt: skip
+def test_the_compiled_settling_test_is_numpy_s(seed, n, p, still, bad, rtol):
+    cycles, period, envelope, state = _judge_inputs(seed, n, p, still, bad)
+    with np.errstate(all="ignore"):
+        slow = _judge(cycles, period, envelope, state, SimpleNamespace(rtol=rtol))
+    fast = kernels.judge(cycles, period, envelope, state, rtol)
+    for s, f in zip(slow, fast, strict=True):
+        np.testing.assert_array_equal(f, s)

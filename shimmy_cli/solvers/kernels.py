@@ -34,6 +34,7 @@ __all__ = [
     "end_helper_threads",
     "expression_program",
     "flow",
+    "judge",
     "law_arrays",
     "orbit_amplitude",
     "warm",
@@ -606,6 +607,93 @@ def window(
     outputs = [x_end, cycles, period, envelope] + ([samples, slopes] if record else [])
     _by_chunks(p, run, outputs, threads)
     return x_end, cycles, period, envelope
+
+
+def judge(
+    cycles: np.ndarray,
+    period: np.ndarray,
+    envelope: np.ndarray,
+    state: dict[str, np.ndarray],
+    rtol: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`~shimmy_cli.solvers.time_domain._judge` in one compiled pass: the status of
+    every point after a window (the time domain's codes), its cycle amplitude (n, P) and its
+    decay flag; the same numbers (its numpy form has a score of calls on (n, P) arrays)."""
+    n, p = envelope.shape
+    verdict = np.empty(p, dtype=np.int64)
+    amplitude = np.empty((n, p))
+    decaying = np.empty(p, dtype=np.bool_)
+    _judge_points(
+        cycles, period, envelope, state["shape"], state["growth"], state["history"],
+        state["window_time"], state["envelope"], state["size0"], state["limit"],
+        state["decaying"], rtol, verdict, amplitude, decaying,
+    )  # fmt: skip
+    return verdict, amplitude, decaying
+
+
+#: The time domain's status codes (time_domain's _OK, _NO_CYCLE, _DIVERGED, _RUNNING).
+_OK, _NO_CYCLE, _DIVERGED, _RUNNING = 0, 1, 2, 4
+
+
+@_jit(inline="always")
+def _nan_max(a, b):
+    """numpy's maximum: NaN if either is."""
+    if a != a or b != b:
+        return np.nan
+    return a if a >= b else b
+
+
+@_jit
+def _judge_points(
+    cycles, period, envelope, shape, growth, history, window_time, envelope_before, size0,
+    limit, decaying_before, rtol, verdict, amplitude, decaying,
+):  # fmt: skip
+    n, p_count = envelope.shape
+    for p in range(p_count):
+        size = -np.inf
+        extent = -np.inf
+        for q in range(n):
+            value = abs(cycles[2, q, p]) / shape[q, p] if shape[q, p] == shape[q, p] else 0.0
+            size = _nan_max(size, value)
+            value = abs(envelope[q, p]) / shape[q, p] if shape[q, p] == shape[q, p] else 0.0
+            extent = _nan_max(extent, value)
+        predicted = np.exp(-abs(growth[p]) * window_time[p])
+        within, finite, steady, bounded = True, True, True, True
+        for q in range(n):
+            moves = shape[q, p] == shape[q, p]  # NaN: the mode leaves the state still
+            a0, a1, a2 = cycles[0, q, p], cycles[1, q, p], cycles[2, q, p]
+            older, previous = history[0, q, p], history[1, q, p]
+            sq = shape[q, p]
+            noise = _nan_max(abs(a2 - 2.0 * a1 + a0) / sq if moves else 0.0, 1e-12 * size)
+            drift = abs(a2 - previous) / sq if moves else 0.0
+            drift_before = abs(previous - older) / sq if moves else 0.0
+            ratio = (a2 - previous) / (previous - older)
+            measured = drift > 10 * noise and drift_before > 10 * noise and ratio > 0 and ratio < 1
+            contraction = ratio if measured else predicted
+            remaining = (drift + 3 * noise) * contraction / (1 - contraction) + noise
+            checked = remaining if moves else 0.0
+            within = within and checked <= rtol * size
+            finite = finite and np.isfinite(checked)
+            if measured:
+                amplitude[q, p] = a2 + (a2 - previous) * contraction / (1 - contraction)
+            else:
+                amplitude[q, p] = (a0 + a1 + a2) / 3
+            if np.isfinite(period[p]):
+                rate = np.log(a2 / a1) / (growth[p] * period[p])
+            else:
+                rate = np.log(envelope[q, p] / envelope_before[q, p]) / (growth[p] * window_time[p])
+            steady = steady and (not moves or abs(rate - 1) <= 0.02)
+            bounded = bounded and np.isfinite(envelope[q, p])
+        settled = within and finite and np.isfinite(period[p]) and size > 1e-9 * size0[p]
+        decaying[p] = growth[p] < 0 and steady
+        code = _RUNNING
+        if settled:
+            code = _OK
+        if (decaying[p] and decaying_before[p]) or extent <= 1e-12 * size0[p]:
+            code = _NO_CYCLE
+        if not bounded or extent > limit[p]:
+            code = _DIVERGED
+        verdict[p] = code
 
 
 def warm() -> None:

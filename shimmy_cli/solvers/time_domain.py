@@ -103,10 +103,13 @@ class TimeDomainResult:
     periods: np.ndarray  # (P,) simulated time / cycle (or estimated) period
 
 
-def _linear_scales(a: np.ndarray, m: int, neutral: int = 0) -> dict[str, np.ndarray]:
+def _linear_scales(
+    a: np.ndarray, m: int, neutral: int = 0, spectrum: tuple | None = None
+) -> dict[str, np.ndarray]:
     """Per point: frequency of the least-damped oscillatory mode (or the spectral radius where
-    there is none), spectral radius, growth rate, and the mode's shape |u_k / u_m| (n, P)."""
-    s, vecs = np.linalg.eig(a)
+    there is none), spectral radius, growth rate, and the mode's shape |u_k / u_m| (n, P).
+    ``spectrum``: ``np.linalg.eig(a)``, where the caller has it."""
+    s, vecs = np.linalg.eig(a) if spectrum is None else spectrum
     k = np.arange(s.shape[0])
     osc = np.abs(s.imag) > 1e-9 * np.abs(s).max(axis=-1, keepdims=True)
     lead = np.where(
@@ -183,6 +186,7 @@ def step_plan(
     raw: np.ndarray | None = None,
     large: np.ndarray | None = None,
     kinked: bool | np.ndarray = False,
+    spectrum: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
     """The linear scales, the RK4 step and the window group of every point of A (P, n, n),
     the linearization at rest; ``raw``, the matrices without the elements, if they differ
@@ -206,6 +210,8 @@ def step_plan(
     raw, large : (P, n, n) arrays, optional
         As :func:`integrate_points`' ``raw_matrices`` and ``large_matrices``.
     kinked : bool or (P,) bool array
+    spectrum : (eigenvalues, eigenvectors) of A, optional
+        ``np.linalg.eig(a)``, where the caller solved it already.
 
     Returns
     -------
@@ -217,7 +223,7 @@ def step_plan(
     group : (P,) int array
         Windows of 2^group times the base steps.
     """
-    lin = _linear_scales(a, m, neutral)
+    lin = _linear_scales(a, m, neutral, spectrum)
     lin["omega_step"] = lin["omega"]
     for other in (raw, large):
         if other is not None:
@@ -634,8 +640,13 @@ def _run_group(
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                 cycles, period = _last_cycles(buf, dbuf, m, state["t0"], h)  # (3, n, P), (P,)
                 envelope = np.abs(buf).max(axis=0)
-        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            verdict, cycle_amp, decaying = _judge(cycles, period, envelope, state, settings)
+        if kernels is not None:
+            verdict, cycle_amp, decaying = kernels.judge(
+                cycles, period, envelope, state, settings.rtol
+            )
+        else:
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                verdict, cycle_amp, decaying = _judge(cycles, period, envelope, state, settings)
         verdict[(window < state["min_windows"]) & (verdict != _DIVERGED)] = _RUNNING
         t_end = state["t0"] + steps * h
         # a slow approach (near V0): Newton's method on the orbit the transient nears

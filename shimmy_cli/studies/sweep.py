@@ -1091,9 +1091,11 @@ def _time_domain_study(
     row_in_family = np.zeros(v.size, dtype=int)
     for k in kinds.values():
         row_in_family[kind == k] = np.arange(int((kind == k).sum()))
-    spectra = None  # one sweep's: its neutral modes and the pool's estimate share them
+    # one sweep's eigenvalues: its neutral modes, the step plan and the pool's estimate share them
+    spectrum = spectra = None
     if len(models) == 1:
-        spectra = np.linalg.eigvals(a)
+        spectrum = np.linalg.eig(a)
+        spectra = spectrum[0]
         counts = [int(neutral_counts(spectra))]
     elif all(np.array_equal(vv, parts[0][0]) for vv, _ in parts):  # one batched solve
         counts = neutral_mode_counts(models, parts[0][0])
@@ -1113,7 +1115,9 @@ def _time_domain_study(
     )
     # every point's step plan once: the batching's groups, and each batch's plan
     raw_differs = not np.array_equal(raw, a)
-    plans = step_plan(a, m, plan.time_domain, neutral, raw if raw_differs else None, large, kinked)
+    plans = step_plan(
+        a, m, plan.time_domain, neutral, raw if raw_differs else None, large, kinked, spectrum
+    )
     # a batch's points share their laws and whether one has a kink (a study's freeplay gaps of
     # 0 and 0.5 mrad share laws): its steps, and so every point's result, are the point's own
     batches = time_domain_batches(a, m, plan, neutral, raw, 2 * kind + kinked, large, kinked,
