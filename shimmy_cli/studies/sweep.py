@@ -548,17 +548,20 @@ def _sweep_frame(
     the order of its combinations, as ``_combination``), then method, C_d, V and branch."""
     import pandas as pd
 
-    frame = pd.DataFrame(rows)
-    frame["newton_iterations"] = frame["newton_iterations"].astype("Int64")
-    frame["method"] = pd.Categorical(frame["method"], categories=list(METHODS))
-    order = ["_combination"] if leading else []
-    frame = frame.sort_values(
-        [*order, "method", "Cd", "V", "branch"], kind="stable", ignore_index=True
-    )
-    frame["method"] = frame["method"].astype(str)
-    for col in ("stability", "reason"):
-        frame[col] = frame[col].astype(object).where(frame[col].notna(), None)
-    frame = frame[[*leading, *table_columns(model)]]
+    rank = {name: k for k, name in enumerate(METHODS)}
+    keys = [rows["branch"], rows["V"], rows["Cd"], [rank[x] for x in rows["method"]]]
+    order = np.lexsort([*keys, rows["_combination"]] if leading else keys)  # stable, as pandas'
+    columns = {}
+    for col in (*leading, *table_columns(model)):
+        values = np.asarray(rows[col])[order]
+        if col in ("stability", "reason"):  # object: None where there is none, not NaN
+            values = values.astype(object)
+            values[pd.isna(values)] = None
+            values = pd.Series(values, dtype=object)
+        elif col == "newton_iterations":
+            values = pd.array(values, dtype="Int64")
+        columns[col] = values
+    frame = pd.DataFrame(columns)
     if plan.velocity_unit is not None:
         at = len(leading) + 1
         frame.insert(at, velocity_column(plan.velocity_unit), frame["V"] / plan.velocity_factor)
