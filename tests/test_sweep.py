@@ -139,6 +139,31 @@ def test_batches_hold_one_step_group_each_and_the_pool_counts_them(monkeypatch):
     )
 
 
+def test_a_small_run_s_batches_run_as_one_to_the_same_rows(monkeypatch, tmp_path):
+    """In-process and small, the batches of one step group run together (the last points of
+    a batch cost a window what all its points do); each batch is still saved on its own."""
+    from shimmy_cli.io.checkpoint import Checkpoint
+
+    _, model, plan = make(
+        "velocity = { start = 200.0, stop = 1500.0, num = 120 }\nmethods = ['time_domain']",
+        "batch_points = 16",
+    )
+    batches = len(sweep_module.time_domain_batches(model.state_matrix(plan.velocities),
+                                                   model.damper_state, plan))  # fmt: skip
+    runs, saved = [], []
+    integrate = sweep_module._time_domain_batch
+    monkeypatch.setattr(sweep_module, "_time_domain_batch", lambda job: runs.append(1) or
+                        integrate(job))  # fmt: skip
+    monkeypatch.setattr(Checkpoint, "save", lambda self, k, points, out: saved.append(k))
+    together = run_sweep(model, plan, checkpoint=Checkpoint(tmp_path / "a", "a"))
+    assert len(runs) < batches and sorted(saved) == list(range(batches))
+    runs.clear()
+    monkeypatch.setattr(sweep_module, "_small_in_process", lambda *args: False)
+    apart = run_sweep(model, plan)
+    assert len(runs) == batches
+    pd.testing.assert_frame_equal(together, apart, check_exact=True)
+
+
 def test_parquet_and_csv_round_trip(tmp_path):
     _, model, plan = make("velocity = [150.0, 400.0, 800.0]")
     frame = run_sweep(model, plan)

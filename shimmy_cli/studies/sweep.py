@@ -1158,20 +1158,58 @@ def _time_domain_study(
             ({key: value[..., i] for key, value in plans[0].items()}, plans[1][i], plans[2][i]),
         )  # fmt: skip
 
-    jobs = {k: job(batches[k]) for k in todo}
-    if plan.scheduler is not None and todo:
-        _run_dask(jobs, plan.scheduler, store)
-    elif processes == 1:
-        for k in todo:
-            store(k, _time_domain_batch(jobs[k]))
+    if plan.scheduler is None and processes == 1:
+        # a small run's batches of one step group and family run as one: windows of a
+        # batch's last few points cost what full ones do (each point's numbers are its own)
+        small = _small_in_process(models, plan, at_plan)
+        family = 2 * kind + kinked
+        for run in _merged(todo, batches, plans[2], family) if small else [[k] for k in todo]:
+            out = _time_domain_batch(job(np.concatenate([batches[k] for k in run])))
+            start = 0
+            for k in run:
+                stop = start + batches[k].size
+                store(k, tuple(x[start:stop] for x in out))
+                start = stop
     elif todo:
-        _run_pool(jobs, processes, store)
+        jobs = {k: job(batches[k]) for k in todo}
+        if plan.scheduler is not None:
+            _run_dask(jobs, plan.scheduler, store)
+        else:
+            _run_pool(jobs, processes, store)
     results = (amplitude, omega, status, sim_time, periods)
     tables = [
         _time_domain_table(mo, pl, *(x[owner == j] for x in results))
         for j, (mo, pl) in enumerate(pairs)
     ]
     return tables, processes
+
+
+def _small_in_process(
+    models: list[ShimmyModel], plan: SweepPlan, spectra: np.ndarray | None
+) -> bool:
+    """Whether an in-process time domain is estimated to take under POOL_BREAK_EVEN
+    seconds, its laws smooth (the estimate knows kinked and steep ones least): an interrupt
+    then loses little if its batches run as one."""
+    batch = ElementBatch.from_model(models[0], 1)
+    if batch.kinked or batch.steep:
+        return False
+    return len(models) * _time_domain_seconds(models[0], plan, spectra) < POOL_BREAK_EVEN
+
+
+def _merged(
+    todo: list[int], batches: list[np.ndarray], groups: np.ndarray, family: np.ndarray
+) -> list[list[int]]:
+    """The batches ``todo`` in runs of consecutive batches of one step group and family."""
+    runs: list[list[int]] = []
+    last = None
+    for k in todo:
+        key = (groups[batches[k][0]], family[batches[k][0]])
+        if runs and key == last:
+            runs[-1].append(k)
+        else:
+            runs.append([k])
+        last = key
+    return runs
 
 
 def _time_domain_velocities(model: ShimmyModel, plan: SweepPlan) -> tuple[np.ndarray, np.ndarray]:
