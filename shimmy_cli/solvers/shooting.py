@@ -553,10 +553,12 @@ def _shoot(
         if ok.any():
             # the Newton step itself is rounding where the orbit is neutral to rounding (at
             # V0): a nontrivial multiplier within eps / step_tol of 1 leaves x0 undetermined
-            mu = np.sort(np.abs(np.linalg.eigvals(np.moveaxis(phi[:, :, ok], -1, 0)) ** 2 - 1))
+            half = np.linalg.eigvals(np.moveaxis(phi[:, :, ok], -1, 0))  # of Phi(T/2)
+            mu = np.sort(np.abs(half**2 - 1))
             neutral_orbit = mu[:, min(1 + neutral, n - 1)] < _NEUTRAL_ORBIT / settings.step_tol
             step_size[active[np.flatnonzero(ok)[neutral_orbit]]] = np.inf
             ok[np.flatnonzero(ok)[neutral_orbit]] = False
+            half = half[~neutral_orbit]
         if ok.any():
             ids = active[ok]
             for sel, xs, fs, h in samples.values():
@@ -566,7 +568,7 @@ def _shoot(
                 amplitude[active[sel[hit]]] = np.abs(
                     np.maximum(top.max(axis=0), -bottom.min(axis=0))
                 ).T
-            multipliers[ids] = np.linalg.eigvals(np.moveaxis(phi[:, :, ok], -1, 0)) ** 2
+            multipliers[ids] = half**2
             iterations[ids] = it
             done[ids] = True
         bad = ~finite | collapsed
@@ -979,9 +981,12 @@ def _matches(kept: PeriodicOrbits, trial: PeriodicOrbits) -> np.ndarray:
 
 def _dedupe(kept: PeriodicOrbits) -> PeriodicOrbits:
     """Drop repeats of an orbit (same velocity, amplitudes equal to _SAME_ORBIT)."""
+    index = kept.velocity_index
+    if np.unique(index).size == index.size:  # one orbit a velocity (most sweeps): no repeats
+        return kept
     seen: dict[int, list[np.ndarray]] = {}
     keep = []
-    for k, (i, amp) in enumerate(zip(kept.velocity_index.tolist(), kept.amplitude, strict=True)):
+    for k, (i, amp) in enumerate(zip(index.tolist(), kept.amplitude, strict=True)):
         if not any(
             np.allclose(other, amp, rtol=_SAME_ORBIT, atol=0.0) for other in seen.get(i, [])
         ):
