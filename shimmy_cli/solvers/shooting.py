@@ -32,7 +32,7 @@ from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.elements import LAWS
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.harmonic_balance import harmonic_balance
-from shimmy_cli.solvers.linear import margin_of, neutral_mode_count, spectra
+from shimmy_cli.solvers.linear import margin_of, neutral_counts, spectra
 from shimmy_cli.solvers.time_domain import (
     KINK_REFINEMENT,
     MAX_GROUP,
@@ -503,8 +503,8 @@ def _shoot(
     residual = np.full(p, np.inf)
     step_size = np.full(p, np.inf)
     active = np.arange(p)
-    neutral = neutral_mode_count(model, vel)  # free coordinates: multiplier 1, growth 0
-    group = _groups(model, vel, t, settings, elements, neutral)
+    # neutral: free coordinates (multiplier 1, growth 0), from the step plan's eigenvalues
+    group, neutral = _groups(model, vel, t, settings, elements)
     if min_group is not None:
         group = np.maximum(group, min_group)
     for it in range(settings.max_iterations + 1):
@@ -629,18 +629,21 @@ def _groups(
     period: np.ndarray,
     settings: ShootingSettings,
     elements: ElementBatch,
-    neutral: int,
+    neutral: int | None = None,
     amplitude: np.ndarray | None = None,
-) -> np.ndarray:
+) -> tuple[np.ndarray, int]:
     """Per point, the multiple of ``steps_per_period`` it takes (a power of 2): more near V0,
     where RK4's own damping would bias the small orbit, and for kinked or steep laws; with
     an orbit's ``amplitude`` (P, n), at least its :func:`resolving_group`. One batched
-    eigenvalue solve for all the matrices."""
+    eigenvalue solve for all the matrices; with it the neutral mode count
+    (:func:`~shimmy_cli.solvers.linear.neutral_mode_count`), where the caller has none."""
     a = model.state_matrix(vel)
     matrices = [a, model.raw_state_matrix(vel)]
     if amplitude is not None:
         matrices.append(_finite(_orbit_jacobian(model, vel, amplitude, matrices[1])))
     s = spectra(np.stack(matrices))
+    if neutral is None:  # spectra is eigvals bit for bit: neutral_mode_count's own count
+        neutral = int(neutral_counts(s[0]))
     growth = margin_of(s[0], neutral)
     # a law with a kink (freeplay) costs RK4 orders where the slope jumps, and friction's
     # slope spike (F / s_reg) must be resolved in the variational equations: finer steps
@@ -654,7 +657,7 @@ def _groups(
     per_period = np.maximum(per_period, np.ceil(radius * np.abs(period)))
     if amplitude is not None:  # one _group_of of the larger need (it is monotone, NaN -> 1)
         per_period = np.fmax(per_period, np.ceil(np.abs(s[2]).max(axis=-1) * period))
-    return _group_of(per_period, settings).astype(int)
+    return _group_of(per_period, settings).astype(int), neutral
 
 
 def _group_of(per_period: np.ndarray, settings: ShootingSettings) -> np.ndarray:
@@ -679,8 +682,7 @@ def _half_period_steps(
     ``elements`` batch and ``neutral`` mode count, if the caller has them already), and at
     least what resolves an orbit of ``amplitude`` (P, n) there (:func:`resolving_group`)."""
     elements = ElementBatch.from_model(model, 1) if elements is None else elements
-    neutral = neutral_mode_count(model, vel) if neutral is None else neutral
-    group = _groups(model, vel, period, settings, elements, neutral, amplitude)
+    group, _ = _groups(model, vel, period, settings, elements, neutral, amplitude)
     return settings.steps_per_period * group // 2
 
 
