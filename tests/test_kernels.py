@@ -442,6 +442,29 @@ def test_threads_share_a_batch_to_the_same_numbers(monkeypatch, config, velociti
     assert list(three.status) == list(one.status)
 
 
+def test_a_free_thread_takes_the_next_chunk():
+    """Chunks go to whichever thread is free: a helper slowed down (its core busy with other
+    work) takes fewer, and every chunk is run once, into its own place."""
+    import threading
+    import time
+
+    main = threading.get_ident()
+    taken = []
+
+    def run(c: slice, parts: list[np.ndarray]) -> None:
+        taken.append((c.start, threading.get_ident()))
+        if threading.get_ident() != main:
+            time.sleep(0.05)
+        parts[0][...] = c.start
+
+    out = np.zeros((1, 8 * kernels.CHUNK - 5))
+    kernels._by_chunks(out.shape[1], run, [out], threads=2)
+    starts = list(range(0, out.shape[1], kernels.CHUNK))
+    assert sorted(start for start, _ in taken) == starts
+    np.testing.assert_array_equal(out[0], np.repeat(starts, kernels.CHUNK)[: out.shape[1]])
+    assert sum(thread == main for _, thread in taken) >= 6  # the slow helper took one or two
+
+
 @pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="no fork here")
 def test_a_fork_finds_no_helper_threads():
     """The helpers a threaded window started end before a fork (a process pool forked after

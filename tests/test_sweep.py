@@ -139,10 +139,13 @@ def test_batches_hold_one_step_group_each_and_the_pool_counts_them(monkeypatch):
     )
 
 
-def test_a_small_run_s_batches_run_as_one_to_the_same_rows(monkeypatch, tmp_path):
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_a_small_run_s_batches_run_as_one_to_the_same_rows(monkeypatch, tmp_path, engine):
     """In-process and small, the batches of one step group run together (the last points of
     a batch cost a window what all its points do); each batch is still saved on its own."""
     from shimmy_cli.io.checkpoint import Checkpoint
+
+    monkeypatch.setenv("SHIMMY_KERNELS", engine)
 
     _, model, plan = make(
         "velocity = { start = 200.0, stop = 1500.0, num = 120 }\nmethods = ['time_domain']",

@@ -511,13 +511,18 @@ def _by_chunks(p: int, run, outputs: list[np.ndarray], threads: int = 1) -> None
     contiguous ``parts`` of the ``outputs`` (points last) copied into them afterwards: the
     kernels' loops over a chunk's points start at 0 (LLVM then drops numba's negative-index
     checks and vectorizes them) and its coefficients stay in the L1 cache. The chunks are
-    shared among ``threads`` threads, this one included (the kernels release the GIL)."""
+    shared among ``threads`` threads, this one included (the kernels release the GIL), each
+    taking the next chunk when it is free: a core slowed by other load takes fewer."""
     stop = threading.Event()  # set on an error or Ctrl-C: the others stop after their chunk
+    starts = iter(range(0, p, CHUNK))
+    taking = threading.Lock()
 
-    def share(starts: range) -> None:
+    def share() -> None:
         try:
-            for p0 in starts:
-                if stop.is_set():
+            while not stop.is_set():
+                with taking:
+                    p0 = next(starts, None)
+                if p0 is None:
                     return
                 c = slice(p0, min(p0 + CHUNK, p))
                 parts = [np.empty_like(out[..., c]) for out in outputs]
@@ -528,15 +533,14 @@ def _by_chunks(p: int, run, outputs: list[np.ndarray], threads: int = 1) -> None
             stop.set()
             raise
 
-    starts = range(0, p, CHUNK)
-    threads = max(1, min(threads, len(starts)))
+    threads = max(1, min(threads, -(-p // CHUNK)))
     if threads == 1:
-        share(starts)
+        share()
         return
     helpers = _helper_threads(threads - 1)
-    shares = [helpers.submit(share, starts[k::threads]) for k in range(1, threads)]
+    shares = [helpers.submit(share) for _ in range(1, threads)]
     try:
-        share(starts[::threads])
+        share()
     finally:
         wait(shares)
     for done in shares:
@@ -653,14 +657,15 @@ def _judge_points(
         size = -np.inf
         extent = -np.inf
         for q in range(n):
-            value = abs(cycles[2, q, p]) / shape[q, p] if shape[q, p] == shape[q, p] else 0.0
+            moves = np.isfinite(shape[q, p])  # not: the mode leaves the state still
+            value = abs(cycles[2, q, p]) / shape[q, p] if moves else 0.0
             size = _nan_max(size, value)
-            value = abs(envelope[q, p]) / shape[q, p] if shape[q, p] == shape[q, p] else 0.0
+            value = abs(envelope[q, p]) / shape[q, p] if moves else 0.0
             extent = _nan_max(extent, value)
         predicted = np.exp(-abs(growth[p]) * window_time[p])
         within, finite, steady, bounded = True, True, True, True
         for q in range(n):
-            moves = shape[q, p] == shape[q, p]  # NaN: the mode leaves the state still
+            moves = np.isfinite(shape[q, p])
             a0, a1, a2 = cycles[0, q, p], cycles[1, q, p], cycles[2, q, p]
             older, previous = history[0, q, p], history[1, q, p]
             sq = shape[q, p]
@@ -697,7 +702,8 @@ def _judge_points(
 
 
 def warm() -> None:
-    """Load the compiled window (from the disk cache, or compile it) with a one-step run."""
+    """Load the compiled window and settling test (from the disk cache, or compile them)
+    with a one-step run."""
     one = np.ones((1, 1, 1))
     coef = {"step": np.ones((1, 5, 1)), "rows": np.ones((5, 1, 1)), "sigma": np.zeros((6, 1, 1, 1))}
     laws = {
@@ -707,6 +713,12 @@ def warm() -> None:
     window(
         {**coef, "b": one[:, :, :1].copy()}, laws, np.ones((1, 1)), np.ones(1), np.zeros(1), 0, 1
     )
+    point = {key: np.ones(1) for key in ("growth", "window_time", "size0", "limit")}
+    state = {
+        **point, "shape": np.ones((1, 1)), "history": np.ones((2, 1, 1)),
+        "envelope": np.ones((1, 1)), "decaying": np.zeros(1, dtype=np.bool_),
+    }  # fmt: skip
+    judge(np.ones((3, 1, 1)), np.ones(1), np.ones((1, 1)), state, 1e-4)
 
 
 @_jit

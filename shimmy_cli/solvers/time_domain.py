@@ -104,7 +104,10 @@ class TimeDomainResult:
 
 
 def _linear_scales(
-    a: np.ndarray, m: int, neutral: int = 0, spectrum: tuple | None = None
+    a: np.ndarray,
+    m: int,
+    neutral: int = 0,
+    spectrum: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """Per point: frequency of the least-damped oscillatory mode (or the spectral radius where
     there is none), spectral radius, growth rate, and the mode's shape |u_k / u_m| (n, P).

@@ -549,7 +549,7 @@ def _sweep_frame(
     import pandas as pd
 
     rank = {name: k for k, name in enumerate(METHODS)}
-    keys = [rows["branch"], rows["V"], rows["Cd"], [rank[x] for x in rows["method"]]]
+    keys = [rows["branch"], rows["V"], rows["Cd"], [rank.get(x, len(rank)) for x in rows["method"]]]
     order = np.lexsort([*keys, rows["_combination"]] if leading else keys)  # stable, as pandas'
     columns = {}
     for col in (*leading, *table_columns(model)):
@@ -1160,8 +1160,8 @@ def _time_domain_study(
 
     if plan.scheduler is None and processes == 1:
         # a small run's batches of one step group and family run as one: windows of a
-        # batch's last few points cost what full ones do (each point's numbers are its own)
-        small = _small_in_process(models, plan, at_plan)
+        # batch's last few points cost what full ones do (the numbers: each point's own)
+        small = bool(todo) and _small_in_process(models, plan, element_parts, at_plan)
         family = 2 * kind + kinked
         for run in _merged(todo, batches, plans[2], family) if small else [[k] for k in todo]:
             out = _time_domain_batch(job(np.concatenate([batches[k] for k in run])))
@@ -1185,13 +1185,15 @@ def _time_domain_study(
 
 
 def _small_in_process(
-    models: list[ShimmyModel], plan: SweepPlan, spectra: np.ndarray | None
+    models: list[ShimmyModel],
+    plan: SweepPlan,
+    elements: list[ElementBatch],
+    spectra: np.ndarray | None,
 ) -> bool:
     """Whether an in-process time domain is estimated to take under POOL_BREAK_EVEN
-    seconds, its laws smooth (the estimate knows kinked and steep ones least): an interrupt
-    then loses little if its batches run as one."""
-    batch = ElementBatch.from_model(models[0], 1)
-    if batch.kinked or batch.steep:
+    seconds, every model's laws (``elements``) smooth (the estimate knows kinked and steep
+    ones least): an interrupt then loses little if its batches run as one."""
+    if any(e.kinked or e.steep for e in elements):
         return False
     return len(models) * _time_domain_seconds(models[0], plan, spectra) < POOL_BREAK_EVEN
 
