@@ -258,7 +258,7 @@ def _unit_slope(code, j, p, s, params, ops, consts, stack):
     return _run_program(ops, consts, j, s, stack)
 
 
-@_jit
+@_jit(inline="always")
 def _hermite_extrema(y0, y1, dy0, dy1, h):
     """Highest and lowest value of the cubic Hermite interpolant on one step interval
     (as :func:`~shimmy_cli.solvers.time_domain.hermite_extrema`)."""
