@@ -405,6 +405,38 @@ def test_numpy_work_too_small_to_decide_alone_adds_up_to_loading_the_kernels(mon
     assert time_domain.compiled_kernels(third) is not None  # what it ran, and this, pay
 
 
+def test_the_numpy_work_forecast_follows_the_steps_a_sweep_takes(monkeypatch):
+    """The bundled example's time domain, on numpy's steps: each group's forecast of its
+    slowest point's sequential steps against the windows it really ran. A point next to V0
+    (no linear decay) ends at a polish: forecast at max_periods it had been 17x too many,
+    and the kernels were loaded (~1.2 s) for ~0.3 s of numpy work."""
+    from shimmy_cli.solvers import time_domain
+    from shimmy_cli.studies.sweep import plan_sweep, run_sweep
+
+    monkeypatch.setenv("SHIMMY_KERNELS", "numpy")
+    forecasts, ran = [], []
+    numpy_seconds, rk4_steps = time_domain.numpy_seconds, time_domain._rk4_steps
+
+    def forecast(step_points, sequential_steps, slow_laws=0):
+        forecasts.append(sequential_steps)
+        ran.append(0)
+        return numpy_seconds(step_points, sequential_steps, slow_laws)
+
+    def steps(state, buf, dbuf, elements):
+        ran[-1] += buf.shape[0] - 1  # one window of the group's points, in sequence
+        return rk4_steps(state, buf, dbuf, elements)
+
+    monkeypatch.setattr(time_domain, "numpy_seconds", forecast)
+    monkeypatch.setattr(time_domain, "_rk4_steps", steps)
+    cfg, model = load_model(CONFIGS / "nose_gear.toml")
+    run_sweep(model, plan_sweep(cfg, model, source="nose_gear.toml"))
+    assert ran and all(r > 0 for r in ran)
+    for planned, taken in zip(forecasts, ran, strict=True):
+        assert taken / 2 <= planned <= 5 * taken  # the last polish is 4x the first
+    total = sum(numpy_seconds(0, f) for f in forecasts)
+    assert total < time_domain.KERNEL_BREAK_EVEN  # so a process runs it without the kernels
+
+
 @pytest.mark.parametrize(
     "config, velocities",
     [

@@ -618,6 +618,8 @@ def _run_group(
     with np.errstate(divide="ignore"):
         folds = np.log(1.0 / settings.rtol) / (np.abs(point["growth"]) * window_time)
     expected = np.clip(np.ceil(folds), state["min_windows"], state["max_windows"])
+    if elements.count:  # a point still running at its last polish is solved there, mostly
+        expected = np.minimum(expected, np.maximum(state["polish_last"], state["min_windows"]))
     slow = slow_law_count(elements)
     work = numpy_seconds(steps * float(expected.sum()), steps * float(expected.max()), slow)
     kernels = compiled_kernels(work, spend=True)
@@ -693,6 +695,8 @@ def _run_group(
 #: method (again after twice as many if that fails, POLISH_TRIES in all): near V0 the
 #: approach takes thousands.
 POLISH_PERIODS, POLISH_TRIES = 100.0, 3
+#: Periods at the last polish: where a slow point's run ends, mostly (the estimates' cap).
+LAST_POLISH_PERIODS = POLISH_PERIODS * 2 ** (POLISH_TRIES - 1)
 #: Newton's residual on the orbit and its next step, relative to its size (shooting's).
 _POLISH_TOL, _POLISH_STEP = 1e-9, 1e-7
 #: Newton's iterations at most, each one period of the orbit and its variational equations.

@@ -59,10 +59,12 @@ from shimmy_cli.solvers.shooting import ShootingSettings, periodic_orbits
 from shimmy_cli.solvers.time_domain import (
     KERNEL_BREAK_EVEN,
     KINK_REFINEMENT,
+    LAST_POLISH_PERIODS,
     MAX_REFINED_WORK,
     TimeDomainSettings,
     integrate_points,
     prepare_kernels,
+    slow_law_count,
     step_groups,
     step_plan,
     steps_for_accuracy,
@@ -352,16 +354,20 @@ def _time_domain_seconds(
     would take longer than KERNEL_BREAK_EVEN, as compiled_kernels chooses."""
     repeat = 1 if plan.damper_scaling else plan.damper_coefficients.size
     work = np.repeat(_time_domain_work(model, plan, spectra), repeat)
-    numpy_seconds = _numpy_time_domain_seconds(work, 1)
+    slow = slow_law_count(ElementBatch.from_model(model, 1))
+    numpy_seconds = _numpy_time_domain_seconds(work, 1, slow)
     if numpy_seconds < KERNEL_BREAK_EVEN:
         return numpy_seconds
     return float(work.sum()) / KERNEL_PERIOD_RATE
 
 
-def _numpy_time_domain_seconds(work: np.ndarray, processes: int) -> float:
+def _numpy_time_domain_seconds(work: np.ndarray, processes: int, slow_laws: int = 0) -> float:
     """numpy's steps for time-domain ``work`` (base-step periods per point): its bulk over
-    the processes, and the slowest point's sequential steps (~0.4 ms a period)."""
-    return float(work.sum()) / NUMPY_PERIOD_RATE / processes + float(work.max()) * 4e-4
+    the processes, and the slowest point's sequential steps (~0.4 ms a period); each of
+    ``slow_laws`` laws off the paper damper's closed path adds twice that (as
+    :func:`~shimmy_cli.solvers.time_domain.numpy_seconds`)."""
+    bulk = float(work.sum()) / NUMPY_PERIOD_RATE / processes + float(work.max()) * 4e-4
+    return bulk * (1 + 2 * slow_laws)
 
 
 #: Points per second per process of each method on the bundled example, from
@@ -376,14 +382,17 @@ def _time_domain_work(
     model: ShimmyModel, plan: SweepPlan, spectra: np.ndarray | None = None
 ) -> np.ndarray:
     """Per velocity, the periods the time domain should take, in base-step periods: about
-    nine time constants 1 / |growth| (ln 1e4), at least ~24, at most max_periods, times the
-    step's refinement near V0 (``steps_for_accuracy``); ``spectra``: A's eigenvalues at the
-    plan's velocities, if known."""
+    nine time constants 1 / |growth| (ln 1e4), at least ~24, at most max_periods (or, with
+    elements, the last polish's periods: Newton's method solves a slow approach there),
+    times the step's refinement near V0 (``steps_for_accuracy``); ``spectra``: A's
+    eigenvalues at the plan's velocities, if known."""
     s = np.linalg.eigvals(model.state_matrix(plan.velocities)) if spectra is None else spectra
     lead = s[np.arange(s.shape[0]), s.real.argmax(axis=1)]
     cycles = np.abs(lead.imag) / (2 * np.pi) / np.maximum(np.abs(lead.real), 1e-12)
     td = plan.time_domain
     periods = np.minimum(24 + 9 * cycles, td.max_periods)
+    if model.elements:
+        periods = np.minimum(periods, LAST_POLISH_PERIODS)
     refine = steps_for_accuracy(np.abs(lead.imag), lead.real, td.steps_per_period, td.rtol)
     work = periods * refine / td.steps_per_period
     # past MAX_REFINED_WORK times the base step a point gets proportionally fewer periods
@@ -407,6 +416,7 @@ def estimate_study_time(
     # 10,000 and 100,000 samples)
     total += 1.2e-3 * (len(models) - 1)
     works = []
+    slow = 0
     for model, plan in zip(models, plans, strict=True):
         batch = ElementBatch.from_model(model, 1)
         # kinked laws take KINK_REFINEMENT times the steps, friction's shooting 8x
@@ -417,6 +427,7 @@ def estimate_study_time(
             elif method == "time_domain":
                 repeat = 1 if plan.damper_scaling else plan.damper_coefficients.size
                 works.append(np.repeat(refine * _time_domain_work(model, plan), repeat))
+                slow = max(slow, slow_law_count(batch))
             elif method == "shooting":  # seeds, Newton passes and continuation: ~0.3 s at least
                 steep = 8 if batch.steep else refine
                 total += 0.3 * steep + plan.velocities.size * steep / RATES[method]
@@ -426,7 +437,7 @@ def estimate_study_time(
     if works:
         work = np.concatenate(works)
         procs = pool_size(models[0], plans[0], workers) if len(models) == 1 else max(workers, 1)
-        numpy_seconds = _numpy_time_domain_seconds(work, procs)
+        numpy_seconds = _numpy_time_domain_seconds(work, procs, slow)
         kernel_seconds = KERNEL_LOAD_SECONDS + work.sum() / KERNEL_PERIOD_RATE / procs
         total += min(numpy_seconds, kernel_seconds)
     return total
