@@ -638,9 +638,13 @@ def _groups(
     eigenvalue solve for all the matrices; with it the neutral mode count
     (:func:`~shimmy_cli.solvers.linear.neutral_mode_count`), where the caller has none."""
     a = model.state_matrix(vel)
-    matrices = [a, model.raw_state_matrix(vel)]
+    # without elements acting at rest (a damper, saturation) A is the raw matrix, bit for
+    # bit: its eigenvalues once
+    raw_differs = not np.array_equal(model.linear_stiffness, model.stiffness)
+    raw = model.raw_state_matrix(vel) if raw_differs else a
+    matrices = [a, raw] if raw_differs else [a]
     if amplitude is not None:
-        matrices.append(_finite(_orbit_jacobian(model, vel, amplitude, matrices[1])))
+        matrices.append(_finite(_orbit_jacobian(model, vel, amplitude, raw)))
     s = spectra(np.stack(matrices))
     if neutral is None:  # spectra is eigvals bit for bit: neutral_mode_count's own count
         neutral = int(neutral_counts(s[0]))
@@ -653,10 +657,10 @@ def _groups(
     per_period = steps_for_accuracy(2 * np.pi / period, growth, settings.steps_per_period * refine)
     # a mode much faster than the orbit (a stiff model) must be resolved too: h |lambda| <= 1,
     # well inside RK4's stability region (the monodromy was 3e-3 off its trivial multiplier)
-    radius = np.abs(s[:2]).max(axis=-1).max(axis=0)
+    radius = np.abs(s[: 1 + raw_differs]).max(axis=-1).max(axis=0)
     per_period = np.maximum(per_period, np.ceil(radius * np.abs(period)))
     if amplitude is not None:  # one _group_of of the larger need (it is monotone, NaN -> 1)
-        per_period = np.fmax(per_period, np.ceil(np.abs(s[2]).max(axis=-1) * period))
+        per_period = np.fmax(per_period, np.ceil(np.abs(s[-1]).max(axis=-1) * period))
     return _group_of(per_period, settings).astype(int), neutral
 
 
