@@ -638,8 +638,8 @@ def _groups(
     eigenvalue solve for all the matrices; with it the neutral mode count
     (:func:`~shimmy_cli.solvers.linear.neutral_mode_count`), where the caller has none."""
     a = model.state_matrix(vel)
-    # without elements acting at rest (a damper, saturation) A is the raw matrix, bit for
-    # bit: its eigenvalues once
+    # where no element has a slope at rest (a damper, freeplay; not saturation) A is the
+    # raw matrix, bit for bit: its eigenvalues once
     raw_differs = not np.array_equal(model.linear_stiffness, model.stiffness)
     raw = model.raw_state_matrix(vel) if raw_differs else a
     matrices = [a, raw] if raw_differs else [a]
