@@ -406,35 +406,91 @@ def test_numpy_work_too_small_to_decide_alone_adds_up_to_loading_the_kernels(mon
 
 
 def test_the_numpy_work_forecast_follows_the_steps_a_sweep_takes(monkeypatch):
-    """The bundled example's time domain, on numpy's steps: each group's forecast of its
-    slowest point's sequential steps against the windows it really ran. A point next to V0
-    (no linear decay) ends at a polish: forecast at max_periods it had been 17x too many,
+    """The bundled example's time domain, on numpy's steps: each group's forecast of numpy's
+    work against the steps it really ran, at the forecast's own rates. A point next to V0
+    (no linear decay) ends at a polish: forecast at max_periods it had been 17x too much,
     and the kernels were loaded (~1.2 s) for ~0.3 s of numpy work."""
     from shimmy_cli.solvers import time_domain
     from shimmy_cli.studies.sweep import plan_sweep, run_sweep
 
     monkeypatch.setenv("SHIMMY_KERNELS", "numpy")
-    forecasts, ran = [], []
-    numpy_seconds, rk4_steps = time_domain.numpy_seconds, time_domain._rk4_steps
+    groups = []  # [forecast s, sequential steps run, point-steps run]
+    coefficients, choose = time_domain._rk4_coefficients, time_domain.compiled_kernels
+    rk4_steps = time_domain._rk4_steps
 
-    def forecast(step_points, sequential_steps, slow_laws=0):
-        forecasts.append(sequential_steps)
-        ran.append(0)
-        return numpy_seconds(step_points, sequential_steps, slow_laws)
+    def start(*args):  # once at each group's start
+        groups.append([None, 0, 0])
+        return coefficients(*args)
+
+    def chosen(numpy_work=np.inf, spend=False):
+        if groups[-1][0] is None:
+            groups[-1][0] = numpy_work
+        return choose(numpy_work, spend)
 
     def steps(state, buf, dbuf, elements):
-        ran[-1] += buf.shape[0] - 1  # one window of the group's points, in sequence
+        groups[-1][1] += buf.shape[0] - 1  # a window of the group's points, in sequence
+        groups[-1][2] += (buf.shape[0] - 1) * buf.shape[2]
         return rk4_steps(state, buf, dbuf, elements)
 
-    monkeypatch.setattr(time_domain, "numpy_seconds", forecast)
+    monkeypatch.setattr(time_domain, "_rk4_coefficients", start)
+    monkeypatch.setattr(time_domain, "compiled_kernels", chosen)
     monkeypatch.setattr(time_domain, "_rk4_steps", steps)
     cfg, model = load_model(CONFIGS / "nose_gear.toml")
     run_sweep(model, plan_sweep(cfg, model, source="nose_gear.toml"))
-    assert ran and all(r > 0 for r in ran)
-    for planned, taken in zip(forecasts, ran, strict=True):
+    assert groups and all(g[1] > 0 for g in groups)
+    for planned, sequential, point_steps in groups:
+        taken = time_domain.numpy_seconds(point_steps, sequential)
         assert taken / 2 <= planned <= 5 * taken  # the last polish is 4x the first
-    total = sum(numpy_seconds(0, f) for f in forecasts)
-    assert total < time_domain.KERNEL_BREAK_EVEN  # so a process runs it without the kernels
+    # so a process runs it without the kernels
+    assert sum(g[0] for g in groups) < time_domain.KERNEL_BREAK_EVEN
+
+
+def test_numpy_steps_far_over_their_forecast_hand_over_to_the_kernels(monkeypatch):
+    """A forecast far under (a kinked law's slow approach to its cycle: the freeplay gear
+    at 20 in/s ran ~4,000 periods, 77 s on numpy's steps, forecast at 0.14 s): once numpy's
+    steps as run pass it, the kernels take the group over, with a run's numbers on the
+    kernels alone (to 1e-12, as the engines agree)."""
+    import shimmy_cli.solvers as solvers
+    from shimmy_cli.solvers import time_domain
+
+    _, model = load_model(CONFIGS / "pivot_freeplay.toml")
+    v, x0 = np.array([60.0]), np.array([0.0, 1e-3, 0.0])  # one point, one group
+    monkeypatch.setenv("SHIMMY_KERNELS", "numba")
+    alone = time_domain.integrate_to_cycle(model, v, None, x0)
+
+    monkeypatch.delenv("SHIMMY_KERNELS")
+    monkeypatch.setattr(time_domain, "_numpy_spent", 0.0)
+    monkeypatch.setattr(time_domain, "KERNEL_BREAK_EVEN", 0.02)
+    forecast = time_domain.numpy_seconds
+    calls = []
+
+    def under(*args):  # the group's forecast (its first call) far under; the windows as run
+        calls.append(1)
+        return forecast(*args) * (1e-3 if len(calls) == 1 else 1.0)
+
+    monkeypatch.setattr(time_domain, "numpy_seconds", under)
+    monkeypatch.delitem(sys.modules, "shimmy_cli.solvers.kernels")  # as in a new process
+    monkeypatch.setattr(solvers, "kernels", solvers.kernels)  # put back after the re-import
+    engines = []  # each window's engine, in order
+    rk4_steps, window = time_domain._rk4_steps, kernels.window
+
+    def on_numpy(*args):
+        engines.append("numpy")
+        return rk4_steps(*args)
+
+    def on_kernels(*args, **kwargs):
+        engines.append("kernels")
+        return window(*args, **kwargs)
+
+    monkeypatch.setattr(time_domain, "_rk4_steps", on_numpy)
+    monkeypatch.setattr(kernels, "window", on_kernels)
+    handed = time_domain.integrate_to_cycle(model, v, None, x0)
+    # numpy's steps first, then the kernels to the end
+    first = engines.index("kernels")
+    assert first > 0 and set(engines[first:]) == {"kernels"}
+    for key in ("amplitude", "omega", "simulated_time"):
+        np.testing.assert_allclose(getattr(handed, key), getattr(alone, key), rtol=1e-12)
+    np.testing.assert_array_equal(handed.status, alone.status)
 
 
 @pytest.mark.parametrize(

@@ -504,6 +504,10 @@ def time_history(
 #: Estimated seconds of numpy work past which loading the compiled kernels (numba's import
 #: and its cached code, about 1.5 s once per process) pays.
 KERNEL_BREAK_EVEN = 1.0
+#: Times the forecast of numpy's work for a kinked or steep law (freeplay, friction): the
+#: approach to its cycle is not in the spectrum at rest, and its stages cost more (the bundled
+#: pivot_freeplay and swivel_friction ran 3.6x and 5x their forecasts on numpy's steps).
+ROUGH_LAW_WORK = 4.0
 #: The numpy work (estimated, s) this process has run while the kernels were not loaded.
 _numpy_spent = 0.0
 
@@ -621,11 +625,14 @@ def _run_group(
     if elements.count:  # a point still running at its last polish is solved there, mostly
         expected = np.minimum(expected, np.maximum(state["polish_last"], state["min_windows"]))
     slow = slow_law_count(elements)
+    rough = ROUGH_LAW_WORK if elements.kinked or elements.steep else 1.0
     work = numpy_seconds(steps * float(expected.sum()), steps * float(expected.max()), slow)
-    kernels = compiled_kernels(work, spend=True)
+    charged = work * rough  # numpy's work: spent on the forecast, then as it runs
+    kernels = compiled_kernels(charged, spend=True)
     if kernels is not None:
         kernel_laws = kernels.law_arrays(elements, p)
         state["params"] = kernel_laws.pop("params")  # per point: dropped with finished points
+    ran = 0.0
     window = 0
     while state["id"].size:
         window += 1
@@ -688,6 +695,18 @@ def _run_group(
         if done.any():  # C order again: a masked copy is laid out for the mask's axis
             keep = ~done
             state = {key: np.ascontiguousarray(value[..., keep]) for key, value in state.items()}
+        if kernels is None and state["id"].size:
+            # a forecast far under (a kinked law's slow approach to its cycle): numpy's steps
+            # as run, at the forecast's rates, count on, and the kernels take over where they pay
+            ran += numpy_seconds(steps * (state["id"].size + done.sum()), steps, slow) * rough
+            if ran > charged:
+                kernels = compiled_kernels(ran - charged, spend=True)
+                charged = ran
+                if kernels is not None:
+                    kernel_laws = kernels.law_arrays(elements, p)
+                    state["params"] = np.ascontiguousarray(
+                        kernel_laws.pop("params")[..., state["id"]]
+                    )
     return {"amplitude": amplitude, "omega": omega, "status": status, "simulated_time": sim_time}
 
 
