@@ -629,12 +629,14 @@ def _run_group(
     work = numpy_seconds(steps * float(expected.sum()), steps * float(expected.max()), slow)
     charged = work * rough  # numpy's work: spent on the forecast, then as it runs
     kernels = compiled_kernels(charged, spend=True)
-    if kernels is not None:
-        kernel_laws = kernels.law_arrays(elements, p)
-        state["params"] = kernel_laws.pop("params")  # per point: dropped with finished points
+    kernel_laws = None
     ran = 0.0
     window = 0
     while state["id"].size:
+        if kernels is not None and kernel_laws is None:  # from the start, or taken over
+            kernel_laws = kernels.law_arrays(elements, p)
+            # per point: dropped with finished points
+            state["params"] = np.ascontiguousarray(kernel_laws.pop("params")[..., state["id"]])
         window += 1
         h = state["h"]
         # inf and NaN of diverging points are expected in what follows
@@ -669,7 +671,7 @@ def _run_group(
             sel = np.flatnonzero(due)
             found, collapsed, amp, orbit_period = _polish(
                 state, sel, x, period[sel], cycles[2][:, sel], elements, kernels,
-                kernel_laws if kernels is not None else None, m, steps // settings.window_periods,
+                kernel_laws, m, steps // settings.window_periods,
             )  # fmt: skip
             state["polish_at"][sel] *= 2  # the next try, if this one failed
             at_rest = collapsed & (state["growth"][sel] < 0)  # onto a stable equilibrium only
@@ -702,11 +704,6 @@ def _run_group(
             if ran > charged:
                 kernels = compiled_kernels(ran - charged, spend=True)
                 charged = ran
-                if kernels is not None:
-                    kernel_laws = kernels.law_arrays(elements, p)
-                    state["params"] = np.ascontiguousarray(
-                        kernel_laws.pop("params")[..., state["id"]]
-                    )
     return {"amplitude": amplitude, "omega": omega, "status": status, "simulated_time": sim_time}
 
 
