@@ -180,6 +180,13 @@ class ShimmyModel:
         v = np.asarray(velocity, dtype=float)[..., None, None]
         return -self.mass_inverse @ (k + v * self.stiffness_velocity)
 
+    @property
+    def acts_at_rest(self) -> bool:
+        """Whether an element has a slope at rest (saturation, friction; not the paper's
+        damper or freeplay): only then does :meth:`state_matrix` differ from
+        :meth:`raw_state_matrix` (else they are equal bit for bit)."""
+        return not np.array_equal(self.linear_stiffness, self.stiffness)
+
     def raw_state_matrix(self, velocity: float | np.ndarray) -> np.ndarray:
         """-M^-1 (K0 + V K1), the linear part without the elements: the full equations are
         x' = this x - M^-1 sum_j d_j f_j(c_j . x)."""

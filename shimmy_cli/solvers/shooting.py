@@ -638,9 +638,7 @@ def _groups(
     eigenvalue solve for all the matrices; with it the neutral mode count
     (:func:`~shimmy_cli.solvers.linear.neutral_mode_count`), where the caller has none."""
     a = model.state_matrix(vel)
-    # where no element has a slope at rest (a damper, freeplay; not saturation) A is the
-    # raw matrix, bit for bit: its eigenvalues once
-    raw_differs = not np.array_equal(model.linear_stiffness, model.stiffness)
+    raw_differs = model.acts_at_rest  # else A is the raw matrix: its eigenvalues once
     raw = model.raw_state_matrix(vel) if raw_differs else a
     matrices = [a, raw] if raw_differs else [a]
     if amplitude is not None:
@@ -706,7 +704,7 @@ class OnePointPlan:
     ) -> None:
         minv = model.mass_inverse
         self.model, self.minv, self.neutral = model, minv, neutral
-        self.raw_differs = not np.array_equal(model.linear_stiffness, model.stiffness)
+        self.raw_differs = model.acts_at_rest
         self.terms = [
             (e, np.abs(e.input), np.outer(minv @ e.output, e.input)) for e in model.elements
         ]
