@@ -332,23 +332,21 @@ def test_a_few_points_flow_as_they_do_in_a_batch(config):
     )  # fmt: skip
     for together, apart in zip(batch, alone, strict=True):
         np.testing.assert_array_equal(apart, together[..., :3])
-    # n compiled in (continuation's corrector): the same numbers, the orbit-only point too
-    runs = []
-    for sizes in ((np.empty(n), np.empty(n + 1), np.empty(1)), kernels.compiled_sizes(n)):
-        out = [np.empty((n, 3)), np.empty((n, n, 3)), np.empty((n, 3))]
-        out += [np.empty((51, n, 3)), np.empty((51, n, 3))]
-        kernels._few_chunk(
-            np.ascontiguousarray(a[..., :3]), np.ascontiguousarray(directions[..., :3]),
-            np.ascontiguousarray(elements.inputs, dtype=float), laws["codes"],
-            np.ascontiguousarray(laws["params"][..., :3]), laws["ops"], laws["consts"],
-            laws["dops"], laws["dconsts"], np.ascontiguousarray(x0[:, :3]), h[:3], 50, *out,
-            np.int64(2), sizes,
-        )  # fmt: skip
-        runs.append(out)
-    for generic, unrolled in zip(*runs, strict=True):
-        np.testing.assert_array_equal(unrolled, generic)
-    assert np.isnan(runs[1][1][..., 2]).all() and np.isfinite(runs[1][1][..., :2]).all()
-    np.testing.assert_array_equal(runs[1][0][:, :2], alone[0][:, :2])
+    # the orbit-only points of continuation's difference quotient: the same orbit, no Phi
+    out = [np.empty((n, 3)), np.empty((n, n, 3)), np.empty((n, 3))]
+    out += [np.empty((51, n, 3)), np.empty((51, n, 3))]
+    kernels._few_chunk(
+        np.ascontiguousarray(a[..., :3]), np.ascontiguousarray(directions[..., :3]),
+        np.ascontiguousarray(elements.inputs, dtype=float), laws["codes"],
+        np.ascontiguousarray(laws["params"][..., :3]), laws["ops"], laws["consts"],
+        laws["dops"], laws["dconsts"], np.ascontiguousarray(x0[:, :3]), h[:3], 50, *out,
+        np.int64(2), kernels.compiled_sizes(n),
+    )  # fmt: skip
+    x_end, phi, f_end, xs, fs = out
+    for got, k in zip((x_end, f_end, xs, fs), (0, 2, 3, 4), strict=True):
+        np.testing.assert_array_equal(got, batch[k][..., :3])
+    np.testing.assert_array_equal(phi[..., :2], batch[1][..., :2])
+    assert np.isnan(phi[..., 2]).all()
 
 
 def test_a_law_that_blows_up_blows_up_alike_in_a_few_points():

@@ -210,9 +210,8 @@ class _Orbits:
         h = np.full(2, 0.5 * t / steps)
         with np.errstate(over="ignore", invalid="ignore"):
             x_end, phi, f_end, xs, fs = _flow(
-                self.a0, self.a1, vel, self._elements2, x, h, steps, self._kernel_laws,
-                unrolled=True,
-            )  # fmt: skip
+                self.a0, self.a1, vel, self._elements2, x, h, steps, self._kernel_laws
+            )
         g = x_end[:, 0] + x0
         self._amplitude = np.abs(xs[:, :, 0]).max(axis=0)  # half an orbit: max |x| per state
         jac = np.empty((self.n, self.n + 1))

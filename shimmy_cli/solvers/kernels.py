@@ -627,10 +627,11 @@ def judge(
     verdict = np.empty(p, dtype=np.int64)
     amplitude = np.empty((n, p))
     decaying = np.empty(p, dtype=np.bool_)
+    # C order always: a transposed mode shape had compiled the pass a second time
     _judge_points(
-        cycles, period, envelope, state["shape"], state["growth"], state["history"],
-        state["window_time"], state["envelope"], state["size0"], state["limit"],
-        state["decaying"], rtol, verdict, amplitude, decaying,
+        cycles, period, envelope, np.ascontiguousarray(state["shape"]), state["growth"],
+        state["history"], state["window_time"], state["envelope"], state["size0"],
+        state["limit"], state["decaying"], rtol, verdict, amplitude, decaying,
     )  # fmt: skip
     return verdict, amplitude, decaying
 
@@ -959,7 +960,7 @@ def compiled_sizes(n: int) -> tuple:
 def _few_rhs(args, p, y, out, columns, states):
     """d/dt [x | Phi] of point p alone (:func:`_flow_rhs`, ``args`` its arrays), y and out
     (n, n + 1), in its first ``len(columns)`` columns (1: the orbit alone), n = len(states)
-    (arrays or tuples: :func:`compiled_sizes`). Inlined: a call per stage cost as much."""
+    (:func:`compiled_sizes`). Inlined: a call per stage cost as much."""
     a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, acting = args
     n = len(states)
     for i in range(n):
@@ -1035,8 +1036,7 @@ def _few_chunk(
     its own: for a few points (continuation flows two) loops over the points cost more to
     enter than their arithmetic. The same arithmetic in the same order. Points from
     ``orbit_only`` on integrate x alone (their Phi is NaN): a derivative by differences.
-    ``sizes``: arrays of n, n + 1 and 1 (one compile for every n) or
-    :func:`compiled_sizes` (one for each n, faster)."""
+    ``sizes``: :func:`compiled_sizes`, so a compile for each n (its loops unroll)."""
     states, full, one = sizes
     n = len(states)
     stack = np.empty(max(ops.shape[1], dops.shape[1], 1))
@@ -1142,7 +1142,6 @@ def flow(
     h: np.ndarray,
     steps: int,
     split_kinks: bool = True,
-    unrolled: bool = False,
 ) -> tuple[np.ndarray, ...]:
     """RK4 for the orbits and their variational equations over ``steps`` steps (shooting's
     flow, :func:`~shimmy_cli.solvers.shooting._flow`): x(end) (n, P), Phi(end) (n, n, P),
@@ -1150,10 +1149,11 @@ def flow(
     A (n, n, P), element directions (E, n, P) and law parameters (``laws["params"]``,
     (E, 3, P)); the inputs c_j (E, n) are shared. A step across a kinked law's kink is taken
     in two parts that meet on the kink (``split_kinks``), each with the law on its side:
-    RK4 straddling freeplay's kink had put Floquet multipliers up to 27 % off. ``unrolled``:
-    up to four points, with n compiled in (:func:`compiled_sizes`: a compile per n)."""
+    RK4 straddling freeplay's kink had put Floquet multipliers up to 27 % off. Up to four
+    points without kinks flow point after point with n compiled in (:func:`compiled_sizes`:
+    a compile for each n, 3.5x faster than with n as data, shared with continuation's)."""
     n, p = x0.shape
-    sizes = compiled_sizes(n) if unrolled else (np.empty(n), np.empty(n + 1), np.empty(1))
+    sizes = compiled_sizes(n)
     out = [np.empty((n, p)), np.empty((n, n, p)), np.empty((n, p))]
     xs, fs = np.empty((steps + 1, n, p)), np.empty((steps + 1, n, p))
     kinked = split_kinks and laws.get("kinked", True)

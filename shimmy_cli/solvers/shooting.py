@@ -131,7 +131,6 @@ def _flow(
     h: np.ndarray,
     steps: int,
     kernel_laws: dict | None = None,
-    unrolled: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """RK4 over ``steps`` steps for the orbit and its variational equations, batch layout.
 
@@ -140,18 +139,14 @@ def _flow(
     batch, A0 Y + V (A1 Y), rather than P small ones. Returns x(end) (n, P), Phi(end)
     (n, n, P), x'(end), and the samples and slopes of x (steps + 1, n, P). A caller that
     flows the same ``elements`` again passes a dict as ``kernel_laws``: the compiled
-    kernels' view of them is kept there; ``unrolled``, for a few points, compiles n in
-    (continuation's flows: :func:`~shimmy_cli.solvers.kernels.compiled_sizes`).
+    kernels' view of them is kept there.
     """
     n, p = x0.shape
     kernels = compiled_kernels(flow_seconds(elements, n, p, steps), spend=True)
     if kernels is not None:  # the same arithmetic, compiled
         a = a0[:, :, None] + vel * a1[:, :, None]  # A(V) per point, as the kernel's arithmetic
         wide = _shared_laws(kernels, elements, p, kernel_laws)
-        return kernels.flow(
-            a, wide["directions"], elements.inputs, wide, x0, np.asarray(h), steps,
-            unrolled=unrolled,
-        )  # fmt: skip
+        return kernels.flow(a, wide["directions"], elements.inputs, wide, x0, np.asarray(h), steps)
     y = np.empty((n, n + 1, p))
     y[:, 0], y[:, 1:] = x0, np.eye(n)[:, :, None]
     laws = elements.unit_laws()
