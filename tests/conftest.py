@@ -12,6 +12,13 @@ from hypothesis import settings
 from shimmy_cli.models.nose_gear import nose_gear_model
 from shimmy_cli.models.system import ShimmyModel
 
+# One BLAS thread a process: the suite runs on as many pytest processes as there are cores,
+# and each OpenBLAS's second thread (woken by the references' large products) spun on the
+# other's core: 88 s on 2 processes where one took 94 s; 54 s with this. The worker
+# processes start after this file is read, so their numpy loads with it.
+for _blas in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_blas, "1")
+
 # CI replays the same examples every run (a red CI must be reproducible); locally they vary.
 settings.register_profile("ci", derandomize=True, database=None)
 if os.environ.get("CI"):
