@@ -13,9 +13,9 @@ from shimmy_cli.models.nose_gear import nose_gear_model
 from shimmy_cli.models.system import ShimmyModel
 
 # One BLAS thread a process: the suite runs on as many pytest processes as there are cores,
-# and each OpenBLAS's second thread (woken by the references' large products) spun on the
-# other's core: 88 s on 2 processes where one took 94 s; 54 s with this. The worker
-# processes start after this file is read, so their numpy loads with it.
+# and each process's OpenBLAS kept a second thread busy on the other's core (a DOP853 test
+# took 3.9 s beside the other process, 2.2 s alone): 88 s on 2 processes where one took 94 s;
+# 54 s with this. The worker processes start after this file is read and inherit it.
 for _blas in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_blas, "1")
 
