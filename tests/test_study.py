@@ -47,6 +47,34 @@ def test_stability_chart_against_eq42(tmp_path):
     assert set(first.direction) == {"destabilizing"}
 
 
+def test_a_chart_row_holds_its_crossing_s_full_record():
+    """The chart leaves out the elements' parts and the first-order branches, which it does
+    not keep: its columns are those of the crossing's full record, the same numbers."""
+    from shimmy_cli.io.config import parse_config
+    from shimmy_cli.solvers.linear import critical_speeds_batch
+    from shimmy_cli.studies.critical_speed import CHART_COLUMNS, crossing_record, stability_chart
+    from shimmy_cli.studies.parameters import models_for, parameter_sets
+
+    text = BASE + "[sweep]\nvelocity = [300.0]\n[sweep.parameters]\n"
+    cfg = parse_config(text + "mechanical_trail = [2.0, 3.0, 4.5]\n", source="t.toml")
+    sets = parameter_sets(cfg)
+    models = models_for(cfg, sets)
+    chart = stability_chart(models, sets.names, sets.values, (1.0, 1e4), grid_points=201)
+    every = critical_speeds_batch(models, (1.0, 1e4), 201)
+    full = [crossing_record(m, c) for m, found in zip(models, every, strict=True) for c in found]
+    assert len(full) == len(chart) and all(r["kind"] == "hopf" for r in full)
+    for (_, row), record in zip(chart.iterrows(), full, strict=True):
+        for column in CHART_COLUMNS[1:]:
+            assert row[column] == record[column], column
+        assert record["branches"] and record["elements"]  # what the chart leaves out
+    lean = crossing_record(models[0], every[0][0], contributions=False)
+    left_out = ("reference_amplitude", "elements", "branches", "folds")
+    assert all(lean[k] is None for k in left_out)
+    assert {k: v for k, v in lean.items() if k not in left_out} == {
+        k: v for k, v in full[0].items() if k not in left_out
+    }
+
+
 def test_stability_chart_file(tmp_path):
     config = write(
         tmp_path,

@@ -23,9 +23,13 @@ def _pair(z: complex) -> list[float]:
     return [float(z.real), float(z.imag)]
 
 
-def crossing_record(model: ShimmyModel, crossing: Crossing) -> dict[str, Any]:
+def crossing_record(
+    model: ShimmyModel, crossing: Crossing, contributions: bool = True
+) -> dict[str, Any]:
     """One crossing as a JSON-ready mapping; the cycle fields are None for a divergence, and
-    for a degenerate Hopf point, whose reason is then in ``error``."""
+    for a degenerate Hopf point, whose reason is then in ``error``. Without
+    ``contributions`` the elements' parts of Gamma, the reference amplitude, the
+    first-order branches and their folds stay None (a stability chart keeps none of them)."""
     record: dict[str, Any] = {
         "V0": crossing.V0,
         "omega0": crossing.omega0,
@@ -66,7 +70,8 @@ def crossing_record(model: ShimmyModel, crossing: Crossing) -> dict[str, Any]:
             amplitude_slope=dict(zip(model.states, map(float, ms.amplitude_slope), strict=True)),
             frequency_slope=ms.frequency_slope,
         )
-    record.update(_element_contributions(model, ms))
+    if contributions:
+        record.update(_element_contributions(model, ms))
     return record
 
 
@@ -229,7 +234,9 @@ def stability_chart(
     every = critical_speeds_batch(models, velocity_range, grid_points)  # all models at once
     for model, row, crossings in zip(models, values, every, strict=True):
         params = dict(zip(names, map(float, row), strict=True))
-        found = [crossing_record(model, c) for c in crossings]
+        # the chart's columns only: the elements' parts and branches were three quarters of
+        # a crossing's record (1.1 of 1.5 s a thousand samples)
+        found = [crossing_record(model, c, contributions=False) for c in crossings]
         if not found:
             rows.append({**params, "crossing": 0, "V0": np.nan, "omega0": np.nan, "frequency_hz": np.nan,
                          "kind": "none", "direction": None, "criticality": None, "cycle_side": None})  # fmt: skip
