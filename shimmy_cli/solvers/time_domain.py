@@ -512,12 +512,17 @@ ROUGH_LAW_WORK = 4.0
 _numpy_spent = 0.0
 
 
+#: What each law off the paper damper's closed path adds to numpy's steps, in times their
+#: cost without it (:func:`slow_law_count`; a power damper's shooting flow cost 3.1x).
+SLOW_LAW_WORK = 2.0
+
+
 def numpy_seconds(step_points: float, sequential_steps: float, slow_laws: int = 0) -> float:
     """What numpy's batched steps would take for ``step_points`` RK4 steps over all points in
     ``sequential_steps`` batched steps: ~15 us a batched step plus ~5 ns a point and step,
-    and twice that again for each of ``slow_laws`` laws off the paper damper's closed path
-    (:func:`slow_law_count`; a power damper's shooting flow cost 3.1x the paper damper's)."""
-    return (15e-6 * sequential_steps + 5e-9 * step_points) * (1 + 2 * slow_laws)
+    and SLOW_LAW_WORK times that again for each of ``slow_laws`` laws off the paper
+    damper's closed path."""
+    return (15e-6 * sequential_steps + 5e-9 * step_points) * (1 + SLOW_LAW_WORK * slow_laws)
 
 
 def slow_law_count(elements: ElementBatch) -> int:

@@ -61,6 +61,7 @@ from shimmy_cli.solvers.time_domain import (
     KINK_REFINEMENT,
     LAST_POLISH_PERIODS,
     MAX_REFINED_WORK,
+    SLOW_LAW_WORK,
     TimeDomainSettings,
     integrate_points,
     prepare_kernels,
@@ -364,10 +365,10 @@ def _time_domain_seconds(
 def _numpy_time_domain_seconds(work: np.ndarray, processes: int, slow_laws: int = 0) -> float:
     """numpy's steps for time-domain ``work`` (base-step periods per point): its bulk over
     the processes, and the slowest point's sequential steps (~0.4 ms a period); each of
-    ``slow_laws`` laws off the paper damper's closed path adds twice that (as
+    ``slow_laws`` laws off the paper damper's closed path adds SLOW_LAW_WORK times that (as
     :func:`~shimmy_cli.solvers.time_domain.numpy_seconds`)."""
     bulk = float(work.sum()) / NUMPY_PERIOD_RATE / processes + float(work.max()) * 4e-4
-    return bulk * (1 + 2 * slow_laws)
+    return bulk * (1 + SLOW_LAW_WORK * slow_laws)
 
 
 #: Points per second per process of each method on the bundled example, from
