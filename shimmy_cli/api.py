@@ -587,9 +587,8 @@ def _resolve(config: str | Path | ShimmyConfig) -> tuple[ShimmyConfig, ShimmyMod
 
 def _validated(cls: type, key: str, **values: Any) -> Any:
     """``cls(**values)``, a pydantic model, its errors as one ConfigError naming ``key``."""
-    from pydantic import ValidationError
-
     from shimmy_cli.errors import ConfigError
+    from shimmy_cli.io.schema import ValidationError
 
     try:
         return cls.model_validate(values)

@@ -508,9 +508,8 @@ def _config_from_metadata(metadata: dict[str, Any] | None) -> ShimmyConfig | Non
             "metadata: no 'config' key; expected the metadata of a shimmy sweep table "
             "(shimmy_cli.io.table.read_metadata), or pass metadata=None"
         )
-    from pydantic import ValidationError
-
     from shimmy_cli.io.config import ShimmyConfig
+    from shimmy_cli.io.schema import ValidationError
 
     try:
         return ShimmyConfig.model_validate(metadata["config"])

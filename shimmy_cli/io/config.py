@@ -1,4 +1,4 @@
-"""Gear configuration files: TOML or YAML, validated by pydantic.
+"""Gear configuration files: TOML or YAML, validated by :mod:`shimmy_cli.io.schema`.
 
 A config has a ``[model]`` table (a built-in ``nose-gear`` or a generic ``state-space``
 model) and optional tables for each command. Every problem is reported as one
@@ -16,17 +16,10 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import (
-    BaseModel,
-    ConfigDict,
-    Field,
-    ValidationError,
-    field_validator,
-    model_validator,
-)
 
 from shimmy_cli.errors import ConfigError
 from shimmy_cli.io.messages import short as _short
+from shimmy_cli.io.schema import Field, Record, ValidationError, field_validator, model_validator
 
 __all__ = [
     "LAW_PARAMETERS",
@@ -66,8 +59,6 @@ NonNegative = Annotated[float, Field(ge=0)]
 Matrix = list[list[float | str]]  # a state-space entry may be an expression of parameters
 
 
-# Default factories, not the builtins list and dict: pydantic inspects a factory's signature,
-# and a builtin's is parsed from text with the tokenizer, ~5-15 ms of every start-up.
 def _empty_list() -> list:
     return []
 
@@ -76,9 +67,8 @@ def _empty_dict() -> dict:
     return {}
 
 
-class _Strict(BaseModel):
-    # strict: a string is never silently read as a number; ints are accepted as floats.
-    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False, frozen=True)
+# Strict (a string is never read as a number; ints are read as floats), unknown keys refused.
+_Strict = Record
 
 
 LAW_NAMES = (
@@ -124,13 +114,13 @@ class ElementParameters(_Strict):
     )
 
     @field_validator("name")
-    @classmethod
-    def _identifier(cls, value: str) -> str:
+    @staticmethod
+    def _identifier(value: str, data: dict) -> str:
         if not value.isidentifier():
             raise ValueError(f"{_short(value)} is not a name (letters, digits and _)")
         return value
 
-    @model_validator(mode="after")
+    @model_validator
     def _law_parameters(self) -> ElementParameters:
         takes = LAW_PARAMETERS[self.law]
         optional = _OPTIONAL_LAW_PARAMETERS.get(self.law, ())
@@ -169,7 +159,7 @@ class FrictionParameters(_Strict):
     regularization: Positive = Field(description="s_reg, rad/s: the rate below which it is viscous")
 
 
-def _unique_elements(elements: list[ElementParameters]) -> list[ElementParameters]:
+def _unique_elements(elements: list[ElementParameters], data: dict) -> list[ElementParameters]:
     names = [e.name for e in elements]
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
@@ -237,7 +227,7 @@ class StateSpaceParameters(_Strict):
 
     _elements_unique = field_validator("elements")(_unique_elements)
 
-    @model_validator(mode="after")
+    @model_validator
     def _damper_keys(self) -> StateSpaceParameters:
         keys = ("damper_state", "damper_vector", "damper_coefficient")
         given = [k for k in keys if getattr(self, k) is not None]
@@ -257,8 +247,8 @@ class StateSpaceParameters(_Strict):
         return self
 
     @field_validator("states")
-    @classmethod
-    def _unique_names(cls, states: list[str]) -> list[str]:
+    @staticmethod
+    def _unique_names(states: list[str], data: dict) -> list[str]:
         if any(not s.strip() for s in states):
             raise ValueError("state names must be non-empty")
         dupes = sorted({s for s in states if states.count(s) > 1})
@@ -267,9 +257,9 @@ class StateSpaceParameters(_Strict):
         return states
 
     @field_validator("mass", "stiffness", "stiffness_velocity")
-    @classmethod
-    def _square(cls, value: Matrix, info: Any) -> Matrix:
-        n = len(info.data.get("states") or [])
+    @staticmethod
+    def _square(value: Matrix, data: dict) -> Matrix:
+        n = len(data.get("states") or [])
         if n and (len(value) != n or any(len(row) != n for row in value)):
             shape = f"{len(value)} x {'/'.join(sorted({str(len(r)) for r in value})) or 0}"
             raise ValueError(
@@ -277,27 +267,27 @@ class StateSpaceParameters(_Strict):
             )
         for i, row in enumerate(value):
             for j, entry in enumerate(row):
-                _check_entry(entry, info.data.get("parameters", {}), f"[{i}][{j}]")
+                _check_entry(entry, data.get("parameters", {}), f"[{i}][{j}]")
         return value
 
     @field_validator("parameters")
-    @classmethod
-    def _identifiers(cls, value: dict[str, float]) -> dict[str, float]:
+    @staticmethod
+    def _identifiers(value: dict[str, float], data: dict) -> dict[str, float]:
         bad = [k for k in value if not k.isidentifier()]
         if bad:
             raise ValueError(f"parameter names must be identifiers (letters, digits, _): {bad}")
         return value
 
     @field_validator("damper_vector")
-    @classmethod
-    def _length(cls, value: list[float] | None, info: Any) -> list[float] | None:
-        n = len(info.data.get("states") or [])
+    @staticmethod
+    def _length(value: list[float] | None, data: dict) -> list[float] | None:
+        n = len(data.get("states") or [])
         if value is None:
             return value
         if n and len(value) != n:
             raise ValueError(f"expected {n} entries (one per state), got {len(value)}")
         for i, entry in enumerate(value):
-            _check_entry(entry, info.data.get("parameters", {}), f"[{i}]")
+            _check_entry(entry, data.get("parameters", {}), f"[{i}]")
         return value
 
     def resolved(self, key: str) -> list:
@@ -315,9 +305,9 @@ class StateSpaceParameters(_Strict):
         return [value(e) for e in data]
 
     @field_validator("damper_state", "output_state")
-    @classmethod
-    def _known_state(cls, value: str | None, info: Any) -> str | None:
-        states = info.data.get("states") or []
+    @staticmethod
+    def _known_state(value: str | None, data: dict) -> str | None:
+        states = data.get("states") or []
         if value is not None and states and value not in states:
             raise ValueError(
                 f"{value!r} is not one of the states {states}{did_you_mean(value, states)}"
@@ -353,8 +343,8 @@ class CriticalSpeedSettings(_Strict):
     )
 
     @field_validator("velocity_range")
-    @classmethod
-    def _ordered(cls, value: list[float]) -> list[float]:
+    @staticmethod
+    def _ordered(value: list[float], data: dict) -> list[float]:
         lo, hi = value
         if lo < 0:
             raise ValueError(f"the low end must be >= 0, got {lo}")
@@ -379,7 +369,7 @@ class ParameterGrid(_Strict):
     step: float | None = Field(default=None, description="spacing, with the sign of stop - start")
     values: list[float] | None = Field(default=None, min_length=1, description="explicit values")
 
-    @model_validator(mode="after")
+    @model_validator
     def _one_form(self) -> ParameterGrid:
         if self.values is not None:
             if any(v is not None for v in (self.start, self.stop, self.num, self.step)):
@@ -489,7 +479,7 @@ class Distribution(_Strict):
     low: float | None = Field(default=None, description="uniform: lower bound")
     high: float | None = Field(default=None, description="uniform: upper bound")
 
-    @model_validator(mode="after")
+    @model_validator
     def _parameters(self) -> Distribution:
         need = {
             "normal": ("mean", "std"),
@@ -532,31 +522,31 @@ class SweepSettings(_Strict):
     samples: SampleSettings | None = Field(default=None, description="Monte Carlo samples")
 
     @field_validator("parameters", mode="before")
-    @classmethod
-    def _lists_are_values(cls, value: Any) -> Any:
+    @staticmethod
+    def _lists_are_values(value: Any, data: dict) -> Any:
         if isinstance(value, dict):
             return {k: {"values": v} if isinstance(v, list) else v for k, v in value.items()}
         return value
 
-    @model_validator(mode="after")
+    @model_validator
     def _grid_or_samples(self) -> SweepSettings:
         if self.parameters and self.samples:
             raise ValueError("give [sweep.parameters] (a grid) or [sweep.samples], not both")
         return self
 
     @field_validator("velocity", mode="before")
-    @classmethod
-    def _list_is_values(cls, value: Any) -> Any:
+    @staticmethod
+    def _list_is_values(value: Any, data: dict) -> Any:
         return {"values": value} if isinstance(value, list) else value
 
     @field_validator("damper_coefficient", mode="before")
-    @classmethod
-    def _scalar_is_list(cls, value: Any) -> Any:
+    @staticmethod
+    def _scalar_is_list(value: Any, data: dict) -> Any:
         return [value] if isinstance(value, int | float) and not isinstance(value, bool) else value
 
     @field_validator("methods")
-    @classmethod
-    def _dedupe(cls, value: list[str]) -> list[str]:
+    @staticmethod
+    def _dedupe(value: list[str], data: dict) -> list[str]:
         return list(dict.fromkeys(value))
 
 
@@ -581,7 +571,7 @@ class TimeDomainOptions(_Strict):
         description="integrate each velocity once and use the exact 1/C_d scaling for other C_d",
     )
 
-    @model_validator(mode="after")
+    @model_validator
     def _periods_ordered(self) -> TimeDomainOptions:
         if self.min_periods > self.max_periods:
             raise ValueError(
@@ -591,8 +581,8 @@ class TimeDomainOptions(_Strict):
         return self
 
     @field_validator("initial_state", mode="before")
-    @classmethod
-    def _initial_state_form(cls, value: Any) -> Any:
+    @staticmethod
+    def _initial_state_form(value: Any, data: dict) -> Any:
         if isinstance(value, str) and value != "harmonic_balance":
             raise ValueError(
                 f'expected a table of state values such as {{ theta = 1e-3 }} or "harmonic_balance", got {value!r}'
@@ -621,7 +611,7 @@ class ExecutorSettings(_Strict):
         default=None, description="the Dask scheduler, e.g. tcp://host:8786 (kind = dask)"
     )
 
-    @model_validator(mode="after")
+    @model_validator
     def _address(self) -> ExecutorSettings:
         if self.kind == "dask" and not self.address:
             raise ValueError('kind = "dask" needs address = "tcp://host:8786"')
@@ -654,8 +644,8 @@ class ContinuationOptions(_Strict):
     )
 
     @field_validator("velocity_range", "second_range")
-    @classmethod
-    def _ordered(cls, value: list[float] | None) -> list[float] | None:
+    @staticmethod
+    def _ordered(value: list[float] | None, data: dict) -> list[float] | None:
         if value is not None and not value[0] < value[1]:
             raise ValueError(f"expected [low, high] with low < high, got {value}")
         return value
@@ -679,9 +669,9 @@ class ShimmyConfig(_Strict):
     continuation: ContinuationOptions = ContinuationOptions()
 
     @field_validator("units")
-    @classmethod
-    def _units_of_known_states(cls, value: UnitsSettings | None, info: Any) -> Any:
-        model = info.data.get("model")
+    @staticmethod
+    def _units_of_known_states(value: UnitsSettings | None, data: dict) -> Any:
+        model = data.get("model")
         if value is None or model is None or not value.states:
             return value
         states = list(model.states) if model.kind == "state-space" else ["theta_dot", "theta", "y"]
@@ -849,9 +839,9 @@ def check_methods(names: typing.Iterable[str], where: str) -> list[str]:
     return chosen
 
 
-def _resolve(loc: tuple[Any, ...]) -> tuple[type[BaseModel] | None, list[str]]:
+def _resolve(loc: tuple[Any, ...]) -> tuple[type[Record] | None, list[str]]:
     """Walk an error location through the schema: the model class there and the shown path."""
-    cls: type[BaseModel] | None = ShimmyConfig
+    cls: type[Record] | None = ShimmyConfig
     shown: list[str] = []
     items = list(loc)
     through_list = False
@@ -866,8 +856,7 @@ def _resolve(loc: tuple[Any, ...]) -> tuple[type[BaseModel] | None, list[str]]:
             cls = None
             shown.extend(str(k) for k in items)
             break
-        members = [a for a in (typing.get_args(field.annotation) or (field.annotation,))]
-        models = [m for m in members if isinstance(m, type) and issubclass(m, BaseModel)]
+        models = field.records
         if len(models) == 1:
             cls = models[0]
             through_list = typing.get_origin(field.annotation) is list

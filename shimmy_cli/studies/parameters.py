@@ -16,10 +16,10 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-from pydantic import ValidationError
 
 from shimmy_cli.errors import ConfigError, ModelError
 from shimmy_cli.io.config import ShimmyConfig, did_you_mean
+from shimmy_cli.io.schema import ValidationError
 from shimmy_cli.models.build import build_model
 from shimmy_cli.models.system import ShimmyModel
 

@@ -1,0 +1,623 @@
+"""Typed, frozen records validated from plain data (what a TOML or YAML file parses to).
+
+A record class lists its fields as annotations, as a dataclass does; :func:`Field` adds a
+default, a description and bounds. Validation is strict: a string is never read as a
+number, a bool is neither a number nor an integer, an integer is read as a float, and a
+float must be finite. Every problem of an input is collected as an error dict (``loc``,
+``type``, ``msg``, ``input``) in the vocabulary pydantic uses, so the config's messages
+read as they always have; :class:`ValidationError` carries them all.
+
+This replaces pydantic for the config: building its 17 models and importing pydantic cost
+about 0.16 s of every command's start-up, where these classes are built in about 2 ms.
+
+Examples
+--------
+>>> class Grid(Record):
+...     start: float
+...     num: Annotated[int, Field(ge=1)] = 10
+>>> Grid.model_validate({"start": 1}).start
+1.0
+>>> Grid.model_validate({"start": "1", "num": 0}).errors()  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import copy
+import functools
+import math
+import operator
+import re
+import sys
+import types
+import typing
+from collections.abc import Callable
+from typing import Annotated, Any, Literal
+
+__all__ = [
+    "Field",
+    "FieldInfo",
+    "Record",
+    "ValidationError",
+    "field_validator",
+    "model_validator",
+]
+
+_REQUIRED: Any = type("Required", (), {"__repr__": lambda self: "<required>"})()
+_BAD: Any = type("Bad", (), {"__repr__": lambda self: "<invalid>"})()
+_CONSTRAINTS = (
+    "gt", "ge", "lt", "le", "min_length", "max_length", "multiple_of", "pattern", "discriminator",
+)  # fmt: skip
+
+
+class ValidationError(ValueError):
+    """Every problem of one input, as error dicts with ``loc``, ``type``, ``msg``, ``input``."""
+
+    def __init__(self, title: str, errors: list[dict[str, Any]]) -> None:
+        self._errors = errors
+        lines = [f"  - {'.'.join(map(str, e['loc'])) or '(top level)'}: {e['msg']}" for e in errors]
+        super().__init__(f"{len(errors)} validation error(s) for {title}\n" + "\n".join(lines))
+
+    def errors(self) -> list[dict[str, Any]]:
+        """The errors, in the order the fields are declared (unknown keys after them)."""
+        return list(self._errors)
+
+
+class FieldInfo:
+    """A field's default, description and bounds; ``annotation`` is its type, Annotated
+    metadata removed."""
+
+    def __init__(
+        self, default: Any = _REQUIRED, default_factory: Callable[[], Any] | None = None,
+        description: str | None = None, **constraints: Any,
+    ) -> None:  # fmt: skip
+        unknown = set(constraints) - set(_CONSTRAINTS)
+        if unknown:
+            raise TypeError(f"Field: unknown constraint(s) {sorted(unknown)}")
+        self.default = default
+        self.default_factory = default_factory
+        self.description = description
+        self.constraints = constraints
+        self.annotation: Any = None
+        self.records: tuple[type[Record], ...] = ()  # the record types the field may hold
+        self.check: Callable[[Any, tuple, list], Any] | None = None
+
+    def is_required(self) -> bool:
+        return self.default is _REQUIRED and self.default_factory is None
+
+    def get_default(self) -> Any:
+        if self.default_factory is not None:
+            return self.default_factory()
+        return (
+            copy.deepcopy(self.default) if isinstance(self.default, list | dict) else self.default
+        )
+
+    def __repr__(self) -> str:
+        return f"FieldInfo(annotation={self.annotation!r}, description={self.description!r})"
+
+
+def Field(
+    default: Any = _REQUIRED, *, default_factory: Callable[[], Any] | None = None,
+    description: str | None = None, **constraints: Any,
+) -> Any:  # fmt: skip
+    """A field's default (or ``default_factory``), ``description`` and bounds: ``gt``, ``ge``,
+    ``lt``, ``le``, ``multiple_of`` (numbers), ``min_length``, ``max_length`` (lists, dicts,
+    strings), ``pattern`` (strings), ``discriminator`` (a union of records told apart by the
+    named key)."""
+    return FieldInfo(default, default_factory, description, **constraints)
+
+
+def field_validator(*names: str, mode: Literal["before", "after"] = "after") -> Callable:
+    """Mark ``fn(value, data)`` as a check of the named fields, run ``"before"`` the type's
+    check (on the raw input) or ``"after"`` it. ``data`` holds the fields validated so far;
+    the check returns the value to keep or raises ValueError."""
+
+    def mark(fn: Callable) -> Callable:
+        fn.__shimmy_validates__ = (names, mode)  # type: ignore[attr-defined]
+        return fn
+
+    return mark
+
+
+def model_validator(fn: Callable) -> Callable:
+    """Mark ``fn(record)`` as a check of the whole record, run once every field is valid;
+    it raises ValueError for a bad combination."""
+    fn.__shimmy_validates__ = ((), "record")  # type: ignore[attr-defined]
+    return fn
+
+
+class Record:
+    """A frozen record whose fields are validated from a mapping (see the module's doc)."""
+
+    __slots__ = ("__dict__", "_given")  # the fields live in __dict__, which fields only hold
+    model_fields: typing.ClassVar[dict[str, FieldInfo]] = {}
+    _checks_before: typing.ClassVar[dict[str, list[Callable]]] = {}
+    _checks_after: typing.ClassVar[dict[str, list[Callable]]] = {}
+    _record_checks: typing.ClassVar[list[Callable]] = []
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        namespace = vars(sys.modules[cls.__module__])
+        own = {
+            name: value
+            for name, value in cls.__dict__.get("__annotations__", {}).items()  # noqa: RUF063
+            if not (isinstance(value, str) and value.startswith("typing.ClassVar"))
+            and not name.startswith("_")
+        }
+        fields = {name: copy.copy(f) for name, f in cls.model_fields.items()}
+        for name, text in own.items():
+            annotation = eval(text, namespace) if isinstance(text, str) else text
+            declared = cls.__dict__.get(name, _REQUIRED)
+            field = declared if isinstance(declared, FieldInfo) else FieldInfo(declared)
+            field = copy.copy(field)
+            annotation, extra = _unannotated(annotation)
+            field.constraints = {**extra, **field.constraints}
+            field.annotation = annotation
+            fields[name] = field
+            if name in cls.__dict__:
+                delattr(cls, name)  # the default lives in model_fields, not on the class
+        before = {k: list(v) for k, v in cls._checks_before.items()}
+        after = {k: list(v) for k, v in cls._checks_after.items()}
+        record_checks = list(cls._record_checks)
+        for value in list(cls.__dict__.values()):
+            fn = value.__func__ if isinstance(value, classmethod | staticmethod) else value
+            marked = getattr(value, "__shimmy_validates__", None)
+            if marked is None:
+                continue
+            names, mode = marked
+            if mode == "record":
+                record_checks.append(fn)
+            for name in names:
+                if name not in fields:
+                    raise TypeError(f"{cls.__name__}: a check of {name!r}, which is no field")
+                (before if mode == "before" else after).setdefault(name, []).append(fn)
+        for field in fields.values():
+            field.check = _checker(field.annotation, field.constraints)
+            field.records = _records_in(field.annotation)
+        cls.model_fields = fields
+        cls._checks_before, cls._checks_after = before, after
+        cls._record_checks = record_checks
+
+    def __init__(self, **data: Any) -> None:
+        errors: list[dict[str, Any]] = []
+        values, given = type(self)._fields_of(data, (), errors)
+        if errors:
+            raise ValidationError(type(self).__name__, errors)
+        object.__setattr__(self, "__dict__", values)
+        object.__setattr__(self, "_given", given)
+        type(self)._run_record_checks(self, data, (), errors)
+        if errors:
+            raise ValidationError(type(self).__name__, errors)
+
+    @classmethod
+    def model_validate(cls, data: Any) -> Record:
+        """The record ``data`` describes; raises :class:`ValidationError` with every problem."""
+        errors: list[dict[str, Any]] = []
+        record = cls._validate(data, (), errors)
+        if errors:
+            raise ValidationError(cls.__name__, errors)
+        return record
+
+    @classmethod
+    def _validate(cls, data: Any, loc: tuple, errors: list) -> Any:
+        if isinstance(data, cls):
+            return data
+        if not isinstance(data, dict):
+            errors.append(_error("model_type", loc, f"Input should be a valid dictionary or "
+                                 f"instance of {cls.__name__}", data))  # fmt: skip
+            return _BAD
+        count = len(errors)
+        values, given = cls._fields_of(data, loc, errors)
+        if len(errors) > count:
+            return _BAD
+        record = object.__new__(cls)
+        object.__setattr__(record, "__dict__", values)
+        object.__setattr__(record, "_given", given)
+        cls._run_record_checks(record, data, loc, errors)
+        return _BAD if len(errors) > count else record
+
+    @classmethod
+    def _fields_of(cls, data: dict, loc: tuple, errors: list) -> tuple[dict, frozenset]:
+        values: dict[str, Any] = {}
+        for name, field in cls.model_fields.items():
+            if name not in data:
+                if field.is_required():
+                    errors.append(_error("missing", (*loc, name), "Field required", data))
+                else:
+                    values[name] = field.get_default()
+                continue
+            value, where, failed = data[name], (*loc, name), False
+            for fn in cls._checks_before.get(name, ()):
+                try:
+                    value = fn(value, values)
+                except ValueError as exc:
+                    errors.append(_error("value_error", where, str(exc), value))
+                    failed = True
+                    break
+            if failed:
+                continue
+            value = field.check(value, where, errors)
+            if value is _BAD:
+                continue
+            for fn in cls._checks_after.get(name, ()):
+                try:
+                    value = fn(value, values)
+                except ValueError as exc:
+                    errors.append(_error("value_error", where, str(exc), data[name]))
+                    failed = True
+                    break
+            if not failed:
+                values[name] = value
+        for key in data:
+            if not isinstance(key, str):
+                errors.append(_error("invalid_key", (*loc, key), "Keys should be strings", key))
+            elif key not in cls.model_fields:
+                errors.append(_error("extra_forbidden", (*loc, key),
+                                     "Extra inputs are not permitted", data[key]))  # fmt: skip
+        return values, frozenset(k for k in data if k in cls.model_fields)
+
+    @classmethod
+    def _run_record_checks(cls, record: Record, data: Any, loc: tuple, errors: list) -> None:
+        for fn in cls._record_checks:
+            try:
+                fn(record)
+            except ValueError as exc:
+                errors.append(_error("value_error", loc, str(exc), data))
+                return
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"{type(self).__name__} is frozen: {name} cannot be set")
+
+    def __delattr__(self, name: str) -> None:
+        raise AttributeError(f"{type(self).__name__} is frozen: {name} cannot be deleted")
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"values": self.__dict__, "given": self._given}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        object.__setattr__(self, "__dict__", state["values"])
+        object.__setattr__(self, "_given", state["given"])
+
+    def __eq__(self, other: object) -> bool:
+        return type(other) is type(self) and other.__dict__ == self.__dict__
+
+    __hash__ = None  # type: ignore[assignment]  # fields hold lists and dicts
+
+    def __repr__(self) -> str:
+        shown = ", ".join(f"{k}={v!r}" for k, v in self.__dict__.items())
+        return f"{type(self).__name__}({shown})"
+
+    @property
+    def model_fields_set(self) -> frozenset[str]:
+        """The fields the input gave (the others hold their defaults)."""
+        return self._given
+
+    def model_dump(
+        self, *, mode: str = "python", exclude: set[str] | None = None,
+        exclude_unset: bool = False,
+    ) -> dict[str, Any]:  # fmt: skip
+        """The record as plain dicts, lists and scalars (``mode`` is accepted for
+        compatibility: every value is JSON-ready already). ``exclude`` drops top-level
+        fields; ``exclude_unset`` keeps only the fields the input gave, at every level."""
+        del mode
+        skip = exclude or set()
+        return {
+            k: _dumped(v, exclude_unset)
+            for k, v in self.__dict__.items()
+            if k not in skip and (not exclude_unset or k in self._given)
+        }
+
+
+def _dumped(value: Any, exclude_unset: bool) -> Any:
+    if isinstance(value, Record):
+        return value.model_dump(exclude_unset=exclude_unset)
+    if isinstance(value, list):
+        return [_dumped(v, exclude_unset) for v in value]
+    if isinstance(value, dict):
+        return {k: _dumped(v, exclude_unset) for k, v in value.items()}
+    return value
+
+
+# --------------------------------------------------------------------------- type checks
+
+
+def _error(kind: str, loc: tuple, msg: str, value: Any, **ctx: Any) -> dict[str, Any]:
+    error = {"type": kind, "loc": loc, "msg": msg, "input": value}
+    if ctx:
+        error["ctx"] = ctx
+    return error
+
+
+def _unannotated(annotation: Any) -> tuple[Any, dict[str, Any]]:
+    """``Annotated[T, Field(...)]`` as T and the Field's constraints."""
+    if typing.get_origin(annotation) is Annotated:
+        inner, *metadata = typing.get_args(annotation)
+        constraints: dict[str, Any] = {}
+        for m in metadata:
+            if isinstance(m, FieldInfo):
+                constraints.update(m.constraints)
+        return inner, constraints
+    return annotation, {}
+
+
+def _members(annotation: Any) -> tuple[Any, ...] | None:
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        return typing.get_args(annotation)
+    return None
+
+
+def _is_record(annotation: Any) -> bool:
+    return isinstance(annotation, type) and issubclass(annotation, Record)
+
+
+def _records_in(annotation: Any) -> tuple[type[Record], ...]:
+    annotation, _ = _unannotated(annotation)
+    members = _members(annotation) or (annotation,)
+    found: list[type[Record]] = []
+    for m in members:
+        m, _ = _unannotated(m)
+        if typing.get_origin(m) is list:
+            m, _ = _unannotated(typing.get_args(m)[0])
+        found.extend(x for x in (_members(m) or (m,)) if _is_record(x))
+    return tuple(found)
+
+
+def _tag(annotation: Any) -> str:
+    """How pydantic names a union member in an error's location."""
+    annotation, _ = _unannotated(annotation)
+    origin = typing.get_origin(annotation)
+    if origin is list:
+        return f"list[{_tag(typing.get_args(annotation)[0])}]"
+    if origin is dict:
+        key, value = typing.get_args(annotation)
+        return f"dict[{_tag(key)},{_tag(value)}]"
+    if origin is Literal:
+        return f"literal[{','.join(map(repr, typing.get_args(annotation)))}]"
+    members = _members(annotation)
+    if members is not None:
+        return f"union[{','.join(_tag(m) for m in members)}]"
+    return getattr(annotation, "__name__", str(annotation))
+
+
+def _number(value: float) -> str:
+    """A bound as pydantic prints it: 0, 0.1, 1000000000000."""
+    if isinstance(value, float) and value.is_integer() and abs(value) < 1e16:
+        return str(int(value))
+    return str(value)
+
+
+def _plural(count: int, word: str) -> str:
+    return f"{count} {word}" if count == 1 else f"{count} {word}s"
+
+
+def _checker(annotation: Any, constraints: dict[str, Any]) -> Callable[[Any, tuple, list], Any]:
+    """A function ``check(value, loc, errors)``: the value as validated, or _BAD with the
+    problems appended to ``errors``."""
+    annotation, extra = _unannotated(annotation)
+    constraints = {**extra, **constraints}
+    members = _members(annotation)
+    if members is not None:
+        if "discriminator" in constraints:
+            return _tagged_union(members, constraints["discriminator"])
+        if type(None) in members:
+            rest = tuple(m for m in members if m is not type(None))
+            inner = _checker(
+                rest[0] if len(rest) == 1 else functools.reduce(operator.or_, rest), constraints
+            )
+            return lambda value, loc, errors: None if value is None else inner(value, loc, errors)
+        return _union([(_tag(m), _checker(m, {})) for m in members])
+    origin = typing.get_origin(annotation)
+    if origin is list:
+        return _list_checker(_checker(typing.get_args(annotation)[0], {}), constraints)
+    if origin is dict:
+        return _dict_checker(_checker(typing.get_args(annotation)[1], {}), constraints)
+    if origin is Literal:
+        return _literal_checker(typing.get_args(annotation))
+    if _is_record(annotation):
+        return annotation._validate
+    scalar = {float: _float, int: _int, str: _str, bool: _bool}.get(annotation)
+    if scalar is None:
+        raise TypeError(f"no check for the type {annotation!r}")
+    bounds = _bounds(constraints)
+    if not bounds:
+        return scalar
+
+    def bounded(raw: Any, loc: tuple, errors: list) -> Any:
+        value = scalar(raw, loc, errors)
+        if value is _BAD:
+            return value
+        for test in bounds:
+            problem = test(value)
+            if problem is not None:
+                errors.append(_error(problem[0], loc, problem[1], raw))
+                return _BAD
+        return value
+
+    return bounded
+
+
+def _bounds(constraints: dict[str, Any]) -> list[Callable[[Any], tuple[str, str] | None]]:
+    """The tests of the bounds, in the order pydantic reports them (multiple_of first)."""
+    tests: list[Callable[[Any], tuple[str, str] | None]] = []
+    c = constraints
+    if "multiple_of" in c:
+        tests.append(lambda v, b=c["multiple_of"]: None if v % b == 0 else
+                     ("multiple_of", f"Input should be a multiple of {_number(b)}"))  # fmt: skip
+    if "le" in c:
+        tests.append(lambda v, b=c["le"]: None if v <= b else
+                     ("less_than_equal", f"Input should be less than or equal to {_number(b)}"))  # fmt: skip
+    if "lt" in c:
+        tests.append(lambda v, b=c["lt"]: None if v < b else
+                     ("less_than", f"Input should be less than {_number(b)}"))  # fmt: skip
+    if "ge" in c:
+        tests.append(lambda v, b=c["ge"]: None if v >= b else
+                     ("greater_than_equal", f"Input should be greater than or equal to {_number(b)}"))  # fmt: skip
+    if "gt" in c:
+        tests.append(lambda v, b=c["gt"]: None if v > b else
+                     ("greater_than", f"Input should be greater than {_number(b)}"))  # fmt: skip
+    if "min_length" in c:
+        tests.append(lambda v, b=c["min_length"]: None if len(v) >= b else
+                     ("string_too_short", f"String should have at least {_plural(b, 'character')}"))  # fmt: skip
+    if "max_length" in c:
+        tests.append(lambda v, b=c["max_length"]: None if len(v) <= b else
+                     ("string_too_long", f"String should have at most {_plural(b, 'character')}"))  # fmt: skip
+    if "pattern" in c:
+        pattern = re.compile(c["pattern"])
+        tests.append(lambda v: None if pattern.search(v) else
+                     ("string_pattern_mismatch", f"String should match pattern '{c['pattern']}'"))  # fmt: skip
+    return tests
+
+
+def _float(value: Any, loc: tuple, errors: list) -> Any:
+    # a number is what has __float__ (numpy scalars, Decimal), except bools, text and arrays
+    number = None
+    if not isinstance(value, bool | str | bytes) and getattr(value, "ndim", 0) == 0:
+        try:
+            number = float(value)
+        except (TypeError, ValueError, OverflowError):
+            number = None
+    if number is None:
+        errors.append(_error("float_type", loc, "Input should be a valid number", value))
+        return _BAD
+    if not math.isfinite(number):
+        errors.append(_error("finite_number", loc, "Input should be a finite number", value))
+        return _BAD
+    return number
+
+
+def _int(value: Any, loc: tuple, errors: list) -> Any:
+    if isinstance(value, bool) or not isinstance(value, int):
+        errors.append(_error("int_type", loc, "Input should be a valid integer", value))
+        return _BAD
+    return int(value)
+
+
+def _str(value: Any, loc: tuple, errors: list) -> Any:
+    if not isinstance(value, str):
+        errors.append(_error("string_type", loc, "Input should be a valid string", value))
+        return _BAD
+    return str(value)
+
+
+def _bool(value: Any, loc: tuple, errors: list) -> Any:
+    if not isinstance(value, bool):
+        errors.append(_error("bool_type", loc, "Input should be a valid boolean", value))
+        return _BAD
+    return value
+
+
+def _literal_checker(choices: tuple[Any, ...]) -> Callable[[Any, tuple, list], Any]:
+    shown = [repr(c) for c in choices]
+    expected = shown[0] if len(shown) == 1 else f"{', '.join(shown[:-1])} or {shown[-1]}"
+
+    def check(value: Any, loc: tuple, errors: list) -> Any:
+        for choice in choices:
+            if type(value) is type(choice) and value == choice:
+                return choice
+        errors.append(_error("literal_error", loc, f"Input should be {expected}", value,
+                             expected=expected))  # fmt: skip
+        return _BAD
+
+    return check
+
+
+def _length_problem(count: int, constraints: dict[str, Any], what: str) -> str | None:
+    low, high = constraints.get("min_length"), constraints.get("max_length")
+    if low is not None and count < low:
+        return f"{what} should have at least {_plural(low, 'item')} after validation, not {count}"
+    if high is not None and count > high:
+        return f"{what} should have at most {_plural(high, 'item')} after validation, not {count}"
+    return None
+
+
+def _list_checker(item: Callable, constraints: dict[str, Any]) -> Callable:
+    def check(value: Any, loc: tuple, errors: list) -> Any:
+        if not isinstance(value, list):
+            errors.append(_error("list_type", loc, "Input should be a valid list", value))
+            return _BAD
+        count = len(errors)
+        out = [item(v, (*loc, i), errors) for i, v in enumerate(value)]
+        if len(errors) > count:
+            return _BAD
+        problem = _length_problem(len(out), constraints, "List")
+        if problem is not None:
+            kind = "too_short" if problem.startswith("List should have at least") else "too_long"
+            errors.append(_error(kind, loc, problem, value))
+            return _BAD
+        return out
+
+    return check
+
+
+def _dict_checker(item: Callable, constraints: dict[str, Any]) -> Callable:
+    def check(value: Any, loc: tuple, errors: list) -> Any:
+        if not isinstance(value, dict):
+            errors.append(_error("dict_type", loc, "Input should be a valid dictionary", value))
+            return _BAD
+        count = len(errors)
+        out = {}
+        for k, v in value.items():
+            if not isinstance(k, str):
+                errors.append(_error("string_type", (*loc, k, "[key]"),
+                                     "Input should be a valid string", k))  # fmt: skip
+            out[k] = item(v, (*loc, k), errors)
+        if len(errors) > count:
+            return _BAD
+        problem = _length_problem(len(out), constraints, "Dictionary")
+        if problem is not None:
+            kind = "too_short" if "at least" in problem else "too_long"
+            errors.append(_error(kind, loc, problem, value))
+            return _BAD
+        return out
+
+    return check
+
+
+def _union(members: list[tuple[str, Callable]]) -> Callable:
+    def check(value: Any, loc: tuple, errors: list) -> Any:
+        tried: list[dict[str, Any]] = []
+        for tag, member in members:
+            attempt: list[dict[str, Any]] = []
+            result = member(value, (*loc, tag), attempt)
+            if not attempt:
+                return result
+            tried.extend(attempt)
+        errors.extend(tried)
+        return _BAD
+
+    return check
+
+
+#: Values a tagged union cannot read a tag from (other objects are asked for an attribute).
+_NOT_OBJECTS = (int, float, bool, type(None), list, tuple, str, bytes, set, frozenset, object)
+
+
+def _tagged_union(members: tuple[Any, ...], key: str) -> Callable:
+    by_tag: dict[Any, type[Record]] = {}
+    for m in members:
+        for tag in typing.get_args(m.model_fields[key].annotation):
+            by_tag[tag] = m
+    expected = ", ".join(repr(t) for t in by_tag)
+
+    def check(value: Any, loc: tuple, errors: list) -> Any:
+        if isinstance(value, tuple(by_tag.values())):
+            return value
+        if type(value) in _NOT_OBJECTS:
+            errors.append(_error("model_attributes_type", loc, "Input should be a valid "
+                                 "dictionary or object to extract fields from", value))  # fmt: skip
+            return _BAD
+        found = key in value if isinstance(value, dict) else hasattr(value, key)
+        if not found:
+            errors.append(_error("union_tag_not_found", loc, "Unable to extract tag using "
+                                 f"discriminator '{key}'", value, discriminator=f"'{key}'"))  # fmt: skip
+            return _BAD
+        tag = value[key] if isinstance(value, dict) else getattr(value, key)
+        cls = by_tag.get(tag) if isinstance(tag, str) else None
+        if cls is None:
+            errors.append(_error("union_tag_invalid", loc, f"Input tag '{tag}' found using "
+                                 f"'{key}' does not match any of the expected tags: {expected}",
+                                 value, discriminator=f"'{key}'", tag=str(tag),
+                                 expected_tags=expected))  # fmt: skip
+            return _BAD
+        return cls._validate(value, (*loc, tag), errors)
+
+    return check
