@@ -68,8 +68,8 @@ def load_config(path: str | Path) -> ShimmyConfig:
     Returns
     -------
     ShimmyConfig
-        The validated config (a frozen pydantic model; ``config.model_dump()`` gives it as
-        a dict).
+        The validated config (a frozen :class:`~shimmy_cli.io.schema.Record`;
+        ``config.model_dump()`` gives it as a dict).
 
     Raises
     ------
@@ -586,7 +586,7 @@ def _resolve(config: str | Path | ShimmyConfig) -> tuple[ShimmyConfig, ShimmyMod
 
 
 def _validated(cls: type, key: str, **values: Any) -> Any:
-    """``cls(**values)``, a pydantic model, its errors as one ConfigError naming ``key``."""
+    """``cls(**values)``, a config record, its first error as one ConfigError naming ``key``."""
     from shimmy_cli.errors import ConfigError
     from shimmy_cli.io.schema import ValidationError
 

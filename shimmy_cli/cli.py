@@ -8,85 +8,302 @@ Heavy modules are imported inside the commands so that ``shimmy --version`` star
 from __future__ import annotations
 
 import contextlib
-import copy
 import json
 import math
 import os
 import signal
 import sys
 import threading
+import typing
 import warnings
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
-
-import typer
-from typer.core import TyperGroup
 
 from shimmy_cli.errors import ShimmyError
 from shimmy_cli.version import __version__
 
-
-class _OneLineUsageErrors(TyperGroup):
-    """Usage errors (an unknown option, --workers 0) as one ``error:`` line with exit code 2,
-    as every other bad input, instead of click's usage block."""
-
-    def main(self, *args: Any, **kwargs: Any) -> Any:
-        standalone = kwargs.pop("standalone_mode", True)
-        try:
-            rv = super().main(*args, standalone_mode=False, **kwargs)
-        except typer.Abort:
-            typer.echo("error: interrupted; nothing was written", err=True)
-            sys.exit(130)
-        except Exception as exc:
-            # a usage error of typer's own click (an unknown option, --workers 0)
-            if getattr(exc, "exit_code", None) != 2 or not hasattr(exc, "format_message"):
-                raise
-            ctx = getattr(exc, "ctx", None)
-            command = ctx.command_path if ctx is not None else "shimmy"
-            typer.echo(f"error: {exc.format_message()} (see {command} --help)", err=True)
-            sys.exit(2)
-        if not standalone:
-            return rv
-        sys.exit(rv if isinstance(rv, int) else 0)
-
-
-app = typer.Typer(
-    cls=_OneLineUsageErrors,
-    name="shimmy",
-    help="Predict landing-gear wheel shimmy: critical speeds and limit-cycle amplitudes.",
-    no_args_is_help=True,
-    add_completion=True,  # shimmy --install-completion (bash, zsh, fish, PowerShell)
-    pretty_exceptions_enable=False,
-    # plain help: help texts are shown as written ("[sweep.parameters]" is no markup tag) and
-    # flags show no value type (a flag takes no value)
-    rich_markup_mode=None,
-)
-
 T = TypeVar("T")
 _state = {"debug": False}
-
-ConfigArg = Annotated[
-    Path, typer.Argument(help="Gear config file (.toml, .yaml or .yml).", show_default=False)
-]
-DebugOpt = Annotated[bool, typer.Option("--debug", help="Show tracebacks of errors.")]
+PROGRAM = "shimmy"
+SUMMARY = "Predict landing-gear wheel shimmy: critical speeds and limit-cycle amplitudes."
 
 
-def _version(value: bool) -> None:
-    if value:
-        typer.echo(f"shimmy {__version__}")
-        raise typer.Exit()
+class _Exit(Exception):
+    """End the command with ``code`` (its message, if any, is printed already)."""
+
+    def __init__(self, code: int = 0) -> None:
+        super().__init__(code)
+        self.exit_code = code
 
 
-@app.callback()
-def _root(
-    version: Annotated[
-        bool,
-        typer.Option("--version", callback=_version, is_eager=True, help="Print the version."),
-    ] = False,
-    debug: DebugOpt = False,
-) -> None:
-    _state["debug"] = debug
+def _echo(message: str, err: bool = False) -> None:
+    stream = sys.stderr if err else sys.stdout
+    stream.write(f"{message}\n")
+    stream.flush()
+
+
+# --------------------------------------------------------------------------- the parser
+
+
+class Option:
+    """A command's option: its flags (``-o``, ``--output``), help text and, for an integer, the
+    least value it takes. Its type and default are the command function's parameter's."""
+
+    __slots__ = ("flags", "help", "min")
+
+    def __init__(self, *flags: str, help: str, min: int | None = None) -> None:
+        self.flags, self.help, self.min = flags, help, min
+
+
+@dataclass(frozen=True)
+class Argument:
+    """A command's positional argument and its help text."""
+
+    help: str
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One parameter of a command as the parser reads it."""
+
+    name: str
+    kind: type  # str, int, float, Path or bool (a flag)
+    default: Any
+    spec: Option | Argument
+    required: bool
+
+    @property
+    def label(self) -> str:
+        return self.spec.flags[-1] if isinstance(self.spec, Option) else self.name
+
+
+#: The commands, in the order ``shimmy --help`` lists them: name -> function.
+COMMANDS: dict[str, Callable[..., None]] = {}
+DebugOpt = Annotated[bool, Option("--debug", help="Show tracebacks of errors.")]
+ConfigArg = Annotated[Path, Argument(help="Gear config file (.toml, .yaml or .yml).")]
+
+
+def command(name: str) -> Callable[[Callable[..., None]], Callable[..., None]]:
+    """Register a command: its parameters are read from its annotations when it is run."""
+
+    def register(fn: Callable[..., None]) -> Callable[..., None]:
+        COMMANDS[name] = fn
+        return fn
+
+    return register
+
+
+def parameters(fn: Callable[..., None]) -> list[Parameter]:
+    """A command function's parameters: each one's type, default and Option or Argument."""
+    hints = typing.get_type_hints(fn, include_extras=True)
+    code = fn.__code__
+    names = code.co_varnames[: code.co_argcount]
+    given = fn.__defaults__ or ()
+    defaults = dict(zip(names[len(names) - len(given) :], given, strict=True))
+    found = []
+    for name in names:
+        annotated = hints[name]
+        base, spec = typing.get_args(annotated)[:2]
+        kinds = [t for t in (typing.get_args(base) or (base,)) if t is not type(None)]
+        required = name not in defaults
+        found.append(Parameter(name, kinds[0], defaults.get(name), spec, required))
+    return found
+
+
+class UsageError(Exception):
+    """A command line that names no command, an unknown option, a bad option value."""
+
+    def __init__(self, message: str, command: str | None = None) -> None:
+        super().__init__(message)
+        self.command = command
+
+
+def _converted(param: Parameter, text: str) -> Any:
+    flag = param.label
+    if param.kind is int:
+        try:
+            value = int(text.strip())
+        except ValueError:
+            raise UsageError(
+                f"Invalid value for '{flag}': {text!r} is not a valid integer"
+            ) from None
+        if param.spec.min is not None and value < param.spec.min:
+            raise UsageError(
+                f"Invalid value for '{flag}': Input should be greater than or equal to "
+                f"{param.spec.min}, got {value}"
+            )
+        return value
+    if param.kind is float:
+        try:
+            return float(text)
+        except ValueError:
+            raise UsageError(
+                f"Invalid value for '{flag}': {text!r} is not a valid number"
+            ) from None
+    return Path(text) if param.kind is Path else text
+
+
+def parse(name: str, args: list[str]) -> dict[str, Any] | None:
+    """The keyword arguments of command ``name`` from ``args``; None after printing its help.
+
+    Options may come before, between and after the arguments; ``--opt=value`` and
+    ``--opt value`` are the same; an option given twice keeps its last value; after ``--``
+    every word is an argument. Long options are never abbreviated.
+
+    Raises
+    ------
+    UsageError
+        An unknown option, a missing value or argument, a value of the wrong type.
+    """
+    params = parameters(COMMANDS[name])
+    flags = {f: p for p in params if isinstance(p.spec, Option) for f in p.spec.flags}
+    positional = [p for p in params if isinstance(p.spec, Argument)]
+    values: dict[str, Any] = {}
+    words: list[str] = []
+    items = list(args)
+    while items:
+        word = items.pop(0)
+        if word == "--":
+            words.extend(items)
+            break
+        if word in ("--help", "-h"):
+            _echo(command_help(name))
+            return None
+        if not word.startswith("-") or word == "-" or _is_number(word):
+            words.append(word)
+            continue
+        flag, eq, attached = word.partition("=") if word.startswith("--") else (word, "", "")
+        param = flags.get(flag)
+        if param is None:
+            hint = _did_you_mean(flag, [*flags, "--help"])
+            raise UsageError(f"No such option: {flag}{hint}", name)
+        if param.kind is bool:
+            if eq:
+                raise UsageError(f"Option '{flag}' does not take a value", name)
+            values[param.name] = True
+            continue
+        if eq:
+            text = attached
+        elif items:
+            text = items.pop(0)
+        else:
+            raise UsageError(f"Option '{flag}' requires an argument", name)
+        try:
+            values[param.name] = _converted(param, text)
+        except UsageError as exc:
+            raise UsageError(str(exc), name) from None
+    if len(words) > len(positional):
+        raise UsageError(f"Got unexpected extra argument ({words[len(positional)]})", name)
+    for param, word in zip(positional, words, strict=False):
+        values[param.name] = _converted(param, word)
+    for param in params:
+        if param.name not in values:
+            if param.required:
+                what = "option" if isinstance(param.spec, Option) else "argument"
+                raise UsageError(f"Missing {what} '{param.label}'", name)
+            values[param.name] = param.default
+    return values
+
+
+def _is_number(word: str) -> bool:
+    """``-3`` is a value (a negative number), not an option."""
+    try:
+        float(word)
+    except ValueError:
+        return False
+    return True
+
+
+def _did_you_mean(word: str, choices: list[str]) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(word, choices, n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
+def _paragraphs(text: str) -> list[str]:
+    return [" ".join(p.split()) for p in (text or "").strip().split("\n\n") if p.strip()]
+
+
+def _columns(rows: list[tuple[str, str]], width: int) -> list[str]:
+    import textwrap
+
+    left = min(max((len(a) for a, _ in rows), default=0) + 2, 30)
+    lines = []
+    for a, b in rows:
+        wrapped = textwrap.wrap(b, max(width - left - 2, 20)) or [""]
+        if len(a) + 2 > left:
+            lines.append(f"  {a}")
+            lines.extend(" " * (left + 2) + w for w in wrapped)
+        else:
+            lines.append(f"  {a.ljust(left)}{wrapped[0]}")
+            lines.extend(" " * (left + 2) + w for w in wrapped[1:])
+    return lines
+
+
+def _width() -> int:
+    import shutil
+
+    return max(min(shutil.get_terminal_size((100, 24)).columns, 120), 60)
+
+
+def command_help(name: str) -> str:
+    """``shimmy NAME --help``: usage, the command's doc, its arguments and options."""
+    import textwrap
+
+    fn = COMMANDS[name]
+    width = _width()
+    params = parameters(fn)
+    args = [p for p in params if isinstance(p.spec, Argument)]
+    usage = " ".join(p.name.upper() if p.required else f"[{p.name.upper()}]" for p in args)
+    lines = [f"Usage: {PROGRAM} {name} [OPTIONS] {usage}".rstrip(), ""]
+    for paragraph in _paragraphs(fn.__doc__ or ""):
+        lines += [*textwrap.wrap(paragraph, width - 2, initial_indent="  ",
+                                 subsequent_indent="  "), ""]  # fmt: skip
+    if args:
+        rows = [(p.name.upper(), p.spec.help + ("" if p.required else f" [default: {p.default}]"))
+                for p in args]  # fmt: skip
+        lines += ["Arguments:", *_columns(rows, width), ""]
+    rows = []
+    for p in params:
+        if isinstance(p.spec, Option):
+            value = "" if p.kind is bool else f" {_metavar(p)}"
+            shown = p.default is not None and p.kind is not bool
+            extra = f" [default: {p.default}]" if shown else (" [required]" if p.required else "")
+            if p.spec.min is not None:
+                extra += f" [>= {p.spec.min}]"
+            rows.append((", ".join(p.spec.flags) + value, p.spec.help + extra))
+    rows.append(("-h, --help", "Show this message and exit."))
+    lines += ["Options:", *_columns(rows, width)]
+    return "\n".join(lines)
+
+
+def _metavar(param: Parameter) -> str:
+    return {int: "INTEGER", float: "NUMBER", Path: "PATH"}.get(param.kind, "TEXT")
+
+
+def root_help() -> str:
+    """``shimmy --help``: the commands, each with the first sentence of its doc."""
+    width = _width()
+    rows = [
+        ("--version", "Print the version."),
+        ("--debug", "Show tracebacks of errors."),
+        ("--install-completion [SHELL]", "Install completion for bash, zsh or fish (default: "
+         "the current shell)."),
+        ("--show-completion [SHELL]", "Show the completion script, to copy it or customize the "
+         "installation."),
+        ("-h, --help", "Show this message and exit."),
+    ]  # fmt: skip
+    commands = []
+    for name, fn in COMMANDS.items():
+        first = _paragraphs(fn.__doc__ or "")[0] if fn.__doc__ else ""
+        commands.append((name, first.split(". ")[0].rstrip(".") + "."))
+    return "\n".join(
+        [f"Usage: {PROGRAM} [OPTIONS] COMMAND [ARGS]...", "", f"  {SUMMARY}", "",
+         "Options:", *_columns(rows, width), "", "Commands:", *_columns(commands, width)]
+    )  # fmt: skip
 
 
 def _finite(value: Any) -> Any:
@@ -100,9 +317,9 @@ def _finite(value: Any) -> Any:
     return value
 
 
-def _fail(message: str, code: int) -> typer.Exit:
-    typer.echo(f"error: {message}", err=True)
-    return typer.Exit(code)
+def _fail(message: str, code: int) -> _Exit:
+    _echo(f"error: {message}", err=True)
+    return _Exit(code)
 
 
 def _guarded(debug: bool, work: Callable[[], T], interrupts: bool = True) -> T:
@@ -127,7 +344,7 @@ def _guarded(debug: bool, work: Callable[[], T], interrupts: bool = True) -> T:
         if debug or not interrupts:
             raise
         raise _fail("interrupted; nothing was written", 130) from None
-    except (typer.Exit, typer.Abort):
+    except _Exit:
         raise
     except Exception as exc:
         if debug:
@@ -142,21 +359,19 @@ def _guarded(debug: bool, work: Callable[[], T], interrupts: bool = True) -> T:
         ) from None
 
 
-@app.command("critical-speed")
+@command("critical-speed")
 def critical_speed(
     config: ConfigArg,
     as_json: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object to stdout instead of tables.")
+        bool, Option("--json", help="Print one JSON object to stdout instead of tables.")
     ] = False,
     verify: Annotated[
         bool,
-        typer.Option(
-            "--verify", help="Check each criticality by shooting just on the cycle side of V0."
-        ),
+        Option("--verify", help="Check each criticality by shooting just on the cycle side of V0."),
     ] = False,
     output: Annotated[
         Path | None,
-        typer.Option(
+        Option(
             "-o",
             "--output",
             help="With [sweep.parameters] or [sweep.samples]: write the stability chart (.parquet/.csv).",
@@ -219,7 +434,7 @@ def critical_speed(
     else:
         _print_chart(chart, sets, units)
     if target is not None:
-        typer.echo(f"wrote {len(chart)} rows to {target[0]}", err=True)
+        _echo(f"wrote {len(chart)} rows to {target[0]}", err=True)
 
 
 def _table_units(cfg: Any, columns: Any) -> dict[str, Any] | None:
@@ -256,23 +471,23 @@ def _print_chart(chart: Any, sets: Any, units: Any, limit: int = 40) -> None:
         out.print(f"... {len(chart) - limit} more rows: use -o chart.parquet or --json for all")
 
 
-@app.command("sweep")
+@command("sweep")
 def sweep(
     config: ConfigArg,
     output: Annotated[
         Path | None,
-        typer.Option(
+        Option(
             "-o",
             "--output",
             help="Table to write (.parquet or .csv); default ./<config stem>.parquet.",
         ),
     ] = None,
     fmt: Annotated[
-        str | None, typer.Option("--format", help="parquet or csv (default: from the suffix).")
+        str | None, Option("--format", help="parquet or csv (default: from the suffix).")
     ] = None,
     workers: Annotated[
         int | None,
-        typer.Option(
+        Option(
             "--workers",
             min=1,
             help="Workers for the time domain: processes, or threads where it runs in one "
@@ -281,28 +496,26 @@ def sweep(
     ] = None,
     methods: Annotated[
         str | None,
-        typer.Option(
+        Option(
             "--methods",
             help="Comma-separated: perturbation,harmonic_balance,time_domain,shooting.",
         ),
     ] = None,
     resume: Annotated[
         bool,
-        typer.Option("--resume", help="Reuse the finished batches of an interrupted run."),
+        Option("--resume", help="Reuse the finished batches of an interrupted run."),
     ] = False,
     scheduler: Annotated[
         str | None,
-        typer.Option(
+        Option(
             "--scheduler", help="Run the time-domain batches on a Dask cluster (tcp://host:8786)."
         ),
     ] = None,
     strict: Annotated[
         bool,
-        typer.Option("--strict", help="Exit 1 if any point ends not_converged or diverged."),
+        Option("--strict", help="Exit 1 if any point ends not_converged or diverged."),
     ] = False,
-    quiet: Annotated[
-        bool, typer.Option("--quiet", "-q", help="No progress and no summary.")
-    ] = False,
+    quiet: Annotated[bool, Option("--quiet", "-q", help="No progress and no summary.")] = False,
     debug: DebugOpt = False,
 ) -> None:
     """Sweep the config's V x C_d grid with every method and write an amplitude-vs-V table."""
@@ -351,7 +564,7 @@ def sweep(
     )
     reused = len(list(partial.rglob("batch_*.npz"))) if partial is not None and resume else 0
     if reused and not quiet:
-        typer.echo(f"resuming: {reused} finished batches in {partial}", err=True)
+        _echo(f"resuming: {reused} finished batches in {partial}", err=True)
     start = time.perf_counter()
     with _signals_stop_the_run():  # until the table is written, SIGTERM is Ctrl-C
         try:
@@ -381,11 +594,11 @@ def sweep(
             args = shlex.join(
                 sys.argv[1:] if "--resume" in sys.argv else [*sys.argv[1:], "--resume"]
             )
-            typer.echo(
+            _echo(
                 f"interrupted ({name}): {kept}nothing was written to {out}. Resume with: shimmy {args}",
                 err=True,
             )
-            raise typer.Exit(code) from None
+            raise _Exit(code) from None
         wall = time.perf_counter() - start
 
         def save() -> Path:
@@ -418,7 +631,7 @@ def sweep(
             if sets
             else ""
         )
-        typer.echo(
+        _echo(
             f"swept {plan.velocities.size} velocities x {plan.damper_coefficients.size} C_d"
             f"{study} = {plan.n_points * len(models)} points with {', '.join(plan.methods)} "
             f"({plan.n_points * len(models) * len(plan.methods)} runs) in {wall:.2f} s "
@@ -429,8 +642,8 @@ def sweep(
             err=True,
         )
     if strict and failed:
-        typer.echo(f"--strict: {failed} rows are not_converged or diverged", err=True)
-        raise typer.Exit(1)
+        _echo(f"--strict: {failed} rows are not_converged or diverged", err=True)
+        raise _Exit(1)
 
 
 def _refuse_overwriting_input(out: Path, *inputs: Path) -> None:
@@ -473,8 +686,8 @@ def _diagram_written(
         frame, special, used = _guarded(debug, run, interrupts=False)
     except KeyboardInterrupt as exc:
         code, name = _signal_code(exc)
-        typer.echo(f"interrupted ({name}): nothing was written to {out}", err=True)
-        raise typer.Exit(code) from None
+        _echo(f"interrupted ({name}): nothing was written to {out}", err=True)
+        raise _Exit(code) from None
     wall = time.perf_counter() - start
 
     def save() -> Path:
@@ -545,8 +758,8 @@ def _written_whole(
             if finished
             else f"nothing was written to {out}"
         )
-        typer.echo(f"interrupted ({name}) while writing the table; {done}", err=True)
-        raise typer.Exit(code) from None
+        _echo(f"interrupted ({name}) while writing the table; {done}", err=True)
+        raise _Exit(code) from None
     return finished[0]
 
 
@@ -646,7 +859,7 @@ class _ProgressReporter:
             if done == total or now - self.last_line >= 5.0:
                 self.last_line = now
                 rate = done / max(now - self.started, 1e-9)
-                typer.echo(
+                _echo(
                     f"progress: {done}/{total} runs ({self.points} points x {self.methods} "
                     f"methods; {rate:.0f} runs/s)",
                     err=True,
@@ -659,12 +872,12 @@ class _ProgressReporter:
             self.bar.stop()
 
 
-@app.command("continue")
+@command("continue")
 def continue_branches(
     config: ConfigArg,
     output: Annotated[
         Path | None,
-        typer.Option(
+        Option(
             "-o",
             "--output",
             help="Table to write (.parquet or .csv); default: <config>_diagram.parquet.",
@@ -672,15 +885,15 @@ def continue_branches(
     ] = None,
     second: Annotated[
         str | None,
-        typer.Option("--second", help="A model parameter: the Hopf and fold curves in (p, V)."),
+        Option("--second", help="A model parameter: the Hopf and fold curves in (p, V)."),
     ] = None,
     second_range: Annotated[
-        str | None, typer.Option("--second-range", help="low,high of the second parameter.")
+        str | None, Option("--second-range", help="low,high of the second parameter.")
     ] = None,
     fmt: Annotated[
-        str | None, typer.Option("--format", help="parquet or csv (default: from the suffix).")
+        str | None, Option("--format", help="parquet or csv (default: from the suffix).")
     ] = None,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No summary.")] = False,
+    quiet: Annotated[bool, Option("--quiet", "-q", help="No summary.")] = False,
     debug: DebugOpt = False,
 ) -> None:
     """Bifurcation diagram: the rest state, the cycle branches from every Hopf point traced
@@ -732,34 +945,34 @@ def continue_branches(
         for _, r in failed.iterrows():
             lines.append(f"  branch {r['branch']} stops at V = {r['V']:.6g}{unit}: {r['reason']}")
         lines.append(f"wrote {len(frame)} rows to {written}")
-        typer.echo("\n".join(lines), err=True)
+        _echo("\n".join(lines), err=True)
 
 
-@app.command("simulate")
+@command("simulate")
 def simulate(
     config: ConfigArg,
     velocity: Annotated[
         float,
-        typer.Option(
+        Option(
             "--velocity", help="Taxi velocity V in model units (in/s for [units] length = 'in')."
         ),
     ],
     cd: Annotated[
-        float | None, typer.Option("--cd", help="Damper coefficient C_d (default: the model's).")
+        float | None, Option("--cd", help="Damper coefficient C_d (default: the model's).")
     ] = None,
     duration: Annotated[
-        float, typer.Option("--duration", help="Simulated time of the history, s.")
+        float, Option("--duration", help="Simulated time of the history, s.")
     ] = 5.0,
     output: Annotated[
         Path | None,
-        typer.Option("-o", "--output", help="History table (.parquet or .csv): t and every state."),
+        Option("-o", "--output", help="History table (.parquet or .csv): t and every state."),
     ] = None,
     plot: Annotated[
         Path | None,
-        typer.Option("--plot", help="Picture of the states and a phase portrait (.png/.svg/.pdf)."),
+        Option("--plot", help="Picture of the states and a phase portrait (.png/.svg/.pdf)."),
     ] = None,
     as_json: Annotated[
-        bool, typer.Option("--json", help="Print one JSON object to stdout instead of text.")
+        bool, Option("--json", help="Print one JSON object to stdout instead of text.")
     ] = False,
     debug: DebugOpt = False,
 ) -> None:
@@ -882,23 +1095,21 @@ def simulate(
                 f"  amplitude of {s}: {with_unit(f'{a:.6g}', units.of_state(s), 'space')}"
                 for s, a in zip(model.states, settled.amplitude[0], strict=True)
             ]
-        typer.echo("\n".join(lines))
+        _echo("\n".join(lines))
     # messages, as every other command's, on stderr
     if out is not None:
-        typer.echo(f"wrote {len(t)} samples of {duration:g} s to {out[0]}", err=True)
+        _echo(f"wrote {len(t)} samples of {duration:g} s to {out[0]}", err=True)
     if plot is not None:
-        typer.echo(f"wrote {plot}", err=True)
+        _echo(f"wrote {plot}", err=True)
 
 
-@app.command("init")
+@command("init")
 def init(
-    kind: Annotated[
-        str, typer.Argument(help="nose-gear or state-space.", show_default=True)
-    ] = "nose-gear",
+    kind: Annotated[str, Argument(help="nose-gear or state-space.")] = "nose-gear",
     output: Annotated[
-        Path, typer.Option("-o", "--output", help="Where to write the starter config.")
+        Path, Option("-o", "--output", help="Where to write the starter config.")
     ] = Path("gear.toml"),
-    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing file.")] = False,
+    force: Annotated[bool, Option("--force", help="Overwrite an existing file.")] = False,
     debug: DebugOpt = False,
 ) -> None:
     """Write a commented starter config (the paper's example) that `shimmy sweep` runs as is."""
@@ -934,16 +1145,14 @@ def init(
         return output
 
     written = _guarded(debug, work)
-    typer.echo(
-        f"wrote {written}; try: shimmy validate {written} && shimmy sweep {written}", err=True
-    )
+    _echo(f"wrote {written}; try: shimmy validate {written} && shimmy sweep {written}", err=True)
 
 
-@app.command("validate")
+@command("validate")
 def validate(
     config: ConfigArg,
     workers: Annotated[
-        int | None, typer.Option("--workers", min=1, help="Workers the estimate assumes.")
+        int | None, Option("--workers", min=1, help="Workers the estimate assumes.")
     ] = None,
     debug: DebugOpt = False,
 ) -> None:
@@ -1005,32 +1214,32 @@ def validate(
             f"{', '.join(plan.methods)}; estimated {estimate:.2g} s with {n_workers} worker"
             f"{'s' if n_workers > 1 else ''} (a rough guide)"
         )
-    typer.echo("\n".join(lines))
+    _echo("\n".join(lines))
 
 
-@app.command("plot")
+@command("plot")
 def plot_table(
-    table: Annotated[Path, typer.Argument(help="A table from `shimmy sweep` (.parquet or .csv).")],
+    table: Annotated[Path, Argument(help="A table from `shimmy sweep` (.parquet or .csv).")],
     output: Annotated[
-        Path, typer.Option("-o", "--output", help="Picture to write: .png, .svg or .pdf.")
+        Path, Option("-o", "--output", help="Picture to write: .png, .svg or .pdf.")
     ] = Path("amplitude.png"),
     state: Annotated[
-        str | None, typer.Option("--state", help="State to plot (default: the output state).")
+        str | None, Option("--state", help="State to plot (default: the output state).")
     ] = None,
     methods: Annotated[
-        str | None, typer.Option("--methods", help="Comma-separated methods (default: all).")
+        str | None, Option("--methods", help="Comma-separated methods (default: all).")
     ] = None,
-    degrees: Annotated[bool, typer.Option("--degrees", help="Amplitudes in degrees.")] = False,
+    degrees: Annotated[bool, Option("--degrees", help="Amplitudes in degrees.")] = False,
     x: Annotated[
-        str | None, typer.Option("--x", help="Stability charts: the parameter on the x axis.")
+        str | None, Option("--x", help="Stability charts: the parameter on the x axis.")
     ] = None,
     y: Annotated[
         str | None,
-        typer.Option("--y", help="Stability charts: a second parameter (regions over two)."),
+        Option("--y", help="Stability charts: a second parameter (regions over two)."),
     ] = None,
     crossings: Annotated[
         str,
-        typer.Option(
+        Option(
             "--crossings",
             help="Stability charts against one parameter: the crossings to draw, 'first' "
             "(crossing 0, each combination's lowest V0), 'all', or indices such as 0,1.",
@@ -1092,7 +1301,7 @@ def plot_table(
             raise
 
     written = _guarded(debug, work)
-    typer.echo(f"wrote {written}", err=True)
+    _echo(f"wrote {written}", err=True)
 
 
 def _crossings_option(text: str) -> str | list[int]:
@@ -1261,15 +1470,161 @@ def _print_crossings(report: dict[str, Any]) -> None:
     out.print(" ".join(notes[:2]), *notes[2:], sep="\n")
 
 
-def main() -> None:
-    """Run the typer app on ``sys.argv`` (the console script, :mod:`shimmy_cli.__main__`,
-    calls it for every command but ``--version``)."""
-    name = sys.argv[1] if len(sys.argv) > 1 else None
-    named = [c for c in app.registered_commands if c.name == name]
-    if named and not any(k.endswith("_COMPLETE") for k in os.environ):
-        # a command named first: typer builds that command's parser alone (~20 ms of start-up)
-        one = copy.copy(app)
-        one.registered_commands = named
-        one()
-        return
-    app()
+# --------------------------------------------------------------------------- completion
+
+_SHELLS = ("bash", "zsh", "fish")
+_BASH = """_shimmy_completion() {
+    local IFS=$'\\n'
+    COMPREPLY=( $(env COMP_WORDS="${COMP_WORDS[*]}" COMP_CWORD=$COMP_CWORD \\
+                  _SHIMMY_COMPLETE=complete_bash shimmy) )
+    return 0
+}
+complete -o default -F _shimmy_completion shimmy
+"""
+_SCRIPTS = {
+    "bash": _BASH,
+    "zsh": "autoload -Uz bashcompinit && bashcompinit\n" + _BASH,
+    "fish": """function __shimmy_complete
+    set -l words (commandline -opc) (commandline -ct)
+    env COMP_WORDS="$words" COMP_CWORD=(math (count $words) - 1) \\
+        _SHIMMY_COMPLETE=complete_fish shimmy
+end
+complete -c shimmy -a '(__shimmy_complete)'
+""",
+}
+_ROOT_OPTIONS = ("--version", "--debug", "--install-completion", "--show-completion", "--help")
+#: Values an option or argument takes, offered by completion.
+_CHOICES = {"--format": ("parquet", "csv"), "init": ("nose-gear", "state-space"),
+            "--crossings": ("first", "all")}  # fmt: skip
+
+
+def completions(words: list[str], index: int) -> list[str]:
+    """What completes word ``index`` of ``words`` (``shimmy`` first): a command, an option, or
+    an option's value; nothing where a file name goes (the shell offers files then)."""
+    current = words[index] if index < len(words) else ""
+    if index <= 1:
+        offered = [*COMMANDS, *_ROOT_OPTIONS] if current.startswith("-") else list(COMMANDS)
+        return [w for w in offered if w.startswith(current)]
+    name = words[1]
+    if name not in COMMANDS:
+        return []
+    params = parameters(COMMANDS[name])
+    previous = words[index - 1]
+    if previous in _CHOICES and not current.startswith("-"):
+        return [c for c in _CHOICES[previous] if c.startswith(current)]
+    if current.startswith("-"):
+        flags = [f for p in params if isinstance(p.spec, Option) for f in p.spec.flags]
+        return [f for f in [*flags, "--help"] if f.startswith(current)]
+    if name == "init":
+        return [c for c in _CHOICES["init"] if c.startswith(current)]
+    return []
+
+
+def _complete(shell: str) -> None:
+    words = os.environ.get("COMP_WORDS", "").split()
+    try:
+        index = int(os.environ.get("COMP_CWORD", len(words)))
+    except ValueError:
+        index = len(words)
+    _echo("\n".join(completions(words, index)))
+    del shell
+
+
+def _shell(name: str | None) -> str:
+    shell = name or Path(os.environ.get("SHELL", "bash")).name
+    if shell not in _SHELLS:
+        raise UsageError(f"completion for {shell!r}: expected one of {', '.join(_SHELLS)}")
+    return shell
+
+
+def _install_completion(shell: str) -> Path:
+    """Write the completion script and source it from the shell's start-up file."""
+    home = Path.home()
+    if shell == "fish":
+        target = home / ".config" / "fish" / "completions" / "shimmy.fish"
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(_SCRIPTS[shell], encoding="utf-8")
+        return target
+    script = home / f".shimmy-complete.{shell}"
+    script.write_text(_SCRIPTS[shell], encoding="utf-8")
+    rc = home / (".bashrc" if shell == "bash" else ".zshrc")
+    line = f"source {script}"
+    text = rc.read_text(encoding="utf-8") if rc.exists() else ""
+    if line not in text.splitlines():
+        with open(rc, "a", encoding="utf-8") as fh:
+            fh.write(("" if not text or text.endswith("\n") else "\n") + line + "\n")
+    return rc
+
+
+# --------------------------------------------------------------------------- entry point
+
+
+def _root(args: list[str]) -> tuple[str, list[str]] | None:
+    """The command and its words, after the root options; None once a root option is done."""
+    items = list(args)
+    while items and items[0].startswith("-"):
+        word = items.pop(0)
+        if word == "--version":
+            _echo(f"{PROGRAM} {__version__}")
+            return None
+        if word == "--debug":
+            _state["debug"] = True
+        elif word in ("--help", "-h"):
+            _echo(root_help())
+            return None
+        elif word in ("--show-completion", "--install-completion"):
+            shell = _shell(items.pop(0) if items and not items[0].startswith("-") else None)
+            if word == "--show-completion":
+                sys.stdout.write(_SCRIPTS[shell])
+            else:
+                _echo(f"{shell} completion installed in {_install_completion(shell)}; "
+                      "it takes effect in a new shell", err=True)  # fmt: skip
+            return None
+        else:
+            raise UsageError(f"No such option: {word}{_did_you_mean(word, list(_ROOT_OPTIONS))}")
+    if not items:
+        raise UsageError("Missing command: give one of " + ", ".join(COMMANDS))
+    name = items.pop(0)
+    if name not in COMMANDS:
+        raise UsageError(f"No such command {name!r}{_did_you_mean(name, list(COMMANDS))}")
+    return name, items
+
+
+def run(args: list[str]) -> int:
+    """Run the command line ``args`` (without the program's name); the exit code."""
+    _state["debug"] = False  # until the root's --debug says otherwise, run by run
+    try:
+        for key, value in os.environ.items():
+            if key == "_SHIMMY_COMPLETE":
+                _complete(value)
+                return 0
+        found = _root(args)
+        if found is None:
+            return 0
+        name, words = found
+        values = parse(name, words)
+        if values is None:
+            return 0
+        COMMANDS[name](**values)
+    except UsageError as exc:
+        where = f"{PROGRAM} {exc.command}" if exc.command else PROGRAM
+        _echo(f"error: {exc} (see {where} --help)", err=True)
+        return 2
+    except _Exit as exc:
+        return exc.exit_code
+    except KeyboardInterrupt:
+        _echo("error: interrupted; nothing was written", err=True)
+        return 130
+    return 0
+
+
+def main(args: list[str] | None = None) -> None:
+    """The console script's entry (:mod:`shimmy_cli.__main__` answers ``--version`` alone
+    before it): run ``args`` (default ``sys.argv[1:]``) and exit with the command's code."""
+    try:
+        code = run(sys.argv[1:] if args is None else [str(a) for a in args])
+        sys.stdout.flush()
+    except BrokenPipeError:  # the reader went away (| head): no traceback, exit 1
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        code = 1
+    sys.exit(code)

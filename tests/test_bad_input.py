@@ -12,10 +12,10 @@ import re
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
 
-from shimmy_cli.cli import app
+from shimmy_cli.cli import main as app
 from shimmy_cli.errors import ConfigError
+from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS
 
 NOSE_TOML = (CONFIGS / "nose_gear.toml").read_text(encoding="utf-8")

@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
-from shimmy_cli.cli import app
+from shimmy_cli.cli import main as app
 from shimmy_cli.models.build import load_model
 from shimmy_cli.solvers.time_domain import POLISH_PERIODS
 from shimmy_cli.studies.sweep import plan_sweep, run_sweep
+from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS
 
 LEGACY = Path(__file__).parent / "data" / "legacy_tables"

@@ -9,10 +9,10 @@ import sys
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 from shimmy_cli import __version__
-from shimmy_cli.cli import app
+from shimmy_cli.cli import main as app
+from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS
 
 runner = CliRunner()

@@ -11,13 +11,13 @@ import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from typer.testing import CliRunner
 
-from shimmy_cli.cli import app
+from shimmy_cli.cli import main as app
 from shimmy_cli.io.table import read_metadata
 from shimmy_cli.models.build import load_model
 from shimmy_cli.solvers.shooting import periodic_orbits
 from shimmy_cli.studies.diagram import one_parameter_diagram
+from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS
 from tests.test_special_points import reference_subcritical_fold
 

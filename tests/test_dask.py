@@ -11,9 +11,9 @@ import time
 
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
-from shimmy_cli.cli import app
+from shimmy_cli.cli import main as app
+from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS
 
 distributed = pytest.importorskip("distributed")

@@ -12,11 +12,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from shimmy_cli.cli import app
+from shimmy_cli.cli import main as app
 from shimmy_cli.errors import ConfigError
 from shimmy_cli.io.checkpoint import MARKER, Checkpoint
+from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS
 
 runner = CliRunner()

@@ -16,14 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from typer.testing import CliRunner
 
-from shimmy_cli.cli import app
+from shimmy_cli.cli import main as app
 from shimmy_cli.expressions import evaluate
 from shimmy_cli.io.config import parse_config
 from shimmy_cli.models.build import check_builds, load_model
 from shimmy_cli.models.nose_gear import nose_gear_model
 from shimmy_cli.models.system import ShimmyModel
+from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS, PAPER, paper_constants, paper_matrices
 
 STATES = ["theta_dot", "theta", "y"]

@@ -23,9 +23,8 @@ import pandas as pd
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
-from typer.testing import CliRunner
 
-from shimmy_cli.cli import app
+from shimmy_cli.cli import main as app
 from shimmy_cli.io.config import parse_config
 from shimmy_cli.models.build import check_builds, load_model
 from shimmy_cli.models.elements import Element
@@ -37,6 +36,7 @@ from shimmy_cli.solvers.perturbation import multiple_scales, perturbation_cycles
 from shimmy_cli.solvers.shooting import periodic_orbits
 from shimmy_cli.solvers.time_domain import integrate_to_cycle
 from shimmy_cli.studies.sweep import plan_sweep, run_sweep
+from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS, PAPER
 
 runner = CliRunner()

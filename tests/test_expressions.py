@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from typer.testing import CliRunner
 
-from shimmy_cli.cli import app
+from shimmy_cli.cli import main as app
 from shimmy_cli.expressions import ExpressionError, evaluate, names_in
+from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS
 
 runner = CliRunner()

@@ -21,14 +21,14 @@ import pandas as pd
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
-from typer.testing import CliRunner
 
-from shimmy_cli.cli import app
+from shimmy_cli.cli import main as app
 from shimmy_cli.models.build import load_model
 from shimmy_cli.solvers.harmonic_balance import harmonic_balance
 from shimmy_cli.solvers.linear import critical_speeds
 from shimmy_cli.solvers.perturbation import multiple_scales, perturbation_cycles
 from shimmy_cli.solvers.shooting import periodic_orbits, shoot
+from tests.clirunner import CliRunner
 
 CONFIG = Path(__file__).resolve().parent / "data" / "five_state.toml"
 RAW = tomllib.loads(CONFIG.read_text())["model"]

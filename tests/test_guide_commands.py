@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
-from shimmy_cli.cli import app
+from shimmy_cli.cli import main as app
 from shimmy_cli.io.config import parse_config
 from shimmy_cli.io.units import VELOCITY_UNITS, velocity_column, velocity_factor
 from shimmy_cli.models.build import build_model
 from shimmy_cli.studies.sweep import plan_sweep, run_sweep
+from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS
 
 runner = CliRunner()

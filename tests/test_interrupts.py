@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
-from shimmy_cli.cli import app
+from shimmy_cli.cli import main as app
+from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS
 
 BASE = (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]
@@ -180,9 +180,7 @@ def test_ctrl_c_while_loading_exits_130(monkeypatch):
 
 
 def test_an_error_raised_while_ctrl_c_unwinds_is_still_an_interrupt():
-    import typer
-
-    from shimmy_cli.cli import _guarded
+    from shimmy_cli.cli import _Exit, _guarded
 
     def work():
         try:
@@ -190,7 +188,7 @@ def test_an_error_raised_while_ctrl_c_unwinds_is_still_an_interrupt():
         except KeyboardInterrupt:
             raise ValueError("seek of closed file") from None  # a library's failed clean-up
 
-    with pytest.raises(typer.Exit) as caught:
+    with pytest.raises(_Exit) as caught:
         _guarded(False, work)
     assert caught.value.exit_code == 130
     with pytest.raises(KeyboardInterrupt):

@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from shimmy_cli import __version__
-from shimmy_cli.cli import app
+from shimmy_cli import __version__, cli
+from shimmy_cli.cli import main as app
+from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -114,24 +114,27 @@ def test_plot_without_matplotlib_says_which_extra(tmp_path, monkeypatch):
 # --------------------------------------------------------------------------- help and completion
 
 
-def commands():
-    import typer.main
-
-    return typer.main.get_command(app).commands
-
-
-@pytest.mark.parametrize("name", sorted(commands()))
+@pytest.mark.parametrize("name", sorted(cli.COMMANDS))
 def test_help_shows_every_help_text_as_written(name):
-    r = runner.invoke(app, [name, "--help"], env={"COLUMNS": "200"}, terminal_width=200)
+    r = runner.invoke(app, [name, "--help"], env={"COLUMNS": "200"})
     assert r.exit_code == 0, r.output
     shown = " ".join(r.stdout.split())
-    command = commands()[name]
-    texts = [p.help for p in command.params if getattr(p, "help", None)]
-    texts.append(" ".join(command.help.split("\n\n")[0].split()))
+    texts = [" ".join(p.spec.help.split()) for p in cli.parameters(cli.COMMANDS[name])]
+    texts.append(" ".join(cli.COMMANDS[name].__doc__.split("\n\n")[0].split()))
     for text in texts:
-        for bracket in re.findall(r"\[[^\]]*\]", text):  # "[sweep.parameters]" is no markup
-            assert bracket in shown, (name, bracket)
-    assert "<bool>" not in shown  # a flag takes no value
+        assert text in shown, (name, text)
+    for p in cli.parameters(cli.COMMANDS[name]):
+        if p.kind is bool:  # a flag takes no value
+            assert re.search(rf"{re.escape(p.spec.flags[-1])}\s{{2,}}", r.stdout), (name, p.name)
+
+
+def test_help_lists_every_command_with_its_summary():
+    r = runner.invoke(app, ["--help"])
+    assert r.exit_code == 0, r.output
+    for name, fn in cli.COMMANDS.items():
+        first = " ".join(fn.__doc__.split()).split(". ")[0].rstrip(".")
+        assert re.search(rf"^  {name}\s", r.stdout, re.M), name
+        assert first in " ".join(r.stdout.split()), name
 
 
 def test_critical_speed_help_names_the_tables():
@@ -145,8 +148,51 @@ def test_shell_completion_is_on():
     r = runner.invoke(app, ["--help"])
     assert "--install-completion" in r.stdout and "--show-completion" in r.stdout
     env = {"_SHIMMY_COMPLETE": "complete_bash", "COMP_WORDS": "shimmy cri", "COMP_CWORD": "1"}
-    r = runner.invoke(app, [], env=env, prog_name="shimmy")
+    r = runner.invoke(app, [], env=env)
     assert r.stdout.split() == ["critical-speed"]
+
+
+@pytest.mark.parametrize(
+    ("words", "index", "expected"),
+    [
+        ("shimmy", 1, list(cli.COMMANDS)),
+        ("shimmy s", 1, ["sweep", "simulate"]),
+        ("shimmy --ver", 1, ["--version"]),
+        ("shimmy sweep gear.toml --wo", 3, ["--workers"]),
+        ("shimmy sweep gear.toml --format", 4, ["parquet", "csv"]),
+        ("shimmy sweep gear.toml --format c", 4, ["csv"]),
+        ("shimmy init s", 2, ["state-space"]),
+        ("shimmy sweep", 2, []),  # a file name: the shell offers files
+        ("shimmy plot t.csv --crossings", 4, ["first", "all"]),
+        ("shimmy nonsense --", 2, []),
+    ],
+)
+def test_completion_offers_what_the_parser_takes(words, index, expected):
+    assert cli.completions(words.split(), index) == expected
+    for word in expected:  # every option offered is one the command parses
+        if word.startswith("--") and index > 1:
+            flags = [f for p in cli.parameters(cli.COMMANDS[words.split()[1]])
+                     if isinstance(p.spec, cli.Option) for f in p.spec.flags]  # fmt: skip
+            assert word in flags
+
+
+@pytest.mark.parametrize("shell", ["bash", "zsh", "fish"])
+def test_completion_scripts_install_and_name_the_protocol(shell, tmp_path, monkeypatch):
+    monkeypatch.setenv("HOME", str(tmp_path))
+    r = runner.invoke(app, ["--show-completion", shell])
+    assert r.exit_code == 0 and "_SHIMMY_COMPLETE=complete_" in r.stdout
+    for _ in range(2):  # installing twice adds one line, not two
+        r = runner.invoke(app, ["--install-completion", shell])
+        assert r.exit_code == 0, r.stderr
+    if shell == "fish":
+        script = tmp_path / ".config/fish/completions/shimmy.fish"
+    else:
+        rc = (tmp_path / (".bashrc" if shell == "bash" else ".zshrc")).read_text()
+        assert rc.count("source ") == 1, rc
+        script = Path(rc.split("source ")[1].strip())
+    assert script.read_text() == runner.invoke(app, ["--show-completion", shell]).stdout
+    r = runner.invoke(app, ["--show-completion", "tcsh"])
+    assert r.exit_code == 2 and "expected one of bash, zsh, fish" in r.stderr
 
 
 def test_version_starts_fast():

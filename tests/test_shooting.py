@@ -178,10 +178,9 @@ def test_sweep_shooting_rows_scale_with_damper_and_match_time_domain(tmp_path):
 
 
 def test_subcritical_sweep_reports_the_fold(tmp_path):
-    from typer.testing import CliRunner
-
-    from shimmy_cli.cli import app
+    from shimmy_cli.cli import main as app
     from shimmy_cli.io.table import read_metadata
+    from tests.clirunner import CliRunner
 
     out = tmp_path / "sub.parquet"
     result = CliRunner().invoke(
@@ -199,9 +198,8 @@ def test_subcritical_sweep_reports_the_fold(tmp_path):
 def test_critical_speed_verify(config, criticality):
     import json
 
-    from typer.testing import CliRunner
-
-    from shimmy_cli.cli import app
+    from shimmy_cli.cli import main as app
+    from tests.clirunner import CliRunner
 
     result = CliRunner().invoke(
         app, ["critical-speed", str(CONFIGS / config), "--verify", "--json"]

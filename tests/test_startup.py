@@ -5,7 +5,6 @@ interpreter under ``-X importtime`` and the modules it imported are checked by n
 """
 
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -14,13 +13,13 @@ from pathlib import Path
 from shimmy_cli import __version__
 
 ROOT = Path(__file__).resolve().parents[1]
-#: Never needed by `--version`: the command line (typer, its click and pydantic adapters) and
-#: everything numerical.
+#: Never needed by `--version`: the command line and everything numerical.
 NOT_FOR_VERSION = ("typer", "pydantic", "pydantic_core", "numpy", "rich", "yaml", "shimmy_cli.cli")
 #: Never needed by `critical-speed` on a TOML config without -o.
 NOT_FOR_CRITICAL_SPEED = (
     "pandas", "scipy", "pyarrow", "numba", "matplotlib", "dask", "distributed", "yaml",
     "shimmy_cli.io.table", "shimmy_cli.io.yaml_reader", "shimmy_cli.studies.sweep", "numpy.ma",
+    "typer", "click", "pydantic", "pydantic_core", "argparse",
 )  # fmt: skip
 
 
@@ -46,16 +45,16 @@ def console_script() -> str:
     return script
 
 
-def test_version_imports_neither_typer_nor_pydantic():
+def test_version_imports_nothing_but_the_version():
     for cmd in ([sys.executable, "-m", "shimmy_cli", "--version"], [console_script(), "--version"]):
         r, names = imported(cmd)
         assert r.returncode == 0 and r.stdout == f"shimmy {__version__}\n", (cmd, r.stdout)
         assert names.isdisjoint(NOT_FOR_VERSION), (cmd, names & set(NOT_FOR_VERSION))
 
 
-def test_version_with_more_goes_to_typer():
-    """Only `shimmy --version` itself is answered early; typer answers anything more, and a
-    shell-completion request even with --version."""
+def test_version_with_more_goes_to_the_command_line():
+    """Only `shimmy --version` itself is answered early; the command line answers anything
+    more, and a shell-completion request even with --version."""
     r = subprocess.run(
         [sys.executable, "-m", "shimmy_cli", "--version", "--debug"], capture_output=True, text=True
     )
@@ -76,34 +75,26 @@ def test_critical_speed_imports_no_table_or_plotting_library():
     assert names.isdisjoint(NOT_FOR_CRITICAL_SPEED), names & set(NOT_FOR_CRITICAL_SPEED)
 
 
-def test_a_command_named_first_is_parsed_alone(monkeypatch, capsys):
-    """`shimmy critical-speed ...` builds that command's parser only: the same output and
-    exit as the whole command group's, and the group itself left whole."""
-    import typer.main
-    import typer.testing
-
+def test_a_command_reads_its_own_parameters_alone(monkeypatch, capsys):
+    """`shimmy critical-speed ...` reads that command's parameters only, and `main()` on
+    ``sys.argv`` gives the output and exit of the same arguments passed in."""
     from shimmy_cli import cli
+    from tests.clirunner import CliRunner
 
-    commands = list(cli.app.registered_commands)
     monkeypatch.chdir(ROOT)
-    built = []
-    get_command = typer.main.get_command
-    monkeypatch.setattr(typer.main, "get_command", lambda a: built.append(a) or get_command(a))
+    read = []
+    parameters = cli.parameters
+    monkeypatch.setattr(cli, "parameters", lambda fn: read.append(fn) or parameters(fn))
     for args in (["critical-speed", "configs/nose_gear.toml", "--json"], ["validate", "--bogus"]):
-        whole = typer.testing.CliRunner().invoke(cli.app, args)
+        passed = CliRunner().invoke(cli.main, args)
         monkeypatch.setattr(sys, "argv", ["shimmy", *args])
-        built.clear()
+        read.clear()
         try:
             cli.main()
             code = 0
         except SystemExit as exc:
             code = exc.code
         out = capsys.readouterr()
-        assert code == whole.exit_code, (args, out)
-        # the program's name in "(see ... --help)" is how pytest was started, in-process
-        same = [
-            re.sub(r"\(see .* --help\)", "", x).strip() for x in (out.out or out.err, whole.output)
-        ]
-        assert same[0] == same[1], args
-        assert cli.app.registered_commands == commands
-        assert [c.name for a in built for c in a.registered_commands] == args[:1]  # alone
+        assert code == passed.exit_code, (args, out)
+        assert (out.out, out.err) == (passed.stdout, passed.stderr), args
+        assert read == [cli.COMMANDS[args[0]]]  # alone

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
-from shimmy_cli.cli import app
+from shimmy_cli.cli import main as app
 from shimmy_cli.errors import ConfigError
+from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS, PAPER, paper_constants
 
 BASE = (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]

@@ -196,10 +196,9 @@ def test_parquet_and_csv_round_trip(tmp_path):
 
 
 def test_cli_sweep_writes_provenance(tmp_path):
-    from typer.testing import CliRunner
-
     from shimmy_cli import __version__
-    from shimmy_cli.cli import app
+    from shimmy_cli.cli import main as app
+    from tests.clirunner import CliRunner
 
     config = tmp_path / "gear.toml"
     config.write_text(BASE + "[sweep]\nvelocity = [150.0, 500.0]\ndamper_coefficient = [2268.0]\n")

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
-from typer.testing import CliRunner
 
-from shimmy_cli.cli import app
+from shimmy_cli.cli import main as app
+from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS
 
 NOSE_TOML = (CONFIGS / "nose_gear.toml").read_text(encoding="utf-8")

@@ -534,6 +534,11 @@ def _list_checker(item: Callable, constraints: dict[str, Any]) -> Callable:
         if not isinstance(value, list):
             errors.append(_error("list_type", loc, "Input should be a valid list", value))
             return _BAD
+        high = constraints.get("max_length")
+        if high is not None and len(value) > high:  # refused before its items, as pydantic does
+            errors.append(_error("too_long", loc, _length_problem(len(value), constraints, "List"),
+                                 value))  # fmt: skip
+            return _BAD
         count = len(errors)
         out = [item(v, (*loc, i), errors) for i, v in enumerate(value)]
         if len(errors) > count:

@@ -1,0 +1,205 @@
+"""The config's validation (shimmy_cli.io.schema) against pydantic's strict mode, the oracle
+whose rules and messages it keeps: the same values accepted, the same values returned, the
+same errors (type, location, message) for everything else."""
+
+from __future__ import annotations
+
+import math
+import pickle
+import re
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from shimmy_cli.io import schema
+from shimmy_cli.io.config import ShimmyConfig, parse_config
+from tests.conftest import CONFIGS
+
+pydantic = pytest.importorskip("pydantic")
+
+# each field's type, written once for either library's Field
+FIELDS: dict[str, Any] = {
+    "number": lambda F: float,
+    "integer": lambda F: int,
+    "text": lambda F: str,
+    "flag": lambda F: bool,
+    "positive": lambda F: Annotated[float, F(gt=0)],
+    "velocity": lambda F: Annotated[float, F(ge=0, le=1e12)],
+    "steps": lambda F: Annotated[int, F(ge=16, le=4096, multiple_of=2)],
+    "tolerance": lambda F: Annotated[float, F(gt=0, lt=0.1)],
+    "optional": lambda F: float | None,
+    "optional_positive": lambda F: Annotated[float, F(gt=0)] | None,
+    "numbers": lambda F: list[float],
+    "pair": lambda F: Annotated[list[float], F(min_length=2, max_length=2)],
+    "entries": lambda F: list[float | str],
+    "matrix": lambda F: list[list[float | str]],
+    "table": lambda F: dict[str, float],
+    "some": lambda F: Annotated[dict[str, float], F(min_length=1)],
+    "name_or_vector": lambda F: str | list[float],
+    "state": lambda F: dict[str, float] | Literal["harmonic_balance"] | None,
+    "choice": lambda F: Literal["a", "b", "c"],
+    "choices": lambda F: list[Literal["a", "b"]],
+    "label": lambda F: Annotated[
+        str, F(min_length=1, max_length=5, pattern=r"^[^\x00-\x1f\x7f]+$")
+    ],
+    "velocities": lambda F: Annotated[list[Annotated[float, F(ge=0)]], F(min_length=1)],
+}
+
+
+def _ours(annotation: Any) -> type:
+    return type("Ours", (schema.Record,), {"__annotations__": {"x": annotation},
+                                            "__module__": __name__})  # fmt: skip
+
+
+def _theirs(annotation: Any) -> type:
+    config = pydantic.ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+    return pydantic.create_model("Theirs", __config__=config, x=(annotation, ...))
+
+
+PAIRS = {
+    key: (_ours(make(schema.Field)), _theirs(make(pydantic.Field))) for key, make in FIELDS.items()
+}
+
+scalars = st.one_of(
+    st.none(), st.booleans(), st.integers(-(10**20), 10**20), st.integers(-5, 5000),
+    st.floats(allow_nan=True, allow_infinity=True), st.sampled_from([0.0, -0.0, 1e12, 0.1, 2.0]),
+    st.text(max_size=6), st.sampled_from(["a", "b", "c", "harmonic_balance", "", "1.5", "\x01"]),
+    st.integers(-3, 3).map(np.int64), st.floats(-10, 10).map(np.float64),
+    st.floats(-10, 10, width=32).map(np.float32), st.just(10**400),
+)  # fmt: skip
+values = st.recursive(
+    scalars,
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=4),
+        st.dictionaries(st.one_of(st.text(max_size=3), st.integers(0, 3)), inner, max_size=3),
+    ),
+    max_leaves=8,
+)
+
+
+def outcome(cls: type, data: Any) -> tuple:
+    """What validating ``{"x": data}`` gives: the value (with its type) or the errors."""
+    try:
+        x = cls.model_validate({"x": data}).x
+    except (schema.ValidationError, pydantic.ValidationError) as exc:
+        return ("errors", [(e["type"], tuple(e["loc"]), e["msg"]) for e in exc.errors()])
+    return ("value", _typed(x))
+
+
+def _typed(x: Any) -> Any:
+    if isinstance(x, list):
+        return [_typed(v) for v in x]
+    if isinstance(x, dict):
+        return {k: _typed(v) for k, v in x.items()}
+    if isinstance(x, float) and math.isnan(x):
+        return ("nan",)
+    return (type(x).__name__, x)
+
+
+@pytest.mark.parametrize("key", list(FIELDS))
+@settings(max_examples=100, deadline=None)
+@given(data=values)
+def test_a_field_validates_as_pydantic_does(key, data):
+    ours, theirs = PAIRS[key]
+    assert outcome(ours, data) == outcome(theirs, data)
+
+
+@pytest.mark.parametrize("key", ["number", "steps", "pair", "matrix", "state", "label"])
+@pytest.mark.parametrize(
+    "data",
+    [True, "1", 3, 3.5, -1, 10**400, float("nan"), np.bool_(True), np.array(1.5),
+     np.array([1.5]), [1, 2, 3], [[1, "x"], [None]], {"a": 1, 2: "b"}, "harmonic_balance",
+     "toolong", "a\x01", ""],
+)  # fmt: skip
+def test_the_edge_values_validate_as_pydantic_does(key, data):
+    ours, theirs = PAIRS[key]
+    assert outcome(ours, data) == outcome(theirs, data)
+
+
+class Inner(schema.Record):
+    kind: Literal["inner"]
+    size: Annotated[float, schema.Field(gt=0)]
+    label: str | None = None
+
+
+class Other(schema.Record):
+    kind: Literal["other"]
+    count: int = 3
+
+
+class Outer(schema.Record):
+    first: float
+    inner: Inner | None = None
+    items: list[Inner] = schema.Field(default_factory=list)
+    either: Annotated[Inner | Other, schema.Field(discriminator="kind")]
+
+
+class PInner(pydantic.BaseModel):
+    model_config = pydantic.ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+    kind: Literal["inner"]
+    size: Annotated[float, pydantic.Field(gt=0)]
+    label: str | None = None
+
+
+class POther(pydantic.BaseModel):
+    model_config = pydantic.ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+    kind: Literal["other"]
+    count: int = 3
+
+
+class POuter(pydantic.BaseModel):
+    model_config = pydantic.ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+    first: float
+    inner: PInner | None = None
+    items: list[PInner] = pydantic.Field(default_factory=list)
+    either: Annotated[PInner | POther, pydantic.Field(discriminator="kind")]
+
+
+def record_outcome(cls: type, data: Any) -> tuple:
+    try:
+        return ("value", cls.model_validate(data).model_dump())
+    except (schema.ValidationError, pydantic.ValidationError) as exc:
+        # the oracle's classes are P<name>: the same names in the messages
+        msgs = [re.sub(r"instance of P(\w+)", r"instance of \1", e["msg"]) for e in exc.errors()]
+        return (
+            "errors",
+            [(e["type"], tuple(e["loc"]), m) for e, m in zip(exc.errors(), msgs, strict=True)],
+        )
+
+
+inner_like = st.fixed_dictionaries(
+    {"kind": st.sampled_from(["inner", "other", "x", 3])},
+    optional={"size": values, "label": values, "count": values, "bogus": values},
+)
+records = st.fixed_dictionaries(
+    {},
+    optional={"first": values, "inner": st.one_of(values, inner_like),
+              "items": st.lists(st.one_of(inner_like, values), max_size=3),
+              "either": st.one_of(inner_like, values), "extra": values, 7: values},
+)  # fmt: skip
+
+
+@settings(max_examples=400, deadline=None)
+@given(data=st.one_of(records, values))
+def test_nested_records_validate_as_pydantic_does(data):
+    assert record_outcome(Outer, data) == record_outcome(POuter, data)
+
+
+def test_a_record_is_frozen_equal_by_value_and_pickles():
+    config = parse_config((CONFIGS / "nose_gear.toml").read_text())
+    again = parse_config((CONFIGS / "nose_gear.toml").read_text())
+    assert config == again and config is not again
+    with pytest.raises(AttributeError, match="frozen"):
+        config.model.inertia = 1.0  # type: ignore[misc]
+    assert pickle.loads(pickle.dumps(config)) == config
+    assert set(config.model.model_fields_set) == set(config.model.model_dump(exclude_unset=True))
+    assert ShimmyConfig.model_validate(config.model_dump(mode="json")) == config
+
+
+def test_defaults_are_fresh_copies():
+    a, b = Outer.model_validate({"first": 1, "either": {"kind": "other"}}), None
+    b = Outer.model_validate({"first": 2, "either": {"kind": "other"}})
+    assert a.items == [] and a.items is not b.items
