@@ -67,10 +67,6 @@ def _empty_dict() -> dict:
     return {}
 
 
-# Strict (a string is never read as a number; ints are read as floats), unknown keys refused.
-_Strict = Record
-
-
 LAW_NAMES = (
     "quadratic_damper", "power_damper", "coulomb", "freeplay", "cubic", "saturation", "expression",
 )  # fmt: skip
@@ -87,7 +83,7 @@ LAW_PARAMETERS: dict[str, tuple[str, ...]] = {
 _OPTIONAL_LAW_PARAMETERS = {"power_damper": ("regularization",)}
 
 
-class ElementParameters(_Strict):
+class ElementParameters(Record):
     """One nonlinear element, ``d f(c . x)``: a ``[[model.elements]]`` table."""
 
     name: str = Field(description="unique; studies address its parameters as name.parameter")
@@ -152,7 +148,7 @@ _ALL_LAW_PARAMETERS = (
 )  # fmt: skip
 
 
-class FrictionParameters(_Strict):
+class FrictionParameters(Record):
     """A Coulomb friction torque F sgn(theta_dot), regularized as F tanh(theta_dot / s_reg)."""
 
     force: Positive = Field(description="F, the friction torque")
@@ -167,7 +163,7 @@ def _unique_elements(elements: list[ElementParameters], data: dict) -> list[Elem
     return elements
 
 
-class NoseGearParameters(_Strict):
+class NoseGearParameters(Record):
     """Pivoted nose gear with a stretched-string tire, Eq. (35)-(41). Any consistent units."""
 
     kind: Literal["nose-gear"]
@@ -199,7 +195,7 @@ class NoseGearParameters(_Strict):
     _elements_unique = field_validator("elements")(_unique_elements)
 
 
-class StateSpaceParameters(_Strict):
+class StateSpaceParameters(Record):
     """Generic model ``M x' + (K0 + V K1) x + C_d d sgn(x_m) x_m^2 = 0``, Eq. (2)-(3)."""
 
     kind: Literal["state-space"]
@@ -329,7 +325,7 @@ def _check_entry(entry: float | str, parameters: dict[str, float], where: str) -
         raise ValueError(f"entry {where}: {exc}{hint}{known if exc.name else ''}") from None
 
 
-class CriticalSpeedSettings(_Strict):
+class CriticalSpeedSettings(Record):
     """Where ``shimmy critical-speed`` looks for stability-boundary crossings."""
 
     velocity_range: list[float] = Field(
@@ -360,7 +356,7 @@ class CriticalSpeedSettings(_Strict):
 METHODS = ("perturbation", "harmonic_balance", "time_domain", "shooting")
 
 
-class ParameterGrid(_Strict):
+class ParameterGrid(Record):
     """Values of a grid axis: ``{start, stop, num}``, ``{start, stop, step}`` or a list."""
 
     start: float | None = Field(default=None, description="first value")
@@ -444,7 +440,7 @@ class VelocityGrid(ParameterGrid):
 UnitLabel = Annotated[str, Field(min_length=1, max_length=40, pattern=r"^[^\x00-\x1f\x7f]+$")]
 
 
-class UnitsSettings(_Strict):
+class UnitsSettings(Record):
     """The model's units, for velocity conversion and labels; shimmy never converts the model.
 
     Time is in seconds. ``states`` and ``damper_coefficient`` are labels, shown beside the
@@ -466,7 +462,7 @@ class UnitsSettings(_Strict):
     )
 
 
-class Distribution(_Strict):
+class Distribution(Record):
     """How one parameter is sampled: normal (mean, std), uniform (low, high) or lognormal
     (mean and sigma of the logarithm)."""
 
@@ -496,7 +492,7 @@ class Distribution(_Strict):
         return self
 
 
-class SampleSettings(_Strict):
+class SampleSettings(Record):
     """Monte Carlo over model parameters, reproducible by seed."""
 
     n: int = Field(ge=1, le=10_000_000, description="number of samples")
@@ -506,7 +502,7 @@ class SampleSettings(_Strict):
     )
 
 
-class SweepSettings(_Strict):
+class SweepSettings(Record):
     """The grid and methods of ``shimmy sweep``."""
 
     velocity: VelocityGrid = Field(description="{start, stop, num}, {start, stop, step} or a list")
@@ -550,7 +546,7 @@ class SweepSettings(_Strict):
         return list(dict.fromkeys(value))
 
 
-class TimeDomainOptions(_Strict):
+class TimeDomainOptions(Record):
     """Settings of the time-domain method; every one is optional."""
 
     initial_state: dict[str, float] | Literal["harmonic_balance"] | None = Field(
@@ -590,7 +586,7 @@ class TimeDomainOptions(_Strict):
         return value
 
 
-class ShootingOptions(_Strict):
+class ShootingOptions(Record):
     """Settings of the shooting method; every one is optional."""
 
     steps_per_period: int = Field(
@@ -603,7 +599,7 @@ class ShootingOptions(_Strict):
     )
 
 
-class ExecutorSettings(_Strict):
+class ExecutorSettings(Record):
     """Where the time-domain batches run: the local process pool or a Dask cluster."""
 
     kind: Literal["local", "dask"] = Field(default="local", description="local or dask")
@@ -623,7 +619,7 @@ class ExecutorSettings(_Strict):
         return self.address if self.kind == "dask" else None
 
 
-class ContinuationOptions(_Strict):
+class ContinuationOptions(Record):
     """Settings of ``shimmy continue``; every one is optional."""
 
     velocity_range: list[float] | None = Field(
@@ -654,7 +650,7 @@ class ContinuationOptions(_Strict):
 ModelParameters = Annotated[NoseGearParameters | StateSpaceParameters, Field(discriminator="kind")]
 
 
-class ShimmyConfig(_Strict):
+class ShimmyConfig(Record):
     """A whole gear configuration file."""
 
     name: str | None = Field(default=None, description="a label for the study")

@@ -8,16 +8,22 @@ float must be finite. Every problem of an input is collected as an error dict (`
 read as they always have; :class:`ValidationError` carries them all.
 
 This replaces pydantic for the config: building its 17 models and importing pydantic cost
-about 0.16 s of every command's start-up, where these classes are built in about 2 ms.
+about 0.16 s of every command's start-up; the config module with these classes loads in
+about 6 ms.
 
 Examples
 --------
+>>> from typing import Annotated
 >>> class Grid(Record):
 ...     start: float
 ...     num: Annotated[int, Field(ge=1)] = 10
 >>> Grid.model_validate({"start": 1}).start
 1.0
->>> Grid.model_validate({"start": "1", "num": 0}).errors()  # doctest: +SKIP
+>>> try:
+...     Grid.model_validate({"start": "1", "num": 0})
+... except ValidationError as exc:
+...     [e["msg"] for e in exc.errors()]
+['Input should be a valid number', 'Input should be greater than or equal to 1']
 """
 
 from __future__ import annotations
