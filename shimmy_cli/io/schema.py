@@ -526,33 +526,36 @@ def _literal_checker(choices: tuple[Any, ...]) -> Callable[[Any, tuple, list], A
     return check
 
 
-def _length_problem(count: int, constraints: dict[str, Any], what: str) -> str | None:
+def _too_many_or_few(
+    count: int, constraints: dict[str, Any], what: str, loc: tuple, value: Any, errors: list
+) -> bool:
+    """Whether ``count`` items break the bounds; if so the error is appended."""
     low, high = constraints.get("min_length"), constraints.get("max_length")
     if low is not None and count < low:
-        return f"{what} should have at least {_plural(low, 'item')} after validation, not {count}"
-    if high is not None and count > high:
-        return f"{what} should have at most {_plural(high, 'item')} after validation, not {count}"
-    return None
+        kind, bound, side = "too_short", low, "least"
+    elif high is not None and count > high:
+        kind, bound, side = "too_long", high, "most"
+    else:
+        return False
+    message = f"{what} should have at {side} {_plural(bound, 'item')} after validation, not {count}"
+    errors.append(_error(kind, loc, message, value))
+    return True
 
 
 def _list_checker(item: Callable, constraints: dict[str, Any]) -> Callable:
+    at_most = {k: v for k, v in constraints.items() if k == "max_length"}
+
     def check(value: Any, loc: tuple, errors: list) -> Any:
         if not isinstance(value, list):
             errors.append(_error("list_type", loc, "Input should be a valid list", value))
             return _BAD
-        high = constraints.get("max_length")
-        if high is not None and len(value) > high:  # refused before its items, as pydantic does
-            errors.append(_error("too_long", loc, _length_problem(len(value), constraints, "List"),
-                                 value))  # fmt: skip
+        # too long is refused before the items are looked at, as pydantic does
+        if _too_many_or_few(len(value), at_most, "List", loc, value, errors):
             return _BAD
         count = len(errors)
         out = [item(v, (*loc, i), errors) for i, v in enumerate(value)]
-        if len(errors) > count:
-            return _BAD
-        problem = _length_problem(len(out), constraints, "List")
-        if problem is not None:
-            kind = "too_short" if problem.startswith("List should have at least") else "too_long"
-            errors.append(_error(kind, loc, problem, value))
+        if len(errors) > count or _too_many_or_few(len(out), constraints, "List", loc, value,
+                                                   errors):  # fmt: skip
             return _BAD
         return out
 
@@ -571,12 +574,8 @@ def _dict_checker(item: Callable, constraints: dict[str, Any]) -> Callable:
                 errors.append(_error("string_type", (*loc, k, "[key]"),
                                      "Input should be a valid string", k))  # fmt: skip
             out[k] = item(v, (*loc, k), errors)
-        if len(errors) > count:
-            return _BAD
-        problem = _length_problem(len(out), constraints, "Dictionary")
-        if problem is not None:
-            kind = "too_short" if "at least" in problem else "too_long"
-            errors.append(_error(kind, loc, problem, value))
+        if len(errors) > count or _too_many_or_few(len(out), constraints, "Dictionary", loc,
+                                                   value, errors):  # fmt: skip
             return _BAD
         return out
 
