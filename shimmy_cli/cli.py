@@ -14,20 +14,33 @@ import os
 import signal
 import sys
 import threading
-import typing
 import warnings
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
+from shimmy_cli.command_line import (
+    COMMANDS,
+    PROGRAM,
+    Argument,
+    Option,
+    UsageError,
+    answer_completion,
+    command,
+    completion_script,
+    echo,
+    install_completion,
+    parse,
+    parse_root,
+    root_help,
+)
 from shimmy_cli.errors import ShimmyError
 from shimmy_cli.version import __version__
 
 T = TypeVar("T")
+DebugOpt = Annotated[bool, Option("--debug", help="Show tracebacks of errors.")]
+ConfigArg = Annotated[Path, Argument(help="Gear config file (.toml, .yaml or .yml).")]
 _state = {"debug": False}
-PROGRAM = "shimmy"
-SUMMARY = "Predict landing-gear wheel shimmy: critical speeds and limit-cycle amplitudes."
 
 
 class _Exit(Exception):
@@ -36,274 +49,6 @@ class _Exit(Exception):
     def __init__(self, code: int = 0) -> None:
         super().__init__(code)
         self.exit_code = code
-
-
-def _echo(message: str, err: bool = False) -> None:
-    stream = sys.stderr if err else sys.stdout
-    stream.write(f"{message}\n")
-    stream.flush()
-
-
-# --------------------------------------------------------------------------- the parser
-
-
-class Option:
-    """A command's option: its flags (``-o``, ``--output``), help text and, for an integer, the
-    least value it takes. Its type and default are the command function's parameter's."""
-
-    __slots__ = ("flags", "help", "min")
-
-    def __init__(self, *flags: str, help: str, min: int | None = None) -> None:
-        self.flags, self.help, self.min = flags, help, min
-
-
-@dataclass(frozen=True)
-class Argument:
-    """A command's positional argument and its help text."""
-
-    help: str
-
-
-@dataclass(frozen=True)
-class Parameter:
-    """One parameter of a command as the parser reads it."""
-
-    name: str
-    kind: type  # str, int, float, Path or bool (a flag)
-    default: Any
-    spec: Option | Argument
-    required: bool
-
-    @property
-    def label(self) -> str:
-        return self.spec.flags[-1] if isinstance(self.spec, Option) else self.name
-
-
-#: The commands, in the order ``shimmy --help`` lists them: name -> function.
-COMMANDS: dict[str, Callable[..., None]] = {}
-DebugOpt = Annotated[bool, Option("--debug", help="Show tracebacks of errors.")]
-ConfigArg = Annotated[Path, Argument(help="Gear config file (.toml, .yaml or .yml).")]
-
-
-def command(name: str) -> Callable[[Callable[..., None]], Callable[..., None]]:
-    """Register a command: its parameters are read from its annotations when it is run."""
-
-    def register(fn: Callable[..., None]) -> Callable[..., None]:
-        COMMANDS[name] = fn
-        return fn
-
-    return register
-
-
-def parameters(fn: Callable[..., None]) -> list[Parameter]:
-    """A command function's parameters: each one's type, default and Option or Argument."""
-    hints = typing.get_type_hints(fn, include_extras=True)
-    code = fn.__code__
-    names = code.co_varnames[: code.co_argcount]
-    given = fn.__defaults__ or ()
-    defaults = dict(zip(names[len(names) - len(given) :], given, strict=True))
-    found = []
-    for name in names:
-        annotated = hints[name]
-        base, spec = typing.get_args(annotated)[:2]
-        kinds = [t for t in (typing.get_args(base) or (base,)) if t is not type(None)]
-        required = name not in defaults
-        found.append(Parameter(name, kinds[0], defaults.get(name), spec, required))
-    return found
-
-
-class UsageError(Exception):
-    """A command line that names no command, an unknown option, a bad option value."""
-
-    def __init__(self, message: str, command: str | None = None) -> None:
-        super().__init__(message)
-        self.command = command
-
-
-def _converted(param: Parameter, text: str) -> Any:
-    flag = param.label
-    if param.kind is int:
-        try:
-            value = int(text.strip())
-        except ValueError:
-            raise UsageError(
-                f"Invalid value for '{flag}': {text!r} is not a valid integer"
-            ) from None
-        if param.spec.min is not None and value < param.spec.min:
-            raise UsageError(
-                f"Invalid value for '{flag}': Input should be greater than or equal to "
-                f"{param.spec.min}, got {value}"
-            )
-        return value
-    if param.kind is float:
-        try:
-            return float(text)
-        except ValueError:
-            raise UsageError(
-                f"Invalid value for '{flag}': {text!r} is not a valid number"
-            ) from None
-    return Path(text) if param.kind is Path else text
-
-
-def parse(name: str, args: list[str]) -> dict[str, Any] | None:
-    """The keyword arguments of command ``name`` from ``args``; None after printing its help.
-
-    Options may come before, between and after the arguments; ``--opt=value`` and
-    ``--opt value`` are the same; an option given twice keeps its last value; after ``--``
-    every word is an argument. Long options are never abbreviated.
-
-    Raises
-    ------
-    UsageError
-        An unknown option, a missing value or argument, a value of the wrong type.
-    """
-    params = parameters(COMMANDS[name])
-    flags = {f: p for p in params if isinstance(p.spec, Option) for f in p.spec.flags}
-    positional = [p for p in params if isinstance(p.spec, Argument)]
-    values: dict[str, Any] = {}
-    words: list[str] = []
-    items = list(args)
-    while items:
-        word = items.pop(0)
-        if word == "--":
-            words.extend(items)
-            break
-        if word in ("--help", "-h"):
-            _echo(command_help(name))
-            return None
-        if not word.startswith("-") or word == "-" or _is_number(word):
-            words.append(word)
-            continue
-        flag, eq, attached = word.partition("=") if word.startswith("--") else (word, "", "")
-        param = flags.get(flag)
-        if param is None:
-            hint = _did_you_mean(flag, [*flags, "--help"])
-            raise UsageError(f"No such option: {flag}{hint}", name)
-        if param.kind is bool:
-            if eq:
-                raise UsageError(f"Option '{flag}' does not take a value", name)
-            values[param.name] = True
-            continue
-        if eq:
-            text = attached
-        elif items:
-            text = items.pop(0)
-        else:
-            raise UsageError(f"Option '{flag}' requires an argument", name)
-        try:
-            values[param.name] = _converted(param, text)
-        except UsageError as exc:
-            raise UsageError(str(exc), name) from None
-    if len(words) > len(positional):
-        raise UsageError(f"Got unexpected extra argument ({words[len(positional)]})", name)
-    for param, word in zip(positional, words, strict=False):
-        values[param.name] = _converted(param, word)
-    for param in params:
-        if param.name not in values:
-            if param.required:
-                what = "option" if isinstance(param.spec, Option) else "argument"
-                raise UsageError(f"Missing {what} '{param.label}'", name)
-            values[param.name] = param.default
-    return values
-
-
-def _is_number(word: str) -> bool:
-    """``-3`` is a value (a negative number), not an option."""
-    try:
-        float(word)
-    except ValueError:
-        return False
-    return True
-
-
-def _did_you_mean(word: str, choices: list[str]) -> str:
-    import difflib
-
-    close = difflib.get_close_matches(word, choices, n=1, cutoff=0.6)
-    return f"; did you mean {close[0]!r}?" if close else ""
-
-
-def _paragraphs(text: str) -> list[str]:
-    return [" ".join(p.split()) for p in (text or "").strip().split("\n\n") if p.strip()]
-
-
-def _columns(rows: list[tuple[str, str]], width: int) -> list[str]:
-    import textwrap
-
-    left = min(max((len(a) for a, _ in rows), default=0) + 2, 30)
-    lines = []
-    for a, b in rows:
-        wrapped = textwrap.wrap(b, max(width - left - 2, 20)) or [""]
-        if len(a) + 2 > left:
-            lines.append(f"  {a}")
-            lines.extend(" " * (left + 2) + w for w in wrapped)
-        else:
-            lines.append(f"  {a.ljust(left)}{wrapped[0]}")
-            lines.extend(" " * (left + 2) + w for w in wrapped[1:])
-    return lines
-
-
-def _width() -> int:
-    import shutil
-
-    return max(min(shutil.get_terminal_size((100, 24)).columns, 120), 60)
-
-
-def command_help(name: str) -> str:
-    """``shimmy NAME --help``: usage, the command's doc, its arguments and options."""
-    import textwrap
-
-    fn = COMMANDS[name]
-    width = _width()
-    params = parameters(fn)
-    args = [p for p in params if isinstance(p.spec, Argument)]
-    usage = " ".join(p.name.upper() if p.required else f"[{p.name.upper()}]" for p in args)
-    lines = [f"Usage: {PROGRAM} {name} [OPTIONS] {usage}".rstrip(), ""]
-    for paragraph in _paragraphs(fn.__doc__ or ""):
-        lines += [*textwrap.wrap(paragraph, width - 2, initial_indent="  ",
-                                 subsequent_indent="  "), ""]  # fmt: skip
-    if args:
-        rows = [(p.name.upper(), p.spec.help + ("" if p.required else f" [default: {p.default}]"))
-                for p in args]  # fmt: skip
-        lines += ["Arguments:", *_columns(rows, width), ""]
-    rows = []
-    for p in params:
-        if isinstance(p.spec, Option):
-            value = "" if p.kind is bool else f" {_metavar(p)}"
-            shown = p.default is not None and p.kind is not bool
-            extra = f" [default: {p.default}]" if shown else (" [required]" if p.required else "")
-            if p.spec.min is not None:
-                extra += f" [>= {p.spec.min}]"
-            rows.append((", ".join(p.spec.flags) + value, p.spec.help + extra))
-    rows.append(("-h, --help", "Show this message and exit."))
-    lines += ["Options:", *_columns(rows, width)]
-    return "\n".join(lines)
-
-
-def _metavar(param: Parameter) -> str:
-    return {int: "INTEGER", float: "NUMBER", Path: "PATH"}.get(param.kind, "TEXT")
-
-
-def root_help() -> str:
-    """``shimmy --help``: the commands, each with the first sentence of its doc."""
-    width = _width()
-    rows = [
-        ("--version", "Print the version."),
-        ("--debug", "Show tracebacks of errors."),
-        ("--install-completion [SHELL]", "Install completion for bash, zsh or fish (default: "
-         "the current shell)."),
-        ("--show-completion [SHELL]", "Show the completion script, to copy it or customize the "
-         "installation."),
-        ("-h, --help", "Show this message and exit."),
-    ]  # fmt: skip
-    commands = []
-    for name, fn in COMMANDS.items():
-        first = _paragraphs(fn.__doc__ or "")[0] if fn.__doc__ else ""
-        commands.append((name, first.split(". ")[0].rstrip(".") + "."))
-    return "\n".join(
-        [f"Usage: {PROGRAM} [OPTIONS] COMMAND [ARGS]...", "", f"  {SUMMARY}", "",
-         "Options:", *_columns(rows, width), "", "Commands:", *_columns(commands, width)]
-    )  # fmt: skip
 
 
 def _finite(value: Any) -> Any:
@@ -318,7 +63,7 @@ def _finite(value: Any) -> Any:
 
 
 def _fail(message: str, code: int) -> _Exit:
-    _echo(f"error: {message}", err=True)
+    echo(f"error: {message}", err=True)
     return _Exit(code)
 
 
@@ -434,7 +179,7 @@ def critical_speed(
     else:
         _print_chart(chart, sets, units)
     if target is not None:
-        _echo(f"wrote {len(chart)} rows to {target[0]}", err=True)
+        echo(f"wrote {len(chart)} rows to {target[0]}", err=True)
 
 
 def _table_units(cfg: Any, columns: Any) -> dict[str, Any] | None:
@@ -564,7 +309,7 @@ def sweep(
     )
     reused = len(list(partial.rglob("batch_*.npz"))) if partial is not None and resume else 0
     if reused and not quiet:
-        _echo(f"resuming: {reused} finished batches in {partial}", err=True)
+        echo(f"resuming: {reused} finished batches in {partial}", err=True)
     start = time.perf_counter()
     with _signals_stop_the_run():  # until the table is written, SIGTERM is Ctrl-C
         try:
@@ -594,7 +339,7 @@ def sweep(
             args = shlex.join(
                 sys.argv[1:] if "--resume" in sys.argv else [*sys.argv[1:], "--resume"]
             )
-            _echo(
+            echo(
                 f"interrupted ({name}): {kept}nothing was written to {out}. Resume with: shimmy {args}",
                 err=True,
             )
@@ -631,7 +376,7 @@ def sweep(
             if sets
             else ""
         )
-        _echo(
+        echo(
             f"swept {plan.velocities.size} velocities x {plan.damper_coefficients.size} C_d"
             f"{study} = {plan.n_points * len(models)} points with {', '.join(plan.methods)} "
             f"({plan.n_points * len(models) * len(plan.methods)} runs) in {wall:.2f} s "
@@ -642,7 +387,7 @@ def sweep(
             err=True,
         )
     if strict and failed:
-        _echo(f"--strict: {failed} rows are not_converged or diverged", err=True)
+        echo(f"--strict: {failed} rows are not_converged or diverged", err=True)
         raise _Exit(1)
 
 
@@ -686,7 +431,7 @@ def _diagram_written(
         frame, special, used = _guarded(debug, run, interrupts=False)
     except KeyboardInterrupt as exc:
         code, name = _signal_code(exc)
-        _echo(f"interrupted ({name}): nothing was written to {out}", err=True)
+        echo(f"interrupted ({name}): nothing was written to {out}", err=True)
         raise _Exit(code) from None
     wall = time.perf_counter() - start
 
@@ -758,7 +503,7 @@ def _written_whole(
             if finished
             else f"nothing was written to {out}"
         )
-        _echo(f"interrupted ({name}) while writing the table; {done}", err=True)
+        echo(f"interrupted ({name}) while writing the table; {done}", err=True)
         raise _Exit(code) from None
     return finished[0]
 
@@ -859,7 +604,7 @@ class _ProgressReporter:
             if done == total or now - self.last_line >= 5.0:
                 self.last_line = now
                 rate = done / max(now - self.started, 1e-9)
-                _echo(
+                echo(
                     f"progress: {done}/{total} runs ({self.points} points x {self.methods} "
                     f"methods; {rate:.0f} runs/s)",
                     err=True,
@@ -945,7 +690,7 @@ def continue_branches(
         for _, r in failed.iterrows():
             lines.append(f"  branch {r['branch']} stops at V = {r['V']:.6g}{unit}: {r['reason']}")
         lines.append(f"wrote {len(frame)} rows to {written}")
-        _echo("\n".join(lines), err=True)
+        echo("\n".join(lines), err=True)
 
 
 @command("simulate")
@@ -1095,12 +840,12 @@ def simulate(
                 f"  amplitude of {s}: {with_unit(f'{a:.6g}', units.of_state(s), 'space')}"
                 for s, a in zip(model.states, settled.amplitude[0], strict=True)
             ]
-        _echo("\n".join(lines))
+        echo("\n".join(lines))
     # messages, as every other command's, on stderr
     if out is not None:
-        _echo(f"wrote {len(t)} samples of {duration:g} s to {out[0]}", err=True)
+        echo(f"wrote {len(t)} samples of {duration:g} s to {out[0]}", err=True)
     if plot is not None:
-        _echo(f"wrote {plot}", err=True)
+        echo(f"wrote {plot}", err=True)
 
 
 @command("init")
@@ -1145,7 +890,7 @@ def init(
         return output
 
     written = _guarded(debug, work)
-    _echo(f"wrote {written}; try: shimmy validate {written} && shimmy sweep {written}", err=True)
+    echo(f"wrote {written}; try: shimmy validate {written} && shimmy sweep {written}", err=True)
 
 
 @command("validate")
@@ -1214,7 +959,7 @@ def validate(
             f"{', '.join(plan.methods)}; estimated {estimate:.2g} s with {n_workers} worker"
             f"{'s' if n_workers > 1 else ''} (a rough guide)"
         )
-    _echo("\n".join(lines))
+    echo("\n".join(lines))
 
 
 @command("plot")
@@ -1301,7 +1046,7 @@ def plot_table(
             raise
 
     written = _guarded(debug, work)
-    _echo(f"wrote {written}", err=True)
+    echo(f"wrote {written}", err=True)
 
 
 def _crossings_option(text: str) -> str | list[int]:
@@ -1470,150 +1215,41 @@ def _print_crossings(report: dict[str, Any]) -> None:
     out.print(" ".join(notes[:2]), *notes[2:], sep="\n")
 
 
-# --------------------------------------------------------------------------- completion
-
-_SHELLS = ("bash", "zsh", "fish")
-_BASH = """_shimmy_completion() {
-    local IFS=$'\\n'
-    COMPREPLY=( $(env COMP_WORDS="${COMP_WORDS[*]}" COMP_CWORD=$COMP_CWORD \\
-                  _SHIMMY_COMPLETE=complete_bash shimmy) )
-    return 0
-}
-complete -o default -F _shimmy_completion shimmy
-"""
-_SCRIPTS = {
-    "bash": _BASH,
-    "zsh": "autoload -Uz bashcompinit && bashcompinit\n" + _BASH,
-    "fish": """function __shimmy_complete
-    set -l words (commandline -opc) (commandline -ct)
-    env COMP_WORDS="$words" COMP_CWORD=(math (count $words) - 1) \\
-        _SHIMMY_COMPLETE=complete_fish shimmy
-end
-complete -c shimmy -a '(__shimmy_complete)'
-""",
-}
-_ROOT_OPTIONS = ("--version", "--debug", "--install-completion", "--show-completion", "--help")
-#: Values an option or argument takes, offered by completion.
-_CHOICES = {"--format": ("parquet", "csv"), "init": ("nose-gear", "state-space"),
-            "--crossings": ("first", "all")}  # fmt: skip
-
-
-def completions(words: list[str], index: int) -> list[str]:
-    """What completes word ``index`` of ``words`` (``shimmy`` first): a command, an option, or
-    an option's value; nothing where a file name goes (the shell offers files then)."""
-    current = words[index] if index < len(words) else ""
-    if index <= 1:
-        offered = [*COMMANDS, *_ROOT_OPTIONS] if current.startswith("-") else list(COMMANDS)
-        return [w for w in offered if w.startswith(current)]
-    name = words[1]
-    if name not in COMMANDS:
-        return []
-    params = parameters(COMMANDS[name])
-    previous = words[index - 1]
-    if previous in _CHOICES and not current.startswith("-"):
-        return [c for c in _CHOICES[previous] if c.startswith(current)]
-    if current.startswith("-"):
-        flags = [f for p in params if isinstance(p.spec, Option) for f in p.spec.flags]
-        return [f for f in [*flags, "--help"] if f.startswith(current)]
-    if name == "init":
-        return [c for c in _CHOICES["init"] if c.startswith(current)]
-    return []
-
-
-def _complete(shell: str) -> None:
-    words = os.environ.get("COMP_WORDS", "").split()
-    try:
-        index = int(os.environ.get("COMP_CWORD", len(words)))
-    except ValueError:
-        index = len(words)
-    _echo("\n".join(completions(words, index)))
-    del shell
-
-
-def _shell(name: str | None) -> str:
-    shell = name or Path(os.environ.get("SHELL", "bash")).name
-    if shell not in _SHELLS:
-        raise UsageError(f"completion for {shell!r}: expected one of {', '.join(_SHELLS)}")
-    return shell
-
-
-def _install_completion(shell: str) -> Path:
-    """Write the completion script and source it from the shell's start-up file."""
-    home = Path.home()
-    if shell == "fish":
-        target = home / ".config" / "fish" / "completions" / "shimmy.fish"
-        target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_text(_SCRIPTS[shell], encoding="utf-8")
-        return target
-    script = home / f".shimmy-complete.{shell}"
-    script.write_text(_SCRIPTS[shell], encoding="utf-8")
-    rc = home / (".bashrc" if shell == "bash" else ".zshrc")
-    line = f"source {script}"
-    text = rc.read_text(encoding="utf-8") if rc.exists() else ""
-    if line not in text.splitlines():
-        with open(rc, "a", encoding="utf-8") as fh:
-            fh.write(("" if not text or text.endswith("\n") else "\n") + line + "\n")
-    return rc
-
-
 # --------------------------------------------------------------------------- entry point
-
-
-def _root(args: list[str]) -> tuple[str, list[str]] | None:
-    """The command and its words, after the root options; None once a root option is done."""
-    items = list(args)
-    while items and items[0].startswith("-"):
-        word = items.pop(0)
-        if word == "--version":
-            _echo(f"{PROGRAM} {__version__}")
-            return None
-        if word == "--debug":
-            _state["debug"] = True
-        elif word in ("--help", "-h"):
-            _echo(root_help())
-            return None
-        elif word in ("--show-completion", "--install-completion"):
-            shell = _shell(items.pop(0) if items and not items[0].startswith("-") else None)
-            if word == "--show-completion":
-                sys.stdout.write(_SCRIPTS[shell])
-            else:
-                _echo(f"{shell} completion installed in {_install_completion(shell)}; "
-                      "it takes effect in a new shell", err=True)  # fmt: skip
-            return None
-        else:
-            raise UsageError(f"No such option: {word}{_did_you_mean(word, list(_ROOT_OPTIONS))}")
-    if not items:
-        raise UsageError("Missing command: give one of " + ", ".join(COMMANDS))
-    name = items.pop(0)
-    if name not in COMMANDS:
-        raise UsageError(f"No such command {name!r}{_did_you_mean(name, list(COMMANDS))}")
-    return name, items
 
 
 def run(args: list[str]) -> int:
     """Run the command line ``args`` (without the program's name); the exit code."""
     _state["debug"] = False  # until the root's --debug says otherwise, run by run
     try:
-        for key, value in os.environ.items():
-            if key == "_SHIMMY_COMPLETE":
-                _complete(value)
-                return 0
-        found = _root(args)
-        if found is None:
+        if "_SHIMMY_COMPLETE" in os.environ:
+            answer_completion()
             return 0
-        name, words = found
-        values = parse(name, words)
-        if values is None:
-            return 0
-        COMMANDS[name](**values)
+        root = parse_root(args)
+        _state["debug"] = root.debug
+        if root.version:
+            echo(f"{PROGRAM} {__version__}")
+        elif root.help:
+            echo(root_help())
+        elif root.completion is not None:
+            action, shell = root.completion
+            if action == "show":
+                sys.stdout.write(completion_script(shell)[1])
+            else:
+                written = install_completion(completion_script(shell)[0])
+                echo(f"completion installed in {written}; it takes effect in a new shell", err=True)
+        else:
+            values = parse(root.command, root.words)
+            if values is not None:
+                COMMANDS[root.command](**values)
     except UsageError as exc:
         where = f"{PROGRAM} {exc.command}" if exc.command else PROGRAM
-        _echo(f"error: {exc} (see {where} --help)", err=True)
+        echo(f"error: {exc} (see {where} --help)", err=True)
         return 2
     except _Exit as exc:
         return exc.exit_code
     except KeyboardInterrupt:
-        _echo("error: interrupted; nothing was written", err=True)
+        echo("error: interrupted; nothing was written", err=True)
         return 130
     return 0
 

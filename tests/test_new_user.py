@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shimmy_cli import __version__, cli
+from shimmy_cli import __version__, command_line
 from shimmy_cli.cli import main as app
 from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS
@@ -114,16 +114,18 @@ def test_plot_without_matplotlib_says_which_extra(tmp_path, monkeypatch):
 # --------------------------------------------------------------------------- help and completion
 
 
-@pytest.mark.parametrize("name", sorted(cli.COMMANDS))
+@pytest.mark.parametrize("name", sorted(command_line.COMMANDS))
 def test_help_shows_every_help_text_as_written(name):
     r = runner.invoke(app, [name, "--help"], env={"COLUMNS": "200"})
     assert r.exit_code == 0, r.output
     shown = " ".join(r.stdout.split())
-    texts = [" ".join(p.spec.help.split()) for p in cli.parameters(cli.COMMANDS[name])]
-    texts.append(" ".join(cli.COMMANDS[name].__doc__.split("\n\n")[0].split()))
+    texts = [
+        " ".join(p.spec.help.split()) for p in command_line.parameters(command_line.COMMANDS[name])
+    ]
+    texts.append(" ".join(command_line.COMMANDS[name].__doc__.split("\n\n")[0].split()))
     for text in texts:
         assert text in shown, (name, text)
-    for p in cli.parameters(cli.COMMANDS[name]):
+    for p in command_line.parameters(command_line.COMMANDS[name]):
         if p.kind is bool:  # a flag takes no value
             assert re.search(rf"{re.escape(p.spec.flags[-1])}\s{{2,}}", r.stdout), (name, p.name)
 
@@ -131,7 +133,7 @@ def test_help_shows_every_help_text_as_written(name):
 def test_help_lists_every_command_with_its_summary():
     r = runner.invoke(app, ["--help"])
     assert r.exit_code == 0, r.output
-    for name, fn in cli.COMMANDS.items():
+    for name, fn in command_line.COMMANDS.items():
         first = " ".join(fn.__doc__.split()).split(". ")[0].rstrip(".")
         assert re.search(rf"^  {name}\s", r.stdout, re.M), name
         assert first in " ".join(r.stdout.split()), name
@@ -155,7 +157,7 @@ def test_shell_completion_is_on():
 @pytest.mark.parametrize(
     ("words", "index", "expected"),
     [
-        ("shimmy", 1, list(cli.COMMANDS)),
+        ("shimmy", 1, list(command_line.COMMANDS)),
         ("shimmy s", 1, ["sweep", "simulate"]),
         ("shimmy --ver", 1, ["--version"]),
         ("shimmy sweep gear.toml --wo", 3, ["--workers"]),
@@ -168,11 +170,11 @@ def test_shell_completion_is_on():
     ],
 )
 def test_completion_offers_what_the_parser_takes(words, index, expected):
-    assert cli.completions(words.split(), index) == expected
+    assert command_line.completions(words.split(), index) == expected
     for word in expected:  # every option offered is one the command parses
         if word.startswith("--") and index > 1:
-            flags = [f for p in cli.parameters(cli.COMMANDS[words.split()[1]])
-                     if isinstance(p.spec, cli.Option) for f in p.spec.flags]  # fmt: skip
+            flags = [f for p in command_line.parameters(command_line.COMMANDS[words.split()[1]])
+                     if isinstance(p.spec, command_line.Option) for f in p.spec.flags]  # fmt: skip
             assert word in flags
 
 

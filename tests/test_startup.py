@@ -78,13 +78,13 @@ def test_critical_speed_imports_no_table_or_plotting_library():
 def test_a_command_reads_its_own_parameters_alone(monkeypatch, capsys):
     """`shimmy critical-speed ...` reads that command's parameters only, and `main()` on
     ``sys.argv`` gives the output and exit of the same arguments passed in."""
-    from shimmy_cli import cli
+    from shimmy_cli import cli, command_line
     from tests.clirunner import CliRunner
 
     monkeypatch.chdir(ROOT)
     read = []
-    parameters = cli.parameters
-    monkeypatch.setattr(cli, "parameters", lambda fn: read.append(fn) or parameters(fn))
+    parameters = command_line.parameters
+    monkeypatch.setattr(command_line, "parameters", lambda fn: read.append(fn) or parameters(fn))
     for args in (["critical-speed", "configs/nose_gear.toml", "--json"], ["validate", "--bogus"]):
         passed = CliRunner().invoke(cli.main, args)
         monkeypatch.setattr(sys, "argv", ["shimmy", *args])
@@ -97,4 +97,4 @@ def test_a_command_reads_its_own_parameters_alone(monkeypatch, capsys):
         out = capsys.readouterr()
         assert code == passed.exit_code, (args, out)
         assert (out.out, out.err) == (passed.stdout, passed.stderr), args
-        assert read == [cli.COMMANDS[args[0]]]  # alone
+        assert read == [command_line.COMMANDS[args[0]]]  # alone
