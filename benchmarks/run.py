@@ -612,6 +612,17 @@ def case_study_time_domain(quick: bool) -> list[dict]:
     return rows
 
 
+def _near_v0_text(n: int, method: str) -> str:
+    """The near-V0 study's config (case 13): n sampled trails x 10 V in [200, 1100] in/s."""
+    base = (ROOT / "configs" / "nose_gear.toml").read_text().split("[sweep]")[0]
+    return base + (
+        "[sweep]\nvelocity = { start = 200.0, stop = 1100.0, num = 10 }\n"
+        f"methods = ['{method}']\n[sweep.samples]\nn = {n}\nseed = 1\n"
+        '[sweep.samples.parameters]\nmechanical_trail = { distribution = "normal", '
+        "mean = 3.0, std = 0.2 }\n"
+    )
+
+
 def case_near_v0(quick: bool) -> list[dict]:
     """The near-V0 study: 1,000 sampled trails x 10 V in [200, 1100] in/s (V0 195-200 in/s),
     time domain on 2 workers; the periods its slowest point took, its not_converged points,
@@ -623,14 +634,7 @@ def case_near_v0(quick: bool) -> list[dict]:
     from shimmy_cli.studies.sweep import run_study
 
     def study(n: int, method: str) -> tuple[pd.DataFrame, float]:
-        base = (ROOT / "configs" / "nose_gear.toml").read_text().split("[sweep]")[0]
-        text = base + (
-            "[sweep]\nvelocity = { start = 200.0, stop = 1100.0, num = 10 }\n"
-            f"methods = ['{method}']\n[sweep.samples]\nn = {n}\nseed = 1\n"
-            '[sweep.samples.parameters]\nmechanical_trail = { distribution = "normal", '
-            "mean = 3.0, std = 0.2 }\n"
-        )
-        cfg = parse_config(text, source="benchmark")
+        cfg = parse_config(_near_v0_text(n, method), source="benchmark")
         sets = parameter_sets(cfg)
         models = models_for(cfg, sets)
         start = time.perf_counter()
@@ -655,6 +659,48 @@ def case_near_v0(quick: bool) -> list[dict]:
     ]  # fmt: skip
 
 
+def case_validate(quick: bool) -> list[dict]:
+    """`shimmy validate`'s run-time estimate (2 workers) against the whole `shimmy sweep`
+    process it estimates (median of 3, through the console script as case 7), for every
+    bundled config and the near-V0 study."""
+    import tempfile
+
+    from shimmy_cli.models.build import load_model
+    from shimmy_cli.studies.parameters import models_for, parameter_sets
+    from shimmy_cli.studies.sweep import estimate_study_time, plan_sweep
+
+    script = Path(sys.executable).with_name("shimmy")
+    exe = [str(script)] if script.is_file() else [sys.executable, "-m", "shimmy_cli"]
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        study = Path(tmp) / "near_v0_study.toml"
+        study.write_text(_near_v0_text(100 if quick else 1000, "time_domain"))
+        configs = sorted((ROOT / "configs").glob("*.toml"))
+        for path in (configs[:2] if quick else configs) + [study]:
+            cfg, model = load_model(path)
+            if cfg.sweep is None:
+                continue
+            sets = parameter_sets(cfg, str(path))
+            models = models_for(cfg, sets, str(path)) if sets is not None else [model]
+            plans = [plan_sweep(cfg, m, source=str(path)) for m in models]
+            estimate = estimate_study_time(models, plans, 2)
+            walls = []
+            for _ in range(1 if quick else 3):
+                cmd = [*exe, "sweep", str(path), "--workers", "2", "-q", "-o",
+                       str(Path(tmp) / "table.parquet")]  # fmt: skip
+                start = time.perf_counter()
+                subprocess.run(cmd, check=True, capture_output=True)
+                walls.append(time.perf_counter() - start)
+            wall = float(np.median(walls))
+            rows.append(
+                dict(case="14 validate", method=f"{path.stem}: estimate {estimate:.2f} s",
+                     points=sum(p.n_points * len(p.methods) for p in plans), workers=2,
+                     wall_s=wall, points_per_s=None, accuracy=None, ns_per_period_point=None,
+                     peak_mb=None, estimate_s=estimate, estimate_over_measured=estimate / wall)
+            )  # fmt: skip
+    return rows
+
+
 ENGINES = ("numpy", "numba")
 
 CASES = {
@@ -672,6 +718,7 @@ CASES = {
     "flops": case_flops,
     "first_run": case_first_run,
     "near_v0": case_near_v0,
+    "validate": case_validate,
 }
 
 

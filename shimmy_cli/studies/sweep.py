@@ -375,8 +375,22 @@ def _numpy_time_domain_seconds(work: np.ndarray, processes: int, slow_laws: int 
 #: benchmarks/README.md (2 cores, 2026-12): the basis of :func:`estimate_run_time`.
 RATES = {"perturbation": 5e5, "harmonic_balance": 8e4, "time_domain": 6e3, "shooting": 2.5e4}
 #: Time-domain point-periods (at the base step) per second and process: numpy's steps and
-#: the compiled kernels; and what loading the kernels costs a process (s).
-NUMPY_PERIOD_RATE, KERNEL_PERIOD_RATE, KERNEL_LOAD_SECONDS = 3e5, 1e6, 1.5
+#: the compiled kernels; and what loading the kernels costs a process (s: benchmark case 12,
+#: the window loaded from the cache and run, 0.61 s; 0.7-0.9 s in whole `shimmy sweep`s).
+NUMPY_PERIOD_RATE, KERNEL_PERIOD_RATE, KERNEL_LOAD_SECONDS = 3e5, 1e6, 0.8
+#: A whole `shimmy sweep`'s own cost: its imports, the critical speeds and the table (s;
+#: `--methods perturbation` on the bundled configs took 0.54-0.61 s, 2026-12-18).
+SWEEP_FIXED_SECONDS = 0.55
+#: Each further combination of a study: its model, plan and rows (s; 0.4 s for the
+#: 1,000-sample near-V0 study, which took 2.4 s as a whole process).
+COMBINATION_SECONDS = 5e-4
+#: A study's crossing search per combination and grid velocity (its batched eigenvalues and
+#: bisection; s: 8.7 s for 1,000 combinations at the default 2,001 grid points).
+CROSSING_SECONDS = 4.3e-6
+#: Shooting's seeds, Newton passes and continuation per model (s; the bundled configs: 0.07 s
+#: a model over bautin's 21, 0.15 s for subcritical alone), times 8 for a steep law and
+#: KINK_REFINEMENT for a kinked one.
+SHOOTING_MODEL_SECONDS = 0.1
 
 
 def _time_domain_work(
@@ -410,38 +424,47 @@ def estimate_study_time(
     The time domain costs the cheaper of numpy's steps and the compiled kernels with their
     load, as :func:`~shimmy_cli.solvers.time_domain.compiled_kernels` chooses: its bulk at
     the rates above over the processes, and for numpy the slowest point alone (its
-    per-step cost).
+    per-step cost). The kernels' load is counted once, whether the time domain or shooting
+    (a steep law's, or more than KERNEL_BREAK_EVEN seconds of it) takes them first.
     """
-    total = 0.85  # imports, critical speeds and the table (measured on the bundled configs)
-    # each further combination of a study: its model, plan and rows (~1.2 ms, measured at
-    # 10,000 and 100,000 samples)
-    total += 1.2e-3 * (len(models) - 1)
+    total = SWEEP_FIXED_SECONDS + COMBINATION_SECONDS * (len(models) - 1)
     works = []
     slow = 0
+    shooting = 0.0
+    shooting_loads = False  # whether shooting takes the kernels (a steep law's always does)
     for model, plan in zip(models, plans, strict=True):
         batch = ElementBatch.from_model(model, 1)
-        # kinked laws take KINK_REFINEMENT times the steps, friction's shooting 8x
+        # kinked laws take KINK_REFINEMENT times the steps
         refine = KINK_REFINEMENT if batch.kinked else 1
         for method in plan.methods:
             if method == "perturbation":
                 total += plan.n_points / RATES[method]
+                if len(models) > 1:  # a study's crossings; one model's are in the fixed cost
+                    total += CROSSING_SECONDS * plan.grid_points
             elif method == "time_domain":
                 repeat = 1 if plan.damper_scaling else plan.damper_coefficients.size
                 works.append(np.repeat(refine * _time_domain_work(model, plan), repeat))
                 slow = max(slow, slow_law_count(batch))
-            elif method == "shooting":  # seeds, Newton passes and continuation: ~0.3 s at least
+            elif method == "shooting":
                 steep = 8 if batch.steep else refine
-                total += 0.3 * steep + plan.velocities.size * steep / RATES[method]
+                shooting += steep * (SHOOTING_MODEL_SECONDS + plan.velocities.size / RATES[method])
+                shooting_loads |= batch.steep
             else:  # harmonic balance; several elements take its continuation (~0.2 s)
                 total += plan.velocities.size / RATES[method]
                 total += 0.0 if model.only_swept_damper else 0.2
+    # shooting's flows take the kernels once their numpy work passes the break-even
+    shooting_loads |= shooting > KERNEL_BREAK_EVEN
+    total += shooting
+    kernels_loaded = False
     if works:
         work = np.concatenate(works)
         procs = pool_size(models[0], plans[0], workers) if len(models) == 1 else max(workers, 1)
         numpy_seconds = _numpy_time_domain_seconds(work, procs, slow)
-        kernel_seconds = KERNEL_LOAD_SECONDS + work.sum() / KERNEL_PERIOD_RATE / procs
-        total += min(numpy_seconds, kernel_seconds)
-    return total
+        kernel_seconds = work.sum() / KERNEL_PERIOD_RATE / procs
+        kernels_loaded = kernel_seconds + KERNEL_LOAD_SECONDS < numpy_seconds
+        total += kernel_seconds if kernels_loaded else numpy_seconds
+    # loaded once, for whichever method takes the kernels first
+    return total + (KERNEL_LOAD_SECONDS if kernels_loaded or shooting_loads else 0.0)
 
 
 def estimate_run_time(model: ShimmyModel, plan: SweepPlan, workers: int = 1) -> float:
