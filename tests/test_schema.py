@@ -203,3 +203,13 @@ def test_defaults_are_fresh_copies():
     a, b = Outer.model_validate({"first": 1, "either": {"kind": "other"}}), None
     b = Outer.model_validate({"first": 2, "either": {"kind": "other"}})
     assert a.items == [] and a.items is not b.items
+
+
+def test_a_copy_is_validated_and_leaves_the_original_alone():
+    config = parse_config((CONFIGS / "nose_gear.toml").read_text())
+    trail = config.model.model_copy(update={"mechanical_trail": 4.0})
+    assert trail.mechanical_trail == 4.0 and config.model.mechanical_trail == 3.0
+    assert trail.model_dump() == {**config.model.model_dump(), "mechanical_trail": 4.0}
+    with pytest.raises(schema.ValidationError) as caught:
+        config.model.model_copy(update={"inertia": -1.0})
+    assert [e["loc"] for e in caught.value.errors()] == [("inertia",)]

@@ -297,6 +297,16 @@ class Record:
         """The fields the input gave (the others hold their defaults)."""
         return self._given
 
+    def model_copy(self, *, update: dict[str, Any] | None = None) -> Record:
+        """A copy with the fields of ``update`` replaced, validated as a new input is.
+
+        Raises
+        ------
+        ValidationError
+            An updated value the record refuses (unlike pydantic's copy, which checks none).
+        """
+        return type(self).model_validate({**self.model_dump(), **(update or {})})
+
     def model_dump(
         self, *, mode: str = "python", exclude: set[str] | None = None,
         exclude_unset: bool = False,
