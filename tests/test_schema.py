@@ -4,9 +4,14 @@ same errors (type, location, message) for everything else."""
 
 from __future__ import annotations
 
+import collections
+import datetime
+import decimal
+import fractions
 import math
 import pickle
 import re
+import types
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -213,3 +218,16 @@ def test_a_copy_is_validated_and_leaves_the_original_alone():
     with pytest.raises(schema.ValidationError) as caught:
         config.model.model_copy(update={"inertia": -1.0})
     assert [e["loc"] for e in caught.value.errors()] == [("inertia",)]
+
+
+@pytest.mark.parametrize(
+    "value",
+    [1 + 2j, bytearray(b"x"), range(3), len, ..., datetime.date(2020, 1, 1), iter([1]),
+     frozenset(), object(), fractions.Fraction(1, 2), np.float64(1.0), decimal.Decimal(1),
+     collections.OrderedDict(kind="inner"), collections.Counter(),
+     types.SimpleNamespace(kind="inner"), types.SimpleNamespace(kind="x"),
+     types.SimpleNamespace()],
+)  # fmt: skip
+def test_a_tagged_union_reads_a_tag_from_what_pydantic_does(value):
+    data = {"first": 1.0, "either": value}
+    assert record_outcome(Outer, data) == record_outcome(POuter, data)

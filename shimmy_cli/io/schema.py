@@ -607,8 +607,9 @@ def _union(members: list[tuple[str, Callable]]) -> Callable:
     return check
 
 
-#: Values a tagged union cannot read a tag from (other objects are asked for an attribute).
-_NOT_OBJECTS = (int, float, bool, type(None), list, tuple, str, bytes, set, frozenset, object)
+#: Modules whose types' values a tagged union reads no tag from (pydantic asks any other
+#: object for the tag as an attribute).
+_NOT_OBJECTS = ("builtins", "datetime", "collections")
 
 
 def _tagged_union(members: tuple[Any, ...], key: str) -> Callable:
@@ -621,7 +622,7 @@ def _tagged_union(members: tuple[Any, ...], key: str) -> Callable:
     def check(value: Any, loc: tuple, errors: list) -> Any:
         if isinstance(value, tuple(by_tag.values())):
             return value
-        if type(value) in _NOT_OBJECTS:
+        if not isinstance(value, dict) and type(value).__module__ in _NOT_OBJECTS:
             errors.append(_error("model_attributes_type", loc, "Input should be a valid "
                                  "dictionary or object to extract fields from", value))  # fmt: skip
             return _BAD
