@@ -12,6 +12,7 @@ import math
 import pickle
 import re
 import types
+import typing
 from typing import Annotated, Any, Literal
 
 import numpy as np
@@ -117,7 +118,7 @@ def test_a_field_validates_as_pydantic_does(key, data):
     "data",
     [True, "1", 3, 3.5, -1, 10**400, float("nan"), np.bool_(True), np.array(1.5),
      np.array([1.5]), [1, 2, 3], [[1, "x"], [None]], {"a": 1, 2: "b"}, "harmonic_balance",
-     "toolong", "a\x01", ""],
+     "toolong", "a\x01", "", "ab\n", "\n", bytearray(b"1.5"), 1 + 2j],
 )  # fmt: skip
 def test_the_edge_values_validate_as_pydantic_does(key, data):
     ours, theirs = PAIRS[key]
@@ -205,9 +206,82 @@ def test_a_record_is_frozen_equal_by_value_and_pickles():
 
 
 def test_defaults_are_fresh_copies():
-    a, b = Outer.model_validate({"first": 1, "either": {"kind": "other"}}), None
+    a = Outer.model_validate({"first": 1, "either": {"kind": "other"}})
     b = Outer.model_validate({"first": 2, "either": {"kind": "other"}})
     assert a.items == [] and a.items is not b.items
+    # a record default holds a list: each config gets its own, and the class keeps its own
+    one, two = (parse_config((CONFIGS / "nose_gear.toml").read_text()) for _ in range(2))
+    default = ShimmyConfig.model_fields["critical_speed"].default
+    assert one.critical_speed == two.critical_speed == default
+    one.critical_speed.velocity_range.append(99.0)
+    assert two.critical_speed.velocity_range == default.velocity_range == [1.0, 10000.0]
+
+
+def test_records_hash_as_frozen_pydantic_models_do():
+    from shimmy_cli.io.config import ExecutorSettings
+
+    assert hash(ExecutorSettings()) == hash(ExecutorSettings.model_validate({}))
+    with pytest.raises(TypeError):  # a field holds a list
+        hash(parse_config((CONFIGS / "nose_gear.toml").read_text()))
+
+
+def test_a_validation_error_pickles_with_its_errors():
+    with pytest.raises(schema.ValidationError) as caught:
+        ShimmyConfig.model_validate({"model": {"kind": "nose-gear"}})
+    again = pickle.loads(pickle.dumps(caught.value))
+    assert again.errors() == caught.value.errors() and str(again) == str(caught.value)
+
+
+def test_checks_are_inherited_overridden_and_refused_as_classes_are():
+    class Base(schema.Record):
+        x: float
+
+        @schema.field_validator("x")
+        @staticmethod
+        def _small(value, data):
+            if value > 10:
+                raise ValueError("over 10")
+            return value
+
+    class Wider(Base):
+        @staticmethod  # either order of the decorators
+        @schema.field_validator("x")
+        def _small(value, data):
+            assert value <= 100, "over 100"
+            return value
+
+    class Other(schema.Record):
+        y: int = 1
+
+    class Both(Base, Other):
+        pass
+
+    assert Wider.model_validate({"x": 50}).x == 50.0  # the override, not the base's check
+    with pytest.raises(schema.ValidationError) as caught:
+        Wider.model_validate({"x": 500})
+    assert caught.value.errors()[0]["type"] == "assertion_error"
+    assert list(Both.model_fields) == ["y", "x"] and Both.model_validate({"x": 1}).y == 1
+    with pytest.raises(schema.ValidationError, match="over 10"):
+        Both.model_validate({"x": 50})
+    with pytest.raises(TypeError, match="classmethod"):
+
+        class Wrong(schema.Record):
+            x: int
+
+            @schema.field_validator("x")
+            @classmethod
+            def _check(cls, value, data):
+                return value
+
+
+def test_an_annotated_field_keeps_its_default_and_description():
+    class Grid(schema.Record):
+        num: Annotated[int, schema.Field(3, description="values", ge=1)]
+        rest: typing.ClassVar[int] = 5
+
+    assert Grid.model_validate({}).num == 3 and list(Grid.model_fields) == ["num"]
+    assert Grid.model_fields["num"].description == "values"
+    assert Grid(num=2).model_copy().model_dump(exclude_unset=True) == {"num": 2}
 
 
 def test_a_copy_is_validated_and_leaves_the_original_alone():

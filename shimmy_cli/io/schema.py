@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import inspect
 import math
 import operator
 import re
@@ -37,7 +38,7 @@ import sys
 import types
 import typing
 from collections.abc import Callable
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Self
 
 __all__ = [
     "Field",
@@ -59,13 +60,16 @@ class ValidationError(ValueError):
     """Every problem of one input, as error dicts with ``loc``, ``type``, ``msg``, ``input``."""
 
     def __init__(self, title: str, errors: list[dict[str, Any]]) -> None:
-        self._errors = errors
+        self.title, self._errors = title, errors
         lines = [f"  - {'.'.join(map(str, e['loc'])) or '(top level)'}: {e['msg']}" for e in errors]
         super().__init__(f"{len(errors)} validation error(s) for {title}\n" + "\n".join(lines))
 
     def errors(self) -> list[dict[str, Any]]:
         """The errors, in the order the fields are declared (unknown keys after them)."""
         return list(self._errors)
+
+    def __reduce__(self) -> tuple[type, tuple[str, list[dict[str, Any]]]]:
+        return type(self), (self.title, self._errors)
 
 
 class FieldInfo:
@@ -91,11 +95,12 @@ class FieldInfo:
         return self.default is _REQUIRED and self.default_factory is None
 
     def get_default(self) -> Any:
+        """A fresh default: a record or list default is copied, never shared between records."""
         if self.default_factory is not None:
             return self.default_factory()
-        return (
-            copy.deepcopy(self.default) if isinstance(self.default, list | dict) else self.default
-        )
+        if self.default is None or isinstance(self.default, bool | int | float | str):
+            return self.default
+        return copy.deepcopy(self.default)
 
     def __repr__(self) -> str:
         return f"FieldInfo(annotation={self.annotation!r}, description={self.description!r})"
@@ -142,34 +147,26 @@ class Record:
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
-        namespace = vars(sys.modules[cls.__module__])
-        own = {
-            name: value
-            for name, value in cls.__dict__.get("__annotations__", {}).items()  # noqa: RUF063
-            if not (isinstance(value, str) and value.startswith("typing.ClassVar"))
-            and not name.startswith("_")
-        }
-        fields = {name: copy.copy(f) for name, f in cls.model_fields.items()}
-        for name, text in own.items():
+        # the Record bases' fields, the most basic first; the class's own after (or in place)
+        fields: dict[str, FieldInfo] = {}
+        for base in reversed(cls.__mro__[1:]):
+            if issubclass(base, Record) and base is not Record:
+                fields.update((name, copy.copy(f)) for name, f in base.model_fields.items())
+        namespace = vars(sys.modules[cls.__module__])  # annotations name module-level types
+        for name, text in inspect.get_annotations(cls).items():
             annotation = eval(text, namespace) if isinstance(text, str) else text
-            declared = cls.__dict__.get(name, _REQUIRED)
-            field = declared if isinstance(declared, FieldInfo) else FieldInfo(declared)
-            field = copy.copy(field)
-            annotation, extra = _unannotated(annotation)
-            field.constraints = {**extra, **field.constraints}
-            field.annotation = annotation
-            fields[name] = field
-            if name in cls.__dict__:
-                delattr(cls, name)  # the default lives in model_fields, not on the class
-        before = {k: list(v) for k, v in cls._checks_before.items()}
-        after = {k: list(v) for k, v in cls._checks_after.items()}
-        record_checks = list(cls._record_checks)
-        for value in list(cls.__dict__.values()):
-            fn = value.__func__ if isinstance(value, classmethod | staticmethod) else value
-            marked = getattr(value, "__shimmy_validates__", None)
-            if marked is None:
+            if (
+                name.startswith("_")
+                or annotation is typing.ClassVar
+                or (typing.get_origin(annotation) is typing.ClassVar)
+            ):
                 continue
-            names, mode = marked
+            fields[name] = _field(cls, name, annotation)
+        checks = _checks(cls)
+        before: dict[str, list[Callable]] = {}
+        after: dict[str, list[Callable]] = {}
+        record_checks = []
+        for fn, names, mode in checks:
             if mode == "record":
                 record_checks.append(fn)
             for name in names:
@@ -195,7 +192,7 @@ class Record:
             raise ValidationError(type(self).__name__, errors)
 
     @classmethod
-    def model_validate(cls, data: Any) -> Record:
+    def model_validate(cls, data: Any) -> Self:
         """The record ``data`` describes; raises :class:`ValidationError` with every problem."""
         errors: list[dict[str, Any]] = []
         record = cls._validate(data, (), errors)
@@ -235,8 +232,8 @@ class Record:
             for fn in cls._checks_before.get(name, ()):
                 try:
                     value = fn(value, values)
-                except ValueError as exc:
-                    errors.append(_error("value_error", where, str(exc), value))
+                except (ValueError, AssertionError) as exc:
+                    errors.append(_check_error(exc, where, value))
                     failed = True
                     break
             if failed:
@@ -247,8 +244,8 @@ class Record:
             for fn in cls._checks_after.get(name, ()):
                 try:
                     value = fn(value, values)
-                except ValueError as exc:
-                    errors.append(_error("value_error", where, str(exc), data[name]))
+                except (ValueError, AssertionError) as exc:
+                    errors.append(_check_error(exc, where, data[name]))
                     failed = True
                     break
             if not failed:
@@ -266,8 +263,8 @@ class Record:
         for fn in cls._record_checks:
             try:
                 fn(record)
-            except ValueError as exc:
-                errors.append(_error("value_error", loc, str(exc), data))
+            except (ValueError, AssertionError) as exc:
+                errors.append(_check_error(exc, loc, data))
                 return
 
     def __setattr__(self, name: str, value: Any) -> None:
@@ -286,7 +283,8 @@ class Record:
     def __eq__(self, other: object) -> bool:
         return type(other) is type(self) and other.__dict__ == self.__dict__
 
-    __hash__ = None  # type: ignore[assignment]  # fields hold lists and dicts
+    def __hash__(self) -> int:  # as a frozen pydantic model's: unhashable if a field is
+        return hash((type(self), tuple(self.__dict__.items())))
 
     def __repr__(self) -> str:
         shown = ", ".join(f"{k}={v!r}" for k, v in self.__dict__.items())
@@ -297,7 +295,7 @@ class Record:
         """The fields the input gave (the others hold their defaults)."""
         return self._given
 
-    def model_copy(self, *, update: dict[str, Any] | None = None) -> Record:
+    def model_copy(self, *, update: dict[str, Any] | None = None) -> Self:
         """A copy with the fields of ``update`` replaced, validated as a new input is.
 
         Raises
@@ -305,7 +303,7 @@ class Record:
         ValidationError
             An updated value the record refuses (unlike pydantic's copy, which checks none).
         """
-        return type(self).model_validate({**self.model_dump(), **(update or {})})
+        return type(self).model_validate({**self.model_dump(exclude_unset=True), **(update or {})})
 
     def model_dump(
         self, *, mode: str = "python", exclude: set[str] | None = None,
@@ -321,6 +319,46 @@ class Record:
             for k, v in self.__dict__.items()
             if k not in skip and (not exclude_unset or k in self._given)
         }
+
+
+def _field(cls: type, name: str, annotation: Any) -> FieldInfo:
+    """Field ``name`` of ``cls``: its type without Annotated metadata, its default and
+    description from the class attribute or else from an Annotated ``Field``, its bounds
+    from both."""
+    declared = cls.__dict__.get(name, _REQUIRED)
+    field = copy.copy(declared if isinstance(declared, FieldInfo) else FieldInfo(declared))
+    annotation, meta = _unannotated(annotation)
+    for m in meta:
+        if field.is_required() and not isinstance(declared, FieldInfo):
+            field.default, field.default_factory = m.default, m.default_factory
+        field.description = field.description or m.description
+        field.constraints = {**m.constraints, **field.constraints}
+    field.annotation = annotation
+    if name in cls.__dict__:
+        delattr(cls, name)  # the default lives in model_fields, not on the class
+    return field
+
+
+def _checks(cls: type) -> list[tuple[Callable, tuple[str, ...], str]]:
+    """The checks of ``cls`` and its bases by attribute name, the most derived definition
+    winning (an attribute of the same name that is no check removes the base's)."""
+    found: dict[str, tuple[Callable, tuple[str, ...], str]] = {}
+    for klass in reversed(cls.__mro__):
+        for attr, value in vars(klass).items():
+            fn = value.__func__ if isinstance(value, classmethod | staticmethod) else value
+            marked = getattr(value, "__shimmy_validates__", None) or getattr(
+                fn, "__shimmy_validates__", None
+            )
+            if marked is None:
+                found.pop(attr, None)
+                continue
+            if isinstance(value, classmethod):
+                raise TypeError(
+                    f"{cls.__name__}.{attr}: a check is fn(value, data) or fn(record), "
+                    "a plain function or a staticmethod, not a classmethod"
+                )
+            found[attr] = (fn, *marked)
+    return list(found.values())
 
 
 def _dumped(value: Any, exclude_unset: bool) -> Any:
@@ -343,16 +381,22 @@ def _error(kind: str, loc: tuple, msg: str, value: Any, **ctx: Any) -> dict[str,
     return error
 
 
-def _unannotated(annotation: Any) -> tuple[Any, dict[str, Any]]:
-    """``Annotated[T, Field(...)]`` as T and the Field's constraints."""
+def _check_error(exc: Exception, loc: tuple, value: Any) -> dict[str, Any]:
+    if isinstance(exc, AssertionError):
+        return _error("assertion_error", loc, f"Assertion failed, {exc}", value)
+    return _error("value_error", loc, str(exc), value)
+
+
+def _unannotated(annotation: Any) -> tuple[Any, list[FieldInfo]]:
+    """``Annotated[T, Field(...)]`` as T and its Fields."""
     if typing.get_origin(annotation) is Annotated:
         inner, *metadata = typing.get_args(annotation)
-        constraints: dict[str, Any] = {}
-        for m in metadata:
-            if isinstance(m, FieldInfo):
-                constraints.update(m.constraints)
-        return inner, constraints
-    return annotation, {}
+        return inner, [m for m in metadata if isinstance(m, FieldInfo)]
+    return annotation, []
+
+
+def _constraints(fields: list[FieldInfo]) -> dict[str, Any]:
+    return {k: v for f in fields for k, v in f.constraints.items()}
 
 
 def _members(annotation: Any) -> tuple[Any, ...] | None:
@@ -408,8 +452,8 @@ def _plural(count: int, word: str) -> str:
 def _checker(annotation: Any, constraints: dict[str, Any]) -> Callable[[Any, tuple, list], Any]:
     """A function ``check(value, loc, errors)``: the value as validated, or _BAD with the
     problems appended to ``errors``."""
-    annotation, extra = _unannotated(annotation)
-    constraints = {**extra, **constraints}
+    annotation, meta = _unannotated(annotation)
+    constraints = {**_constraints(meta), **constraints}
     members = _members(annotation)
     if members is not None:
         if "discriminator" in constraints:
@@ -477,7 +521,11 @@ def _bounds(constraints: dict[str, Any]) -> list[Callable[[Any], tuple[str, str]
         tests.append(lambda v, b=c["max_length"]: None if len(v) <= b else
                      ("string_too_long", f"String should have at most {_plural(b, 'character')}"))  # fmt: skip
     if "pattern" in c:
-        pattern = re.compile(c["pattern"])
+        # an end anchor is the string's end, not before a final newline as re's $ also is
+        text = c["pattern"]
+        pattern = re.compile(
+            text[:-1] + r"\Z" if text.endswith("$") and not text.endswith("\\$") else text
+        )
         tests.append(lambda v: None if pattern.search(v) else
                      ("string_pattern_mismatch", f"String should match pattern '{c['pattern']}'"))  # fmt: skip
     return tests
@@ -486,7 +534,7 @@ def _bounds(constraints: dict[str, Any]) -> list[Callable[[Any], tuple[str, str]
 def _float(value: Any, loc: tuple, errors: list) -> Any:
     # a number is what has __float__ (numpy scalars, Decimal), except bools, text and arrays
     number = None
-    if not isinstance(value, bool | str | bytes) and getattr(value, "ndim", 0) == 0:
+    if not isinstance(value, bool | str | bytes | bytearray) and getattr(value, "ndim", 0) == 0:
         try:
             number = float(value)
         except (TypeError, ValueError, OverflowError):
