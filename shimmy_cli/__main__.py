@@ -13,7 +13,7 @@ import sys
 def main() -> None:
     """Console-script entry point: ``shimmy --version`` here, any other command in cli.main."""
     # a shell-completion request (_SHIMMY_COMPLETE=...) is the command line's, whatever the words
-    completing = any(k.endswith("_COMPLETE") for k in os.environ)
+    completing = "_SHIMMY_COMPLETE" in os.environ
     if sys.argv[1:] == ["--version"] and not completing and sys.stdout is not None:
         from shimmy_cli.version import __version__
 

@@ -1243,9 +1243,14 @@ def run(args: list[str]) -> int:
             if values is not None:
                 COMMANDS[root.command](**values)
     except UsageError as exc:
+        if exc.show_help:
+            echo(root_help(), err=True)
         where = f"{PROGRAM} {exc.command}" if exc.command else PROGRAM
         echo(f"error: {exc} (see {where} --help)", err=True)
         return 2
+    except OSError as exc:  # the completion script's files (the commands map their own)
+        echo(f"error: {exc}", err=True)
+        return 1
     except _Exit as exc:
         return exc.exit_code
     except KeyboardInterrupt:

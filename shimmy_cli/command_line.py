@@ -80,7 +80,10 @@ class Parameter:
 
     @property
     def label(self) -> str:
-        return self.spec.flags[-1] if isinstance(self.spec, Option) else self.name
+        """How messages name it: its long flag, or the argument's name."""
+        if isinstance(self.spec, Option):
+            return max(self.spec.flags, key=len)
+        return self.name
 
 
 #: The commands, in the order ``shimmy --help`` lists them: name -> function.
@@ -117,33 +120,36 @@ def parameters(fn: Callable[..., None]) -> list[Parameter]:
 class UsageError(ValueError):
     """A command line that names no command, an unknown option, a bad option value."""
 
-    def __init__(self, message: str, command: str | None = None) -> None:
+    def __init__(self, message: str, command: str | None = None, show_help: bool = False) -> None:
         super().__init__(message)
-        self.command = command
+        self.command, self.show_help = command, show_help
 
 
-def _converted(param: Parameter, text: str) -> Any:
+def _converted(param: Parameter, text: str, command: str) -> Any:
+    """``text`` as the parameter's type (an integer may be written 2.0, as before)."""
     flag = param.label
     if param.kind is int:
         try:
-            value = int(text.strip())
-        except ValueError:
-            raise UsageError(
-                f"Invalid value for '{flag}': {text!r} is not a valid integer"
-            ) from None
+            number = float(text)
+            value = int(number) if number.is_integer() else None
+        except (ValueError, OverflowError):
+            value = None
+        if value is None:
+            message = f"Invalid value for '{flag}': {text!r} is not a valid integer"
+            raise UsageError(message, command)
         if param.spec.min is not None and value < param.spec.min:
             raise UsageError(
                 f"Invalid value for '{flag}': Input should be greater than or equal to "
-                f"{param.spec.min}, got {value}"
+                f"{param.spec.min}, got {value}",
+                command,
             )
         return value
     if param.kind is float:
         try:
             return float(text)
         except ValueError:
-            raise UsageError(
-                f"Invalid value for '{flag}': {text!r} is not a valid number"
-            ) from None
+            message = f"Invalid value for '{flag}': {text!r} is not a valid number"
+            raise UsageError(message, command) from None
     return Path(text) if param.kind is Path else text
 
 
@@ -162,6 +168,10 @@ def parse(name: str, args: list[str]) -> dict[str, Any] | None:
     params = parameters(COMMANDS[name])
     flags = {f: p for p in params if isinstance(p.spec, Option) for f in p.spec.flags}
     positional = [p for p in params if isinstance(p.spec, Argument)]
+    options = args[: args.index("--")] if "--" in args else args
+    if "--help" in options or "-h" in options:  # help first, whatever else is wrong
+        echo(command_help(name))
+        return None
     values: dict[str, Any] = {}
     words: list[str] = []
     items = list(args)
@@ -170,13 +180,21 @@ def parse(name: str, args: list[str]) -> dict[str, Any] | None:
         if word == "--":
             words.extend(items)
             break
-        if word in ("--help", "-h"):
-            echo(command_help(name))
-            return None
         if not word.startswith("-") or word == "-" or _is_number(word):
             words.append(word)
             continue
-        flag, eq, attached = word.partition("=") if word.startswith("--") else (word, "", "")
+        if word.startswith("--"):
+            flag, eq, attached = word.partition("=")
+        elif len(word) > 2:  # -q -o x as -qo x, and -ox.toml as -o x.toml
+            flag, eq, attached = word[:2], "", ""
+            following = word[2:]
+            known = flags.get(flag)
+            if known is not None and known.kind is not bool:
+                eq, attached = "=", following
+            else:
+                items.insert(0, "-" + following)
+        else:
+            flag, eq, attached = word, "", ""
         param = flags.get(flag)
         if param is None:
             hint = _did_you_mean(flag, [*flags, "--help"])
@@ -192,14 +210,12 @@ def parse(name: str, args: list[str]) -> dict[str, Any] | None:
             text = items.pop(0)
         else:
             raise UsageError(f"Option '{flag}' requires an argument", name)
-        try:
-            values[param.name] = _converted(param, text)
-        except UsageError as exc:
-            raise UsageError(str(exc), name) from None
+        values[param.name] = _converted(param, text, name)
     if len(words) > len(positional):
-        raise UsageError(f"Got unexpected extra argument ({words[len(positional)]})", name)
+        extra = " ".join(words[len(positional) :])
+        raise UsageError(f"Got unexpected extra arguments ({extra})", name)
     for param, word in zip(positional, words, strict=False):
-        values[param.name] = _converted(param, word)
+        values[param.name] = _converted(param, word, name)
     for param in params:
         if param.name not in values:
             if param.required:
@@ -265,8 +281,8 @@ def command_help(name: str) -> str:
         lines += [*textwrap.wrap(paragraph, width - 2, initial_indent="  ",
                                  subsequent_indent="  "), ""]  # fmt: skip
     if args:
-        rows = [(p.name.upper(), p.spec.help + ("" if p.required else f" [default: {p.default}]"))
-                for p in args]  # fmt: skip
+        rows = [(p.name.upper(), p.spec.help + (" [required]" if p.required else
+                 f" [default: {p.default}]")) for p in args]  # fmt: skip
         lines += ["Arguments:", *_columns(rows, width), ""]
     rows = []
     for p in params:
@@ -276,7 +292,8 @@ def command_help(name: str) -> str:
             extra = f" [default: {p.default}]" if shown else (" [required]" if p.required else "")
             if p.spec.min is not None:
                 extra += f" [>= {p.spec.min}]"
-            rows.append((", ".join(p.spec.flags) + value, p.spec.help + extra))
+            shown_flags = sorted(p.spec.flags, key=len)  # -o, --output
+            rows.append((", ".join(shown_flags) + value, p.spec.help + extra))
     rows.append(("-h, --help", "Show this message and exit."))
     lines += ["Options:", *_columns(rows, width)]
     return "\n".join(lines)
@@ -321,11 +338,13 @@ complete -o default -F _shimmy_completion shimmy
 """
 _SCRIPTS = {
     "bash": _BASH,
-    "zsh": "autoload -Uz bashcompinit && bashcompinit\n" + _BASH,
+    # bashcompinit needs compinit's compdef, which a plain ~/.zshrc may not have loaded
+    "zsh": "(( $+functions[compdef] )) || { autoload -Uz compinit && compinit }\n"
+    "autoload -Uz bashcompinit && bashcompinit\n" + _BASH,
     "fish": """function __shimmy_complete
     set -l words (commandline -opc) (commandline -ct)
-    env COMP_WORDS="$words" COMP_CWORD=(math (count $words) - 1) \\
-        _SHIMMY_COMPLETE=complete_fish shimmy
+    env COMP_WORDS=(string join \\n -- $words | string collect) \\
+        COMP_CWORD=(math (count $words) - 1) _SHIMMY_COMPLETE=complete_fish shimmy
 end
 complete -c shimmy -a '(__shimmy_complete)'
 """,
@@ -340,26 +359,37 @@ def completions(words: list[str], index: int) -> list[str]:
     """What completes word ``index`` of ``words`` (``shimmy`` first): a command, an option, or
     an option's value; nothing where a file name goes (the shell offers files then)."""
     current = words[index] if index < len(words) else ""
-    if index <= 1:
+    # the command is the first word after the root options
+    at = next((i for i in range(1, min(index, len(words))) if not words[i].startswith("-")), None)
+    if at is None:
         offered = [*COMMANDS, *ROOT_OPTIONS] if current.startswith("-") else list(COMMANDS)
         return [w for w in offered if w.startswith(current)]
-    name = words[1]
+    name = words[at]
     if name not in COMMANDS:
         return []
     params = parameters(COMMANDS[name])
+    takes_value = {f for p in params if isinstance(p.spec, Option) and p.kind is not bool
+                   for f in p.spec.flags}  # fmt: skip
     previous = words[index - 1]
-    if previous in _CHOICES and not current.startswith("-"):
-        return [c for c in _CHOICES[previous] if c.startswith(current)]
+    if previous in takes_value:
+        choices = _CHOICES.get(previous, ())
+        return [c for c in choices if c.startswith(current)]
     if current.startswith("-"):
         flags = [f for p in params if isinstance(p.spec, Option) for f in p.spec.flags]
         return [f for f in [*flags, "--help"] if f.startswith(current)]
-    if name == "init":
-        return [c for c in _CHOICES["init"] if c.startswith(current)]
+    # a command's own argument: init's kind, if none is given yet (the others are files)
+    given = [w for i, w in enumerate(words[at + 1 : index], at + 1)
+             if not w.startswith("-") and words[i - 1] not in takes_value]  # fmt: skip
+    if name in _CHOICES and not given:
+        return [c for c in _CHOICES[name] if c.startswith(current)]
     return []
 
 
 def answer_completion() -> None:
-    words = os.environ.get("COMP_WORDS", "").split()
+    """Print the completions the shell asks for: ``COMP_WORDS`` (the words, one a line, as
+    the scripts send them; or separated by spaces) and ``COMP_CWORD`` (the word's index)."""
+    text = os.environ.get("COMP_WORDS", "")
+    words = text.split("\n") if "\n" in text else text.split()
     try:
         index = int(os.environ.get("COMP_CWORD", len(words)))
     except ValueError:
@@ -418,7 +448,7 @@ def parse_root(args: list[str]) -> RootRequest:
         else:
             raise UsageError(f"No such option: {word}{_did_you_mean(word, list(ROOT_OPTIONS))}")
     if not items:
-        raise UsageError("Missing command: give one of " + ", ".join(COMMANDS))
+        raise UsageError("Missing command: give one of " + ", ".join(COMMANDS), show_help=True)
     name = items.pop(0)
     if name not in COMMANDS:
         raise UsageError(f"No such command {name!r}{_did_you_mean(name, list(COMMANDS))}")

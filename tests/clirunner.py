@@ -42,7 +42,7 @@ class _Stream(io.StringIO):
 class CliRunner:
     def invoke(
         self, main: Callable[[list[str]], None], args: Iterable[Any] = (),
-        env: Mapping[str, str | None] | None = None, **_: Any,
+        env: Mapping[str, str | None] | None = None,
     ) -> Result:  # fmt: skip
         both = io.StringIO()
         out, err = _Stream(both), _Stream(both)

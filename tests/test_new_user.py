@@ -127,7 +127,7 @@ def test_help_shows_every_help_text_as_written(name):
         assert text in shown, (name, text)
     for p in command_line.parameters(command_line.COMMANDS[name]):
         if p.kind is bool:  # a flag takes no value
-            assert re.search(rf"{re.escape(p.spec.flags[-1])}\s{{2,}}", r.stdout), (name, p.name)
+            assert re.search(rf"{re.escape(p.label)}\s{{2,}}", r.stdout), (name, p.name)
 
 
 def test_help_lists_every_command_with_its_summary():
@@ -139,8 +139,33 @@ def test_help_lists_every_command_with_its_summary():
         assert first in " ".join(r.stdout.split()), name
 
 
+def test_short_options_bundle_and_take_attached_values(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = runner.invoke(app, ["init", "-ogear.toml"])  # -o gear.toml
+    assert r.exit_code == 0 and (tmp_path / "gear.toml").is_file(), r.stderr
+    r = runner.invoke(app, ["sweep", "gear.toml", "--methods", "perturbation", "-qo", "t.csv"])
+    assert r.exit_code == 0 and r.stderr == "" and (tmp_path / "t.csv").is_file(), r.stderr
+
+
+@pytest.mark.parametrize(("value", "code"), [("2", 0), ("2.0", 0), ("2.5", 2), ("two", 2)])
+def test_an_integer_option_takes_an_integral_number(value, code):
+    r = runner.invoke(app, ["validate", CONFIGS / "nose_gear.toml", "--workers", value])
+    assert r.exit_code == code, r.stderr
+    if code:
+        assert f"Invalid value for '--workers': '{value}' is not a valid integer" in r.stderr
+
+
+def test_help_comes_first_and_no_command_shows_it():
+    r = runner.invoke(app, ["validate", "missing.toml", "--workers", "0", "--help"])
+    assert r.exit_code == 0 and r.stdout.startswith("Usage: shimmy validate"), r.output
+    r = runner.invoke(app, [])
+    assert r.exit_code == 2 and r.stdout == ""
+    assert r.stderr.startswith("Usage: shimmy [OPTIONS] COMMAND")
+    assert r.stderr.rstrip().splitlines()[-1].startswith("error: Missing command")
+
+
 def test_critical_speed_help_names_the_tables():
-    r = runner.invoke(app, ["critical-speed", "--help"], terminal_width=200)
+    r = runner.invoke(app, ["critical-speed", "--help"], env={"COLUMNS": "200"})
     assert "With [sweep.parameters] or [sweep.samples]: write the stability chart" in " ".join(
         r.stdout.split()
     )
@@ -167,6 +192,10 @@ def test_shell_completion_is_on():
         ("shimmy sweep", 2, []),  # a file name: the shell offers files
         ("shimmy plot t.csv --crossings", 4, ["first", "all"]),
         ("shimmy nonsense --", 2, []),
+        ("shimmy --debug sw", 2, ["sweep"]),  # the command after the root options
+        ("shimmy init -o", 3, []),  # a file name, not a kind
+        ("shimmy init state-space", 2, ["state-space"]),
+        ("shimmy init nose-gear x", 3, []),  # the kind is given
     ],
 )
 def test_completion_offers_what_the_parser_takes(words, index, expected):
@@ -176,6 +205,19 @@ def test_completion_offers_what_the_parser_takes(words, index, expected):
             flags = [f for p in command_line.parameters(command_line.COMMANDS[words.split()[1]])
                      if isinstance(p.spec, command_line.Option) for f in p.spec.flags]  # fmt: skip
             assert word in flags
+
+
+def test_completion_reads_the_words_one_a_line_as_the_scripts_send_them():
+    # a word with a space (a quoted file name) stays one word
+    words = "\n".join(["shimmy", "sweep", "my gear.toml", "--format", ""])
+    env = {"_SHIMMY_COMPLETE": "complete_bash", "COMP_WORDS": words, "COMP_CWORD": "4"}
+    assert runner.invoke(app, [], env=env).stdout.split() == ["parquet", "csv"]
+
+
+def test_an_unwritable_home_is_one_error_line(tmp_path, monkeypatch):
+    monkeypatch.setenv("HOME", str(tmp_path / "missing"))
+    r = runner.invoke(app, ["--install-completion", "bash"])
+    assert r.exit_code == 1 and r.stderr.startswith("error: ") and r.stderr.count("\n") == 1
 
 
 @pytest.mark.parametrize("shell", ["bash", "zsh", "fish"])

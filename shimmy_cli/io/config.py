@@ -59,14 +59,6 @@ NonNegative = Annotated[float, Field(ge=0)]
 Matrix = list[list[float | str]]  # a state-space entry may be an expression of parameters
 
 
-def _empty_list() -> list:
-    return []
-
-
-def _empty_dict() -> dict:
-    return {}
-
-
 LAW_NAMES = (
     "quadratic_damper", "power_damper", "coulomb", "freeplay", "cubic", "saturation", "expression",
 )  # fmt: skip
@@ -186,7 +178,7 @@ class NoseGearParameters(Record):
         description="{ force = F, regularization = s_reg }: Coulomb torque on theta_dot",
     )
     elements: list[ElementParameters] = Field(
-        default_factory=_empty_list, description="further nonlinear elements"
+        default_factory=list, description="further nonlinear elements"
     )
     swept_damper: str | None = Field(
         default=None, description="the element whose coefficient is the sweep's C_d axis"
@@ -200,7 +192,7 @@ class StateSpaceParameters(Record):
 
     kind: Literal["state-space"]
     parameters: dict[str, float] = Field(
-        default_factory=_empty_dict, description="named scalars the matrix entries may use"
+        default_factory=dict, description="named scalars the matrix entries may use"
     )
     states: list[str] = Field(min_length=1, description="names of the state variables")
     mass: Matrix = Field(description="M, n x n, invertible")
@@ -215,7 +207,7 @@ class StateSpaceParameters(Record):
         default=None, description="state that headlines tables (default: damper_state)"
     )
     elements: list[ElementParameters] = Field(
-        default_factory=_empty_list, description="further nonlinear elements"
+        default_factory=list, description="further nonlinear elements"
     )
     swept_damper: str | None = Field(
         default=None, description="the element whose coefficient is the sweep's C_d axis"
@@ -455,7 +447,7 @@ class UnitsSettings(Record):
         default=None, description="force unit (a nose-gear C_d is then in force length s^2/rad^2)"
     )
     states: dict[str, UnitLabel] = Field(
-        default_factory=_empty_dict, description='the unit of each state, e.g. { theta = "rad" }'
+        default_factory=dict, description='the unit of each state, e.g. { theta = "rad" }'
     )
     damper_coefficient: UnitLabel | None = Field(
         default=None, description='the unit of C_d, e.g. "lbf in s^2/rad^2"'
@@ -927,7 +919,6 @@ def _describe(err: dict[str, Any], raw: Any = None) -> str:
         hint = did_you_mean(err.get("input", ""), expected)
         return f"  - {where}: {err.get('input')!r} is not one of {', '.join(expected)}{hint}"
     msg = str(err.get("msg", "invalid value"))
-    msg = msg.removeprefix("Value error, ")
     if "input" in err and kind not in {"value_error", "assertion_error"}:
         msg = f"{msg}, got {_short(err['input'])}"
     return f"  - {where}: {msg}"
