@@ -36,6 +36,7 @@ FIELDS: dict[str, Any] = {
     "velocity": lambda F: Annotated[float, F(ge=0, le=1e12)],
     "steps": lambda F: Annotated[int, F(ge=16, le=4096, multiple_of=2)],
     "tolerance": lambda F: Annotated[float, F(gt=0, lt=0.1)],
+    "wide": lambda F: Annotated[float, F(gt=1e-5, le=1e16)],  # bounds printed without exponents
     "optional": lambda F: float | None,
     "optional_positive": lambda F: Annotated[float, F(gt=0)] | None,
     "numbers": lambda F: list[float],
@@ -113,12 +114,12 @@ def test_a_field_validates_as_pydantic_does(key, data):
     assert outcome(ours, data) == outcome(theirs, data)
 
 
-@pytest.mark.parametrize("key", ["number", "steps", "pair", "matrix", "state", "label"])
+@pytest.mark.parametrize("key", ["number", "steps", "pair", "matrix", "state", "label", "wide"])
 @pytest.mark.parametrize(
     "data",
     [True, "1", 3, 3.5, -1, 10**400, float("nan"), np.bool_(True), np.array(1.5),
      np.array([1.5]), [1, 2, 3], [[1, "x"], [None]], {"a": 1, 2: "b"}, "harmonic_balance",
-     "toolong", "a\x01", "", "ab\n", "\n", bytearray(b"1.5"), 1 + 2j],
+     "toolong", "a\x01", "", "ab\n", "\n", bytearray(b"1.5"), 1 + 2j, 1e-6, 1e17, 1e16],
 )  # fmt: skip
 def test_the_edge_values_validate_as_pydantic_does(key, data):
     ours, theirs = PAIRS[key]
@@ -305,3 +306,10 @@ def test_a_copy_is_validated_and_leaves_the_original_alone():
 def test_a_tagged_union_reads_a_tag_from_what_pydantic_does(value):
     data = {"first": 1.0, "either": value}
     assert record_outcome(Outer, data) == record_outcome(POuter, data)
+
+
+def test_bounds_on_a_union_of_two_types_are_refused_not_dropped():
+    with pytest.raises(TypeError, match="give them to its members"):
+
+        class Loose(schema.Record):
+            x: Annotated[float | str, schema.Field(gt=0)]

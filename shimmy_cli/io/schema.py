@@ -111,9 +111,10 @@ def Field(
     description: str | None = None, **constraints: Any,
 ) -> Any:  # fmt: skip
     """A field's default (or ``default_factory``), ``description`` and bounds: ``gt``, ``ge``,
-    ``lt``, ``le``, ``multiple_of`` (numbers), ``min_length``, ``max_length`` (lists, dicts,
-    strings), ``pattern`` (strings), ``discriminator`` (a union of records told apart by the
-    named key)."""
+    ``lt``, ``le`` (numbers), ``multiple_of`` (integers: a float's remainder is exact),
+    ``min_length``, ``max_length`` (lists, dicts, strings), ``pattern`` (strings),
+    ``discriminator`` (a union of records told apart by the named key). A union's members are
+    tried in order, the first that accepts a value keeping it."""
     return FieldInfo(default, default_factory, description, **constraints)
 
 
@@ -439,10 +440,14 @@ def _tag(annotation: Any) -> str:
 
 
 def _number(value: float) -> str:
-    """A bound as pydantic prints it: 0, 0.1, 1000000000000."""
-    if isinstance(value, float) and value.is_integer() and abs(value) < 1e16:
-        return str(int(value))
-    return str(value)
+    """A bound as pydantic prints it: the shortest digits that read back, never an exponent
+    (0, 0.1, 0.00001, 1000000000000)."""
+    if not isinstance(value, float):
+        return str(value)
+    from decimal import Decimal
+
+    text = format(Decimal(repr(value)), "f")
+    return text.rstrip("0").rstrip(".") if "." in text else text
 
 
 def _plural(count: int, word: str) -> str:
@@ -464,6 +469,9 @@ def _checker(annotation: Any, constraints: dict[str, Any]) -> Callable[[Any, tup
                 rest[0] if len(rest) == 1 else functools.reduce(operator.or_, rest), constraints
             )
             return lambda value, loc, errors: None if value is None else inner(value, loc, errors)
+        if constraints:
+            raise TypeError(f"bounds {sorted(constraints)} on the union {annotation!r}: give "
+                            "them to its members")  # fmt: skip
         return _union([(_tag(m), _checker(m, {})) for m in members])
     origin = typing.get_origin(annotation)
     if origin is list:
