@@ -1,7 +1,7 @@
 """A catalogue of malformed, hostile and extreme inputs, each run through the real CLI.
 
 Every case writes its files into a fresh directory, runs one ``shimmy`` command there (in
-process through typer's ``CliRunner``, or as a real ``python -m shimmy_cli`` process where the
+process through ``tests/clirunner.py``, or as a real ``python -m shimmy_cli`` process where the
 process matters: FIFOs, devices, huge files, alias bombs, hangs) and checks what the README
 promises for bad input (exit 2) and runtime failures (exit 1):
 
