@@ -185,14 +185,12 @@ def parse(name: str, args: list[str]) -> dict[str, Any] | None:
             continue
         if word.startswith("--"):
             flag, eq, attached = word.partition("=")
-        elif len(word) > 2:  # -q -o x as -qo x, and -ox.toml as -o x.toml
+        elif len(word) > 2 and word[:2] in flags:  # -qo x as -q -o x, -ox.toml as -o x.toml
             flag, eq, attached = word[:2], "", ""
-            following = word[2:]
-            known = flags.get(flag)
-            if known is not None and known.kind is not bool:
-                eq, attached = "=", following
+            if flags[flag].kind is not bool:
+                eq, attached = "=", word[2:]
             else:
-                items.insert(0, "-" + following)
+                items.insert(0, "-" + word[2:])
         else:
             flag, eq, attached = word, "", ""
         param = flags.get(flag)

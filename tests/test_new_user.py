@@ -145,6 +145,8 @@ def test_short_options_bundle_and_take_attached_values(tmp_path, monkeypatch):
     assert r.exit_code == 0 and (tmp_path / "gear.toml").is_file(), r.stderr
     r = runner.invoke(app, ["sweep", "gear.toml", "--methods", "perturbation", "-qo", "t.csv"])
     assert r.exit_code == 0 and r.stderr == "" and (tmp_path / "t.csv").is_file(), r.stderr
+    r = runner.invoke(app, ["sweep", "gear.toml", "-bogus"])  # no bundle: named whole
+    assert r.exit_code == 2 and r.stderr.startswith("error: No such option: -bogus"), r.stderr
 
 
 @pytest.mark.parametrize(("value", "code"), [("2", 0), ("2.0", 0), ("2.5", 2), ("two", 2)])
