@@ -138,7 +138,11 @@ def model_validator(fn: Callable) -> Callable:
 
 
 class Record:
-    """A frozen record whose fields are validated from a mapping (see the module's doc)."""
+    """A frozen record whose fields are validated from a mapping (see the module's doc).
+
+    Its annotations are evaluated when the class is made, in its module's namespace: they
+    name module-level types defined before it (no forward references).
+    """
 
     __slots__ = ("__dict__", "_given")  # the fields live in __dict__, which fields only hold
     model_fields: typing.ClassVar[dict[str, FieldInfo]] = {}
