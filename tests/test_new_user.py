@@ -833,3 +833,56 @@ def test_api_tables_round_trip_with_their_metadata(tmp_path):
     assert shimmy.units(CONFIGS / "nose_gear.toml").states["y"] == "in"
     rest = shimmy.rest_stability(model, (1.0, 50.0))
     assert rest == [{"from": 1.0, "to": 50.0, "stability": "stable"}]  # below V0
+
+
+def _words() -> object:
+    """Words a command line is made of: every command's flags, values, junk and a missing
+    config file (so that no command gets as far as real work)."""
+    from hypothesis import strategies as st
+
+    flags = sorted({f for fn in command_line.COMMANDS.values()
+                    for p in command_line.parameters(fn) if isinstance(p.spec, command_line.Option)
+                    for f in p.spec.flags})  # fmt: skip
+    junk = ["--", "-", "-x", "--bogus", "--workers=", "-qo", "-3", "1e999", "nan", "2.0", "=",
+            "--json=1", "'", "\x00", "é", "missing.toml", "missing.yaml", "t.csv", "-h"]  # fmt: skip
+    return st.lists(st.sampled_from(flags + junk) | st.text(max_size=4), max_size=6)
+
+
+def test_any_command_line_ends_in_a_message_and_a_code(tmp_path, monkeypatch):
+    """No command line crashes the parser: help (0) or one error line (2), never a
+    traceback, for any words after any command or none (none reaching real work)."""
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    from shimmy_cli.errors import ShimmyError
+
+    work, home = tmp_path / "work", tmp_path / "home"
+    work.mkdir(), home.mkdir()
+    monkeypatch.chdir(work)
+    monkeypatch.setenv("HOME", str(home))
+    names = [*sorted(command_line.COMMANDS), "", "--debug", "bogus"]
+
+    @settings(max_examples=400, deadline=None)
+    @given(name=st.sampled_from(names), words=_words())
+    def check(name, words):
+        args = [name, *words] if name else list(words)
+        if "init" in args or "--install-completion" in args:
+            return  # they write files: their own tests cover them
+        r = runner.invoke(app, args)
+        if "--debug" in args and isinstance(r.exception, ShimmyError):
+            return  # --debug shows the error's traceback: what it is for
+        assert r.exception is None or isinstance(r.exception, SystemExit), (args, r.exception)
+        assert r.exit_code in (0, 2), (args, r.exit_code, r.stderr)
+        if r.exit_code == 2:
+            last = r.stderr.rstrip("\n").splitlines()[-1]
+            assert last.startswith("error: ") and "Traceback" not in r.stderr, (args, r.stderr)
+        assert not any(work.iterdir()), args  # nothing written
+
+    check()
+
+
+def test_a_message_writes_no_control_character_raw(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    r = runner.invoke(app, ["validate", "gear\r\x1b[2Kfake.toml"])
+    assert r.exit_code == 2
+    assert r.stderr == ("error: gear\\x0d\\x1b[2Kfake.toml: config file not found\n"), r.stderr
