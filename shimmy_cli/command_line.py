@@ -4,7 +4,8 @@ parsed into their keyword arguments, the help texts, and shell completion.
 :mod:`shimmy_cli.cli` declares each command as a function whose parameters are annotated
 with an :class:`Option` or :class:`Argument` (``Annotated[int | None, Option("--workers",
 min=1, help=...)] = None``): the parameter's type, default and help are the command line's.
-Nothing here imports beyond the standard library, so a command starts fast.
+It imports the standard library and :mod:`shimmy_cli.io.messages` alone, so a command
+starts fast.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from shimmy_cli.io.messages import did_you_mean
 
 __all__ = [
     "COMMANDS",
@@ -209,7 +212,7 @@ def parse(name: str, args: list[str]) -> dict[str, Any] | None:
             flag, eq, attached = word, "", ""
         param = flags.get(flag)
         if param is None:
-            hint = _did_you_mean(flag, [*flags, "--help"])
+            hint = did_you_mean(flag, [*flags, "--help"])
             raise UsageError(f"No such option: {flag}{hint}", name)
         if param.kind is bool:
             if eq:
@@ -244,13 +247,6 @@ def _is_number(word: str) -> bool:
     except ValueError:
         return False
     return True
-
-
-def _did_you_mean(word: str, choices: list[str]) -> str:
-    import difflib
-
-    close = difflib.get_close_matches(word, choices, n=1, cutoff=0.6)
-    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 def _paragraphs(text: str) -> list[str]:
@@ -458,12 +454,12 @@ def parse_root(args: list[str]) -> RootRequest:
             action = "show" if word == "--show-completion" else "install"
             return RootRequest(debug=debug, completion=(action, shell))
         else:
-            raise UsageError(f"No such option: {word}{_did_you_mean(word, list(ROOT_OPTIONS))}")
+            raise UsageError(f"No such option: {word}{did_you_mean(word, list(ROOT_OPTIONS))}")
     if not items:
         raise UsageError("Missing command: give one of " + ", ".join(COMMANDS), show_help=True)
     name = items.pop(0)
     if name not in COMMANDS:
-        raise UsageError(f"No such command {name!r}{_did_you_mean(name, list(COMMANDS))}")
+        raise UsageError(f"No such command {name!r}{did_you_mean(name, list(COMMANDS))}")
     return RootRequest(debug=debug, command=name, words=tuple(items))
 
 

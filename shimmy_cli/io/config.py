@@ -7,7 +7,6 @@ model) and optional tables for each command. Every problem is reported as one
 
 from __future__ import annotations
 
-import difflib
 import re
 import stat
 import tomllib
@@ -18,6 +17,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 
 from shimmy_cli.errors import ConfigError
+from shimmy_cli.io.messages import did_you_mean
 from shimmy_cli.io.messages import short as _short
 from shimmy_cli.io.schema import Field, Record, ValidationError, field_validator, model_validator
 
@@ -800,11 +800,6 @@ def _other_union_member(err: dict[str, Any]) -> bool:
     return any(isinstance(p, str) and p.startswith("literal[") for p in loc) and not isinstance(
         err.get("input"), str
     )
-
-
-def did_you_mean(word: str, choices: typing.Iterable[str]) -> str:
-    close = difflib.get_close_matches(str(word), list(choices), n=1, cutoff=0.6)
-    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 def check_methods(names: typing.Iterable[str], where: str) -> list[str]:
