@@ -43,6 +43,20 @@ ConfigArg = Annotated[Path, Argument(help="Gear config file (.toml, .yaml or .ym
 _state = {"debug": False}
 
 
+# Values completion offers, from the modules that own them; read when a command's
+# annotations are (it runs, shows its help or completes), not at start-up.
+def _formats() -> tuple[str, ...]:
+    from shimmy_cli.io.table import FORMATS
+
+    return tuple(FORMATS.values())
+
+
+def _starter_kinds() -> tuple[str, ...]:
+    from shimmy_cli.io.starter import STARTERS
+
+    return tuple(STARTERS)
+
+
 class _Exit(Exception):
     """End the command with ``code`` (its message, if any, is printed already)."""
 
@@ -228,7 +242,8 @@ def sweep(
         ),
     ] = None,
     fmt: Annotated[
-        str | None, Option("--format", help="parquet or csv (default: from the suffix).")
+        str | None,
+        Option("--format", choices=_formats(), help="parquet or csv (default: from the suffix)."),
     ] = None,
     workers: Annotated[
         int | None,
@@ -636,7 +651,8 @@ def continue_branches(
         str | None, Option("--second-range", help="low,high of the second parameter.")
     ] = None,
     fmt: Annotated[
-        str | None, Option("--format", help="parquet or csv (default: from the suffix).")
+        str | None,
+        Option("--format", choices=_formats(), help="parquet or csv (default: from the suffix)."),
     ] = None,
     quiet: Annotated[bool, Option("--quiet", "-q", help="No summary.")] = False,
     debug: DebugOpt = False,
@@ -850,7 +866,9 @@ def simulate(
 
 @command("init")
 def init(
-    kind: Annotated[str, Argument(help="nose-gear or state-space.")] = "nose-gear",
+    kind: Annotated[
+        str, Argument(help="nose-gear or state-space.", choices=_starter_kinds())
+    ] = "nose-gear",
     output: Annotated[
         Path, Option("-o", "--output", help="Where to write the starter config.")
     ] = Path("gear.toml"),
@@ -986,6 +1004,7 @@ def plot_table(
         str,
         Option(
             "--crossings",
+            choices=CROSSINGS,
             help="Stability charts against one parameter: the crossings to draw, 'first' "
             "(crossing 0, each combination's lowest V0), 'all', or indices such as 0,1.",
         ),
@@ -1049,12 +1068,16 @@ def plot_table(
     echo(f"wrote {written}", err=True)
 
 
+#: What ``plot --crossings`` takes besides crossing indices.
+CROSSINGS = ("first", "all")
+
+
 def _crossings_option(text: str) -> str | list[int]:
     """``--crossings``: first, all, or comma-separated crossing indices."""
     from shimmy_cli.errors import ConfigError
 
     text = text.strip()
-    if text in ("first", "all"):
+    if text in CROSSINGS:
         return text
     parts = [k.strip() for k in text.split(",")]
     if not all(k.isdigit() for k in parts):

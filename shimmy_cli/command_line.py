@@ -69,20 +69,24 @@ def printable(message: str) -> str:
 
 
 class Option:
-    """A command's option: its flags (``-o``, ``--output``), help text and, for an integer, the
-    least value it takes. Its type and default are the command function's parameter's."""
+    """A command's option: its flags (``-o``, ``--output``), help text, for an integer the
+    least value it takes, and the values completion offers (``choices``; the command checks
+    what it is given). Its type and default are the command function's parameter's."""
 
-    __slots__ = ("flags", "help", "min")
+    __slots__ = ("choices", "flags", "help", "min")
 
-    def __init__(self, *flags: str, help: str, min: int | None = None) -> None:
-        self.flags, self.help, self.min = flags, help, min
+    def __init__(
+        self, *flags: str, help: str, min: int | None = None, choices: tuple[str, ...] = ()
+    ) -> None:
+        self.flags, self.help, self.min, self.choices = flags, help, min, choices
 
 
 @dataclass(frozen=True)
 class Argument:
-    """A command's positional argument and its help text."""
+    """A command's positional argument, its help text and the values completion offers."""
 
     help: str
+    choices: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -358,14 +362,12 @@ complete -c shimmy -a '(__shimmy_complete)'
 """,
 }
 ROOT_OPTIONS = ("--version", "--debug", "--install-completion", "--show-completion", "--help")
-#: Values an option or argument takes, offered by completion.
-_CHOICES = {"--format": ("parquet", "csv"), "init": ("nose-gear", "state-space"),
-            "--crossings": ("first", "all")}  # fmt: skip
 
 
 def completions(words: list[str], index: int) -> list[str]:
     """What completes word ``index`` of ``words`` (``shimmy`` first): a command, an option, or
-    an option's value; nothing where a file name goes (the shell offers files then)."""
+    the ``choices`` of an option's value or an argument; nothing where a file name goes (the
+    shell offers files then)."""
     current = words[index] if index < len(words) else ""
     # the command is the first word after the root options
     at = next((i for i in range(1, min(index, len(words))) if not words[i].startswith("-")), None)
@@ -376,20 +378,20 @@ def completions(words: list[str], index: int) -> list[str]:
     if name not in COMMANDS:
         return []
     params = parameters(COMMANDS[name])
-    takes_value = {f for p in params if isinstance(p.spec, Option) and p.kind is not bool
-                   for f in p.spec.flags}  # fmt: skip
+    valued = {f: p for p in params if isinstance(p.spec, Option) and p.kind is not bool
+              for f in p.spec.flags}  # fmt: skip
     previous = words[index - 1]
-    if previous in takes_value:
-        choices = _CHOICES.get(previous, ())
-        return [c for c in choices if c.startswith(current)]
+    if previous in valued:
+        return [c for c in valued[previous].spec.choices if c.startswith(current)]
     if current.startswith("-"):
         flags = [f for p in params if isinstance(p.spec, Option) for f in p.spec.flags]
         return [f for f in [*flags, "--help"] if f.startswith(current)]
-    # a command's own argument: init's kind, if none is given yet (the others are files)
+    # the next argument's choices (the arguments given so far: words that are no option's)
     given = [w for i, w in enumerate(words[at + 1 : index], at + 1)
-             if not w.startswith("-") and words[i - 1] not in takes_value]  # fmt: skip
-    if name in _CHOICES and not given:
-        return [c for c in _CHOICES[name] if c.startswith(current)]
+             if not w.startswith("-") and words[i - 1] not in valued]  # fmt: skip
+    arguments = [p for p in params if isinstance(p.spec, Argument)]
+    if len(given) < len(arguments):
+        return [c for c in arguments[len(given)].spec.choices if c.startswith(current)]
     return []
 
 
