@@ -187,14 +187,14 @@ class Record:
 
     def __init__(self, **data: Any) -> None:
         errors: list[dict[str, Any]] = []
-        values, given = type(self)._fields_of(data, (), errors)
+        record = type(self)._validate(data, (), errors)
         if errors:
             raise ValidationError(type(self).__name__, errors)
+        self._fill(record.__dict__, record._given)
+
+    def _fill(self, values: dict[str, Any], given: frozenset[str]) -> None:
         object.__setattr__(self, "__dict__", values)
         object.__setattr__(self, "_given", given)
-        type(self)._run_record_checks(self, data, (), errors)
-        if errors:
-            raise ValidationError(type(self).__name__, errors)
 
     @classmethod
     def model_validate(cls, data: Any) -> Self:
@@ -218,8 +218,7 @@ class Record:
         if len(errors) > count:
             return _BAD
         record = object.__new__(cls)
-        object.__setattr__(record, "__dict__", values)
-        object.__setattr__(record, "_given", given)
+        record._fill(values, given)
         cls._run_record_checks(record, data, loc, errors)
         return _BAD if len(errors) > count else record
 
@@ -233,27 +232,14 @@ class Record:
                 else:
                     values[name] = field.get_default()
                 continue
-            value, where, failed = data[name], (*loc, name), False
-            for fn in cls._checks_before.get(name, ()):
-                try:
-                    value = fn(value, values)
-                except (ValueError, AssertionError) as exc:
-                    errors.append(_check_error(exc, where, value))
-                    failed = True
-                    break
-            if failed:
-                continue
-            value = field.check(value, where, errors)
-            if value is _BAD:
-                continue
-            for fn in cls._checks_after.get(name, ()):
-                try:
-                    value = fn(value, values)
-                except (ValueError, AssertionError) as exc:
-                    errors.append(_check_error(exc, where, data[name]))
-                    failed = True
-                    break
-            if not failed:
+            where = (*loc, name)
+            value = _checked(cls._checks_before.get(name, ()), data[name], values, where, errors)
+            if value is not _BAD:
+                value = field.check(value, where, errors)
+            if value is not _BAD:
+                value = _checked(cls._checks_after.get(name, ()), value, values, where, errors,
+                                 shown=data[name])  # fmt: skip
+            if value is not _BAD:
                 values[name] = value
         for key in data:
             if not isinstance(key, str):
@@ -282,8 +268,7 @@ class Record:
         return {"values": self.__dict__, "given": self._given}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        object.__setattr__(self, "__dict__", state["values"])
-        object.__setattr__(self, "_given", state["given"])
+        self._fill(state["values"], state["given"])
 
     def __eq__(self, other: object) -> bool:
         return type(other) is type(self) and other.__dict__ == self.__dict__
@@ -384,6 +369,21 @@ def _error(kind: str, loc: tuple, msg: str, value: Any, **ctx: Any) -> dict[str,
     if ctx:
         error["ctx"] = ctx
     return error
+
+
+def _checked(
+    checks: typing.Iterable[Callable], value: Any, data: dict, loc: tuple, errors: list,
+    shown: Any = _REQUIRED,
+) -> Any:  # fmt: skip
+    """``value`` through the field's ``checks`` in turn, or _BAD with the first one's error
+    appended (its input ``shown``, by default the value that check was given)."""
+    for fn in checks:
+        try:
+            value = fn(value, data)
+        except (ValueError, AssertionError) as exc:
+            errors.append(_check_error(exc, loc, value if shown is _REQUIRED else shown))
+            return _BAD
+    return value
 
 
 def _check_error(exc: Exception, loc: tuple, value: Any) -> dict[str, Any]:
