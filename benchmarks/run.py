@@ -457,12 +457,17 @@ def _auto_rows(model, n_dense: int, dense) -> list[dict]:
     ]  # fmt: skip
 
 
+def shimmy_command() -> list[str]:
+    """The installed console script beside this interpreter, or ``python -m shimmy_cli``."""
+    script = Path(sys.executable).with_name("shimmy")
+    return [str(script)] if script.is_file() else [sys.executable, "-m", "shimmy_cli"]
+
+
 def case_startup(quick: bool) -> list[dict]:
     """Whole-process wall time of two commands through the installed console script (the one
     beside this interpreter; ``python -m shimmy_cli`` without one), and of the bare
     interpreter (``python -c pass``), the yardstick, run in turn with them."""
-    script = Path(sys.executable).with_name("shimmy")
-    exe = [str(script)] if script.is_file() else [sys.executable, "-m", "shimmy_cli"]
+    exe = shimmy_command()
     config = str(ROOT / "configs" / "nose_gear.toml")
     commands = {
         "python -c pass (the yardstick)": [sys.executable, "-c", "pass"],
@@ -669,8 +674,7 @@ def case_validate(quick: bool) -> list[dict]:
     from shimmy_cli.studies.parameters import models_for, parameter_sets
     from shimmy_cli.studies.sweep import estimate_study_time, plan_sweep
 
-    script = Path(sys.executable).with_name("shimmy")
-    exe = [str(script)] if script.is_file() else [sys.executable, "-m", "shimmy_cli"]
+    exe = shimmy_command()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         study = Path(tmp) / "near_v0_study.toml"

@@ -502,7 +502,8 @@ def time_history(
 
 
 #: Estimated seconds of numpy work past which loading the compiled kernels (numba's import
-#: and its cached code, about 1.5 s once per process) pays.
+#: and its cached code once per process: 0.6 s in benchmark case 12, 0.7-0.9 s in whole
+#: sweeps) pays.
 KERNEL_BREAK_EVEN = 1.0
 #: Times the forecast of numpy's work for a kinked or steep law (freeplay, friction): the
 #: approach to its cycle is not in the spectrum at rest, and its stages cost more (the bundled
