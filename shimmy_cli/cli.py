@@ -1259,7 +1259,7 @@ def run(args: list[str]) -> int:
             if action == "show":
                 sys.stdout.write(completion_script(shell)[1])
             else:
-                written = install_completion(completion_script(shell)[0])
+                written = install_completion(shell)
                 echo(f"completion installed in {written}; it takes effect in a new shell", err=True)
         else:
             values = parse(root.command, root.words)

@@ -465,16 +465,18 @@ def parse_root(args: list[str]) -> RootRequest:
     return RootRequest(debug=debug, command=name, words=tuple(items))
 
 
-def install_completion(shell: str) -> Path:
-    """Write the completion script and source it from the shell's start-up file."""
+def install_completion(name: str | None) -> Path:
+    """Write shell ``name``'s (default: ``$SHELL``'s) completion script and source it from
+    the shell's start-up file; the file that now loads it."""
+    shell, content = completion_script(name)
     home = Path.home()
     if shell == "fish":
         target = home / ".config" / "fish" / "completions" / "shimmy.fish"
         target.parent.mkdir(parents=True, exist_ok=True)
-        target.write_text(_SCRIPTS[shell], encoding="utf-8")
+        target.write_text(content, encoding="utf-8")
         return target
     script = home / f".shimmy-complete.{shell}"
-    script.write_text(_SCRIPTS[shell], encoding="utf-8")
+    script.write_text(content, encoding="utf-8")
     rc = home / (".bashrc" if shell == "bash" else ".zshrc")
     line = f"source {script}"
     text = rc.read_text(encoding="utf-8") if rc.exists() else ""
