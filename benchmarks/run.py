@@ -617,12 +617,14 @@ def case_study_time_domain(quick: bool) -> list[dict]:
     return rows
 
 
-def _near_v0_text(n: int, method: str) -> str:
-    """The near-V0 study's config (case 13): n sampled trails x 10 V in [200, 1100] in/s."""
+def _near_v0_text(n: int, method: str | None) -> str:
+    """The near-V0 study's config (case 13): n sampled trails x 10 V in [200, 1100] in/s,
+    by ``method`` (None: the default methods)."""
     base = (ROOT / "configs" / "nose_gear.toml").read_text().split("[sweep]")[0]
+    methods = "" if method is None else f"methods = ['{method}']\n"
     return base + (
         "[sweep]\nvelocity = { start = 200.0, stop = 1100.0, num = 10 }\n"
-        f"methods = ['{method}']\n[sweep.samples]\nn = {n}\nseed = 1\n"
+        f"{methods}[sweep.samples]\nn = {n}\nseed = 1\n"
         '[sweep.samples.parameters]\nmechanical_trail = { distribution = "normal", '
         "mean = 3.0, std = 0.2 }\n"
     )
@@ -667,7 +669,7 @@ def case_near_v0(quick: bool) -> list[dict]:
 def case_validate(quick: bool) -> list[dict]:
     """`shimmy validate`'s run-time estimate (2 workers) against the whole `shimmy sweep`
     process it estimates (median of 3, through the console script as case 7), for every
-    bundled config and the near-V0 study."""
+    bundled config and the near-V0 study, by the time domain and by the default methods."""
     import tempfile
 
     from shimmy_cli.models.build import load_model
@@ -679,8 +681,10 @@ def case_validate(quick: bool) -> list[dict]:
     with tempfile.TemporaryDirectory() as tmp:
         study = Path(tmp) / "near_v0_study.toml"
         study.write_text(_near_v0_text(100 if quick else 1000, "time_domain"))
+        every = Path(tmp) / "near_v0_study_default_methods.toml"
+        every.write_text(_near_v0_text(100 if quick else 1000, None))
         configs = sorted((ROOT / "configs").glob("*.toml"))
-        for path in (configs[:2] if quick else configs) + [study]:
+        for path in (configs[:2] if quick else configs) + [study, every]:
             cfg, model = load_model(path)
             if cfg.sweep is None:
                 continue

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import numpy as np
@@ -155,3 +156,90 @@ def test_spectra_of_other_types_are_numpys():
         got, want = spectra(typed), np.linalg.eigvals(typed)
         assert got.dtype == want.dtype
         np.testing.assert_array_equal(got, want)
+
+
+def _with_spectrum(real: np.ndarray, imag: np.ndarray, seed: int) -> np.ndarray:
+    """A real matrix whose eigenvalues are known: real eigenvalues and pairs real +- i imag,
+    as 1 x 1 and 2 x 2 blocks, behind a random similarity."""
+    rng = np.random.default_rng(seed)
+    blocks = []
+    for re, im in zip(real, imag, strict=True):
+        blocks.append([[re]] if im == 0 else [[re, im], [-im, re]])
+    n = sum(len(b) for b in blocks)
+    d = np.zeros((n, n))
+    at = 0
+    for b in blocks:
+        k = len(b)
+        d[at : at + k, at : at + k] = b
+        at += k
+    s = rng.standard_normal((n, n)) + 2 * np.eye(n)
+    return s @ d @ np.linalg.inv(s)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from([0.0, 1e-14, -1e-14, 1e-9, -1e-9, 1e-3, -1e-3, 0.5, -0.5, -20.0]),
+            st.sampled_from([0.0, 0.0, 1.0, 30.0]),
+        ),
+        min_size=1,
+        max_size=3,
+    ),
+    st.integers(0, 2**16),
+)
+def test_unstable_matches_the_eigenvalues_and_the_known_spectrum(modes, seed):
+    # Routh-Hurwitz where it is sure, the eigenvalues where a mode is near the axis
+    from shimmy_cli.solvers.linear import unstable
+
+    real = np.array([re for re, _ in modes])
+    imag = np.array([im for _, im in modes])
+    a = _with_spectrum(real, imag, seed)
+    if a.shape[-1] > 4:
+        a = a[:4, :4]  # still a real matrix: the eigenvalues decide
+    margin = np.linalg.eigvals(a).real.max()
+    assert unstable(a) == (margin > 0)
+    if a.shape[-1] == len(real) + (imag != 0).sum() and np.abs(real).min() >= 1e-3:
+        assert unstable(a) == (real.max() > 0)  # far from the axis: the construction's truth
+
+
+def test_unstable_batches_with_neutral_modes_and_large_systems():
+    from shimmy_cli.solvers.linear import margin_of, neutral_counts, unstable
+
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 3, 4, 5, 6):
+        a = rng.standard_normal((3, 500, n, n)) - rng.uniform(0, 2, (3, 500, 1, 1)) * np.eye(n)
+        s = np.linalg.eigvals(a)
+        np.testing.assert_array_equal(unstable(a), margin_of(s) > 0)
+        # a neutral coordinate: its zero eigenvalue is left out by the eigenvalues' count
+        z = a.copy()
+        z[..., 0] = 0.0
+        neutral = neutral_counts(np.linalg.eigvals(z))
+        got = unstable(z, neutral[:, None])
+        np.testing.assert_array_equal(got, margin_of(np.linalg.eigvals(z), neutral[:, None]) > 0)
+
+
+def test_unstable_refuses_what_eigvals_refuses():
+    from shimmy_cli.solvers.linear import unstable
+
+    with pytest.raises(np.linalg.LinAlgError):
+        unstable(np.array([[np.nan, 0.0], [0.0, -1.0]]))
+
+
+@pytest.mark.parametrize("grid_points", [201, 2001])
+def test_batched_crossings_equal_one_model_at_a_time(paper_model, grid_points):
+    # the Hurwitz brackets of the batch against each model's own search
+    from shimmy_cli.solvers.linear import critical_speeds_batch
+
+    rng = np.random.default_rng(3)
+    models = []
+    for trail in rng.normal(3.0, 1.0, 40):
+        k1 = paper_model.stiffness_velocity.copy()
+        k1[0, 0] *= trail / 3.0
+        models.append(dataclasses.replace(paper_model, stiffness_velocity=k1))
+    batch = critical_speeds_batch(models, (1.0, 1e4), grid_points)
+    for model, found in zip(models, batch, strict=True):
+        alone = critical_speeds(model, (1.0, 1e4), grid_points)
+        assert [c.kind for c in found] == [c.kind for c in alone]
+        assert [c.direction for c in found] == [c.direction for c in alone]
+        np.testing.assert_allclose([c.V0 for c in found], [c.V0 for c in alone], rtol=1e-12)

@@ -9,6 +9,7 @@ and a divergence when a real eigenvalue crosses zero (no limit cycle).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -29,6 +30,7 @@ __all__ = [
     "neutral_mode_count",
     "spectra",
     "stability_margin",
+    "unstable",
 ]
 
 try:  # numpy's own eigenvalue routine, which np.linalg.eigvals calls after its checks
@@ -141,6 +143,135 @@ def stability_margin(
     return margin_of(np.linalg.eigvals(model.state_matrix(velocities)), neutral)
 
 
+#: A Routh-Hurwitz quantity within this fraction of its rounding scale of 0 leaves the
+#: verdict to the eigenvalues (its rounding error is ~1e-15 of that scale).
+HURWITZ_TOLERANCE = 1e-8
+#: Matrices per pass of the Hurwitz test: its few dozen temporaries stay in the cache.
+_HURWITZ_CHUNK = 16384
+
+
+def _principal_minor_sums(entries: dict, size: int, absolute: bool) -> list:
+    """c_k, the sums of the k x k principal minors (k = 1..size) of a matrix given by its
+    ``entries[i, j]`` (arrays over the batch), by Laplace expansion with shared minors; with
+    ``absolute`` every sign is + (the entries then |a_ij|): the sums' rounding scales."""
+    memo: dict = {}
+
+    def det(rows: tuple, cols: tuple):
+        if (rows, cols) not in memo:
+            if len(rows) == 1:
+                out = entries[rows[0], cols[0]]
+            else:
+                out = 0.0
+                for at, col in enumerate(cols):
+                    term = entries[rows[0], col] * det(rows[1:], cols[:at] + cols[at + 1 :])
+                    out = out - term if at % 2 and not absolute else out + term
+            memo[rows, cols] = out
+        return memo[rows, cols]
+
+    return [
+        sum(det(s, s) for s in itertools.combinations(range(size), k)) for k in range(1, size + 1)
+    ]
+
+
+def _hurwitz_verdicts(entries: dict, scales: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per matrix of a batch given by its ``entries[i, j]`` (arrays, n <= 4): whether an
+    eigenvalue has a positive real part, by the Hurwitz conditions on its characteristic
+    polynomial, and whether that verdict is certain: each condition clear of 0 by
+    HURWITZ_TOLERANCE of its rounding scale, from ``scales[i, j]`` (bounds on |a_ij| and on
+    its rounding)."""
+    c = _principal_minor_sums(entries, n, absolute=False)
+    cs = _principal_minor_sums(scales, n, absolute=True)
+    # det(lambda I - A) = lambda^n + b_1 lambda^(n-1) + ... + b_n, b_k = (-1)^k c_k
+    b = [c[k] if k % 2 else -c[k] for k in range(n)]
+    conditions = list(zip(b, cs, strict=True))  # stable iff every b_k > 0 ...
+    if n >= 3:  # ... and the Hurwitz determinants Delta_2 (and Delta_3) > 0
+        delta2 = b[0] * b[1] - b[2]
+        conditions.append((delta2, cs[0] * cs[1] + cs[2]))
+    if n == 4:
+        scale2 = cs[0] * cs[1] + cs[2]
+        conditions.append((b[2] * delta2 - b[0] * b[0] * b[3], cs[2] * scale2 + cs[0] ** 2 * cs[3]))
+    stable = certain = True
+    for value, scale in conditions:
+        stable = stable & (value > 0)
+        certain = certain & (np.abs(value) > HURWITZ_TOLERANCE * scale)
+    return ~stable, certain
+
+
+def unstable(a: np.ndarray, neutral: int | np.ndarray = 0) -> np.ndarray:
+    """``margin_of(np.linalg.eigvals(a), neutral) > 0`` for matrices ``a`` (..., n, n): whether
+    an eigenvalue other than the ``neutral`` ones nearest 0 has a positive real part.
+
+    For n <= 4 and no neutral modes the verdict comes from the Routh-Hurwitz conditions on
+    the characteristic polynomial (the principal minors' sums, a few dozen products), about
+    10x cheaper than an eigen-solve; where a condition is within rounding of 0 (an eigenvalue
+    near the imaginary axis) and for larger or neutral systems, from the eigenvalues.
+    """
+    a = np.asarray(a, dtype=float)
+    batch = a.shape[:-2]
+    flat = a.reshape(-1, *a.shape[-2:])
+    neutral = np.broadcast_to(np.asarray(neutral), batch).reshape(-1)
+    out = np.zeros(flat.shape[0], dtype=bool)
+    todo = np.ones(flat.shape[0], dtype=bool)
+    if flat.shape[-1] <= 4 and np.isfinite(flat).all():
+        for start in range(0, flat.shape[0], _HURWITZ_CHUNK):
+            part = slice(start, start + _HURWITZ_CHUNK)
+            n = flat.shape[-1]
+            entries = {(i, j): flat[part, i, j] for i in range(n) for j in range(n)}
+            scales = {key: np.abs(value) for key, value in entries.items()}
+            verdict, certain = _hurwitz_verdicts(entries, scales, n)
+            certain &= neutral[part] == 0
+            out[part] = verdict
+            todo[part] = ~certain
+    rest = np.flatnonzero(todo)
+    if rest.size:
+        out[rest] = margin_of(np.linalg.eigvals(flat[rest]), neutral[rest]) > 0
+    return out.reshape(batch)
+
+
+def _grid_verdicts(
+    minv: np.ndarray, k0: np.ndarray, k1: np.ndarray, grid: np.ndarray, state_matrices, per: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """For models given by M^-1, K0 and K1 (m, n, n): the fewest neutral modes over the
+    ``grid`` velocities, and where A(V) = -M^-1 (K0 + V K1) is unstable (m, V): what
+    :func:`neutral_counts` and ``margin_of(eigvals(A), neutral) > 0`` give, ``per`` models at
+    a time. ``state_matrices(rows, v)`` forms A as the caller's other routines do.
+
+    A model without neutral modes at the first velocity has none (the fewest is 0), and
+    its verdicts come from the Hurwitz conditions on A's entries A0 + V A1, 10x cheaper
+    than eigenvalues; their rounding differs from A's product, so the rounding scales bound
+    both, |M^-1| (|K0| + V |K1|). Uncertain verdicts, and n > 4, take A's eigenvalues.
+    """
+    m, n = minv.shape[:2]
+    neutral = np.zeros(m, dtype=int)
+    unstable_at = np.zeros((m, grid.size), dtype=bool)
+    a0, a1 = -minv @ k0, -minv @ k1
+    s0, s1 = np.abs(minv) @ np.abs(k0), np.abs(minv) @ np.abs(k1)
+    rows_per_pass = max(1, _HURWITZ_CHUNK // grid.size)
+    for start in range(0, m, per):
+        rows = np.arange(start, min(start + per, m))
+        first = neutral_counts(np.linalg.eigvals(state_matrices(rows, grid[:1][None])))
+        plain = rows[first == 0] if n <= 4 else rows[:0]
+        unsure = []
+        for at in range(0, plain.size, rows_per_pass):
+            r = plain[at : at + rows_per_pass, None]
+            entries = {(i, j): a0[r, i, j] + grid * a1[r, i, j] for i in range(n) for j in range(n)}
+            scales = {(i, j): s0[r, i, j] + grid * s1[r, i, j] for i in range(n) for j in range(n)}
+            verdict, certain = _hurwitz_verdicts(entries, scales, n)
+            unstable_at[r[:, 0]] = verdict
+            rest = np.argwhere(~certain)
+            unsure.append(np.column_stack([r[rest[:, 0], 0], rest[:, 1]]))
+        unsure = np.concatenate(unsure) if unsure else np.zeros((0, 2), dtype=int)
+        if unsure.size:  # the eigenvalues of A itself, formed as everywhere else
+            r, i = unsure[:, 0], unsure[:, 1]
+            unstable_at[r, i] = unstable(state_matrices(r, grid[i][:, None])[:, 0])
+        some = rows[(first > 0) | (n > 4)]
+        if some.size:
+            a = state_matrices(some, np.broadcast_to(grid, (some.size, grid.size)))
+            neutral[some] = neutral_counts(np.linalg.eigvals(a))
+            unstable_at[some] = unstable(a, neutral[some, None])
+    return neutral, unstable_at
+
+
 def critical_speeds(
     model: ShimmyModel,
     velocity_range: tuple[float, float],
@@ -167,17 +298,19 @@ def critical_speeds(
         In increasing V0; empty if the range holds no crossing.
     """
     grid = _bracketing_grid(velocity_range, grid_points)
-    neutral = neutral_mode_count(model, grid)
-    margin = stability_margin(model, grid, neutral)
-    unstable = margin > 0
+    neutral, unstable_at = _grid_verdicts(
+        model.mass_inverse[None], model.linear_stiffness[None], model.stiffness_velocity[None],
+        grid, lambda rows, v: model.state_matrix(v), 1,
+    )  # fmt: skip
+    neutral, unstable_at = int(neutral[0]), unstable_at[0]
     crossings = []
-    for i in np.flatnonzero(unstable[:-1] != unstable[1:]):
+    for i in np.flatnonzero(unstable_at[:-1] != unstable_at[1:]):
         a, b = grid[i], grid[i + 1]
         v0 = brent_root(
             lambda v: float(stability_margin(model, v, neutral)),
             a, b, xtol=1e-13 * max(b, 1.0), rtol=1e-15,
         )  # fmt: skip
-        crossings.append(_crossing(eigenvalues(model, v0), neutral, v0, bool(unstable[i + 1])))
+        crossings.append(_crossing(eigenvalues(model, v0), neutral, v0, bool(unstable_at[i + 1])))
     return crossings
 
 
@@ -286,30 +419,24 @@ def critical_speeds_batch(
     k0 = np.stack([m.linear_stiffness for m in models])  # the linearization at rest
     k1 = np.stack([m.stiffness_velocity for m in models])
 
-    def state_spectra(rows: np.ndarray, v: np.ndarray) -> np.ndarray:
-        # eigenvalues of A = -M^-1 (K0 + V K1), rows x velocities
-        a = -minv[rows, None] @ (k0[rows, None] + v[..., None, None] * k1[rows, None])
-        return np.linalg.eigvals(a)
+    def state_matrices(rows: np.ndarray, v: np.ndarray) -> np.ndarray:
+        # A = -M^-1 (K0 + V K1), rows x velocities
+        return -minv[rows, None] @ (k0[rows, None] + v[..., None, None] * k1[rows, None])
 
-    per_chunk = max(1, chunk_eigensolves // grid.size)
-    neutral = np.zeros(len(models), dtype=int)
-    unstable = np.zeros((len(models), grid.size), dtype=bool)
-    for start in range(0, len(models), per_chunk):
-        rows = np.arange(start, min(start + per_chunk, len(models)))
-        s = state_spectra(rows, np.broadcast_to(grid, (rows.size, grid.size)))
-        neutral[rows] = neutral_counts(s)
-        unstable[rows] = margin_of(s, neutral[rows, None]) > 0
-    model_of, left = np.nonzero(unstable[:, :-1] != unstable[:, 1:])
+    neutral, unstable_at = _grid_verdicts(
+        minv, k0, k1, grid, state_matrices, max(1, chunk_eigensolves // grid.size)
+    )
+    model_of, left = np.nonzero(unstable_at[:, :-1] != unstable_at[:, 1:])
     a, b = grid[left], grid[left + 1]
-    rising = unstable[model_of, left + 1]  # unstable at b: the margin goes - to +
+    rising = unstable_at[model_of, left + 1]  # unstable at b: the margin goes - to +
     for _ in range(64):  # halvings: the bracket falls below rounding of V
         mid = 0.5 * (a + b)
-        up = margin_of(state_spectra(model_of, mid[:, None])[:, 0], neutral[model_of]) > 0
+        up = unstable(state_matrices(model_of, mid[:, None])[:, 0], neutral[model_of])
         go_left = up == rising  # the sign at mid matches b's: the root is in [a, mid]
         b = np.where(go_left, mid, b)
         a = np.where(go_left, a, mid)
     v0 = 0.5 * (a + b)
-    s = state_spectra(model_of, v0[:, None])[:, 0]
+    s = np.linalg.eigvals(state_matrices(model_of, v0[:, None])[:, 0])
     out: list[list[Crossing]] = [[] for _ in models]
     for k, i in enumerate(model_of):
         out[i].append(_crossing(s[k], int(neutral[i]), v0[k], bool(rising[k])))

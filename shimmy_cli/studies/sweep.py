@@ -384,9 +384,17 @@ SWEEP_FIXED_SECONDS = 0.55
 #: Each further combination of a study: its model, plan and rows (s; 0.4 s for the
 #: 1,000-sample near-V0 study, which took 2.4 s as a whole process).
 COMBINATION_SECONDS = 5e-4
-#: A study's crossing search per combination and grid velocity (its batched eigenvalues and
-#: bisection; s: 8.7 s for 1,000 combinations at the default 2,001 grid points).
-CROSSING_SECONDS = 4.3e-6
+#: A study's crossing search per combination (s): a fixed part (its bisection, 0.26 ms for
+#: the paper's two crossings) and one per grid velocity, by the model's size: the Hurwitz
+#: test up to 4 states (0.15 / 0.4 us), eigenvalues beyond (0.59 s and 1.13 s for 1,000
+#: combinations of 3 and 4 states at the default 2,001 grid points).
+CROSSING_SECONDS = 2.7e-4
+CROSSING_GRID_SECONDS = {1: 1.5e-7, 2: 1.5e-7, 3: 1.5e-7, 4: 4e-7}
+CROSSING_EIGEN_SECONDS = 4.3e-6
+#: A study's further combination's own multiple-scales rows and harmonic-balance solve (s:
+#: the near-V0 study of 200 and 1,000 samples, 2026-12-18: 1.56 and 2.0 ms a combination in
+#: all, less its model, plan and crossings).
+PERTURBATION_MODEL_SECONDS, HARMONIC_BALANCE_MODEL_SECONDS = 4.5e-4, 1.4e-3
 #: Shooting's seeds, Newton passes and continuation per model (s; the bundled configs: 0.07 s
 #: a model over bautin's 21, 0.15 s for subcritical alone), times 8 for a steep law and
 #: KINK_REFINEMENT for a kinked one.
@@ -440,7 +448,9 @@ def estimate_study_time(
             if method == "perturbation":
                 total += plan.n_points / RATES[method]
                 if len(models) > 1:  # a study's crossings; one model's are in the fixed cost
-                    total += CROSSING_SECONDS * plan.grid_points
+                    grid = CROSSING_GRID_SECONDS.get(model.n_states, CROSSING_EIGEN_SECONDS)
+                    total += CROSSING_SECONDS + grid * plan.grid_points
+                    total += PERTURBATION_MODEL_SECONDS
             elif method == "time_domain":
                 repeat = 1 if plan.damper_scaling else plan.damper_coefficients.size
                 works.append(np.repeat(refine * _time_domain_work(model, plan), repeat))
@@ -452,6 +462,7 @@ def estimate_study_time(
             else:  # harmonic balance; several elements take its continuation (~0.2 s)
                 total += plan.velocities.size / RATES[method]
                 total += 0.0 if model.only_swept_damper else 0.2
+                total += HARMONIC_BALANCE_MODEL_SECONDS if len(models) > 1 else 0.0
     # shooting's flows take the kernels once their numpy work passes the break-even
     shooting_loads |= shooting > KERNEL_BREAK_EVEN
     total += shooting
