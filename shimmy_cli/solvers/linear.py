@@ -236,8 +236,8 @@ def _grid_verdicts(
     :func:`neutral_counts` and ``margin_of(eigvals(A), neutral) > 0`` give, ``per`` models at
     a time. ``state_matrices(rows, v)`` forms A as the caller's other routines do.
 
-    A model without neutral modes at the first velocity has none (the fewest is 0), and
-    its verdicts come from the Hurwitz conditions on A's entries A0 + V A1, 10x cheaper
+    A model without neutral modes at one of three probe velocities has none (the fewest is
+    0), and its verdicts come from the Hurwitz conditions on A's entries A0 + V A1, 10x cheaper
     than eigenvalues; their rounding differs from A's product, so the rounding scales bound
     both, |M^-1| (|K0| + V |K1|). Uncertain verdicts, and n > 4, take A's eigenvalues.
     """
@@ -249,7 +249,9 @@ def _grid_verdicts(
     rows_per_pass = max(1, _HURWITZ_CHUNK // grid.size)
     for start in range(0, m, per):
         rows = np.arange(start, min(start + per, m))
-        first = neutral_counts(np.linalg.eigvals(state_matrices(rows, grid[:1][None])))
+        # none at one of three velocities: the fewest over the grid is 0 (V = 0 often has one)
+        probe = grid[[0, grid.size // 2, -1]][None]
+        first = neutral_counts(np.linalg.eigvals(state_matrices(rows, probe)))
         plain = rows[first == 0] if n <= 4 else rows[:0]
         unsure = []
         for at in range(0, plain.size, rows_per_pass):
@@ -429,12 +431,20 @@ def critical_speeds_batch(
     model_of, left = np.nonzero(unstable_at[:, :-1] != unstable_at[:, 1:])
     a, b = grid[left], grid[left + 1]
     rising = unstable_at[model_of, left + 1]  # unstable at b: the margin goes - to +
+    moving = np.arange(model_of.size)
     for _ in range(64):  # halvings: the bracket falls below rounding of V
-        mid = 0.5 * (a + b)
-        up = unstable(state_matrices(model_of, mid[:, None])[:, 0], neutral[model_of])
-        go_left = up == rising  # the sign at mid matches b's: the root is in [a, mid]
-        b = np.where(go_left, mid, b)
-        a = np.where(go_left, a, mid)
+        mid = 0.5 * (a[moving] + b[moving])
+        rows = model_of[moving]
+        up = unstable(state_matrices(rows, mid[:, None])[:, 0], neutral[rows])
+        go_left = up == rising[moving]  # the sign at mid matches b's: the root is in [a, mid]
+        new_a = np.where(go_left, a[moving], mid)
+        new_b = np.where(go_left, mid, b[moving])
+        # a bracket a halving left as it was stays so (the same mid, the same verdict)
+        still = (new_a == a[moving]) & (new_b == b[moving])
+        a[moving], b[moving] = new_a, new_b
+        moving = moving[~still]
+        if not moving.size:
+            break
     v0 = 0.5 * (a + b)
     s = np.linalg.eigvals(state_matrices(model_of, v0[:, None])[:, 0])
     out: list[list[Crossing]] = [[] for _ in models]
