@@ -477,21 +477,24 @@ def read_table(path: str | Path) -> pd.DataFrame:
     import pandas as pd
 
     from shimmy_cli.errors import ConfigError
+    from shimmy_cli.io.messages import shown_path
     from shimmy_cli.io.table import read_metadata
 
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"{path}: table not found")
+        raise ConfigError(f"{shown_path(path)}: table not found")
     suffix = path.suffix.lower()
     if suffix not in (".parquet", ".csv"):
-        raise ConfigError(f"{path}: expected a .parquet or .csv table from shimmy")
+        raise ConfigError(f"{shown_path(path)}: expected a .parquet or .csv table from shimmy")
     try:
         frame = pd.read_parquet(path) if suffix == ".parquet" else pd.read_csv(path)
         metadata = read_metadata(path)
     except ConfigError:
         raise
     except Exception as exc:
-        raise ConfigError(f"{path}: cannot read the table ({type(exc).__name__}: {exc})") from None
+        raise ConfigError(
+            f"{shown_path(path)}: cannot read the table ({type(exc).__name__}: {exc})"
+        ) from None
     frame.attrs[METADATA_ATTR] = metadata
     return frame
 

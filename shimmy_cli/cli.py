@@ -35,6 +35,7 @@ from shimmy_cli.command_line import (
     root_help,
 )
 from shimmy_cli.errors import ShimmyError
+from shimmy_cli.io.messages import one_line
 from shimmy_cli.version import __version__
 
 T = TypeVar("T")
@@ -1269,7 +1270,7 @@ def run(args: list[str]) -> int:
         if exc.show_help:
             echo(root_help(), err=True)
         where = f"{PROGRAM} {exc.command}" if exc.command else PROGRAM
-        echo(f"error: {exc} (see {where} --help)", err=True)
+        echo(f"error: {one_line(str(exc))} (see {where} --help)", err=True)
         return 2
     except OSError as exc:  # the completion script's files (the commands map their own)
         echo(f"error: {exc}", err=True)

@@ -31,6 +31,7 @@ import numpy as np
 from shimmy_cli.errors import ConfigError
 from shimmy_cli.io.atomic import atomic_path
 from shimmy_cli.io.config import METHODS, did_you_mean
+from shimmy_cli.io.messages import shown_path
 from shimmy_cli.io.table import check_destination
 from shimmy_cli.io.units import (
     VELOCITY_UNITS,
@@ -817,7 +818,7 @@ def _check_output(path: str | Path) -> tuple[Path, str]:
     fmt = FIGURE_FORMATS.get(path.suffix.lower())
     if fmt is None:
         raise ConfigError(
-            f"{path}: cannot write a figure with suffix {path.suffix or '(none)'!r}; "
+            f"{shown_path(path)}: cannot write a figure with suffix {path.suffix or '(none)'!r}; "
             "use .png, .svg or .pdf"
         )
     check_destination(path, "figure.png")

@@ -886,3 +886,19 @@ def test_a_message_writes_no_control_character_raw(tmp_path, monkeypatch):
     r = runner.invoke(app, ["validate", "gear\r\x1b[2Kfake.toml"])
     assert r.exit_code == 2
     assert r.stderr == ("error: gear\\x0d\\x1b[2Kfake.toml: config file not found\n"), r.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "expected"),
+    [
+        (["validate", "a\nb.toml"], "error: a\\x0ab.toml: config file not found\n"),
+        (["continue", "\n"], "error: \\x0a: unsupported config file type ''; expected "),
+        (["continue", "-3", "\t\n"], "error: Got unexpected extra arguments (\\x09\\x0a) "),
+    ],
+)
+def test_a_file_name_or_word_with_a_newline_stays_one_line(tmp_path, monkeypatch, args, expected):
+    # a newline in a name would read as two messages: found by the command-line property test
+    monkeypatch.chdir(tmp_path)
+    r = runner.invoke(app, args)
+    assert r.exit_code == 2
+    assert r.stderr.count("\n") == 1 and r.stderr.startswith(expected), r.stderr

@@ -17,6 +17,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from shimmy_cli.errors import ShimmyError
+from shimmy_cli.io.messages import shown_path
 
 __all__ = ["atomic_path", "signals_deferred"]
 
@@ -86,7 +87,7 @@ def atomic_path(path: str | Path, what: str = "file", mode: int | None = None) -
             fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)
         except OSError as exc:
             raise ShimmyError(
-                f"{path}: could not write the {what} ({exc.strerror or exc})"
+                f"{shown_path(path)}: could not write the {what} ({exc.strerror or exc})"
             ) from None
         os.close(fd)
         tmp = Path(name)
@@ -103,7 +104,7 @@ def atomic_path(path: str | Path, what: str = "file", mode: int | None = None) -
             _fsync_directory(parent)
         except OSError as exc:
             raise ShimmyError(
-                f"{path}: could not write the {what} ({exc.strerror or exc})"
+                f"{shown_path(path)}: could not write the {what} ({exc.strerror or exc})"
             ) from None
         finally:
             if tmp.exists():

@@ -28,6 +28,7 @@ import numpy as np
 
 from shimmy_cli.errors import ConfigError
 from shimmy_cli.io.atomic import atomic_path
+from shimmy_cli.io.messages import shown_path
 from shimmy_cli.version import __version__
 
 __all__ = ["Checkpoint", "partial_directory", "sweep_key"]
@@ -165,12 +166,12 @@ class Checkpoint:
         data = self._verified(path)
         if not np.array_equal(data["points"], points, equal_nan=True):
             raise ConfigError(
-                f"{path}: this batch was computed for other grid points; run without "
+                f"{shown_path(path)}: this batch was computed for other grid points; run without "
                 "--resume to start again"
             )
         out = tuple(data[f] for f in _FIELDS)
         if any(a.shape[0] != points.shape[0] for a in out) or out[0].ndim != 2:
-            raise ConfigError(f"{path}: {_DAMAGED.format('arrays of the wrong shape')}")
+            raise ConfigError(f"{shown_path(path)}: {_DAMAGED.format('arrays of the wrong shape')}")
         return out[0], out[1], out[2].astype(object), out[3], out[4]
 
     def _verified(self, path: Path) -> dict[str, np.ndarray]:
@@ -180,14 +181,16 @@ class Checkpoint:
             with np.load(path, allow_pickle=False) as data:
                 if "key" not in data or str(data["key"]) != self.key:
                     raise ConfigError(
-                        f"{path}: this batch belongs to another run (another config or "
+                        f"{shown_path(path)}: this batch belongs to another run (another config or "
                         "settings); run without --resume to start again"
                     )
                 return {f: data[f] for f in (*_FIELDS, "points")}
         except ConfigError:
             raise
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
-            raise ConfigError(f"{path}: {_DAMAGED.format(type(exc).__name__)}") from None
+            raise ConfigError(
+                f"{shown_path(path)}: {_DAMAGED.format(type(exc).__name__)}"
+            ) from None
 
     def save(self, index: int, points: np.ndarray, arrays: tuple[np.ndarray, ...]) -> None:
         """Save batch ``index`` (computed at ``points``) atomically."""

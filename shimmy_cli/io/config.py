@@ -17,7 +17,7 @@ from typing import Annotated, Any, Literal
 import numpy as np
 
 from shimmy_cli.errors import ConfigError
-from shimmy_cli.io.messages import did_you_mean
+from shimmy_cli.io.messages import did_you_mean, shown_path
 from shimmy_cli.io.messages import short as _short
 from shimmy_cli.io.schema import Field, Record, ValidationError, field_validator, model_validator
 
@@ -698,28 +698,30 @@ def load_config(path: str | Path) -> ShimmyConfig:
     fmt = SUFFIXES.get(path.suffix.lower())
     if fmt is None:
         raise ConfigError(
-            f"{path}: unsupported config file type {path.suffix!r}; expected .toml, .yaml or .yml"
+            f"{shown_path(path)}: unsupported config file type {path.suffix!r}; expected .toml, .yaml or .yml"
         )
     try:
         info = path.stat()
         if not stat.S_ISREG(info.st_mode):
             raise ConfigError(
-                f"{path}: not a regular file (a FIFO, device or directory); give a config file"
+                f"{shown_path(path)}: not a regular file (a FIFO, device or directory); give a config file"
             )
         if info.st_size > MAX_CONFIG_BYTES:
             raise ConfigError(
-                f"{path}: {info.st_size:,} bytes; a config has at most {MAX_CONFIG_BYTES:,}"
+                f"{shown_path(path)}: {info.st_size:,} bytes; a config has at most {MAX_CONFIG_BYTES:,}"
             )
         with open(path, "rb") as fh:
             raw = fh.read(MAX_CONFIG_BYTES + 1)  # the file may grow after the check
         if len(raw) > MAX_CONFIG_BYTES:
-            raise ConfigError(f"{path}: more than {MAX_CONFIG_BYTES:,} bytes; not a config")
+            raise ConfigError(
+                f"{shown_path(path)}: more than {MAX_CONFIG_BYTES:,} bytes; not a config"
+            )
         text = raw.decode("utf-8")
     except FileNotFoundError:
-        raise ConfigError(f"{path}: config file not found") from None
+        raise ConfigError(f"{shown_path(path)}: config file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"{path}: cannot read config file ({exc})") from None
-    return parse_config(text, fmt, source=str(path))
+        raise ConfigError(f"{shown_path(path)}: cannot read config file ({exc})") from None
+    return parse_config(text, fmt, source=shown_path(path))
 
 
 def parse_config(text: str, fmt: str = "TOML", source: str = "<config>") -> ShimmyConfig:

@@ -7,11 +7,27 @@ import reprlib
 from collections.abc import Iterable
 from typing import Any
 
-__all__ = ["did_you_mean", "short"]
+__all__ = ["did_you_mean", "one_line", "short", "shown_path"]
 
 _REPR = reprlib.Repr()  # 3.11 takes no keywords
 _REPR.maxlevel, _REPR.maxdict, _REPR.maxlist, _REPR.maxtuple = 2, 4, 4, 4
 _REPR.maxstring, _REPR.maxother, _REPR.maxlong = 50, 50, 40
+
+
+#: Control characters, newline and tab too, as escapes in a one-line message.
+_CONTROLS = {c: f"\\x{c:02x}" for c in (*range(0x20), *range(0x7F, 0xA0))}
+_CONTROLS.update({0x2028: "\\u2028", 0x2029: "\\u2029"})
+
+
+def one_line(text: str) -> str:
+    """``text`` with every control character escaped, newline and tab too: a file name or a
+    command-line word in a one-line message (a newline would read as two messages)."""
+    return text.translate(_CONTROLS)
+
+
+def shown_path(path: Any) -> str:
+    """A file name for a message, on one line (:func:`one_line`)."""
+    return one_line(str(path))
 
 
 def short(value: Any) -> str:

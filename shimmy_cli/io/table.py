@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 from shimmy_cli.errors import ConfigError, ShimmyError
 from shimmy_cli.io.atomic import atomic_path, signals_deferred
+from shimmy_cli.io.messages import shown_path
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -51,14 +52,14 @@ def resolve_output(path: str | Path, fmt: str | None = None) -> tuple[Path, str]
         fmt = FORMATS.get(path.suffix.lower())
         if fmt is None:
             raise ConfigError(
-                f"{path}: cannot write a table with suffix {path.suffix or '(none)'!r}; "
+                f"{shown_path(path)}: cannot write a table with suffix {path.suffix or '(none)'!r}; "
                 "use .parquet or .csv, or give --format parquet|csv"
             )
     elif fmt not in FORMATS.values():
         raise ConfigError(f"--format: unknown table format {fmt!r}; expected parquet or csv")
     elif FORMATS.get(path.suffix.lower(), fmt) != fmt:
         raise ConfigError(
-            f"{path}: --format {fmt} would write {fmt.upper()} into a file named "
+            f"{shown_path(path)}: --format {fmt} would write {fmt.upper()} into a file named "
             f"{path.suffix}; give a matching suffix or leave --format out"
         )
     check_destination(path, "results.parquet")
@@ -93,11 +94,11 @@ def check_destination(path: Path, example: str) -> None:
     name leaves room for shimmy's temporary suffixes; ``example`` is a name to suggest."""
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
-        raise ConfigError(f"{path}: output directory {str(parent)!r} does not exist")
+        raise ConfigError(f"{shown_path(path)}: output directory {str(parent)!r} does not exist")
     if path.is_dir():
-        raise ConfigError(f"{path}: is a directory; give a file name such as {example}")
+        raise ConfigError(f"{shown_path(path)}: is a directory; give a file name such as {example}")
     if not os.access(parent, os.W_OK):
-        raise ConfigError(f"{path}: output directory {str(parent)!r} is not writable")
+        raise ConfigError(f"{shown_path(path)}: output directory {str(parent)!r} is not writable")
     check_name_length(path)
 
 
@@ -165,7 +166,7 @@ def write_table(frame: pd.DataFrame, path: str | Path, fmt: str, metadata: dict[
             raise
         except Exception as exc:  # pyarrow's own errors, e.g. a column it cannot encode
             raise ShimmyError(
-                f"{path}: could not write the table ({type(exc).__name__}: {exc})"
+                f"{shown_path(path)}: could not write the table ({type(exc).__name__}: {exc})"
             ) from None
         if fmt == "csv":
             sidecar = {

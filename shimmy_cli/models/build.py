@@ -15,6 +15,7 @@ from shimmy_cli.io.config import (
     did_you_mean,
     load_config,
 )
+from shimmy_cli.io.messages import shown_path
 from shimmy_cli.models.elements import Element
 from shimmy_cli.models.nose_gear import NOSE_GEAR_STATES, TORQUE_EQUATION, nose_gear_model
 from shimmy_cli.models.system import ShimmyModel
@@ -153,7 +154,7 @@ def load_model(path: str | Path) -> tuple[ShimmyConfig, ShimmyModel]:
         build, naming the file and the key.
     """
     config = load_config(path)
-    return config, check_builds(config, str(path))
+    return config, check_builds(config, shown_path(path))
 
 
 def check_builds(config: ShimmyConfig, source: str = "<config>") -> ShimmyModel:
