@@ -509,3 +509,38 @@ def test_cycles_found_next_to_v0_and_none_at_v0_to_rounding():
     np.testing.assert_allclose(hb.omega, hb.omega[-1], rtol=1e-6)
     at_v0 = np.array([np.nextafter(v0, 0.0), v0, np.nextafter(v0, np.inf)])
     assert harmonic_balance(model, at_v0).velocity.size == 0
+
+
+@pytest.mark.parametrize(
+    "config", ["nose_gear.toml", "bautin.toml", "subcritical.toml", "tire_saturation.toml"]
+)
+def test_a_batch_of_models_finds_each_models_own_cycles(config):
+    """harmonic_balance_models (a study's batch: models sharing their element, each with its
+    own matrices) against harmonic_balance model by model."""
+    import dataclasses
+
+    from shimmy_cli.solvers.harmonic_balance import harmonic_balance_models
+
+    base = build_model(load_config(CONFIGS / config).model)
+    rng = np.random.default_rng(5)
+    models = [
+        dataclasses.replace(
+            base,
+            stiffness_velocity=base.stiffness_velocity * rng.uniform(0.8, 1.25),
+            mass=base.mass * rng.uniform(0.9, 1.1, base.mass.shape[0])[:, None],
+        )
+        for _ in range(12)
+    ]
+    v0 = critical_speeds(base, (0.1, 1e4))[0].V0  # one-element configs: a batch; else one by one
+    velocities = np.linspace(0.5 * v0, 6.0 * v0, 15)
+    batched = harmonic_balance_models(models, velocities)
+    assert len(batched) == len(models)
+    for model, hb in zip(models, batched, strict=True):
+        alone = harmonic_balance(model, velocities)
+        np.testing.assert_array_equal(hb.velocity_index, alone.velocity_index)
+        np.testing.assert_array_equal(hb.stable, alone.stable)
+        np.testing.assert_array_equal(hb.converged, alone.converged)
+        np.testing.assert_array_equal(hb.damper_coefficient, alone.damper_coefficient)
+        for key in ("omega", "equivalent_damping", "amplitude", "mode_shape"):
+            np.testing.assert_allclose(getattr(hb, key), getattr(alone, key), rtol=1e-12, atol=0)
+    assert sum(hb.velocity.size for hb in batched) > 0  # cycles were found and compared

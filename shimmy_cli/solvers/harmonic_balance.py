@@ -51,7 +51,12 @@ from shimmy_cli.models.elements import Element
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.linear import NEUTRAL_TOLERANCE, critical_speeds
 
-__all__ = ["EQUIVALENT_DAMPING_FACTOR", "HarmonicBalanceCycles", "harmonic_balance"]
+__all__ = [
+    "EQUIVALENT_DAMPING_FACTOR",
+    "HarmonicBalanceCycles",
+    "harmonic_balance",
+    "harmonic_balance_models",
+]
 
 # Describing function of sgn(x) x^2: (1 / pi) int |cos|^3 = 8 / (3 pi).
 EQUIVALENT_DAMPING_FACTOR = 8.0 / (3.0 * np.pi)
@@ -176,9 +181,67 @@ def harmonic_balance(
         found = _single_element_cycles(model, vel)
     else:
         found = _multi_element_cycles(model, vel)
+    return _ordered(found, vel, scale, cd, model.phase_state)
+
+
+def harmonic_balance_models(
+    models: list[ShimmyModel], velocities: np.ndarray
+) -> list[HarmonicBalanceCycles]:
+    """:func:`harmonic_balance` of many models at the same velocities, each at its own C_d
+    (a study's combinations): the one-element models that share their element (its law,
+    parameters and input; its force may enter each model's equations differently) are
+    solved in one batch, whose small eigen-solves cost a tenth of one per model; the same
+    cycles, to rounding."""
+    vel = np.atleast_1d(np.asarray(velocities, dtype=float))
+    out: list[HarmonicBalanceCycles | None] = [None] * len(models)
+    groups: dict = {}
+    for i, model in enumerate(models):
+        if len(model.elements) == 1 and vel.size:
+            groups.setdefault(_element_key(model), []).append(i)
+    for members in groups.values():
+        if len(members) < 2:
+            continue
+        first = models[members[0]]
+        element = first.elements[0]
+        # rows: model by model, each its velocities
+        a = np.concatenate([models[i].raw_state_matrix(vel) for i in members])
+        b = np.stack([models[i].mass_inverse @ models[i].elements[0].output for i in members])
+        b_norm = np.repeat([float(np.linalg.norm(row)) for row in b], vel.size)
+        b = np.repeat(b, vel.size, axis=0)
+        found = _element_cycles(a, b, b_norm, element, first.phase_state)
+        model_of = found.rows // vel.size
+        for at, i in enumerate(members):
+            mine = np.flatnonzero(model_of == at)
+            part = _Cycles(
+                rows=found.rows[mine] - at * vel.size, omega=found.omega[mine],
+                gain=found.gain[mine], mode_shape=found.mode_shape[mine],
+                stable=found.stable[mine], converged=found.converged[mine],
+            )  # fmt: skip
+            out[i] = _ordered(part, vel, 1.0, models[i].damper_coefficient, first.phase_state)
+    return [
+        hb if hb is not None else harmonic_balance(model, vel)
+        for hb, model in zip(out, models, strict=True)
+    ]
+
+
+def _element_key(model: ShimmyModel) -> tuple:
+    """What a batch of one-element models must share: size, phase state and the element's
+    law, parameters, input and constants (its output enters through each model's M^-1)."""
+    e = model.elements[0]
+    return (
+        model.n_states, model.phase_state, e.law, tuple(sorted(e.parameters.items())),
+        tuple(e.input.tolist()), tuple(sorted(e.constants.items())),
+    )  # fmt: skip
+
+
+def _ordered(
+    found: _Cycles, vel: np.ndarray, scale: float, cd: float | None, m: int
+) -> HarmonicBalanceCycles:
+    """The cycles in the order of :class:`HarmonicBalanceCycles`: by velocity, then by the
+    amplitude of the phase state m; amplitudes times ``scale`` (C_d's exact scaling)."""
     mode_shape = found.mode_shape * scale
     amplitude = np.abs(mode_shape)
-    order = np.lexsort((amplitude[:, model.phase_state], found.rows))
+    order = np.lexsort((amplitude[:, m], found.rows))
     return HarmonicBalanceCycles(
         velocity_index=found.rows[order],
         velocity=vel[found.rows][order],
@@ -317,14 +380,23 @@ def _limit_at_infinity(element: Element) -> float | None:
 # ---------------------------------------------------------------------- one element
 def _single_element_cycles(model: ShimmyModel, vel: np.ndarray) -> _Cycles:
     """All cycles of a one-element model from the polynomial P + N Q (module docstring)."""
-    n, m = model.n_states, model.phase_state
     element = model.elements[0]
-    c = element.input
-    a = model.raw_state_matrix(vel)  # (nV, n, n)
     b = model.mass_inverse @ element.output
-    bc = np.outer(b, c)
+    a = model.raw_state_matrix(vel)  # (nV, n, n)
+    return _element_cycles(a, b, np.linalg.norm(b), element, model.phase_state)
+
+
+def _element_cycles(
+    a: np.ndarray, b: np.ndarray, b_norm: float | np.ndarray, element: Element, m: int
+) -> _Cycles:
+    """The cycles of x' = A x - b f(c . x) for every row of ``a`` (R, n, n): ``b`` is M^-1 d,
+    one (n,) for every row or one per row (R, n), ``b_norm`` its norm (the same, or (R,)),
+    and the element f, c is shared."""
+    n = a.shape[-1]
+    c = element.input
+    bc = np.outer(b, c) if b.ndim == 1 else b[:, :, None] * c
     # Q = (charpoly(A - c_s b c^T) - P) / c_s is exact for any c_s; c_s ~ |A| against cancellation
-    c_s = np.linalg.norm(a, axis=(-2, -1)) / (np.linalg.norm(b) * np.linalg.norm(c))
+    c_s = np.linalg.norm(a, axis=(-2, -1)) / (b_norm * np.linalg.norm(c))
     # The polynomials are built in s / rho (rho the spectral radius of A; N unchanged): in s
     # itself the coefficient of Omega^(2k) scales as rho^(-2k) against the constant, and at
     # rho ~ 100 rad/s and five states the leading one fell below the degree test's 1e-13 and
@@ -338,7 +410,7 @@ def _single_element_cycles(model: ShimmyModel, vel: np.ndarray) -> _Cycles:
     powers = 1j ** np.arange(n + 1)
     pc = p[:, ::-1] * powers
     qc = q[:, ::-1] * powers
-    prod = np.zeros((vel.size, 2 * n + 1), dtype=complex)
+    prod = np.zeros((a.shape[0], 2 * n + 1), dtype=complex)
     for j in range(n + 1):
         prod[:, j : j + n + 1] += pc[:, j, None] * qc.conj()
     rows, w = _positive_roots_in_w(prod.imag[:, 1::2])
@@ -365,6 +437,8 @@ def _single_element_cycles(model: ShimmyModel, vel: np.ndarray) -> _Cycles:
         return _Cycles.empty(n)
 
     a = a[rows]
+    if b.ndim == 2:
+        b, bc = b[rows], bc[rows]
     target = 1j * omega
     for _ in range(_NEWTON_STEPS):
         _, _, lam, _, dsdn = _cycle_eigenpair(a, gain, target, b, c, bc)
@@ -496,7 +570,8 @@ def _cycle_eigenpair(
     k = np.arange(a.shape[0])
     u = right[k, :, j]
     left = np.linalg.inv(right)[k, j, :]
-    dsdn = -(left @ b) * (u @ c) / np.einsum("ij,ij->i", left, u)
+    left_b = left @ b if b.ndim == 1 else np.einsum("ij,ij->i", left, b)  # b: shared or per row
+    dsdn = -left_b * (u @ c) / np.einsum("ij,ij->i", left, u)
     return s, j, s[k, j], u, dsdn
 
 

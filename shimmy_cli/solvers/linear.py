@@ -105,19 +105,25 @@ def neutral_counts(s: np.ndarray) -> np.ndarray:
 
 def neutral_mode_count(model: ShimmyModel, velocities: np.ndarray) -> int:
     """How many eigenvalues stay at 0 (within ``NEUTRAL_TOLERANCE``) at every velocity."""
-    return int(neutral_counts(np.linalg.eigvals(model.state_matrix(np.atleast_1d(velocities)))))
+    return int(neutral_mode_counts([model], velocities)[0])
 
 
 def neutral_mode_counts(models: list[ShimmyModel], velocities: np.ndarray) -> np.ndarray:
-    """:func:`neutral_mode_count` of many models at the same velocities: one batched
-    eigenvalue solve per model size (a study's thousands of combinations)."""
+    """:func:`neutral_mode_count` of many models at the same velocities: batched eigenvalue
+    solves per model size (a study's thousands of combinations). The count is the fewest
+    over the velocities, so a model with none at the first, middle or last is done there."""
     v = np.atleast_1d(velocities)
+    probe = v[[0, v.size // 2, -1]] if v.size > 3 else v
     counts = np.zeros(len(models), dtype=int)
     sizes = np.array([m.n_states for m in models])
-    for n in np.unique(sizes):
+    for n in sorted(set(sizes.tolist())):  # not np.unique: it imports numpy.ma (~10 ms)
         same = np.flatnonzero(sizes == n)
-        a = np.stack([models[i].state_matrix(v) for i in same])  # (models, V, n, n)
+        a = np.stack([models[i].state_matrix(probe) for i in same])  # (models, 3, n, n)
         counts[same] = neutral_counts(np.linalg.eigvals(a))
+        more = same[counts[same] > 0]
+        if more.size and probe.size < v.size:
+            a = np.stack([models[i].state_matrix(v) for i in more])  # (models, V, n, n)
+            counts[more] = neutral_counts(np.linalg.eigvals(a))
     return counts
 
 

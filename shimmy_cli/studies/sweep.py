@@ -39,7 +39,11 @@ from shimmy_cli.io.config import (
 from shimmy_cli.io.units import velocity_column, velocity_factor
 from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
-from shimmy_cli.solvers.harmonic_balance import harmonic_balance
+from shimmy_cli.solvers.harmonic_balance import (
+    HarmonicBalanceCycles,
+    harmonic_balance,
+    harmonic_balance_models,
+)
 from shimmy_cli.solvers.linear import (
     Crossing,
     critical_speeds,
@@ -391,10 +395,10 @@ COMBINATION_SECONDS = 5e-4
 CROSSING_SECONDS = 2e-4
 CROSSING_GRID_SECONDS = {1: 1.5e-7, 2: 1.5e-7, 3: 1.5e-7, 4: 4e-7}
 CROSSING_EIGEN_SECONDS = 4.3e-6
-#: A study's further combination's own multiple-scales rows and harmonic-balance solve (s:
-#: the near-V0 study of 200 and 1,000 samples, 2026-12-18: 1.56 and 2.0 ms a combination in
-#: all, less its model, plan and crossings).
-PERTURBATION_MODEL_SECONDS, HARMONIC_BALANCE_MODEL_SECONDS = 4.5e-4, 1.4e-3
+#: A study's further combination's own multiple-scales rows and harmonic-balance rows (s;
+#: the near-V0 study of 200 and 1,000 samples, 2026-12-18: 1.6 and 0.85 ms a combination in
+#: all, less its model, plan and crossings; its one-element models' cycles in one batch).
+PERTURBATION_MODEL_SECONDS, HARMONIC_BALANCE_MODEL_SECONDS = 4.5e-4, 3.5e-4
 #: Shooting's seeds, Newton passes and continuation per model (s; the bundled configs: 0.07 s
 #: a model over bautin's 21, 0.15 s for subcritical alone), times 8 for a steep law and
 #: KINK_REFINEMENT for a kinked one.
@@ -543,11 +547,37 @@ def _run_models(
         if "perturbation" in methods and len(models) > 1
         else [None] * len(models)
     )
+    cycles = (
+        _harmonic_balance_study(models, plans)
+        if "harmonic_balance" in methods and len(models) > 1
+        else [None] * len(models)
+    )
     results = [
-        _sweep_rows(model, plan, advance, td, cr)
-        for model, plan, td, cr in zip(models, plans, time_domain, crossings, strict=True)
+        _sweep_rows(model, plan, advance, td, cr, hb)
+        for model, plan, td, cr, hb in zip(
+            models, plans, time_domain, crossings, cycles, strict=True
+        )
     ]
     return results, processes
+
+
+def _harmonic_balance_study(
+    models: list[ShimmyModel], plans: list[SweepPlan]
+) -> list[HarmonicBalanceCycles | None]:
+    """A study's harmonic-balance cycles in batches of models that share their element
+    (``harmonic_balance_models``), for the models whose C_d only scales the amplitudes and
+    whose velocities are the first plan's; None for the others (solved model by model)."""
+    velocities = plans[0].velocities
+    batched = [
+        i
+        for i, (model, plan) in enumerate(zip(models, plans, strict=True))
+        if model.only_swept_damper and np.array_equal(plan.velocities, velocities)
+    ]
+    out: list[HarmonicBalanceCycles | None] = [None] * len(models)
+    found = harmonic_balance_models([models[i] for i in batched], velocities)
+    for i, hb in zip(batched, found, strict=True):
+        out[i] = hb
+    return out
 
 
 def _sweep_rows(
@@ -556,18 +586,20 @@ def _sweep_rows(
     advance: Callable[[int], None],
     time_domain: dict[str, Any] | None = None,
     crossings: list[Crossing] | None = None,
+    cycles: HarmonicBalanceCycles | None = None,
 ) -> tuple[dict[str, np.ndarray], list[tuple[float, float]]]:
     """Every method's rows, as one dict of columns, and the folds shooting found.
 
     ``time_domain``: the time-domain rows, already integrated; ``crossings``: the model's
-    stability crossings, if already found. ``advance(n)`` is told of each method's points."""
+    stability crossings and ``cycles`` its harmonic-balance cycles, if already found.
+    ``advance(n)`` is told of each method's points."""
     parts = []
     folds: list[tuple[float, float]] = []
     for method in plan.methods:
         if method == "perturbation":
             parts.append(_perturbation_rows(model, plan, crossings))
         elif method == "harmonic_balance":
-            parts.append(_harmonic_balance_rows(model, plan))
+            parts.append(_harmonic_balance_rows(model, plan, cycles))
         elif method == "shooting":
             rows, folds = _shooting_rows(model, plan)
             parts.append(rows)
@@ -832,11 +864,15 @@ def _cycle_rows(
     )  # fmt: skip
 
 
-def _harmonic_balance_rows(model: ShimmyModel, plan: SweepPlan) -> dict[str, Any]:
+def _harmonic_balance_rows(
+    model: ShimmyModel, plan: SweepPlan, cycles: HarmonicBalanceCycles | None = None
+) -> dict[str, Any]:
+    """Harmonic-balance rows; ``cycles``: the model's at its C_d, if already found."""
     if not model.only_swept_damper:
         return _per_damper_coefficient(model, plan, "harmonic_balance")
-    hb = harmonic_balance(model, plan.velocities)  # C_d only scales the amplitudes
-    return _cycle_rows(model, plan, "harmonic_balance", hb)
+    if cycles is None:  # C_d only scales the amplitudes
+        cycles = harmonic_balance(model, plan.velocities)
+    return _cycle_rows(model, plan, "harmonic_balance", cycles)
 
 
 def _shooting_rows(model: ShimmyModel, plan: SweepPlan) -> tuple[dict[str, Any], list]:
