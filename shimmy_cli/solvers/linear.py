@@ -288,8 +288,10 @@ def critical_speeds(
     """Every velocity in ``velocity_range`` where the linear system crosses the stability boundary.
 
     The range is sampled at ``grid_points`` velocities (linearly and geometrically spaced
-    together, so both ends are resolved) in one batched eigen-solve; each sign change of the
-    stability margin is then refined by Brent's method to full precision. Two crossings closer
+    together, so both ends are resolved), each one's stability decided by the Hurwitz
+    conditions (the eigenvalues where those are not clear of rounding, :func:`unstable`);
+    each sign change of the stability margin is then refined by Brent's method to full
+    precision. Two crossings closer
     than the sampling step can be missed; raise ``grid_points`` for such a model.
 
     Parameters
@@ -413,9 +415,10 @@ def critical_speeds_batch(
 ) -> list[list[Crossing]]:
     """:func:`critical_speeds` of many models of one size at once (a study's combinations).
 
-    The same grid brackets every model's crossings in batched eigen-solves (``chunk_eigensolves``
-    matrices at a time, to bound memory); the brackets of all models are then refined together
-    by bisection to full precision. Results agree with :func:`critical_speeds` to rounding.
+    The same grid brackets every model's crossings (``chunk_eigensolves`` matrices at a time,
+    to bound memory), each velocity's stability decided as in :func:`critical_speeds`; the
+    brackets of all models are then refined together by bisection to full precision. Results
+    agree with :func:`critical_speeds` to rounding.
     """
     if not models:
         return []
