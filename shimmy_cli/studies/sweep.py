@@ -65,6 +65,7 @@ from shimmy_cli.solvers.time_domain import (
     KINK_REFINEMENT,
     LAST_POLISH_PERIODS,
     MAX_REFINED_WORK,
+    ROUGH_LAW_WORK,
     SLOW_LAW_WORK,
     TimeDomainSettings,
     integrate_points,
@@ -430,18 +431,21 @@ def estimate_study_time(
     models: list[ShimmyModel], plans: list[SweepPlan], workers: int = 1
 ) -> float:
     """A rough wall-time estimate, in seconds, of the sweeps of ``models`` run as one study
-    (their time-domain points share batches and the pool; the other methods run model by
-    model), from the benchmark rates.
+    (their time-domain points share batches and the pool, their crossings are found
+    together, their one-element models' harmonic balance is one batch), from the benchmark
+    rates.
 
     The time domain costs the cheaper of numpy's steps and the compiled kernels with their
     load, as :func:`~shimmy_cli.solvers.time_domain.compiled_kernels` chooses: its bulk at
     the rates above over the processes, and for numpy the slowest point alone (its
-    per-step cost). The kernels' load is counted once, whether the time domain or shooting
+    per-step cost), times ROUGH_LAW_WORK for a kinked or steep law (as the time domain's
+    own forecast). The kernels' load is counted once, whether the time domain or shooting
     (a steep law's, or more than KERNEL_BREAK_EVEN seconds of it) takes them first.
     """
     total = SWEEP_FIXED_SECONDS + COMBINATION_SECONDS * (len(models) - 1)
     works = []
     slow = 0
+    rough = 1.0  # numpy's forecast of a kinked or steep law runs under, as the time domain's
     shooting = 0.0
     shooting_loads = False  # whether shooting takes the kernels (a steep law's always does)
     for model, plan in zip(models, plans, strict=True):
@@ -459,6 +463,8 @@ def estimate_study_time(
                 repeat = 1 if plan.damper_scaling else plan.damper_coefficients.size
                 works.append(np.repeat(refine * _time_domain_work(model, plan), repeat))
                 slow = max(slow, slow_law_count(batch))
+                if batch.kinked or batch.steep:
+                    rough = ROUGH_LAW_WORK
             elif method == "shooting":
                 steep = 8 if batch.steep else refine
                 shooting += steep * (SHOOTING_MODEL_SECONDS + plan.velocities.size / RATES[method])
@@ -474,7 +480,7 @@ def estimate_study_time(
     if works:
         work = np.concatenate(works)
         procs = pool_size(models[0], plans[0], workers) if len(models) == 1 else max(workers, 1)
-        numpy_seconds = _numpy_time_domain_seconds(work, procs, slow)
+        numpy_seconds = _numpy_time_domain_seconds(work, procs, slow) * rough
         kernel_seconds = work.sum() / KERNEL_PERIOD_RATE / procs
         kernels_loaded = kernel_seconds + KERNEL_LOAD_SECONDS < numpy_seconds
         total += kernel_seconds if kernels_loaded else numpy_seconds
