@@ -243,3 +243,16 @@ def test_batched_crossings_equal_one_model_at_a_time(paper_model, grid_points):
         assert [c.kind for c in found] == [c.kind for c in alone]
         assert [c.direction for c in found] == [c.direction for c in alone]
         np.testing.assert_allclose([c.V0 for c in found], [c.V0 for c in alone], rtol=1e-12)
+
+
+@pytest.mark.parametrize("scale", [1e-106, 1e-107, 1e-108, 1e-109, 1e-150, 1e60, 1e150])
+def test_unstable_at_extreme_scales_matches_the_eigenvalues(paper_model, scale):
+    # a condition's rounding scale near underflow, or products overflowing, leave the verdict
+    # to the eigenvalues, silently (found in review: at 1e-109 V = 196.3 was judged stable)
+    from shimmy_cli.solvers.linear import margin_of, unstable
+
+    a = paper_model.state_matrix(np.linspace(190.0, 200.0, 101)) * scale  # V0 = 196.26
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = unstable(a)
+    np.testing.assert_array_equal(got, margin_of(np.linalg.eigvals(a)) > 0)

@@ -154,6 +154,8 @@ def stability_margin(
 HURWITZ_TOLERANCE = 1e-8
 #: Matrices per pass of the Hurwitz test: its few dozen temporaries stay in the cache.
 _HURWITZ_CHUNK = 16384
+#: Below this a condition's scale times HURWITZ_TOLERANCE is subnormal: no verdict is sure.
+_SURE_SCALE = np.finfo(float).tiny / HURWITZ_TOLERANCE
 
 
 def _principal_minor_sums(entries: dict, size: int, absolute: bool) -> list:
@@ -199,7 +201,8 @@ def _hurwitz_verdicts(entries: dict, scales: dict, n: int) -> tuple[np.ndarray, 
     stable = certain = True
     for value, scale in conditions:
         stable = stable & (value > 0)
-        certain = certain & (np.abs(value) > HURWITZ_TOLERANCE * scale)
+        # a scale near underflow (or inf, NaN) is never sure: the eigenvalues decide
+        certain = certain & (np.abs(value) > HURWITZ_TOLERANCE * scale) & (scale > _SURE_SCALE)
     return ~stable, certain
 
 
@@ -224,7 +227,8 @@ def unstable(a: np.ndarray, neutral: int | np.ndarray = 0) -> np.ndarray:
             n = flat.shape[-1]
             entries = {(i, j): flat[part, i, j] for i in range(n) for j in range(n)}
             scales = {key: np.abs(value) for key, value in entries.items()}
-            verdict, certain = _hurwitz_verdicts(entries, scales, n)
+            with np.errstate(over="ignore", invalid="ignore"):  # huge entries: not sure
+                verdict, certain = _hurwitz_verdicts(entries, scales, n)
             certain &= neutral[part] == 0
             out[part] = verdict
             todo[part] = ~certain
@@ -264,7 +268,8 @@ def _grid_verdicts(
             r = plain[at : at + rows_per_pass, None]
             entries = {(i, j): a0[r, i, j] + grid * a1[r, i, j] for i in range(n) for j in range(n)}
             scales = {(i, j): s0[r, i, j] + grid * s1[r, i, j] for i in range(n) for j in range(n)}
-            verdict, certain = _hurwitz_verdicts(entries, scales, n)
+            with np.errstate(over="ignore", invalid="ignore"):  # huge entries: not sure
+                verdict, certain = _hurwitz_verdicts(entries, scales, n)
             unstable_at[r[:, 0]] = verdict
             rest = np.argwhere(~certain)
             unsure.append(np.column_stack([r[rest[:, 0], 0], rest[:, 1]]))
