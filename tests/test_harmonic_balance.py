@@ -514,13 +514,16 @@ def test_cycles_found_next_to_v0_and_none_at_v0_to_rounding():
 @pytest.mark.parametrize(
     "config", ["nose_gear.toml", "bautin.toml", "subcritical.toml", "tire_saturation.toml"]
 )
-def test_a_batch_of_models_finds_each_models_own_cycles(config):
+@pytest.mark.parametrize("batch_rows", [100_000, 40])
+def test_a_batch_of_models_finds_each_models_own_cycles(config, batch_rows, monkeypatch):
     """harmonic_balance_models (a study's batch: models sharing their element, each with its
-    own matrices) against harmonic_balance model by model."""
+    own matrices; also in batches of a few models) against harmonic_balance model by model."""
     import dataclasses
 
+    from shimmy_cli.solvers import harmonic_balance as hb_module
     from shimmy_cli.solvers.harmonic_balance import harmonic_balance_models
 
+    monkeypatch.setattr(hb_module, "_BATCH_ROWS", batch_rows)
     base = build_model(load_config(CONFIGS / config).model)
     rng = np.random.default_rng(5)
     models = [

@@ -198,30 +198,45 @@ def harmonic_balance_models(
     for i, model in enumerate(models):
         if len(model.elements) == 1 and vel.size:
             groups.setdefault(_element_key(model), []).append(i)
-    for members in groups.values():
-        if len(members) < 2:
-            continue
-        first = models[members[0]]
-        element = first.elements[0]
-        # rows: model by model, each its velocities
-        a = np.concatenate([models[i].raw_state_matrix(vel) for i in members])
-        b = np.stack([models[i].mass_inverse @ models[i].elements[0].output for i in members])
-        b_norm = np.repeat([float(np.linalg.norm(row)) for row in b], vel.size)
-        b = np.repeat(b, vel.size, axis=0)
-        found = _element_cycles(a, b, b_norm, element, first.phase_state)
-        model_of = found.rows // vel.size
-        for at, i in enumerate(members):
-            mine = np.flatnonzero(model_of == at)
-            part = _Cycles(
-                rows=found.rows[mine] - at * vel.size, omega=found.omega[mine],
-                gain=found.gain[mine], mode_shape=found.mode_shape[mine],
-                stable=found.stable[mine], converged=found.converged[mine],
-            )  # fmt: skip
-            out[i] = _ordered(part, vel, 1.0, models[i].damper_coefficient, first.phase_state)
+    per_batch = max(2, _BATCH_ROWS // vel.size) if vel.size else 0
+    for group in groups.values():  # in batches: their eigen-solves hold ~1.4 kB a row
+        for start in range(0, len(group), per_batch):
+            members = group[start : start + per_batch]
+            if len(members) > 1:
+                for i, cycles in zip(members, _batch_cycles(models, members, vel), strict=True):
+                    out[i] = cycles
     return [
         hb if hb is not None else harmonic_balance(model, vel)
         for hb, model in zip(out, models, strict=True)
     ]
+
+
+#: Rows (models x velocities) of one harmonic-balance batch: ~140 MB of temporaries.
+_BATCH_ROWS = 100_000
+
+
+def _batch_cycles(
+    models: list[ShimmyModel], members: list[int], vel: np.ndarray
+) -> list[HarmonicBalanceCycles]:
+    """The cycles of ``models[i]`` for i in ``members`` (one element, the same) in one batch:
+    its rows model by model, each its velocities."""
+    first = models[members[0]]
+    a = np.concatenate([models[i].raw_state_matrix(vel) for i in members])
+    b = np.stack([models[i].mass_inverse @ models[i].elements[0].output for i in members])
+    b_norm = np.repeat([float(np.linalg.norm(row)) for row in b], vel.size)
+    b = np.repeat(b, vel.size, axis=0)
+    found = _element_cycles(a, b, b_norm, first.elements[0], first.phase_state)
+    model_of = found.rows // vel.size
+    out = []
+    for at, i in enumerate(members):
+        mine = np.flatnonzero(model_of == at)
+        part = _Cycles(
+            rows=found.rows[mine] - at * vel.size, omega=found.omega[mine], gain=found.gain[mine],
+            mode_shape=found.mode_shape[mine], stable=found.stable[mine],
+            converged=found.converged[mine],
+        )  # fmt: skip
+        out.append(_ordered(part, vel, 1.0, models[i].damper_coefficient, first.phase_state))
+    return out
 
 
 def _element_key(model: ShimmyModel) -> tuple:
