@@ -574,10 +574,11 @@ def _resolve(config: str | Path | ShimmyConfig) -> tuple[ShimmyConfig, ShimmyMod
     """``(config, model, source)`` from a path or a validated config."""
     from shimmy_cli.errors import ConfigError
     from shimmy_cli.io.config import ShimmyConfig
+    from shimmy_cli.io.messages import shown_path
     from shimmy_cli.models.build import check_builds
 
     if isinstance(config, str | Path):
-        cfg, source = load_config(config), str(config)
+        cfg, source = load_config(config), shown_path(config)  # for messages: one line
     elif isinstance(config, ShimmyConfig):
         cfg, source = config, "<config>"
     else:

@@ -35,7 +35,7 @@ from shimmy_cli.command_line import (
     root_help,
 )
 from shimmy_cli.errors import ShimmyError
-from shimmy_cli.io.messages import one_line
+from shimmy_cli.io.messages import one_line, shown_path
 from shimmy_cli.version import __version__
 
 T = TypeVar("T")
@@ -155,7 +155,7 @@ def critical_speed(
         cfg, model = load_model(config)
         settings = cfg.critical_speed
         vrange = tuple(settings.velocity_range)
-        sets = parameter_sets(cfg, str(config), sweep_table=False)
+        sets = parameter_sets(cfg, shown_path(config), sweep_table=False)
         if sets is None:
             if output is not None:
                 raise ConfigError(
@@ -163,14 +163,14 @@ def critical_speed(
                     "without them use --json"
                 )
             return critical_speed_report(
-                cfg, model, str(config), vrange, settings.grid_points, verify
+                cfg, model, shown_path(config), vrange, settings.grid_points, verify
             )
         target = None
         if output is not None:  # only then the table writer (hashlib, the atomic writes)
             from shimmy_cli.io.table import resolve_output
 
             target = resolve_output(output)
-        models = models_for(cfg, sets, str(config))
+        models = models_for(cfg, sets, shown_path(config))
         chart = stability_chart(models, sets.names, sets.values, vrange, settings.grid_points)
         if target is not None:
             from shimmy_cli.io.table import write_table
@@ -298,9 +298,9 @@ def sweep(
         )
         from shimmy_cli.studies.parameters import models_for, parameter_sets
 
-        sets = parameter_sets(cfg, str(config))
-        models = models_for(cfg, sets, str(config)) if sets is not None else [model]
-        plan = plan_sweep(cfg, models[0], chosen, source=str(config), scheduler=scheduler)
+        sets = parameter_sets(cfg, shown_path(config))
+        models = models_for(cfg, sets, shown_path(config)) if sets is not None else [model]
+        plan = plan_sweep(cfg, models[0], chosen, source=shown_path(config), scheduler=scheduler)
         if scheduler is not None and "time_domain" not in plan.methods:
             from shimmy_cli.studies.sweep import check_scheduler_address
 
@@ -338,7 +338,7 @@ def sweep(
                     if sets is None:
                         return run_sweep(model, plan, n_workers, progress, checkpoint)
                     return run_study(
-                        cfg, models, sets.names, sets.values, n_workers, chosen, str(config),
+                        cfg, models, sets.names, sets.values, n_workers, chosen, shown_path(config),
                         progress, checkpoint, plan.scheduler,
                     )  # fmt: skip
 
@@ -689,7 +689,7 @@ def continue_branches(
     def run() -> tuple[Any, ...]:
         from shimmy_cli.studies.diagram import diagram_table
 
-        return diagram_table(cfg, model, str(config), second, pair)
+        return diagram_table(cfg, model, shown_path(config), second, pair)
 
     with _signals_stop_the_run():  # as for sweeps: SIGTERM stops it as Ctrl-C does
         frame, special, used, wall, written = _diagram_written(
@@ -775,7 +775,7 @@ def simulate(
             resolve_output(plot.with_suffix(".csv"))  # the directory must exist
             if plot.suffix.lower() not in {".png", ".svg", ".pdf"}:
                 raise ConfigError(f"--plot {plot}: expected a .png, .svg or .pdf file")
-        spec = resolve_initial_state(cfg, model, str(config))
+        spec = resolve_initial_state(cfg, model, shown_path(config))
         x0 = initial_states(
             model, spec, np.array([velocity]), np.array([np.nan if c_d is None else c_d])
         )[0]
@@ -889,16 +889,26 @@ def init(
                 f"{did_you_mean(kind, STARTERS)}"
             )
         if output.suffix.lower() != ".toml":
-            raise ConfigError(f"{output}: the starter config is TOML; give a .toml file name")
+            raise ConfigError(
+                f"{shown_path(output)}: the starter config is TOML; give a .toml file name"
+            )
         if output.is_dir():
-            raise ConfigError(f"{output}: is a directory; give a file name such as my_gear.toml")
+            raise ConfigError(
+                f"{shown_path(output)}: is a directory; give a file name such as my_gear.toml"
+            )
         if output.exists() and not force:
-            raise ConfigError(f"{output}: exists already; give another -o or add --force")
+            raise ConfigError(
+                f"{shown_path(output)}: exists already; give another -o or add --force"
+            )
         parent = output.parent if str(output.parent) else Path(".")
         if not parent.is_dir():
-            raise ConfigError(f"{output}: output directory {str(parent)!r} does not exist")
+            raise ConfigError(
+                f"{shown_path(output)}: output directory {str(parent)!r} does not exist"
+            )
         if not os.access(parent, os.W_OK):
-            raise ConfigError(f"{output}: output directory {str(parent)!r} is not writable")
+            raise ConfigError(
+                f"{shown_path(output)}: output directory {str(parent)!r} is not writable"
+            )
         from shimmy_cli.io.table import check_name_length
 
         check_name_length(output)
@@ -928,15 +938,15 @@ def validate(
         from shimmy_cli.studies.sweep import default_workers, estimate_study_time, plan_sweep
 
         cfg, model = load_model(config)
-        sets = parameter_sets(cfg, str(config))
+        sets = parameter_sets(cfg, shown_path(config))
         models = [model]
         if sets is not None:  # every combination must give a valid model
-            models = models_for(cfg, sets, str(config))
-        plan = plan_sweep(cfg, model, source=str(config)) if cfg.sweep is not None else None
+            models = models_for(cfg, sets, shown_path(config))
+        plan = plan_sweep(cfg, model, source=shown_path(config)) if cfg.sweep is not None else None
         n_workers = workers or default_workers()
         estimate = None
         if plan is not None:  # a study's combinations share the time domain's batches
-            plans = [plan_sweep(cfg, m, source=str(config)) for m in models]
+            plans = [plan_sweep(cfg, m, source=shown_path(config)) for m in models]
             estimate = estimate_study_time(models, plans, n_workers)
         return cfg, model, plan, n_workers, estimate, sets
 

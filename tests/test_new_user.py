@@ -902,3 +902,16 @@ def test_a_file_name_or_word_with_a_newline_stays_one_line(tmp_path, monkeypatch
     r = runner.invoke(app, args)
     assert r.exit_code == 2
     assert r.stderr.count("\n") == 1 and r.stderr.startswith(expected), r.stderr
+
+
+def test_a_config_or_output_name_with_a_newline_stays_one_line(tmp_path, monkeypatch):
+    # the commands' own messages about a file (found in review): a sweep without [sweep], init
+    monkeypatch.chdir(tmp_path)
+    text = (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]
+    (tmp_path / "a\nb.toml").write_text(text)
+    r = runner.invoke(app, ["sweep", "a\nb.toml", "-o", "t.csv"])
+    assert r.exit_code == 2, r.stderr  # the message's own lines: an example [sweep] table
+    assert r.stderr.splitlines()[0] == "error: a\\x0ab.toml: no [sweep] table; add one, e.g."
+    r = runner.invoke(app, ["init", "-o", "x\ny.txt"])
+    assert r.exit_code == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert r.stderr.startswith("error: x\\x0ay.txt: the starter config is TOML"), r.stderr
