@@ -391,8 +391,8 @@ SWEEP_FIXED_SECONDS = 0.55
 COMBINATION_SECONDS = 5e-4
 #: A study's crossing search per combination (s): a fixed part (its bisection, 0.2 ms for
 #: the paper's two crossings) and one per grid velocity, by the model's size: the Hurwitz
-#: test up to 4 states (0.15 / 0.4 us), eigenvalues beyond (0.59 s and 1.13 s for 1,000
-#: combinations of 3 and 4 states at the default 2,001 grid points).
+#: test up to 4 states (0.15 / 0.4 us; 0.59 s and 1.13 s for 1,000 combinations of 3 and 4
+#: states at the default 2,001 grid points), eigenvalues beyond.
 CROSSING_SECONDS = 2e-4
 CROSSING_GRID_SECONDS = {1: 1.5e-7, 2: 1.5e-7, 3: 1.5e-7, 4: 4e-7}
 CROSSING_EIGEN_SECONDS = 4.3e-6
