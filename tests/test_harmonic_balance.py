@@ -512,7 +512,7 @@ def test_cycles_found_next_to_v0_and_none_at_v0_to_rounding():
 
 
 @pytest.mark.parametrize(
-    "config", ["nose_gear.toml", "bautin.toml", "subcritical.toml", "tire_saturation.toml"]
+    "config", ["nose_gear.toml", "bautin.toml", "subcritical.toml", "nose_gear_state_space.toml"]
 )
 @pytest.mark.parametrize("batch_rows", [100_000, 40])
 def test_a_batch_of_models_finds_each_models_own_cycles(config, batch_rows, monkeypatch):
@@ -534,6 +534,8 @@ def test_a_batch_of_models_finds_each_models_own_cycles(config, batch_rows, monk
         )
         for _ in range(12)
     ]
+    # and one of two elements among them, solved on its own
+    models.insert(5, build_model(load_config(CONFIGS / "tire_saturation.toml").model))
     v0 = critical_speeds(base, (0.1, 1e4))[0].V0  # one-element configs: a batch; else one by one
     velocities = np.linspace(0.5 * v0, 6.0 * v0, 15)
     batched = harmonic_balance_models(models, velocities)
