@@ -296,8 +296,8 @@ def critical_speeds(
     together, so both ends are resolved), each one's stability decided by the Hurwitz
     conditions (the eigenvalues where those are not clear of rounding, :func:`unstable`);
     each sign change of the stability margin is then refined by Brent's method to full
-    precision. Two crossings closer
-    than the sampling step can be missed; raise ``grid_points`` for such a model.
+    precision. Two crossings closer than the sampling step can be missed; raise
+    ``grid_points`` for such a model.
 
     Parameters
     ----------
