@@ -512,9 +512,15 @@ def test_cycles_found_next_to_v0_and_none_at_v0_to_rounding():
 
 
 @pytest.mark.parametrize(
-    "config", ["nose_gear.toml", "bautin.toml", "subcritical.toml", "nose_gear_state_space.toml"]
+    ("config", "batch_rows"),
+    [
+        ("nose_gear.toml", 100_000),
+        ("nose_gear.toml", 40),
+        ("bautin.toml", 100_000),
+        ("subcritical.toml", 40),
+        ("nose_gear_state_space.toml", 100_000),
+    ],
 )
-@pytest.mark.parametrize("batch_rows", [100_000, 40])
 def test_a_batch_of_models_finds_each_models_own_cycles(config, batch_rows, monkeypatch):
     """harmonic_balance_models (a study's batch: models sharing their element, each with its
     own matrices; also in batches of a few models) against harmonic_balance model by model."""

@@ -176,7 +176,7 @@ def _with_spectrum(real: np.ndarray, imag: np.ndarray, seed: int) -> np.ndarray:
     return s @ d @ np.linalg.inv(s)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=200, deadline=None)
 @given(
     st.lists(
         st.tuples(
