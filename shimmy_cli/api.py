@@ -169,7 +169,7 @@ def critical_speeds(
     ConfigError
         An invalid config or range.
     """
-    cfg, model, source = _resolve(config)
+    cfg, model, _ = _resolve(config)
     settings = cfg.critical_speed
     vrange = tuple(velocity_range if velocity_range is not None else settings.velocity_range)
     points = grid_points if grid_points is not None else settings.grid_points
@@ -182,7 +182,7 @@ def critical_speeds(
             grid_points=points,
             key="critical_speed",
         )
-    return critical_speed_report(cfg, model, source, vrange, points, verify)
+    return critical_speed_report(cfg, model, _name(config), vrange, points, verify)
 
 
 def critical_speed_report(
@@ -324,7 +324,7 @@ def sweep(
             cfg, models, sets.names, sets.values, workers, chosen, source,
             scheduler=plan.scheduler,
         )  # fmt: skip
-    frame.attrs[METADATA_ATTR] = sweep_metadata(cfg, models[0], plan, frame, source, workers)
+    frame.attrs[METADATA_ATTR] = sweep_metadata(cfg, models[0], plan, frame, _name(config), workers)
     return frame
 
 
@@ -570,8 +570,14 @@ def plot(
 # --------------------------------------------------------------------------- helpers
 
 
+def _name(config: str | Path | ShimmyConfig) -> str:
+    """The config's name as reports and tables' metadata keep it: the path as given."""
+    return str(config) if isinstance(config, str | Path) else "<config>"
+
+
 def _resolve(config: str | Path | ShimmyConfig) -> tuple[ShimmyConfig, ShimmyModel, str]:
-    """``(config, model, source)`` from a path or a validated config."""
+    """``(config, model, source)`` from a path or a validated config; ``source`` names it in
+    messages, on one line."""
     from shimmy_cli.errors import ConfigError
     from shimmy_cli.io.config import ShimmyConfig
     from shimmy_cli.io.messages import shown_path

@@ -163,7 +163,7 @@ def critical_speed(
                     "without them use --json"
                 )
             return critical_speed_report(
-                cfg, model, shown_path(config), vrange, settings.grid_points, verify
+                cfg, model, str(config), vrange, settings.grid_points, verify
             )
         target = None
         if output is not None:  # only then the table writer (hashlib, the atomic writes)

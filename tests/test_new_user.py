@@ -915,3 +915,12 @@ def test_a_config_or_output_name_with_a_newline_stays_one_line(tmp_path, monkeyp
     r = runner.invoke(app, ["init", "-o", "x\ny.txt"])
     assert r.exit_code == 2 and r.stderr.count("\n") == 1, r.stderr
     assert r.stderr.startswith("error: x\\x0ay.txt: the starter config is TOML"), r.stderr
+
+
+def test_json_keeps_a_config_name_with_a_newline_as_it_is(tmp_path, monkeypatch):
+    # messages escape the name; a report's data keeps it (JSON holds any string)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a\nb.toml").write_text((CONFIGS / "nose_gear.toml").read_text())
+    r = runner.invoke(app, ["critical-speed", "a\nb.toml", "--json"])
+    assert r.exit_code == 0, r.stderr
+    assert json.loads(r.stdout)["config"] == "a\nb.toml"
