@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from shimmy_cli.io.messages import did_you_mean
+from shimmy_cli.io.messages import did_you_mean, printable
 
 __all__ = [
     "COMMANDS",
@@ -54,18 +54,6 @@ def echo(message: str, err: bool = False) -> None:
     stream = sys.stderr if err else sys.stdout
     stream.write(f"{printable(message) if err else message}\n")
     stream.flush()
-
-
-#: Characters a message never writes raw: C0 and C1 controls but newline and tab, DEL, and
-#: Unicode's line and paragraph separators (a file name's \r or escape sequence would
-#: rewrite the terminal's line, or read as a second message).
-_CONTROLS = {c: f"\\x{c:02x}" for c in (*range(0x20), *range(0x7F, 0xA0)) if c not in (9, 10)}
-_CONTROLS.update({0x2028: "\\u2028", 0x2029: "\\u2029"})
-
-
-def printable(message: str) -> str:
-    """``message`` with its control characters escaped (``\\r`` as ``\\x0d``)."""
-    return message.translate(_CONTROLS)
 
 
 class Option:
