@@ -113,7 +113,7 @@ def neutral_mode_counts(models: list[ShimmyModel], velocities: np.ndarray) -> np
     solves per model size (a study's thousands of combinations). The count is the fewest
     over the velocities, so a model with none at the first, middle or last is done there."""
     v = np.atleast_1d(velocities)
-    probe = v[[0, v.size // 2, -1]] if v.size > 3 else v
+    probe = _probe_velocities(v)
     counts = np.zeros(len(models), dtype=int)
     sizes = np.array([m.n_states for m in models])
     for n in sorted(set(sizes.tolist())):  # not np.unique: it imports numpy.ma (~10 ms)
@@ -125,6 +125,12 @@ def neutral_mode_counts(models: list[ShimmyModel], velocities: np.ndarray) -> np
             a = np.stack([models[i].state_matrix(v) for i in more])  # (models, V, n, n)
             counts[more] = neutral_counts(np.linalg.eigvals(a))
     return counts
+
+
+def _probe_velocities(v: np.ndarray) -> np.ndarray:
+    """The first, middle and last of velocities ``v`` (all of up to three): a model with no
+    neutral mode at one of them has none over ``v`` (the fewest is 0; V = 0 often has one)."""
+    return v[[0, v.size // 2, -1]] if v.size > 3 else v
 
 
 def margin_of(s: np.ndarray, neutral: int | np.ndarray = 0) -> np.ndarray:
@@ -187,22 +193,24 @@ def _hurwitz_verdicts(entries: dict, scales: dict, n: int) -> tuple[np.ndarray, 
     polynomial, and whether that verdict is certain: each condition clear of 0 by
     HURWITZ_TOLERANCE of its rounding scale, from ``scales[i, j]`` (bounds on |a_ij| and on
     its rounding)."""
-    c = _principal_minor_sums(entries, n, absolute=False)
-    cs = _principal_minor_sums(scales, n, absolute=True)
-    # det(lambda I - A) = lambda^n + b_1 lambda^(n-1) + ... + b_n, b_k = (-1)^k c_k
-    b = [c[k] if k % 2 else -c[k] for k in range(n)]
-    conditions = list(zip(b, cs, strict=True))  # stable iff every b_k > 0 ...
-    if n >= 3:  # ... and the Hurwitz determinants Delta_2 (and Delta_3) > 0
-        delta2 = b[0] * b[1] - b[2]
-        conditions.append((delta2, cs[0] * cs[1] + cs[2]))
-    if n == 4:
-        scale2 = cs[0] * cs[1] + cs[2]
-        conditions.append((b[2] * delta2 - b[0] * b[0] * b[3], cs[2] * scale2 + cs[0] ** 2 * cs[3]))
-    stable = certain = True
-    for value, scale in conditions:
-        stable = stable & (value > 0)
-        # a scale near underflow (or inf, NaN) is never sure: the eigenvalues decide
-        certain = certain & (np.abs(value) > HURWITZ_TOLERANCE * scale) & (scale > _SURE_SCALE)
+    with np.errstate(over="ignore", invalid="ignore"):  # huge entries: inf, never sure
+        c = _principal_minor_sums(entries, n, absolute=False)
+        cs = _principal_minor_sums(scales, n, absolute=True)
+        # det(lambda I - A) = lambda^n + b_1 lambda^(n-1) + ... + b_n, b_k = (-1)^k c_k
+        b = [c[k] if k % 2 else -c[k] for k in range(n)]
+        conditions = list(zip(b, cs, strict=True))  # stable iff every b_k > 0 ...
+        if n >= 3:  # ... and the Hurwitz determinants Delta_2 (and Delta_3) > 0
+            delta2 = b[0] * b[1] - b[2]
+            scale2 = cs[0] * cs[1] + cs[2]
+            conditions.append((delta2, scale2))
+        if n == 4:
+            delta3 = b[2] * delta2 - b[0] * b[0] * b[3]
+            conditions.append((delta3, cs[2] * scale2 + cs[0] ** 2 * cs[3]))
+        stable = certain = True
+        for value, scale in conditions:
+            stable = stable & (value > 0)
+            # a scale near underflow (or inf, NaN) is never sure: the eigenvalues decide
+            certain = certain & (np.abs(value) > HURWITZ_TOLERANCE * scale) & (scale > _SURE_SCALE)
     return ~stable, certain
 
 
@@ -221,14 +229,13 @@ def unstable(a: np.ndarray, neutral: int | np.ndarray = 0) -> np.ndarray:
     neutral = np.broadcast_to(np.asarray(neutral), batch).reshape(-1)
     out = np.zeros(flat.shape[0], dtype=bool)
     todo = np.ones(flat.shape[0], dtype=bool)
-    if flat.shape[-1] <= 4 and np.isfinite(flat).all():
+    n = flat.shape[-1]
+    if n <= 4 and np.isfinite(flat).all():
         for start in range(0, flat.shape[0], _HURWITZ_CHUNK):
             part = slice(start, start + _HURWITZ_CHUNK)
-            n = flat.shape[-1]
             entries = {(i, j): flat[part, i, j] for i in range(n) for j in range(n)}
             scales = {key: np.abs(value) for key, value in entries.items()}
-            with np.errstate(over="ignore", invalid="ignore"):  # huge entries: not sure
-                verdict, certain = _hurwitz_verdicts(entries, scales, n)
+            verdict, certain = _hurwitz_verdicts(entries, scales, n)
             certain &= neutral[part] == 0
             out[part] = verdict
             todo[part] = ~certain
@@ -259,8 +266,7 @@ def _grid_verdicts(
     rows_per_pass = max(1, _HURWITZ_CHUNK // grid.size)
     for start in range(0, m, per):
         rows = np.arange(start, min(start + per, m))
-        # none at one of three velocities: the fewest over the grid is 0 (V = 0 often has one)
-        probe = grid[[0, grid.size // 2, -1]][None]
+        probe = _probe_velocities(grid)[None]
         first = neutral_counts(np.linalg.eigvals(state_matrices(rows, probe)))
         plain = rows[first == 0] if n <= 4 else rows[:0]
         unsure = []
@@ -268,8 +274,7 @@ def _grid_verdicts(
             r = plain[at : at + rows_per_pass, None]
             entries = {(i, j): a0[r, i, j] + grid * a1[r, i, j] for i in range(n) for j in range(n)}
             scales = {(i, j): s0[r, i, j] + grid * s1[r, i, j] for i in range(n) for j in range(n)}
-            with np.errstate(over="ignore", invalid="ignore"):  # huge entries: not sure
-                verdict, certain = _hurwitz_verdicts(entries, scales, n)
+            verdict, certain = _hurwitz_verdicts(entries, scales, n)
             unstable_at[r[:, 0]] = verdict
             rest = np.argwhere(~certain)
             unsure.append(np.column_stack([r[rest[:, 0], 0], rest[:, 1]]))
