@@ -155,7 +155,8 @@ def critical_speed(
         cfg, model = load_model(config)
         settings = cfg.critical_speed
         vrange = tuple(settings.velocity_range)
-        sets = parameter_sets(cfg, shown_path(config), sweep_table=False)
+        source = shown_path(config)  # the messages' name for it
+        sets = parameter_sets(cfg, source, sweep_table=False)
         if sets is None:
             if output is not None:
                 raise ConfigError(
@@ -170,7 +171,7 @@ def critical_speed(
             from shimmy_cli.io.table import resolve_output
 
             target = resolve_output(output)
-        models = models_for(cfg, sets, shown_path(config))
+        models = models_for(cfg, sets, source)
         chart = stability_chart(models, sets.names, sets.values, vrange, settings.grid_points)
         if target is not None:
             from shimmy_cli.io.table import write_table
@@ -282,6 +283,8 @@ def sweep(
     """Sweep the config's V x C_d grid with every method and write an amplitude-vs-V table."""
     import time
 
+    source = shown_path(config)  # the messages' name for it
+
     def work() -> tuple[Any, ...]:
         from shimmy_cli.io.config import check_methods
         from shimmy_cli.io.table import resolve_output
@@ -298,9 +301,9 @@ def sweep(
         )
         from shimmy_cli.studies.parameters import models_for, parameter_sets
 
-        sets = parameter_sets(cfg, shown_path(config))
-        models = models_for(cfg, sets, shown_path(config)) if sets is not None else [model]
-        plan = plan_sweep(cfg, models[0], chosen, source=shown_path(config), scheduler=scheduler)
+        sets = parameter_sets(cfg, source)
+        models = models_for(cfg, sets, source) if sets is not None else [model]
+        plan = plan_sweep(cfg, models[0], chosen, source=source, scheduler=scheduler)
         if scheduler is not None and "time_domain" not in plan.methods:
             from shimmy_cli.studies.sweep import check_scheduler_address
 
@@ -338,7 +341,7 @@ def sweep(
                     if sets is None:
                         return run_sweep(model, plan, n_workers, progress, checkpoint)
                     return run_study(
-                        cfg, models, sets.names, sets.values, n_workers, chosen, shown_path(config),
+                        cfg, models, sets.names, sets.values, n_workers, chosen, source,
                         progress, checkpoint, plan.scheduler,
                     )  # fmt: skip
 
@@ -938,15 +941,16 @@ def validate(
         from shimmy_cli.studies.sweep import default_workers, estimate_study_time, plan_sweep
 
         cfg, model = load_model(config)
-        sets = parameter_sets(cfg, shown_path(config))
+        source = shown_path(config)  # the messages' name for it
+        sets = parameter_sets(cfg, source)
         models = [model]
         if sets is not None:  # every combination must give a valid model
-            models = models_for(cfg, sets, shown_path(config))
-        plan = plan_sweep(cfg, model, source=shown_path(config)) if cfg.sweep is not None else None
+            models = models_for(cfg, sets, source)
+        plan = plan_sweep(cfg, model, source=source) if cfg.sweep is not None else None
         n_workers = workers or default_workers()
         estimate = None
         if plan is not None:  # a study's combinations share the time domain's batches
-            plans = [plan_sweep(cfg, m, source=shown_path(config)) for m in models]
+            plans = [plan_sweep(cfg, m, source=source) for m in models]
             estimate = estimate_study_time(models, plans, n_workers)
         return cfg, model, plan, n_workers, estimate, sets
 
