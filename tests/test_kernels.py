@@ -28,6 +28,8 @@ from shimmy_cli.solvers.time_domain import (
 )
 from tests.conftest import CONFIGS
 
+DATA = Path(__file__).resolve().parent / "data"
+
 
 def _both(monkeypatch, run):
     monkeypatch.setenv("SHIMMY_KERNELS", "numpy")
@@ -658,3 +660,99 @@ def test_the_compiled_settling_test_is_numpy_s(seed, n, p, still, bad, rtol):
     fast = kernels.judge(cycles, period, envelope, state, rtol)
     for s, f in zip(slow, fast, strict=True):
         np.testing.assert_array_equal(f, s)
+
+
+def _shaped_gear(config: str, laws: tuple[str, ...] | None) -> tuple[np.ndarray, ShimmyModel]:
+    """A config's velocity range and model, its elements' laws replaced by ``laws``."""
+    cfg, model = load_model(CONFIGS / config)
+    if laws is None:
+        return cfg.critical_speed.velocity_range, model
+    elements = tuple(  # each law's coefficient the one it replaces
+        Element(f"e{j}", law, {"coefficient": old.parameters["coefficient"]}, old.input, old.output)
+        for j, (law, old) in enumerate(zip(laws, model.elements, strict=True))
+    )
+    return cfg.critical_speed.velocity_range, ShimmyModel(
+        model.mass, model.stiffness, model.stiffness_velocity, elements, model.states,
+        model.output_state, model.kind, None,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "config, laws, points",
+    [
+        ("nose_gear.toml", None, 130),  # a whole chunk and two points
+        ("nose_gear.toml", ("cubic",), 7),
+        ("subcritical.toml", None, 5),
+        (DATA / "five_state.toml", None, 6),
+        (DATA / "two_flutter_modes.toml", ("quadratic_damper", "cubic"), 9),
+    ],
+)
+def test_the_shaped_window_is_the_generic_window_bit_for_bit(monkeypatch, config, laws, points):
+    """The window compiled for a model's shape (kernels.shaped_chunk) against the generic one
+    (its arithmetic, term for term in the same order): end states, cycles, periods and
+    envelopes exactly equal, over windows that see crossings."""
+    monkeypatch.setenv("SHIMMY_SHAPED_WINDOWS", "1")
+    velocity_range, model = _shaped_gear(config, laws)
+    elements = ElementBatch.from_model(model, points)
+    codes = tuple(int(c) for c in kernels.law_arrays(elements, points)["codes"])
+    assert kernels.shaped_chunk(model.n_states, codes) is not None
+    v = np.linspace(*velocity_range, points)
+    a = np.ascontiguousarray(np.transpose(model.raw_state_matrix(v), (1, 2, 0)))
+    b = np.ascontiguousarray(np.transpose(elements.directions, (2, 1, 0)))
+    s = np.linalg.eigvals(model.state_matrix(v))
+    h = 2 * np.pi / 40 / np.where(s.imag > 0, s.imag, np.inf).min(axis=1)  # the slowest mode's
+    coef = {"a": a, "b": b, **_rk4_coefficients(a, b, h, elements.inputs)}
+    laws_in = kernels.law_arrays(elements, points)
+    x0 = 1e-2 * np.cos(np.arange(model.n_states))[:, None] * np.linspace(1, 3, points)
+    t0 = np.linspace(0.0, 1.0, points)
+
+    def run(generic):
+        return kernels.window(coef, laws_in, x0, h, t0, model.phase_state, 400, generic=generic)
+
+    shaped, generic = run(False), run(True)
+    assert np.isfinite(shaped[1]).any()  # some point's three cycles were measured
+    for fast, slow in zip(shaped, generic, strict=True):
+        np.testing.assert_array_equal(fast, slow)
+
+
+def test_a_shaped_window_is_written_once_and_compiles_in_memory_where_nothing_is_writable(
+    monkeypatch, tmp_path
+):
+    """Its source is written once (a second load leaves the file as it was), and where no
+    folder takes it the window compiles in memory, to the same numbers."""
+    monkeypatch.setenv("SHIMMY_SHAPED_WINDOWS", "1")
+    monkeypatch.setattr(kernels, "_shaped_folders", lambda: [tmp_path / "windows"])
+    monkeypatch.setattr(kernels, "_shaped_chunks", {})
+    first = kernels.shaped_chunk(2, (4,))
+    (path,) = (tmp_path / "windows").glob("window_2_4_*.py")
+    stamp = path.stat().st_mtime_ns
+    monkeypatch.setattr(kernels, "_shaped_chunks", {})
+    again = kernels.shaped_chunk(2, (4,))
+    assert path.stat().st_mtime_ns == stamp
+    assert not list((tmp_path / "windows").glob("*.tmp"))
+
+    blocked = tmp_path / "blocked"
+    blocked.write_text("a file where the folder would be")
+    monkeypatch.setattr(kernels, "_shaped_folders", lambda: [blocked / "windows"])
+    monkeypatch.setattr(kernels, "_shaped_chunks", {})
+    in_memory = kernels.shaped_chunk(2, (4,))
+    assert in_memory is not None and not (blocked / "windows").exists()
+
+    p, steps = 3, 300
+    omega = np.array([1.0, 2.0, 3.0])
+    a = np.zeros((2, 2, p))
+    a[0, 1], a[1, 0], a[1, 1] = 1.0, -(omega**2), 0.05  # negative damping, a cubic spring
+    b = np.zeros((2, 1, p))
+    b[1, 0] = -1.0
+    h = 2 * np.pi / omega / 32
+    coef = _rk4_coefficients(a, b, h, np.array([[1.0, 0.0]]))
+    args = [coef[k] for k in ("step", "rows", "sigma")] + [b, np.full((2, p), 0.1), h, np.zeros(p)]
+    outs = []
+    for window in (first, again, in_memory):
+        out = [np.empty((2, p)), np.empty((3, 2, p)), np.empty(p), np.empty((2, p))]
+        window(*args, 0, steps, *out)
+        outs.append(out)
+    for other in outs[1:]:
+        for x, y in zip(outs[0], other, strict=True):
+            np.testing.assert_array_equal(x, y)
+    assert np.isfinite(outs[0][1]).all()

@@ -17,14 +17,23 @@ Layouts follow the time domain's: per-point arrays carry the points on the last 
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import importlib.util
 import math
 import os
+import sys
 import threading
+import types
 import warnings
+from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor, wait
+from pathlib import Path
 
 import numba
 import numpy as np
+
+from shimmy_cli.solvers import window_source
 
 __all__ = [
     "LAW_CODES",
@@ -325,22 +334,10 @@ def _chunk(
     x_prev = np.empty((n, p_count))
     d_prev = np.empty((n, p_count))
     x_next = np.empty((n, p_count))
-    # the last five upward crossings of x_m, in a ring: time, interval, and the extremes of
-    # the segment each opens (to the next crossing) and of its own and the next interval
-    ring_time = np.empty((5, p_count))
-    ring_at = np.zeros((5, p_count), dtype=np.int64)
-    seg_top = np.empty((5, n, p_count))
-    seg_bottom = np.empty((5, n, p_count))
-    two_top = np.empty((5, n, p_count))
-    two_bottom = np.empty((5, n, p_count))
-    cur_top = np.zeros((n, p_count))  # the newest crossing's open segment and pair
-    cur_bottom = np.zeros((n, p_count))
-    pair_top = np.zeros((n, p_count))
-    pair_bottom = np.zeros((n, p_count))
-    at = np.full(p_count, -10, dtype=np.int64)  # interval of the newest crossing
-    total = np.zeros(p_count, dtype=np.int64)
-    crossed = np.zeros(p_count, dtype=np.bool_)  # _interval's scratch
-    prev_at = np.zeros(p_count, dtype=np.int64)
+    (
+        ring_time, ring_at, seg_top, seg_bottom, two_top, two_bottom, cur_top, cur_bottom,
+        pair_top, pair_bottom, at, total, crossed, prev_at,
+    ) = _cycle_ring(n, p_count)  # fmt: skip
     for i in range(n):
         for p in range(p_count):
             z[i, p] = x[i, p]
@@ -416,6 +413,35 @@ def _chunk(
     for i in range(n):
         for p in range(p_count):
             x_end[i, p] = z[i, p]
+    _close_cycles(ring_time, seg_top, seg_bottom, two_top, two_bottom, pair_top, pair_bottom,
+                  total, cycles, period)  # fmt: skip
+
+
+@_jit
+def _cycle_ring(n, p_count):
+    """The cycle measurement's state for a chunk of ``p_count`` points: the last five upward
+    crossings of x_m, in a ring (time, interval, and the extremes of the segment each opens,
+    to the next crossing, and of its own and the next interval); the newest crossing's open
+    segment and pair; its interval; the crossings' count; and :func:`_interval`'s scratch."""
+    return (
+        np.empty((5, p_count)), np.zeros((5, p_count), dtype=np.int64),
+        np.empty((5, n, p_count)), np.empty((5, n, p_count)),
+        np.empty((5, n, p_count)), np.empty((5, n, p_count)),
+        np.zeros((n, p_count)), np.zeros((n, p_count)),
+        np.zeros((n, p_count)), np.zeros((n, p_count)),
+        np.full(p_count, -10, dtype=np.int64), np.zeros(p_count, dtype=np.int64),
+        np.zeros(p_count, dtype=np.bool_), np.zeros(p_count, dtype=np.int64),
+    )  # fmt: skip
+
+
+@_jit
+def _close_cycles(
+    ring_time, seg_top, seg_bottom, two_top, two_bottom, pair_top, pair_bottom, total, cycles,
+    period,
+):  # fmt: skip
+    """The last three whole cycles' amplitudes (3, n, P) and their mean period (P,) from the
+    ring at a window's end: NaN where it saw fewer than four upward crossings of x_m."""
+    n, p_count = pair_top.shape
     for p in range(p_count):
         number = total[p]
         if number < 4:
@@ -584,9 +610,12 @@ def window(
     samples: np.ndarray | None = None,
     slopes: np.ndarray | None = None,
     threads: int = 1,
+    generic: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One window of ``steps`` RK4 steps for every point, from ``x`` (n, P) at times ``t0``,
-    its chunks of points shared among ``threads`` threads (the same numbers).
+    its chunks of points shared among ``threads`` threads (the same numbers), in the window
+    compiled for the model's shape (:func:`shaped_chunk`) where it has one and not
+    ``generic``.
 
     Returns the state at the end (n, P), the amplitudes of the last three whole cycles
     (3, n, P; NaN where fewer than four upward crossings of x_m), their mean period (P,) and
@@ -598,8 +627,16 @@ def window(
     x_end, cycles = np.empty((n, p)), np.empty((3, n, p))
     period, envelope = np.empty(p), np.empty((n, p))
     empty = np.empty((0, 0, 0))
+    shaped = None if record or generic else shaped_chunk(n, tuple(laws["codes"].tolist()))
 
     def run(c: slice, parts: list[np.ndarray]) -> None:
+        if shaped is not None:
+            shaped(
+                *(np.ascontiguousarray(coef[key][..., c]) for key in ("step", "rows", "sigma", "b")),
+                np.ascontiguousarray(x[..., c]), np.ascontiguousarray(h[c]),
+                np.ascontiguousarray(t0[c]), m, steps, *parts[:4],
+            )  # fmt: skip
+            return
         recorded = parts[4:] if record else [empty, empty]
         _chunk(
             *(np.ascontiguousarray(coef[key][..., c]) for key in ("step", "rows", "sigma", "b")),
@@ -611,6 +648,83 @@ def window(
     outputs = [x_end, cycles, period, envelope] + ([samples, slopes] if record else [])
     _by_chunks(p, run, outputs, threads)
     return x_end, cycles, period, envelope
+
+
+_shaped_chunks: dict[tuple[int, tuple[int, ...]], object] = {}
+
+
+def shaped_chunk(n: int, codes: tuple[int, ...]):
+    """The window compiled for ``n`` states and elements with law ``codes``
+    (:mod:`~shimmy_cli.solvers.window_source`), or None where a law has no shaped form:
+    imported from its source file, written on first use, and compiled or loaded from the
+    disk cache as the other kernels are. ``SHIMMY_SHAPED_WINDOWS=0`` turns them off (the
+    generic window then runs every model: the same numbers, where a shape's first compile,
+    a few seconds, would not pay)."""
+    if os.environ.get("SHIMMY_SHAPED_WINDOWS", "1").strip() == "0":
+        return None
+    key = (n, codes)
+    if key not in _shaped_chunks:
+        _shaped_chunks[key] = _load_shaped(*key) if window_source.shaped(codes) else None
+    return _shaped_chunks[key]
+
+
+def _load_shaped(n: int, codes: tuple[int, ...]):
+    text = window_source.window_source(n, codes, CHUNK, cache=True)
+    # the name holds what the compiled code depends on: numba's cache checks the file alone
+    digest = hashlib.sha256(
+        "\0".join([text, _own_source(), numba.__version__]).encode()
+    ).hexdigest()[:16]
+    name = f"window_{n}_{'_'.join(map(str, codes)) or 'linear'}_{digest}"
+    for folder in _shaped_folders():
+        path = folder / f"{name}.py"
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            if not path.is_file() or path.read_text() != text:
+                scratch = folder / f".{name}.{os.getpid()}.{threading.get_ident()}.tmp"
+                scratch.write_text(text)
+                os.replace(scratch, path)  # whole or not at all, whoever writes it too
+                _drop_stale(folder, name)
+            spec = importlib.util.spec_from_file_location(f"shimmy_shaped_{name}", path)
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[spec.name] = module  # numba's cached code names its module
+            spec.loader.exec_module(module)
+            return module.chunk
+        except (OSError, RuntimeError):  # not writable here, or numba cannot cache beside it
+            continue
+    # nowhere to write: compiled in memory, every run (as the other kernels then are)
+    module = types.ModuleType(f"shimmy_shaped_{name}")
+    exec(compile(window_source.window_source(n, codes, CHUNK, cache=False), name, "exec"),
+         module.__dict__)  # fmt: skip
+    return module.chunk
+
+
+def _drop_stale(folder: Path, name: str) -> None:
+    """Remove the same shape's windows of other kernel versions, and their compiled code."""
+    shape = name.rsplit("_", 1)[0]
+    for old in folder.glob(f"{shape}_*.py"):
+        if old.stem != name and old.stem.rsplit("_", 1)[0] == shape:
+            for stale in [old, *(folder / "__pycache__").glob(f"{old.stem}.*")]:
+                with contextlib.suppress(OSError):
+                    stale.unlink()
+
+
+def _own_source() -> str:
+    try:
+        return Path(__file__).read_text()
+    except OSError:
+        return ""
+
+
+def _shaped_folders() -> list[Path]:
+    """Where a shaped window's source may be written, in turn: beside numba's own cache of
+    the kernels where one is set, else in this package, else in the user's cache."""
+    folders = []
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        folders.append(Path(os.environ["NUMBA_CACHE_DIR"]) / "shimmy_windows")
+    folders.append(Path(__file__).parent / "__pycache__" / "shimmy_windows")
+    home = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    folders.append(Path(home) / "shimmy" / "windows")
+    return folders
 
 
 def judge(
@@ -702,9 +816,21 @@ def _judge_points(
         verdict[p] = code
 
 
-def warm() -> None:
+def warm(shapes: Iterable[tuple[int, tuple[int, ...]]] = ()) -> None:
     """Load the compiled window and settling test (from the disk cache, or compile them)
-    with a one-step run."""
+    with a one-step run, and the windows of ``shapes`` ((states, law codes) of models, see
+    :func:`shaped_chunk`) too."""
+    for n, codes in shapes:
+        e = len(codes)
+        shaped_coef = {
+            "step": np.zeros((n, n + 4 * e, 1)), "rows": np.zeros((4 * e + n, n, 1)),
+            "sigma": np.zeros((6, e, e, 1)), "b": np.zeros((n, e, 1)),
+        }  # fmt: skip
+        shaped_laws = {
+            "codes": np.array(codes, dtype=np.int64), "params": np.zeros((e, 3, 1)),
+            "ops": np.zeros((e, 1), dtype=np.int64), "consts": np.zeros((e, 1)),
+        }  # fmt: skip
+        window(shaped_coef, shaped_laws, np.ones((n, 1)), np.ones(1), np.zeros(1), 0, 1)
     one = np.ones((1, 1, 1))
     coef = {"step": np.ones((1, 5, 1)), "rows": np.ones((5, 1, 1)), "sigma": np.zeros((6, 1, 1, 1))}
     laws = {
@@ -712,8 +838,9 @@ def warm() -> None:
         "ops": np.zeros((1, 1), dtype=np.int64), "consts": np.zeros((1, 1)),
     }  # fmt: skip
     window(
-        {**coef, "b": one[:, :, :1].copy()}, laws, np.ones((1, 1)), np.ones(1), np.zeros(1), 0, 1
-    )
+        {**coef, "b": one[:, :, :1].copy()}, laws, np.ones((1, 1)), np.ones(1), np.zeros(1), 0, 1,
+        generic=True,
+    )  # fmt: skip
     point = {key: np.ones(1) for key in ("growth", "window_time", "size0", "limit")}
     state = {
         **point, "shape": np.ones((1, 1)), "history": np.ones((2, 1, 1)),

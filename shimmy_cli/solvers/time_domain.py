@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -560,15 +561,16 @@ def compiled_kernels(numpy_work: float = np.inf, spend: bool = False):
     return kernels
 
 
-def prepare_kernels(points: int) -> None:
+def prepare_kernels(points: int, shapes: Iterable[tuple[int, tuple[str, ...]]] = ()) -> None:
     """Load the compiled kernels now if a time domain of ``points`` points would pay for them
     (about 0.23 ms of numpy work a point: 0.2 ms of batched steps, 6,000 steps at 5 ns): a
-    process pool forked afterwards inherits them instead of loading them in every worker.
+    process pool forked afterwards inherits them instead of loading them in every worker,
+    with the windows compiled for ``shapes`` (states and element laws of the models to run).
     Their helper threads end first: the pool forks from one thread, whose blocked signals
     then reach no other."""
     kernels = compiled_kernels(points * 2.3e-4)
     if kernels is not None:
-        kernels.warm()
+        kernels.warm([(n, tuple(kernels.LAW_CODES[law] for law in laws)) for n, laws in shapes])
         kernels.end_helper_threads()
 
 

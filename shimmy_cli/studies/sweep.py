@@ -1048,7 +1048,8 @@ def _run_pool(jobs: dict[int, tuple[Any, ...]], processes: int, store: Callable[
     batches are already stored), and turn a dead worker into a clear error."""
     import multiprocessing
 
-    prepare_kernels(sum(job[0].shape[0] for job in jobs.values()))  # before the fork
+    shapes = {(job[0].shape[1], tuple(job[1].laws)) for job in jobs.values()}
+    prepare_kernels(sum(job[0].shape[0] for job in jobs.values()), shapes)  # before the fork
     ctx = multiprocessing.get_context(start_method())
     pool = ProcessPoolExecutor(max_workers=processes, mp_context=ctx, initializer=_worker_init)
     try:
