@@ -217,26 +217,29 @@ def case_first_run(quick: bool) -> list[dict]:
     after an install), and loading them from the cache (every later process)."""
     import tempfile
 
-    # each kernel a first run meets, in the order a user meets them: the time domain's window,
-    # shooting's flow (8 orbits), continuation's corrector (a short branch)
+    # each kernel a first run meets, in the order a user meets them: the time domain's window
+    # (generic, then the one compiled for the paper's gear's shape), shooting's flow (8
+    # orbits), continuation's corrector (a short branch)
     code = f"""
 import time
 import numpy as np
 t = time.perf_counter()
 from shimmy_cli.solvers import kernels
 kernels.warm()
-marks = [time.perf_counter()]
+walls = [time.perf_counter() - t]
 from shimmy_cli.models.build import load_model
 from shimmy_cli.solvers.shooting import periodic_orbits
 from shimmy_cli.studies.diagram import one_parameter_diagram
 model = load_model({str(ROOT / "configs" / "nose_gear.toml")!r})[1]
-marks.append(time.perf_counter())
 if {not quick}:  # a smoke run compiles the window alone: the rest is a minute more of CI
-    periodic_orbits(model, np.linspace(300.0, 1000.0, 8))
-    marks.append(time.perf_counter())
-    one_parameter_diagram(model, (150.0, 300.0))
-    marks.append(time.perf_counter())
-walls = [marks[0] - t] + [b - a for a, b in zip(marks[1:-1], marks[2:])]
+    for run in (
+        lambda: kernels.warm([(3, (kernels.LAW_CODES["quadratic_damper"],))]),
+        lambda: periodic_orbits(model, np.linspace(300.0, 1000.0, 8)),
+        lambda: one_parameter_diagram(model, (150.0, 300.0)),
+    ):
+        t = time.perf_counter()
+        run()
+        walls.append(time.perf_counter() - t)
 print(*walls)
 """
     rows = []
@@ -247,7 +250,7 @@ print(*walls)
                 [sys.executable, "-c", code], env=env, check=True, capture_output=True, text=True
             )
             walls = [float(w) for w in out.stdout.strip().splitlines()[-1].split()]
-            parts = ("window", "shooting flow", "corrector")[: len(walls)]
+            parts = ("window", "shaped window", "shooting flow", "corrector")[: len(walls)]
             for part, wall in zip(parts, walls, strict=True):
                 rows.append(
                     dict(
