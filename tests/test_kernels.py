@@ -678,19 +678,23 @@ def _shaped_gear(config: str, laws: tuple[str, ...] | None) -> tuple[np.ndarray,
 
 
 @pytest.mark.parametrize(
-    "config, laws, points",
+    "config, laws, points, steps",
     [
-        ("nose_gear.toml", None, 130),  # a whole chunk and two points
-        ("nose_gear.toml", ("cubic",), 7),
-        ("subcritical.toml", None, 5),
-        (DATA / "five_state.toml", None, 6),
-        (DATA / "two_flutter_modes.toml", ("quadratic_damper", "cubic"), 9),
+        ("nose_gear.toml", None, 130, 400),  # a whole chunk and two points
+        ("nose_gear.toml", None, 70, 3000),  # too long to keep: measured as it is stepped
+        ("nose_gear.toml", ("cubic",), 7, 400),
+        ("subcritical.toml", None, 5, 400),
+        (DATA / "five_state.toml", None, 6, 400),
+        (DATA / "two_flutter_modes.toml", ("quadratic_damper", "cubic"), 9, 400),
     ],
 )
-def test_the_shaped_window_is_the_generic_window_bit_for_bit(monkeypatch, config, laws, points):
+def test_the_shaped_window_is_the_generic_window_bit_for_bit(
+    monkeypatch, config, laws, points, steps
+):
     """The window compiled for a model's shape (kernels.shaped_chunk) against the generic one
     (its arithmetic, term for term in the same order): end states, cycles, periods and
-    envelopes exactly equal, over windows that see crossings."""
+    envelopes exactly equal, over windows that see crossings, whether it keeps its samples
+    to measure them at its end or measures them as it steps. The last point diverges."""
     monkeypatch.setenv("SHIMMY_SHAPED_WINDOWS", "1")
     velocity_range, model = _shaped_gear(config, laws)
     elements = ElementBatch.from_model(model, points)
@@ -704,13 +708,16 @@ def test_the_shaped_window_is_the_generic_window_bit_for_bit(monkeypatch, config
     coef = {"a": a, "b": b, **_rk4_coefficients(a, b, h, elements.inputs)}
     laws_in = kernels.law_arrays(elements, points)
     x0 = 1e-2 * np.cos(np.arange(model.n_states))[:, None] * np.linspace(1, 3, points)
+    x0[:, -1] *= 1e12
     t0 = np.linspace(0.0, 1.0, points)
 
     def run(generic):
-        return kernels.window(coef, laws_in, x0, h, t0, model.phase_state, 400, generic=generic)
+        return kernels.window(coef, laws_in, x0, h, t0, model.phase_state, steps, generic=generic)
 
-    shaped, generic = run(False), run(True)
+    with np.errstate(all="ignore"):
+        shaped, generic = run(False), run(True)
     assert np.isfinite(shaped[1]).any()  # some point's three cycles were measured
+    assert not np.isfinite(shaped[3][:, -1]).all()
     for fast, slow in zip(shaped, generic, strict=True):
         np.testing.assert_array_equal(fast, slow)
 

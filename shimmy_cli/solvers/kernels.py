@@ -481,18 +481,7 @@ def _interval(
         crossed[p] = lo < 0.0 and hi >= 0.0
         if crossed[p]:
             hp = h[p]
-            g0 = hp * d_prev[m, p]
-            g1 = hp * d[m, p]
-            s = -lo / (hi - lo)
-            s2 = s * s
-            s3 = s2 * s
-            val = (2 * s3 - 3 * s2 + 1) * lo + (s3 - 2 * s2 + s) * g0
-            val += (3 * s2 - 2 * s3) * hi + (s3 - s2) * g1
-            slope = (6 * s2 - 6 * s) * lo + (3 * s2 - 4 * s + 1) * g0
-            slope += (6 * s - 6 * s2) * hi + (3 * s2 - 2 * s) * g1
-            s = s - val / slope
-            if s == s:
-                s = min(max(s, 0.0), 1.0)
+            s = _crossing_fraction(lo, hi, hp * d_prev[m, p], hp * d[m, p])
             slot = total[p] % 5
             ring_time[slot, p] = t0[p] + (interval + s) * hp
             ring_at[slot, p] = interval
@@ -530,6 +519,87 @@ def _interval(
                 if interval == at[p] + 1:
                     pair_top[i, p] = max(pair_top[i, p], top)
                     pair_bottom[i, p] = min(pair_bottom[i, p], bottom)
+
+
+@_jit(inline="always")
+def _crossing_fraction(lo, hi, g0, g1):
+    """Where in its interval x_m crosses 0 upward, from lo to hi (slopes times h g0, g1): on
+    the cubic Hermite interpolant, one Newton step from the secant's root."""
+    s = -lo / (hi - lo)
+    s2 = s * s
+    s3 = s2 * s
+    val = (2 * s3 - 3 * s2 + 1) * lo + (s3 - 2 * s2 + s) * g0
+    val += (3 * s2 - 2 * s3) * hi + (s3 - s2) * g1
+    slope = (6 * s2 - 6 * s) * lo + (3 * s2 - 4 * s + 1) * g0
+    slope += (6 * s - 6 * s2) * hi + (3 * s2 - 2 * s) * g1
+    s = s - val / slope
+    if s == s:
+        s = min(max(s, 0.0), 1.0)
+    return s
+
+
+@_jit(inline="always")
+def _interval_extremes(y0, y1, d0, d1, h):
+    """The highest and lowest value on one interval, as :func:`_interval` takes them: its
+    ends', or the Hermite interpolant's where the slope turns."""
+    if (d0 < 0.0) != (d1 < 0.0) or d0 == 0.0 or d1 == 0.0:
+        return _hermite_extrema(y0, y1, d0, d1, h)
+    return max(y0, y1), min(y0, y1)
+
+
+@_jit
+def _stored_cycles(xs, ds, h, t0, m, steps, p0, p1, x_end, cycles, period, envelope):
+    """What a window's :func:`_interval` passes and :func:`_close_cycles` give points p0 to p1,
+    from its samples ``xs`` and slopes ``ds`` (steps + 1 or more, n, P or more) once it has
+    run: the end state, the last three whole cycles' amplitudes (3, n, P), their mean period
+    and the envelope. The same numbers (where finite): a cycle's extremes are those of its
+    intervals, and only the last four upward crossings of x_m are looked for, from the end
+    back."""
+    n = x_end.shape[0]
+    for i in range(n):
+        for p in range(p0, p1):
+            envelope[i, p] = abs(xs[0, i, p])
+            x_end[i, p] = xs[steps, i, p]
+    for k in range(1, steps + 1):  # in order: a NaN is passed over as _interval passes it
+        for i in range(n):
+            for p in range(p0, p1):
+                a = abs(xs[k, i, p])
+                envelope[i, p] = envelope[i, p] if a <= envelope[i, p] else a
+    marks = np.empty(4, dtype=np.int64)  # the last four crossings' intervals, in order
+    for p in range(p0, p1):
+        found = 0
+        j = steps - 1
+        while j >= 0 and found < 4:
+            if xs[j, m, p] < 0.0 and xs[j + 1, m, p] >= 0.0:
+                marks[3 - found] = j
+                found += 1
+            j -= 1
+        if found < 4:
+            period[p] = np.nan
+            for c in range(3):
+                for i in range(n):
+                    cycles[c, i, p] = np.nan
+            continue
+        hp = h[p]
+        times = np.empty(2)
+        for slot, j in enumerate((marks[0], marks[3])):
+            s = _crossing_fraction(xs[j, m, p], xs[j + 1, m, p], hp * ds[j, m, p],
+                                   hp * ds[j + 1, m, p])  # fmt: skip
+            times[slot] = t0[p] + (j + s) * hp
+        period[p] = (times[1] - times[0]) / 3.0
+        for c in range(3):
+            # a cycle: from its crossing's interval to the interval after the next crossing's
+            start = marks[c]
+            stop = min(marks[c + 1] + 1, steps - 1)
+            for i in range(n):
+                high, low = _interval_extremes(xs[start, i, p], xs[start + 1, i, p],
+                                               ds[start, i, p], ds[start + 1, i, p], hp)  # fmt: skip
+                for j in range(start + 1, stop + 1):
+                    top, bottom = _interval_extremes(xs[j, i, p], xs[j + 1, i, p], ds[j, i, p],
+                                                     ds[j + 1, i, p], hp)  # fmt: skip
+                    high = max(high, top)
+                    low = min(low, bottom)
+                cycles[c, i, p] = 0.5 * (high - low)
 
 
 def _by_chunks(p: int, run, outputs: list[np.ndarray], threads: int = 1) -> None:

@@ -20,6 +20,15 @@ from __future__ import annotations
 SHAPED_LAWS = {0: "{s} * abs({s})", 4: "{s} * {s} * {s}"}
 
 
+#: Bytes a chunk's window may keep of its samples and slopes, to be measured at its end
+#: (what four upward crossings need, from the end back); longer windows (a step refined near
+#: V0) measure each interval as it is stepped.
+STORED_BYTES = 2 * 1024**2
+#: Points whose windows run together where the samples are kept (about 600 kB for three
+#: states over six periods; 16 to 128 points take the same time a step).
+BLOCK = 64
+
+
 def row_stride(chunk: int) -> int:
     """Doubles between two rows of a chunk's coefficients and states: rows a multiple of
     1 KiB apart (128 points) had fallen on a few L1 sets, and a step's fifty coefficient rows
@@ -51,7 +60,7 @@ def window_source(n: int, codes: tuple[int, ...], chunk: int, cache: bool) -> st
     c_rows = st0 + n * n_cols
 
     def c(row: int) -> str:
-        return f"c[{row * stride} + p]"
+        return f"c[{row * stride} + p]"  # c, xc, xn and dc start at the block's first point
 
     def law(j: int, s: str) -> str:
         return SHAPED_LAWS[codes[j]].format(s=s)
@@ -89,15 +98,16 @@ def window_source(n: int, codes: tuple[int, ...], chunk: int, cache: bool) -> st
 import numba
 import numpy as np
 
-from shimmy_cli.solvers.kernels import _close_cycles, _cycle_ring, _interval
+from shimmy_cli.solvers.kernels import _close_cycles, _cycle_ring, _interval, _stored_cycles
 
 OPTIONS = dict(cache={cache}, error_model="numpy", nogil=True)
 
 
 @numba.njit(**OPTIONS)
-def step(c, xc, xn, dc, p_count):
-    """One RK4 step of every point: x' at xc into dc, the next state into xn."""
-    for p in range(p_count):
+def step(c, xc, xn, dc, p0, p1):
+    """One RK4 step of points p0 to p1: x' at xc into dc, the next state into xn."""
+    c, xc, xn, dc = c[p0:], xc[p0:], xn[p0:], dc[p0:]
+    for p in range(p1 - p0):
 {body}
 
 
@@ -122,6 +132,21 @@ def chunk(step_coef, rows, sigma, bt, x, h, t0, m, steps, x_end, cycles, period,
         for j in range({n_cols}):
             for p in range(p_count):
                 c[({st0} + i * {n_cols} + j) * {stride} + p] = step_coef[i, j, p]
+    if (steps + 2) * {2 * n * BLOCK * 8} <= {STORED_BYTES}:
+        # the window's samples kept, and measured once at its end from the last crossings:
+        # in blocks of points whose samples stay in the L2 cache
+        xs = np.empty((steps + 2, {n}, {stride}))
+        ds = np.empty((steps + 1, {n}, {stride}))
+        for i in range({n}):
+            for p in range(p_count):
+                xs[0, i, p] = x[i, p]
+        for p0 in range(0, p_count, {BLOCK}):
+            p1 = min(p0 + {BLOCK}, p_count)
+            for k in range(steps + 1):
+                step(c, xs[k].reshape({n * stride}), xs[k + 1].reshape({n * stride}),
+                     ds[k].reshape({n * stride}), p0, p1)
+            _stored_cycles(xs, ds, h, t0, m, steps, p0, p1, x_end, cycles, period, envelope)
+        return
     # x at the sample before, at the newest and the next; x' at the sample before and newest
     x_prev, x_cur, x_next = np.zeros(({n}, {stride})), np.zeros(({n}, {stride})), np.zeros(({n}, {stride}))
     d_prev, d_cur = np.zeros(({n}, {stride})), np.zeros(({n}, {stride}))
@@ -134,7 +159,7 @@ def chunk(step_coef, rows, sigma, bt, x, h, t0, m, steps, x_end, cycles, period,
             envelope[i, p] = abs(x[i, p])
     for k in range(steps + 1):
         step(c, x_cur.reshape({n * stride}), x_next.reshape({n * stride}),
-             d_cur.reshape({n * stride}), p_count)
+             d_cur.reshape({n * stride}), 0, p_count)
         if k > 0:
             _interval(
                 x_prev, x_cur, d_prev, d_cur, h, t0, m, k - 1, envelope, ring_time, ring_at,
