@@ -18,7 +18,7 @@ from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.build import load_model
 from shimmy_cli.models.elements import Element
 from shimmy_cli.models.system import ShimmyModel
-from shimmy_cli.solvers import kernels
+from shimmy_cli.solvers import kernels, window_source
 from shimmy_cli.solvers.time_domain import (
     _judge,
     _rk4_coefficients,
@@ -755,9 +755,11 @@ def test_a_shaped_window_is_written_once_and_compiles_in_memory_where_nothing_is
     coef = _rk4_coefficients(a, b, h, np.array([[1.0, 0.0]]))
     args = [coef[k] for k in ("step", "rows", "sigma")] + [b, np.full((2, p), 0.1), h, np.zeros(p)]
     outs = []
+    stride = window_source.row_stride(kernels.CHUNK)
     for window in (first, again, in_memory):
         out = [np.empty((2, p)), np.empty((3, 2, p)), np.empty(p), np.empty((2, p))]
-        window(*args, 0, steps, *out)
+        kept = np.empty((steps + 2, 2, stride)), np.empty((steps + 1, 2, stride))
+        window(*args, 0, steps, *kept, *out)
         outs.append(out)
     for other in outs[1:]:
         for x, y in zip(outs[0], other, strict=True):

@@ -3,14 +3,17 @@
 A window integrates every point of a batch over K steps of the folded RK4 step of
 :func:`~shimmy_cli.solvers.time_domain._rk4_coefficients` and measures, on the way, what the
 settling test needs: the last three whole cycles' amplitudes (half of peak-to-peak on the
-cubic Hermite interpolant), their mean period, and the window's envelope. Nothing per step
-is stored, so a window costs its arithmetic, not numpy's dispatch or memory traffic.
+cubic Hermite interpolant), their mean period, and the window's envelope. The generic window
+stores nothing per step, so it costs its arithmetic, not numpy's dispatch or memory traffic.
 
 Every force law of :data:`~shimmy_cli.models.elements.LAWS` runs here: the closed laws by
 code, an ``expression`` law as a postfix program (:func:`expression_program`) that a small
-stack machine evaluates. The kernels are compiled by numba on first use and cached on disk
-(``NUMBA_CACHE_DIR`` or next to this file); where no cache directory is writable they are
-compiled in memory each run.
+stack machine evaluates. A model whose laws have a closed form in
+:mod:`~shimmy_cli.solvers.window_source` runs a window compiled for its shape instead
+(:func:`shaped_chunk`: one vectorized RK4 step, the samples kept and measured at the
+window's end by :func:`_stored_cycles`), to the same numbers. The kernels are compiled by
+numba on first use and cached on disk (``NUMBA_CACHE_DIR`` or next to this file); where no
+cache directory is writable they are compiled in memory each run.
 
 Layouts follow the time domain's: per-point arrays carry the points on the last axis.
 """
@@ -548,25 +551,24 @@ def _interval_extremes(y0, y1, d0, d1, h):
 
 
 @_jit
-def _stored_cycles(xs, ds, h, t0, m, steps, p0, p1, x_end, cycles, period, envelope):
-    """What a window's :func:`_interval` passes and :func:`_close_cycles` give points p0 to p1,
-    from its samples ``xs`` and slopes ``ds`` (steps + 1 or more, n, P or more) once it has
-    run: the end state, the last three whole cycles' amplitudes (3, n, P), their mean period
-    and the envelope. The same numbers (where finite): a cycle's extremes are those of its
-    intervals, and only the last four upward crossings of x_m are looked for, from the end
-    back."""
-    n = x_end.shape[0]
+def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope):
+    """What a window's :func:`_interval` passes and :func:`_close_cycles` give, from its
+    samples ``xs`` and slopes ``ds`` (steps + 1 or more, n, P or more) once it has run: the
+    end state, the last three whole cycles' amplitudes (3, n, P), their mean period and the
+    envelope. The same numbers (where finite): a cycle's extremes are those of its intervals,
+    and only the last four upward crossings of x_m are looked for, from the end back."""
+    n, p_count = x_end.shape
     for i in range(n):
-        for p in range(p0, p1):
+        for p in range(p_count):
             envelope[i, p] = abs(xs[0, i, p])
             x_end[i, p] = xs[steps, i, p]
     for k in range(1, steps + 1):  # in order: a NaN is passed over as _interval passes it
         for i in range(n):
-            for p in range(p0, p1):
+            for p in range(p_count):
                 a = abs(xs[k, i, p])
                 envelope[i, p] = envelope[i, p] if a <= envelope[i, p] else a
     marks = np.empty(4, dtype=np.int64)  # the last four crossings' intervals, in order
-    for p in range(p0, p1):
+    for p in range(p_count):
         found = 0
         j = steps - 1
         while j >= 0 and found < 4:
@@ -698,13 +700,14 @@ def window(
     period, envelope = np.empty(p), np.empty((n, p))
     empty = np.empty((0, 0, 0))
     shaped = None if record or generic else shaped_chunk(n, tuple(laws["codes"].tolist()))
+    kept = window_source.stored_rows(n, steps, CHUNK)
 
     def run(c: slice, parts: list[np.ndarray]) -> None:
         if shaped is not None:
             shaped(
                 *(np.ascontiguousarray(coef[key][..., c]) for key in ("step", "rows", "sigma", "b")),
                 np.ascontiguousarray(x[..., c]), np.ascontiguousarray(h[c]),
-                np.ascontiguousarray(t0[c]), m, steps, *parts[:4],
+                np.ascontiguousarray(t0[c]), m, steps, *_samples_scratch(kept, n), *parts[:4],
             )  # fmt: skip
             return
         recorded = parts[4:] if record else [empty, empty]
@@ -721,6 +724,20 @@ def window(
 
 
 _shaped_chunks: dict[tuple[int, tuple[int, ...]], object] = {}
+_scratch = threading.local()
+
+
+def _samples_scratch(rows: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """This thread's arrays for a shaped window's samples (``rows``, n, stride) and slopes
+    (one row fewer), kept from window to window: fresh megabytes for every chunk had cost
+    more in page faults than the measurement saves."""
+    stride = window_source.row_stride(CHUNK)
+    if rows == 0:
+        return np.empty((0, n, stride)), np.empty((0, n, stride))
+    have = getattr(_scratch, "arrays", None)
+    if have is None or have[0].shape[0] < rows or have[0].shape[1] != n:
+        have = _scratch.arrays = (np.empty((rows, n, stride)), np.empty((rows - 1, n, stride)))
+    return have
 
 
 def shaped_chunk(n: int, codes: tuple[int, ...]):
@@ -751,8 +768,12 @@ def _load_shaped(n: int, codes: tuple[int, ...]):
             folder.mkdir(parents=True, exist_ok=True)
             if not path.is_file() or path.read_text() != text:
                 scratch = folder / f".{name}.{os.getpid()}.{threading.get_ident()}.tmp"
-                scratch.write_text(text)
-                os.replace(scratch, path)  # whole or not at all, whoever writes it too
+                try:
+                    scratch.write_text(text)
+                    os.replace(scratch, path)  # whole or not at all, whoever writes it too
+                finally:
+                    with contextlib.suppress(OSError):
+                        scratch.unlink()
                 _drop_stale(folder, name)
             spec = importlib.util.spec_from_file_location(f"shimmy_shaped_{name}", path)
             module = importlib.util.module_from_spec(spec)
@@ -771,9 +792,14 @@ def _load_shaped(n: int, codes: tuple[int, ...]):
 def _drop_stale(folder: Path, name: str) -> None:
     """Remove the same shape's windows of other kernel versions, and their compiled code."""
     shape = name.rsplit("_", 1)[0]
+    # numba keeps a file's compiled code beside it, or under NUMBA_CACHE_DIR in a folder
+    # named after the file's folder
+    caches = [folder / "__pycache__"]
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        caches += Path(os.environ["NUMBA_CACHE_DIR"]).glob(f"{folder.name}_*")
     for old in folder.glob(f"{shape}_*.py"):
         if old.stem != name and old.stem.rsplit("_", 1)[0] == shape:
-            for stale in [old, *(folder / "__pycache__").glob(f"{old.stem}.*")]:
+            for stale in [old, *(p for cache in caches for p in cache.glob(f"{old.stem}.*"))]:
                 with contextlib.suppress(OSError):
                     stale.unlink()
 

@@ -6,8 +6,10 @@ inputs and forces pass through arrays. With the shape fixed in the source (n sta
 elements, each with a law written out here), one loop over the points holds a whole folded
 RK4 step (:func:`~shimmy_cli.solvers.time_domain._rk4_coefficients`) in registers, and the
 compiler vectorizes it across points. Its arithmetic is the generic window's, term for term
-in the same order, so the numbers are the same bit for bit. The cycle measurement is the
-generic window's own :func:`~shimmy_cli.solvers.kernels._interval`.
+in the same order, so the numbers are the same bit for bit. The window keeps its samples
+and measures its last three cycles once, at its end
+(:func:`~shimmy_cli.solvers.kernels._stored_cycles`); one too long to keep measures every
+interval as it steps (:func:`~shimmy_cli.solvers.kernels._interval`), as the generic one.
 
 :mod:`~shimmy_cli.solvers.kernels` writes each shape's source to a file once (numba caches
 compiled code only for a function with a source file) and imports it from there.
@@ -20,13 +22,17 @@ from __future__ import annotations
 SHAPED_LAWS = {0: "{s} * abs({s})", 4: "{s} * {s} * {s}"}
 
 
-#: Bytes a chunk's window may keep of its samples and slopes, to be measured at its end
-#: (what four upward crossings need, from the end back); longer windows (a step refined near
-#: V0) measure each interval as it is stepped.
-STORED_BYTES = 2 * 1024**2
-#: Points whose windows run together where the samples are kept (about 600 kB for three
-#: states over six periods; 16 to 128 points take the same time a step).
-BLOCK = 64
+#: Bytes a chunk's window may keep of its samples and slopes (each thread's, reused) to
+#: measure them at its end: 1.2 MB for three states over six periods; longer windows (a step
+#: refined near V0) measure each interval as it is stepped.
+STORED_BYTES = 4 * 1024**2
+
+
+def stored_rows(n: int, steps: int, chunk: int) -> int:
+    """Rows of samples (steps + 2) a chunk of ``n`` states keeps, or 0 where they would take
+    more than STORED_BYTES (with as many rows of slopes, steps + 1)."""
+    fits = (2 * steps + 3) * n * row_stride(chunk) * 8 <= STORED_BYTES
+    return steps + 2 if fits else 0
 
 
 def row_stride(chunk: int) -> int:
@@ -44,9 +50,10 @@ def shaped(codes: tuple[int, ...]) -> bool:
 def window_source(n: int, codes: tuple[int, ...], chunk: int, cache: bool) -> str:
     """The module source of the window for ``n`` states and elements with law ``codes``.
 
-    It defines ``chunk(step, rows, sigma, bt, x, h, t0, m, steps, x_end, cycles, period,
-    envelope)``, :func:`~shimmy_cli.solvers.kernels._chunk` for one chunk of at most ``chunk``
-    points, without the law arrays and the recording; ``cache`` is numba's option.
+    It defines ``chunk(step, rows, sigma, bt, x, h, t0, m, steps, xs, ds, x_end, cycles,
+    period, envelope)``, :func:`~shimmy_cli.solvers.kernels._chunk` for one chunk of at most
+    ``chunk`` points, without the law arrays and the recording, with scratch ``xs`` and
+    ``ds`` (:func:`stored_rows`, ``n``, row_stride(chunk)); ``cache`` is numba's option.
     """
     if not shaped(codes):
         raise ValueError(f"no shaped step for law codes {codes}")
@@ -104,17 +111,20 @@ OPTIONS = dict(cache={cache}, error_model="numpy", nogil=True)
 
 
 @numba.njit(**OPTIONS)
-def step(c, xc, xn, dc, p0, p1):
-    """One RK4 step of points p0 to p1: x' at xc into dc, the next state into xn."""
-    c, xc, xn, dc = c[p0:], xc[p0:], xn[p0:], dc[p0:]
-    for p in range(p1 - p0):
+def step(c, xc, xn, dc, p_count):
+    """One RK4 step of every point: x' at xc into dc, the next state into xn."""
+    for p in range(p_count):
 {body}
 
 
 @numba.njit(**OPTIONS)
-def chunk(step_coef, rows, sigma, bt, x, h, t0, m, steps, x_end, cycles, period, envelope):
-    """kernels._chunk for one chunk of points."""
+def chunk(step_coef, rows, sigma, bt, x, h, t0, m, steps, xs, ds, x_end, cycles, period,
+          envelope):
+    """kernels._chunk for one chunk of points; the samples and slopes kept in ``xs`` and
+    ``ds`` where they have the rows (steps + 2 and steps + 1), else measured as stepped."""
     p_count = x.shape[1]
+    if p_count > {chunk}:
+        raise ValueError("more points than a chunk")
     c = np.zeros({c_rows * stride})
     for r in range({n_rows}):
         for i in range({n}):
@@ -132,20 +142,15 @@ def chunk(step_coef, rows, sigma, bt, x, h, t0, m, steps, x_end, cycles, period,
         for j in range({n_cols}):
             for p in range(p_count):
                 c[({st0} + i * {n_cols} + j) * {stride} + p] = step_coef[i, j, p]
-    if (steps + 2) * {2 * n * BLOCK * 8} <= {STORED_BYTES}:
-        # the window's samples kept, and measured once at its end from the last crossings:
-        # in blocks of points whose samples stay in the L2 cache
-        xs = np.empty((steps + 2, {n}, {stride}))
-        ds = np.empty((steps + 1, {n}, {stride}))
+    if xs.shape[0] >= steps + 2 and ds.shape[0] >= steps + 1:
+        # the window's samples kept, and measured once at its end from the last crossings
         for i in range({n}):
             for p in range(p_count):
                 xs[0, i, p] = x[i, p]
-        for p0 in range(0, p_count, {BLOCK}):
-            p1 = min(p0 + {BLOCK}, p_count)
-            for k in range(steps + 1):
-                step(c, xs[k].reshape({n * stride}), xs[k + 1].reshape({n * stride}),
-                     ds[k].reshape({n * stride}), p0, p1)
-            _stored_cycles(xs, ds, h, t0, m, steps, p0, p1, x_end, cycles, period, envelope)
+        for k in range(steps + 1):
+            step(c, xs[k].reshape({n * stride}), xs[k + 1].reshape({n * stride}),
+                 ds[k].reshape({n * stride}), p_count)
+        _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope)
         return
     # x at the sample before, at the newest and the next; x' at the sample before and newest
     x_prev, x_cur, x_next = np.zeros(({n}, {stride})), np.zeros(({n}, {stride})), np.zeros(({n}, {stride}))
@@ -159,7 +164,7 @@ def chunk(step_coef, rows, sigma, bt, x, h, t0, m, steps, x_end, cycles, period,
             envelope[i, p] = abs(x[i, p])
     for k in range(steps + 1):
         step(c, x_cur.reshape({n * stride}), x_next.reshape({n * stride}),
-             d_cur.reshape({n * stride}), 0, p_count)
+             d_cur.reshape({n * stride}), p_count)
         if k > 0:
             _interval(
                 x_prev, x_cur, d_prev, d_cur, h, t0, m, k - 1, envelope, ring_time, ring_at,
