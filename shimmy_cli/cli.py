@@ -1037,8 +1037,9 @@ def plot_table(
         from shimmy_cli.plotting import plot_amplitudes, require_matplotlib
 
         require_matplotlib("shimmy plot")
+        source = shown_path(table)  # the messages' name for it
         if not table.is_file():
-            raise ConfigError(f"{table}: table not found")
+            raise ConfigError(f"{source}: table not found")
         suffix = table.suffix.lower()
         try:
             if suffix == ".parquet":
@@ -1046,12 +1047,12 @@ def plot_table(
             elif suffix == ".csv":  # its provenance is in the sidecar <table>.json
                 frame, metadata = pd.read_csv(table), read_metadata(table)
             else:
-                raise ConfigError(f"{table}: expected a .parquet or .csv table from shimmy sweep")
+                raise ConfigError(f"{source}: expected a .parquet or .csv table from shimmy sweep")
         except ConfigError:
             raise
         except Exception as exc:
             raise ConfigError(
-                f"{table}: cannot read the table ({type(exc).__name__}: {exc})"
+                f"{source}: cannot read the table ({type(exc).__name__}: {exc})"
             ) from None
         if metadata and metadata.get("parameters") and "crossing" in frame.columns:
             from shimmy_cli.plotting import plot_chart
@@ -1076,7 +1077,7 @@ def plot_table(
         except ConfigError as exc:  # name the table the user gave
             text = str(exc)
             if text.startswith("the table: "):
-                raise ConfigError(f"{table}: {text.removeprefix('the table: ')}") from None
+                raise ConfigError(f"{source}: {text.removeprefix('the table: ')}") from None
             raise
 
     written = _guarded(debug, work)

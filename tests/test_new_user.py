@@ -894,6 +894,7 @@ def test_a_message_writes_no_control_character_raw(tmp_path, monkeypatch):
         (["validate", "a\nb.toml"], "error: a\\x0ab.toml: config file not found\n"),
         (["continue", "\n"], "error: \\x0a: unsupported config file type ''; expected "),
         (["continue", "-3", "\t\n"], "error: Got unexpected extra arguments (\\x09\\x0a) "),
+        (["plot", "\n"], "error: \\x0a: table not found\n"),
     ],
 )
 def test_a_file_name_or_word_with_a_newline_stays_one_line(tmp_path, monkeypatch, args, expected):
