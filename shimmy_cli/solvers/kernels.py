@@ -437,6 +437,15 @@ def _cycle_ring(n, p_count):
     )  # fmt: skip
 
 
+@_jit(inline="always")
+def _no_cycles(cycles, period, p):
+    """Point p saw fewer than four upward crossings of x_m: no whole cycles, no period."""
+    period[p] = np.nan
+    for c in range(3):
+        for i in range(cycles.shape[1]):
+            cycles[c, i, p] = np.nan
+
+
 @_jit
 def _close_cycles(
     ring_time, seg_top, seg_bottom, two_top, two_bottom, pair_top, pair_bottom, total, cycles,
@@ -448,10 +457,7 @@ def _close_cycles(
     for p in range(p_count):
         number = total[p]
         if number < 4:
-            period[p] = np.nan
-            for c in range(3):
-                for i in range(n):
-                    cycles[c, i, p] = np.nan
+            _no_cycles(cycles, period, p)
             continue
         newest = (number - 1) % 5
         for i in range(n):
@@ -577,10 +583,7 @@ def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope):
                 found += 1
             j -= 1
         if found < 4:
-            period[p] = np.nan
-            for c in range(3):
-                for i in range(n):
-                    cycles[c, i, p] = np.nan
+            _no_cycles(cycles, period, p)
             continue
         hp = h[p]
         times = np.empty(2)
