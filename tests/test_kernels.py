@@ -681,7 +681,7 @@ def _shaped_gear(config: str, laws: tuple[str, ...] | None) -> tuple[np.ndarray,
     "config, laws, points, steps",
     [
         ("nose_gear.toml", None, 130, 400),  # a whole chunk and two points
-        ("nose_gear.toml", None, 70, 3000),  # too long to keep: measured as it is stepped
+        ("nose_gear.toml", None, 70, 2400),  # about the longest window kept (16 MB)
         ("nose_gear.toml", ("cubic",), 7, 400),
         ("subcritical.toml", None, 5, 400),
         (DATA / "five_state.toml", None, 6, 400),
@@ -693,8 +693,8 @@ def test_the_shaped_window_is_the_generic_window_bit_for_bit(
 ):
     """The window compiled for a model's shape (kernels.shaped_chunk) against the generic one
     (its arithmetic, term for term in the same order): end states, cycles, periods and
-    envelopes exactly equal, over windows that see crossings, whether it keeps its samples
-    to measure them at its end or measures them as it steps. The last point diverges."""
+    envelopes exactly equal, over windows that see crossings, up to about the longest it
+    keeps. The last point diverges."""
     monkeypatch.setenv("SHIMMY_SHAPED_WINDOWS", "1")
     velocity_range, model = _shaped_gear(config, laws)
     elements = ElementBatch.from_model(model, points)
@@ -715,7 +715,8 @@ def test_the_shaped_window_is_the_generic_window_bit_for_bit(
         return kernels.window(coef, laws_in, x0, h, t0, model.phase_state, steps, generic=generic)
 
     with np.errstate(all="ignore"):
-        shaped, generic = run(False), run(True)
+        assert window_source.stored_rows(model.n_states, steps, kernels.CHUNK)
+    shaped, generic = run(False), run(True)
     assert np.isfinite(shaped[1]).any()  # some point's three cycles were measured
     assert not np.isfinite(shaped[3][:, -1]).all()
     for fast, slow in zip(shaped, generic, strict=True):
@@ -758,8 +759,9 @@ def test_a_shaped_window_is_written_once_and_compiles_in_memory_where_nothing_is
     stride = window_source.row_stride(kernels.CHUNK)
     for window in (first, again, in_memory):
         out = [np.empty((2, p)), np.empty((3, 2, p)), np.empty(p), np.empty((2, p))]
-        kept = np.empty((steps + 2, 2, stride)), np.empty((steps + 1, 2, stride))
-        window(*args, 0, steps, *kept, *out)
+        xs, ds = np.empty((steps + 2, 2, stride)), np.empty((steps + 1, 2, stride))
+        window(*args[:5], steps, xs, ds)
+        kernels._stored_cycles(xs, ds, *args[5:], 0, steps, *out)
         outs.append(out)
     for other in outs[1:]:
         for x, y in zip(outs[0], other, strict=True):

@@ -689,8 +689,8 @@ def window(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One window of ``steps`` RK4 steps for every point, from ``x`` (n, P) at times ``t0``,
     its chunks of points shared among ``threads`` threads (the same numbers), in the window
-    compiled for the model's shape (:func:`shaped_chunk`) where it has one and not
-    ``generic``.
+    compiled for the model's shape (:func:`shaped_chunk`) where it has one, its samples fit
+    (:func:`~shimmy_cli.solvers.window_source.stored_rows`) and not ``generic``.
 
     Returns the state at the end (n, P), the amplitudes of the last three whole cycles
     (3, n, P; NaN where fewer than four upward crossings of x_m), their mean period (P,) and
@@ -702,15 +702,21 @@ def window(
     x_end, cycles = np.empty((n, p)), np.empty((3, n, p))
     period, envelope = np.empty(p), np.empty((n, p))
     empty = np.empty((0, 0, 0))
-    shaped = None if record or generic else shaped_chunk(n, tuple(laws["codes"].tolist()))
     kept = window_source.stored_rows(n, steps, CHUNK)
+    shaped = (
+        None if record or generic or not kept else shaped_chunk(n, tuple(laws["codes"].tolist()))
+    )
 
     def run(c: slice, parts: list[np.ndarray]) -> None:
-        if shaped is not None:
+        if shaped is not None:  # the steps, then their measurement (one code for every shape)
+            xs, ds = _samples_scratch(kept, n)
             shaped(
                 *(np.ascontiguousarray(coef[key][..., c]) for key in ("step", "rows", "sigma", "b")),
-                np.ascontiguousarray(x[..., c]), np.ascontiguousarray(h[c]),
-                np.ascontiguousarray(t0[c]), m, steps, *_samples_scratch(kept, n), *parts[:4],
+                np.ascontiguousarray(x[..., c]), steps, xs, ds,
+            )  # fmt: skip
+            _stored_cycles(
+                xs, ds, np.ascontiguousarray(h[c]), np.ascontiguousarray(t0[c]), m, steps,
+                *parts[:4],
             )  # fmt: skip
             return
         recorded = parts[4:] if record else [empty, empty]
@@ -735,8 +741,6 @@ def _samples_scratch(rows: int, n: int) -> tuple[np.ndarray, np.ndarray]:
     (one row fewer), kept from window to window: fresh megabytes for every chunk had cost
     more in page faults than the measurement saves."""
     stride = window_source.row_stride(CHUNK)
-    if rows == 0:
-        return np.empty((0, n, stride)), np.empty((0, n, stride))
     have = getattr(_scratch, "arrays", None)
     if have is None or have[0].shape[0] < rows or have[0].shape[1] != n:
         have = _scratch.arrays = (np.empty((rows, n, stride)), np.empty((rows - 1, n, stride)))
