@@ -337,10 +337,22 @@ def _chunk(
     x_prev = np.empty((n, p_count))
     d_prev = np.empty((n, p_count))
     x_next = np.empty((n, p_count))
-    (
-        ring_time, ring_at, seg_top, seg_bottom, two_top, two_bottom, cur_top, cur_bottom,
-        pair_top, pair_bottom, at, total, crossed, prev_at,
-    ) = _cycle_ring(n, p_count)  # fmt: skip
+    # the last five upward crossings of x_m, in a ring: time, interval, and the extremes of
+    # the segment each opens (to the next crossing) and of its own and the next interval
+    ring_time = np.empty((5, p_count))
+    ring_at = np.zeros((5, p_count), dtype=np.int64)
+    seg_top = np.empty((5, n, p_count))
+    seg_bottom = np.empty((5, n, p_count))
+    two_top = np.empty((5, n, p_count))
+    two_bottom = np.empty((5, n, p_count))
+    cur_top = np.zeros((n, p_count))  # the newest crossing's open segment and pair
+    cur_bottom = np.zeros((n, p_count))
+    pair_top = np.zeros((n, p_count))
+    pair_bottom = np.zeros((n, p_count))
+    at = np.full(p_count, -10, dtype=np.int64)  # interval of the newest crossing
+    total = np.zeros(p_count, dtype=np.int64)
+    crossed = np.zeros(p_count, dtype=np.bool_)  # _interval's scratch
+    prev_at = np.zeros(p_count, dtype=np.int64)
     for i in range(n):
         for p in range(p_count):
             z[i, p] = x[i, p]
@@ -418,23 +430,6 @@ def _chunk(
             x_end[i, p] = z[i, p]
     _close_cycles(ring_time, seg_top, seg_bottom, two_top, two_bottom, pair_top, pair_bottom,
                   total, cycles, period)  # fmt: skip
-
-
-@_jit
-def _cycle_ring(n, p_count):
-    """The cycle measurement's state for a chunk of ``p_count`` points: the last five upward
-    crossings of x_m, in a ring (time, interval, and the extremes of the segment each opens,
-    to the next crossing, and of its own and the next interval); the newest crossing's open
-    segment and pair; its interval; the crossings' count; and :func:`_interval`'s scratch."""
-    return (
-        np.empty((5, p_count)), np.zeros((5, p_count), dtype=np.int64),
-        np.empty((5, n, p_count)), np.empty((5, n, p_count)),
-        np.empty((5, n, p_count)), np.empty((5, n, p_count)),
-        np.zeros((n, p_count)), np.zeros((n, p_count)),
-        np.zeros((n, p_count)), np.zeros((n, p_count)),
-        np.full(p_count, -10, dtype=np.int64), np.zeros(p_count, dtype=np.int64),
-        np.zeros(p_count, dtype=np.bool_), np.zeros(p_count, dtype=np.int64),
-    )  # fmt: skip
 
 
 @_jit(inline="always")
@@ -919,31 +914,27 @@ def _judge_points(
         verdict[p] = code
 
 
+def _one_step(n: int, codes: tuple[int, ...], generic: bool = False) -> None:
+    """A one-point, one-step window of n states and law ``codes``: what compiles or loads it."""
+    e = len(codes)
+    coef = {
+        "step": np.zeros((n, n + 4 * e, 1)), "rows": np.zeros((4 * e + n, n, 1)),
+        "sigma": np.zeros((6, e, e, 1)), "b": np.zeros((n, e, 1)),
+    }  # fmt: skip
+    laws = {
+        "codes": np.array(codes, dtype=np.int64), "params": np.zeros((e, 3, 1)),
+        "ops": np.zeros((e, 1), dtype=np.int64), "consts": np.zeros((e, 1)),
+    }  # fmt: skip
+    window(coef, laws, np.ones((n, 1)), np.ones(1), np.zeros(1), 0, 1, generic=generic)
+
+
 def warm(shapes: Iterable[tuple[int, tuple[int, ...]]] = ()) -> None:
     """Load the compiled window and settling test (from the disk cache, or compile them)
     with a one-step run, and the windows of ``shapes`` ((states, law codes) of models, see
     :func:`shaped_chunk`) too."""
     for n, codes in shapes:
-        e = len(codes)
-        shaped_coef = {
-            "step": np.zeros((n, n + 4 * e, 1)), "rows": np.zeros((4 * e + n, n, 1)),
-            "sigma": np.zeros((6, e, e, 1)), "b": np.zeros((n, e, 1)),
-        }  # fmt: skip
-        shaped_laws = {
-            "codes": np.array(codes, dtype=np.int64), "params": np.zeros((e, 3, 1)),
-            "ops": np.zeros((e, 1), dtype=np.int64), "consts": np.zeros((e, 1)),
-        }  # fmt: skip
-        window(shaped_coef, shaped_laws, np.ones((n, 1)), np.ones(1), np.zeros(1), 0, 1)
-    one = np.ones((1, 1, 1))
-    coef = {"step": np.ones((1, 5, 1)), "rows": np.ones((5, 1, 1)), "sigma": np.zeros((6, 1, 1, 1))}
-    laws = {
-        "codes": np.zeros(1, dtype=np.int64), "params": np.zeros((1, 3, 1)),
-        "ops": np.zeros((1, 1), dtype=np.int64), "consts": np.zeros((1, 1)),
-    }  # fmt: skip
-    window(
-        {**coef, "b": one[:, :, :1].copy()}, laws, np.ones((1, 1)), np.ones(1), np.zeros(1), 0, 1,
-        generic=True,
-    )  # fmt: skip
+        _one_step(n, codes)
+    _one_step(1, (LAW_CODES["quadratic_damper"],), generic=True)
     point = {key: np.ones(1) for key in ("growth", "window_time", "size0", "limit")}
     state = {
         **point, "shape": np.ones((1, 1)), "history": np.ones((2, 1, 1)),

@@ -68,7 +68,7 @@ def window_source(n: int, codes: tuple[int, ...], chunk: int, cache: bool) -> st
     c_rows = st0 + n * n_cols
 
     def c(row: int) -> str:
-        return f"c[{row * stride} + p]"  # c, xc, xn and dc start at the block's first point
+        return f"c[{row * stride} + p]"
 
     def law(j: int, s: str) -> str:
         return SHAPED_LAWS[codes[j]].format(s=s)
