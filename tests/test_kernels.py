@@ -767,3 +767,66 @@ def test_a_shaped_window_is_written_once_and_compiles_in_memory_where_nothing_is
         for x, y in zip(outs[0], other, strict=True):
             np.testing.assert_array_equal(x, y)
     assert np.isfinite(outs[0][1]).all()
+
+
+def _cycles_in_step_order(xs, ds, h, t0, m, steps):
+    """The last three cycles as the generic window takes them (plain Python, one point and
+    one interval at a time): extremes in step order, Python's max and min."""
+    n, p_count = xs.shape[1], h.size
+    cycles, period = np.full((3, n, p_count), np.nan), np.full(p_count, np.nan)
+    opening = {}  # point: its cycles' first intervals
+    for p in range(p_count):
+        marks = [j for j in range(steps) if xs[j, m, p] < 0.0 and xs[j + 1, m, p] >= 0.0][-4:]
+        if len(marks) < 4:
+            continue
+        opening[p] = marks[:3]
+        times = [
+            t0[p] + (j + kernels._crossing_fraction(xs[j, m, p], xs[j + 1, m, p],
+                                                    h[p] * ds[j, m, p], h[p] * ds[j + 1, m, p]))
+            * h[p]
+            for j in (marks[0], marks[3])
+        ]  # fmt: skip
+        period[p] = (times[1] - times[0]) / 3.0
+        for c in range(3):
+            for i in range(n):
+                high = low = None
+                for j in range(marks[c], min(marks[c + 1] + 1, steps - 1) + 1):
+                    top, bottom = kernels._hermite_extrema(
+                        xs[j, i, p], xs[j + 1, i, p], ds[j, i, p], ds[j + 1, i, p], h[p]
+                    )
+                    high = top if high is None else max(high, top)
+                    low = bottom if low is None else min(low, bottom)
+                cycles[c, i, p] = 0.5 * (high - low)
+    return cycles, period, opening
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_stored_cycles_are_measured_as_in_step_order(seed):
+    """_stored_cycles (every point of a row at once, running extremes from buffer to buffer)
+    gives what one point at a time in step order gives, bit for bit: on noisy cycles of
+    different periods with NaN, infinite, signed-zero and flat samples among them."""
+    rng = np.random.default_rng(seed)
+    n, p, steps = int(rng.integers(2, 5)), int(rng.integers(1, 40)), int(rng.integers(120, 400))
+    t = np.arange(steps + 2)[:, None, None]
+    phase = rng.uniform(0, 2 * np.pi, (n, p))
+    period_steps = rng.uniform(6, 30, p)
+    xs = np.sin(2 * np.pi * t / period_steps + phase) * rng.uniform(0.1, 2, (n, p))
+    xs += rng.normal(0, 0.05, xs.shape)
+    ds = np.cos(2 * np.pi * t / period_steps + phase) + rng.normal(0, 0.2, xs.shape)
+    if seed % 2:
+        xs, ds = np.round(xs, 1), np.round(ds, 1)  # flat stretches, exact zeros
+    hits = rng.integers(0, [steps + 2, n, p], size=(max(3, steps * n * p // 200), 3)).T
+    xs[tuple(hits)] = rng.choice([np.nan, np.inf, -np.inf, 0.0, -0.0], hits.shape[1])
+    ds[tuple(rng.permutation(hits, axis=1))] = rng.choice([np.nan, -0.0, 0.0], hits.shape[1])
+    h, t0, m = rng.uniform(0.01, 1.0, p), rng.uniform(0, 10, p), int(rng.integers(0, n))
+    # a NaN opening a cycle of a state other than x_m (the crossings stay where they are)
+    _, _, opening = _cycles_in_step_order(xs, ds, h, t0, m, steps)
+    some = min(opening)
+    xs[opening[some][1], (m + 1) % n, some] = np.nan
+    out = [np.empty((n, p)), np.empty((3, n, p)), np.empty(p), np.empty((n, p))]
+    kernels._stored_cycles(xs, ds, h, t0, m, steps, *out)
+    cycles, period, _ = _cycles_in_step_order(xs, ds, h, t0, m, steps)
+    np.testing.assert_array_equal(out[1], cycles)
+    np.testing.assert_array_equal(out[2], period)
+    assert np.isnan(cycles[1, (m + 1) % n, some])
+    assert np.isfinite(cycles).sum() > cycles.size // 4  # most cycles were measured

@@ -301,6 +301,13 @@ def _hermite_extrema(y0, y1, dy0, dy1, h):
     return max(top, value), min(bottom, value)
 
 
+@_jit(inline="always")
+def _negative(slope):
+    """Whether a slope counts as negative where :func:`_hermite_extrema` asks if it turns: below
+    0, or a zero with its sign bit set (a NaN is not)."""
+    return (slope < 0.0) | ((slope == 0.0) & (math.copysign(1.0, slope) < 0.0))
+
+
 @_jit
 def _laws(codes, params, ops, consts, stack, q, row, z, col):
     """z[col + j] = unit_j(q[row + j]) for every element j, every point (one loop per
@@ -557,49 +564,104 @@ def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope):
     samples ``xs`` and slopes ``ds`` (steps + 1 or more, n, P or more) once it has run: the
     end state, the last three whole cycles' amplitudes (3, n, P), their mean period and the
     envelope. The same numbers (where finite): a cycle's extremes are those of its intervals,
-    and only the last four upward crossings of x_m are looked for, from the end back."""
+    and only the last four upward crossings of x_m are looked for, from the end back.
+
+    Every pass takes a row of samples for all points at once, vectorized: a pass of each
+    point through time had met a new cache line at every sample. Running extremes go from
+    one buffer to another (an update in place compiles to masked stores, slow on AMD)."""
     n, p_count = x_end.shape
+    env, env_next = np.empty((n, p_count)), np.empty((n, p_count))
     for i in range(n):
         for p in range(p_count):
-            envelope[i, p] = abs(xs[0, i, p])
+            env[i, p] = abs(xs[0, i, p])
             x_end[i, p] = xs[steps, i, p]
     for k in range(1, steps + 1):  # in order: a NaN is passed over as _interval passes it
         for i in range(n):
             for p in range(p_count):
                 a = abs(xs[k, i, p])
-                envelope[i, p] = envelope[i, p] if a <= envelope[i, p] else a
-    marks = np.empty(4, dtype=np.int64)  # the last four crossings' intervals, in order
+                env_next[i, p] = env[i, p] if a <= env[i, p] else a
+        env, env_next = env_next, env
+    for i in range(n):
+        for p in range(p_count):
+            envelope[i, p] = env[i, p]
+    # the last four upward crossings' intervals, in order, searched from the end back
+    marks = np.empty((4, p_count), dtype=np.int64)
+    found = np.zeros(p_count, dtype=np.int64)
+    j, left = steps - 1, p_count
+    while j >= 0 and left > 0:
+        for p in range(p_count):
+            if found[p] < 4 and xs[j, m, p] < 0.0 and xs[j + 1, m, p] >= 0.0:
+                marks[3 - found[p], p] = j
+                found[p] += 1
+                left -= found[p] == 4
+        j -= 1
+    # cycle c: from its crossing's interval to the interval after the next crossing's
+    start, stop = np.full((3, p_count), np.inf), np.full((3, p_count), -np.inf)
+    first = np.full(3, steps)
+    last = np.full(3, -1)
     for p in range(p_count):
-        found = 0
-        j = steps - 1
-        while j >= 0 and found < 4:
-            if xs[j, m, p] < 0.0 and xs[j + 1, m, p] >= 0.0:
-                marks[3 - found] = j
-                found += 1
-            j -= 1
-        if found < 4:
+        if found[p] < 4:
             _no_cycles(cycles, period, p)
             continue
         hp = h[p]
-        times = np.empty(2)
-        for slot, j in enumerate((marks[0], marks[3])):
-            s = _crossing_fraction(xs[j, m, p], xs[j + 1, m, p], hp * ds[j, m, p],
-                                   hp * ds[j + 1, m, p])  # fmt: skip
-            times[slot] = t0[p] + (j + s) * hp
-        period[p] = (times[1] - times[0]) / 3.0
+        j0, j3 = marks[0, p], marks[3, p]
+        s0 = _crossing_fraction(xs[j0, m, p], xs[j0 + 1, m, p], hp * ds[j0, m, p],
+                                hp * ds[j0 + 1, m, p])  # fmt: skip
+        s3 = _crossing_fraction(xs[j3, m, p], xs[j3 + 1, m, p], hp * ds[j3, m, p],
+                                hp * ds[j3 + 1, m, p])  # fmt: skip
+        period[p] = ((t0[p] + (j3 + s3) * hp) - (t0[p] + (j0 + s0) * hp)) / 3.0
         for c in range(3):
-            # a cycle: from its crossing's interval to the interval after the next crossing's
-            start = marks[c]
-            stop = min(marks[c + 1] + 1, steps - 1)
+            stop_c = min(marks[c + 1, p] + 1, steps - 1)
+            start[c, p], stop[c, p] = marks[c, p], stop_c
+            first[c] = min(first[c], marks[c, p])
+            last[c] = max(last[c], stop_c)
+    # each cycle's extremes: -inf / +inf, then every interval in it in turn (a NaN at the
+    # cycle's first sample, which _interval would have kept, is put back below)
+    extremes = np.empty((2, 2, 3, n, p_count))  # (buffer, high / low, cycle, state, point)
+    extremes[0, 0] = -np.inf
+    extremes[0, 1] = np.inf
+    now = np.zeros(3, dtype=np.int64)  # each cycle's current buffer
+    top, bottom = np.empty((n, p_count)), np.empty((n, p_count))
+    turns = np.empty(p_count, dtype=np.bool_)
+    for j in range(min(first[0], first[1], first[2]), max(last[0], last[1], last[2]) + 1):
+        for i in range(n):  # the ends' extremes; the Hermite interpolant's where slopes turn
+            turned = False
+            for p in range(p_count):
+                y0, y1 = xs[j, i, p], xs[j + 1, i, p]
+                top[i, p] = max(y0, y1)
+                bottom[i, p] = min(y0, y1)
+                turns[p] = _negative(ds[j, i, p]) != _negative(ds[j + 1, i, p])
+                turned |= turns[p]
+            if turned:
+                for p in range(p_count):
+                    if turns[p]:
+                        top[i, p], bottom[i, p] = _hermite_extrema(
+                            xs[j, i, p], xs[j + 1, i, p], ds[j, i, p], ds[j + 1, i, p], h[p]
+                        )
+        at = float(j)
+        for c in range(3):
+            if j < first[c] or j > last[c]:
+                continue
+            high, low = extremes[now[c], 0, c], extremes[now[c], 1, c]
+            high_next, low_next = extremes[1 - now[c], 0, c], extremes[1 - now[c], 1, c]
             for i in range(n):
-                high, low = _interval_extremes(xs[start, i, p], xs[start + 1, i, p],
-                                               ds[start, i, p], ds[start + 1, i, p], hp)  # fmt: skip
-                for j in range(start + 1, stop + 1):
-                    top, bottom = _interval_extremes(xs[j, i, p], xs[j + 1, i, p], ds[j, i, p],
-                                                     ds[j + 1, i, p], hp)  # fmt: skip
-                    high = max(high, top)
-                    low = min(low, bottom)
-                cycles[c, i, p] = 0.5 * (high - low)
+                for p in range(p_count):
+                    inside = (at >= start[c, p]) & (at <= stop[c, p])
+                    hi, lo = high[i, p], low[i, p]
+                    high_next[i, p] = top[i, p] if inside & (top[i, p] > hi) else hi
+                    low_next[i, p] = bottom[i, p] if inside & (bottom[i, p] < lo) else lo
+            now[c] = 1 - now[c]
+    for p in range(p_count):
+        if found[p] < 4:
+            continue
+        for c in range(3):
+            opening = marks[c, p]
+            for i in range(n):
+                if xs[opening, i, p] != xs[opening, i, p]:
+                    cycles[c, i, p] = np.nan
+                else:
+                    high, low = extremes[now[c], 0, c, i, p], extremes[now[c], 1, c, i, p]
+                    cycles[c, i, p] = 0.5 * (high - low)
 
 
 def _by_chunks(p: int, run, outputs: list[np.ndarray], threads: int = 1) -> None:
