@@ -276,10 +276,16 @@ def _hermite_extrema(y0, y1, dy0, dy1, h):
     (as :func:`~shimmy_cli.solvers.time_domain.hermite_extrema`)."""
     top = max(y0, y1)
     bottom = min(y0, y1)
-    if (dy0 < 0.0 or (dy0 == 0.0 and math.copysign(1.0, dy0) < 0)) == (
-        dy1 < 0.0 or (dy1 == 0.0 and math.copysign(1.0, dy1) < 0)
-    ):
+    if _negative(dy0) == _negative(dy1):
         return top, bottom
+    value = _turning_value(y0, y1, dy0, dy1, h)
+    return max(top, value), min(bottom, value)
+
+
+@_jit(inline="always")
+def _turning_value(y0, y1, dy0, dy1, h):
+    """The cubic Hermite interpolant's value where its slope turns inside the interval (at
+    an end if it does not); without branches, so a loop over such intervals vectorizes."""
     g0 = h * dy0
     g1 = h * dy1
     qa = 6.0 * (y0 - y1) + 3.0 * (g0 + g1)
@@ -289,16 +295,15 @@ def _hermite_extrema(y0, y1, dy0, dy1, h):
     q = -0.5 * (qb + math.copysign(root, qb))
     s1 = q / qa
     s2 = qc / q
-    s = s1 if (s1 >= 0.0 and s1 <= 1.0) else s2
+    s = s1 if (s1 >= 0.0) & (s1 <= 1.0) else s2
     linear = -qc / qb if abs(qb) > 0.0 else 0.5
-    if not (math.isfinite(s) and s >= 0.0 and s <= 1.0):
-        s = linear
+    s = s if (s - s == 0.0) & (s >= 0.0) & (s <= 1.0) else linear  # s - s == 0: finite
     s = min(max(s, 0.0), 1.0)
     ss = s * s
     sss = ss * s
     value = (2 * sss - 3 * ss + 1) * y0 + (sss - 2 * ss + s) * g0
     value += (3 * ss - 2 * sss) * y1 + (sss - ss) * g1
-    return max(top, value), min(bottom, value)
+    return value
 
 
 @_jit(inline="always")
@@ -623,6 +628,8 @@ def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope):
     now = np.zeros(3, dtype=np.int64)  # each cycle's current buffer
     top, bottom = np.empty((n, p_count)), np.empty((n, p_count))
     turns = np.empty(p_count, dtype=np.bool_)
+    picked = np.empty(p_count, dtype=np.int64)
+    turning = np.empty((6, p_count))  # y0, y1, y0', y1', h, the value: of the picked points
     for j in range(min(first[0], first[1], first[2]), max(last[0], last[1], last[2]) + 1):
         for i in range(n):  # the ends' extremes; the Hermite interpolant's where slopes turn
             turned = False
@@ -632,12 +639,23 @@ def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope):
                 bottom[i, p] = min(y0, y1)
                 turns[p] = _negative(ds[j, i, p]) != _negative(ds[j + 1, i, p])
                 turned |= turns[p]
-            if turned:
+            if turned:  # gathered, so that the divisions and root vectorize (2x)
+                count = 0
                 for p in range(p_count):
-                    if turns[p]:
-                        top[i, p], bottom[i, p] = _hermite_extrema(
-                            xs[j, i, p], xs[j + 1, i, p], ds[j, i, p], ds[j + 1, i, p], h[p]
-                        )
+                    picked[count] = p
+                    count += turns[p]
+                for q in range(count):
+                    p = picked[q]
+                    turning[0, q], turning[1, q] = xs[j, i, p], xs[j + 1, i, p]
+                    turning[2, q], turning[3, q], turning[4, q] = ds[j, i, p], ds[j + 1, i, p], h[p]
+                for q in range(count):
+                    turning[5, q] = _turning_value(
+                        turning[0, q], turning[1, q], turning[2, q], turning[3, q], turning[4, q]
+                    )
+                for q in range(count):
+                    p = picked[q]
+                    top[i, p] = max(top[i, p], turning[5, q])
+                    bottom[i, p] = min(bottom[i, p], turning[5, q])
         at = float(j)
         for c in range(3):
             if j < first[c] or j > last[c]:
