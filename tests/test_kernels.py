@@ -760,8 +760,8 @@ def test_a_shaped_window_is_written_once_and_compiles_in_memory_where_nothing_is
     for window in (first, again, in_memory):
         out = [np.empty((2, p)), np.empty((3, 2, p)), np.empty(p), np.empty((2, p))]
         xs, ds = np.empty((steps + 2, 2, stride)), np.empty((steps + 1, 2, stride))
-        window(*args[:5], steps, xs, ds)
-        kernels._stored_cycles(xs, ds, *args[5:], 0, steps, *out)
+        window(*args[:5], 0, p, steps, xs, ds)
+        kernels._stored_cycles(xs, ds, *args[5:], 0, steps, *out, 0, p)
         outs.append(out)
     for other in outs[1:]:
         for x, y in zip(outs[0], other, strict=True):
@@ -824,7 +824,7 @@ def test_the_stored_cycles_are_measured_as_in_step_order(seed):
     some = min(opening)
     xs[opening[some][1], (m + 1) % n, some] = np.nan
     out = [np.empty((n, p)), np.empty((3, n, p)), np.empty(p), np.empty((n, p))]
-    kernels._stored_cycles(xs, ds, h, t0, m, steps, *out)
+    kernels._stored_cycles(xs, ds, h, t0, m, steps, *out, 0, p)
     cycles, period, _ = _cycles_in_step_order(xs, ds, h, t0, m, steps)
     np.testing.assert_array_equal(out[1], cycles)
     np.testing.assert_array_equal(out[2], period)

@@ -564,22 +564,22 @@ def _interval_extremes(y0, y1, d0, d1, h):
 
 
 @_jit
-def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope):
+def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope, p0, p_count):
     """What a window's :func:`_interval` passes and :func:`_close_cycles` give, from its
-    samples ``xs`` and slopes ``ds`` (steps + 1 or more, n, P or more) once it has run: the
-    end state, the last three whole cycles' amplitudes (3, n, P), their mean period and the
-    envelope. The same numbers (where finite): a cycle's extremes are those of its intervals,
+    samples ``xs`` and slopes ``ds`` (steps + 1 or more, n, p_count or more) once it has run,
+    for points p0 to p0 + p_count of ``h``, ``t0`` and the outputs: the end state, the last
+    three whole cycles' amplitudes (3, n, P), their mean period and the envelope. The same numbers (where finite): a cycle's extremes are those of its intervals,
     and only the last four upward crossings of x_m are looked for, from the end back.
 
     Every pass takes a row of samples for all points at once, vectorized: a pass of each
     point through time had met a new cache line at every sample. Running extremes go from
     one buffer to another (an update in place compiles to masked stores, slow on AMD)."""
-    n, p_count = x_end.shape
+    n = x_end.shape[0]
     env, env_next = np.empty((n, p_count)), np.empty((n, p_count))
     for i in range(n):
         for p in range(p_count):
             env[i, p] = abs(xs[0, i, p])
-            x_end[i, p] = xs[steps, i, p]
+            x_end[i, p0 + p] = xs[steps, i, p]
     for k in range(1, steps + 1):  # in order: a NaN is passed over as _interval passes it
         for i in range(n):
             for p in range(p_count):
@@ -588,7 +588,7 @@ def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope):
         env, env_next = env_next, env
     for i in range(n):
         for p in range(p_count):
-            envelope[i, p] = env[i, p]
+            envelope[i, p0 + p] = env[i, p]
     # the last four upward crossings' intervals, in order, searched from the end back
     marks = np.empty((4, p_count), dtype=np.int64)
     found = np.zeros(p_count, dtype=np.int64)
@@ -606,15 +606,15 @@ def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope):
     last = np.full(3, -1)
     for p in range(p_count):
         if found[p] < 4:
-            _no_cycles(cycles, period, p)
+            _no_cycles(cycles, period, p0 + p)
             continue
-        hp = h[p]
+        hp = h[p0 + p]
         j0, j3 = marks[0, p], marks[3, p]
         s0 = _crossing_fraction(xs[j0, m, p], xs[j0 + 1, m, p], hp * ds[j0, m, p],
                                 hp * ds[j0 + 1, m, p])  # fmt: skip
         s3 = _crossing_fraction(xs[j3, m, p], xs[j3 + 1, m, p], hp * ds[j3, m, p],
                                 hp * ds[j3 + 1, m, p])  # fmt: skip
-        period[p] = ((t0[p] + (j3 + s3) * hp) - (t0[p] + (j0 + s0) * hp)) / 3.0
+        period[p0 + p] = ((t0[p0 + p] + (j3 + s3) * hp) - (t0[p0 + p] + (j0 + s0) * hp)) / 3.0
         for c in range(3):
             stop_c = min(marks[c + 1, p] + 1, steps - 1)
             start[c, p], stop[c, p] = marks[c, p], stop_c
@@ -647,7 +647,8 @@ def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope):
                 for q in range(count):
                     p = picked[q]
                     turning[0, q], turning[1, q] = xs[j, i, p], xs[j + 1, i, p]
-                    turning[2, q], turning[3, q], turning[4, q] = ds[j, i, p], ds[j + 1, i, p], h[p]
+                    turning[2, q], turning[3, q] = ds[j, i, p], ds[j + 1, i, p]
+                    turning[4, q] = h[p0 + p]
                 for q in range(count):
                     turning[5, q] = _turning_value(
                         turning[0, q], turning[1, q], turning[2, q], turning[3, q], turning[4, q]
@@ -676,10 +677,10 @@ def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope):
             opening = marks[c, p]
             for i in range(n):
                 if xs[opening, i, p] != xs[opening, i, p]:
-                    cycles[c, i, p] = np.nan
+                    cycles[c, i, p0 + p] = np.nan
                 else:
                     high, low = extremes[now[c], 0, c, i, p], extremes[now[c], 1, c, i, p]
-                    cycles[c, i, p] = 0.5 * (high - low)
+                    cycles[c, i, p0 + p] = 0.5 * (high - low)
 
 
 def _by_chunks(p: int, run, outputs: list[np.ndarray], threads: int = 1) -> None:
@@ -782,18 +783,21 @@ def window(
         None if record or generic or not kept else shaped_chunk(n, tuple(laws["codes"].tolist()))
     )
 
-    def run(c: slice, parts: list[np.ndarray]) -> None:
-        if shaped is not None:  # the steps, then their measurement (one code for every shape)
+    if shaped is not None:  # the steps, then their measurement (one code for every shape)
+        batch = [np.ascontiguousarray(coef[key]) for key in ("step", "rows", "sigma", "b")]
+        batch += [np.ascontiguousarray(v) for v in (x, h, t0)]
+
+        def measured(c: slice, parts: list[np.ndarray]) -> None:
+            # the kernels take the batch's arrays and write the outputs at the chunk's points
             xs, ds = _samples_scratch(kept, n)
-            shaped(
-                *(np.ascontiguousarray(coef[key][..., c]) for key in ("step", "rows", "sigma", "b")),
-                np.ascontiguousarray(x[..., c]), steps, xs, ds,
-            )  # fmt: skip
-            _stored_cycles(
-                xs, ds, np.ascontiguousarray(h[c]), np.ascontiguousarray(t0[c]), m, steps,
-                *parts[:4],
-            )  # fmt: skip
-            return
+            shaped(*batch[:5], c.start, c.stop - c.start, steps, xs, ds)
+            _stored_cycles(xs, ds, batch[5], batch[6], m, steps, x_end, cycles, period,
+                           envelope, c.start, c.stop - c.start)  # fmt: skip
+
+        _by_chunks(p, measured, [], threads)
+        return x_end, cycles, period, envelope
+
+    def run(c: slice, parts: list[np.ndarray]) -> None:
         recorded = parts[4:] if record else [empty, empty]
         _chunk(
             *(np.ascontiguousarray(coef[key][..., c]) for key in ("step", "rows", "sigma", "b")),

@@ -50,8 +50,9 @@ def shaped(codes: tuple[int, ...]) -> bool:
 def window_source(n: int, codes: tuple[int, ...], chunk: int, cache: bool) -> str:
     """The module source of the window for ``n`` states and elements with law ``codes``.
 
-    It defines ``chunk(step, rows, sigma, bt, x, steps, xs, ds)``: the RK4 steps of
-    :func:`~shimmy_cli.solvers.kernels._chunk` for one chunk of at most ``chunk`` points,
+    It defines ``chunk(step, rows, sigma, bt, x, p0, p_count, steps, xs, ds)``: the RK4
+    steps of :func:`~shimmy_cli.solvers.kernels._chunk` for one chunk of at most ``chunk``
+    points of the batch's arrays, from point p0 (no copies of a chunk's slices),
     every sample and slope into ``xs`` and ``ds`` (:func:`stored_rows` rows, ``n``,
     row_stride(chunk)), which :func:`~shimmy_cli.solvers.kernels._stored_cycles` then
     measures (compiled once for every shape); ``cache`` is numba's option.
@@ -113,34 +114,33 @@ def step(c, xc, xn, dc, p_count):
 
 
 @numba.njit(**OPTIONS)
-def chunk(step_coef, rows, sigma, bt, x, steps, xs, ds):
-    """``steps`` steps of one chunk of points from x, every sample and slope into ``xs`` and
-    ``ds`` (steps + 2 and steps + 1 rows at least)."""
-    p_count = x.shape[1]
+def chunk(step_coef, rows, sigma, bt, x, p0, p_count, steps, xs, ds):
+    """``steps`` steps of the chunk of points p0 to p0 + p_count of x and the coefficients,
+    every sample and slope into ``xs`` and ``ds`` (steps + 2 and steps + 1 rows at least)."""
     if p_count > {chunk}:
         raise ValueError("more points than a chunk")
     c = np.zeros({c_rows * stride})
     for r in range({n_rows}):
         for i in range({n}):
             for p in range(p_count):
-                c[(r * {n} + i) * {stride} + p] = rows[r, i, p]
+                c[(r * {n} + i) * {stride} + p] = rows[r, i, p0 + p]
     for k in range(6):
         for j in range({e}):
             for ll in range({e}):
                 for p in range(p_count):
-                    c[({sig0} + (k * {e} + j) * {e} + ll) * {stride} + p] = sigma[k, j, ll, p]
+                    c[({sig0} + (k * {e} + j) * {e} + ll) * {stride} + p] = sigma[k, j, ll, p0 + p]
     for i in range({n}):
         for j in range({e}):
             for p in range(p_count):
-                c[({bt0} + i * {e} + j) * {stride} + p] = bt[i, j, p]
+                c[({bt0} + i * {e} + j) * {stride} + p] = bt[i, j, p0 + p]
         for j in range({n_cols}):
             for p in range(p_count):
-                c[({st0} + i * {n_cols} + j) * {stride} + p] = step_coef[i, j, p]
+                c[({st0} + i * {n_cols} + j) * {stride} + p] = step_coef[i, j, p0 + p]
     if xs.shape[0] < steps + 2 or ds.shape[0] < steps + 1:
         raise ValueError("no room for the window's samples")
     for i in range({n}):
         for p in range(p_count):
-            xs[0, i, p] = x[i, p]
+            xs[0, i, p] = x[i, p0 + p]
     for k in range(steps + 1):
         step(c, xs[k].reshape({n * stride}), xs[k + 1].reshape({n * stride}),
              ds[k].reshape({n * stride}), p_count)
