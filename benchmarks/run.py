@@ -152,8 +152,9 @@ def time_domain_case(
 
     os.environ["SHIMMY_KERNELS"] = engine  # read at each batch; forked workers inherit it
     model, plan = sweep_plan(n_v, cds, ["time_domain"], td)
-    warm_model, warm_plan = sweep_plan(4, cds[:1], ["time_domain"], td)
-    run_sweep(warm_model, warm_plan)  # first calls into numpy's kernels
+    # one untimed run of the same plan: every kernel it takes is loaded (case 12 times the
+    # loading; a 4-point warm-up had left the near-V0 polish's flow to load in the timed run)
+    run_sweep(model, plan, workers=workers)
     start = time.perf_counter()
     frame = run_sweep(model, plan, workers=workers)
     wall = time.perf_counter() - start
