@@ -137,6 +137,9 @@ SLOW = (
     "tests/test_bundled_configs.py::test_every_bundled_config_runs[bautin.toml]",
     "tests/test_shooting.py::test_no_orbit_of_nonzero_amplitude_exactly_at_v0",
     "tests/test_special_points.py::test_freeplay",
+    # shapes no other test compiles a window for (a few seconds each, into an empty cache)
+    "tests/test_kernels.py::test_the_shaped_window_is_the_generic_window_bit_for_bit[five_state]",
+    "tests/test_kernels.py::test_the_shaped_window_is_the_generic_window_bit_for_bit[two_laws]",
 )
 
 

@@ -687,6 +687,7 @@ def _shaped_gear(config: str, laws: tuple[str, ...] | None) -> tuple[np.ndarray,
         (DATA / "five_state.toml", None, 6, 400),
         (DATA / "two_flutter_modes.toml", ("quadratic_damper", "cubic"), 9, 400),
     ],
+    ids=["chunk_and_two", "longest_kept", "cubic", "subcritical", "five_state", "two_laws"],
 )
 def test_the_shaped_window_is_the_generic_window_bit_for_bit(
     monkeypatch, config, laws, points, steps
