@@ -712,8 +712,9 @@ def test_the_shaped_window_is_the_generic_window_bit_for_bit(
     x0[:, -1] *= 1e12
     t0 = np.linspace(0.0, 1.0, points)
 
-    def run(generic):
-        return kernels.window(coef, laws_in, x0, h, t0, model.phase_state, steps, generic=generic)
+    def run(generic, threads=1):
+        return kernels.window(coef, laws_in, x0, h, t0, model.phase_state, steps,
+                              generic=generic, threads=threads)  # fmt: skip
 
     with np.errstate(all="ignore"):
         assert window_source.stored_rows(model.n_states, steps, kernels.CHUNK)
@@ -722,6 +723,9 @@ def test_the_shaped_window_is_the_generic_window_bit_for_bit(
     assert not np.isfinite(shaped[3][:, -1]).all()
     for fast, slow in zip(shaped, generic, strict=True):
         np.testing.assert_array_equal(fast, slow)
+    if points > kernels.CHUNK:  # the chunks shared by two threads, written in place
+        for fast, slow in zip(run(False, threads=2), generic, strict=True):
+            np.testing.assert_array_equal(fast, slow)
 
 
 def test_a_shaped_window_is_written_once_and_compiles_in_memory_where_nothing_is_writable(
@@ -824,10 +828,20 @@ def test_the_stored_cycles_are_measured_as_in_step_order(seed):
     _, _, opening = _cycles_in_step_order(xs, ds, h, t0, m, steps)
     some = min(opening)
     xs[opening[some][1], (m + 1) % n, some] = np.nan
-    out = [np.empty((n, p)), np.empty((3, n, p)), np.empty(p), np.empty((n, p))]
-    kernels._stored_cycles(xs, ds, h, t0, m, steps, *out, 0, p)
+    # the chunk's points at p0 of the batch's arrays, its samples in wider scratch rows
+    p0, wide = 5, np.full((steps + 4, n, p + 3), np.inf)
+    wide_xs, wide_ds = wide.copy(), wide.copy()
+    wide_xs[: steps + 2, :, :p], wide_ds[: steps + 2, :, :p] = xs, ds
+    batch = [np.full((n, p0 + p + 2), 7.0), np.full((3, n, p0 + p + 2), 7.0)]
+    batch += [np.full(p0 + p + 2, 7.0), np.full((n, p0 + p + 2), 7.0)]
+    h_batch, t0_batch = np.full(p0 + p + 2, np.nan), np.full(p0 + p + 2, np.nan)
+    h_batch[p0 : p0 + p], t0_batch[p0 : p0 + p] = h, t0
+    kernels._stored_cycles(wide_xs, wide_ds, h_batch, t0_batch, m, steps, *batch, p0, p)
+    out = [x[..., p0 : p0 + p] for x in batch]
     cycles, period, _ = _cycles_in_step_order(xs, ds, h, t0, m, steps)
     np.testing.assert_array_equal(out[1], cycles)
     np.testing.assert_array_equal(out[2], period)
+    for x in batch:  # nothing written outside the chunk's points
+        assert (x[..., :p0] == 7.0).all() and (x[..., p0 + p :] == 7.0).all()
     assert np.isnan(cycles[1, (m + 1) % n, some])
     assert np.isfinite(cycles).sum() > cycles.size // 4  # most cycles were measured

@@ -284,8 +284,9 @@ def _hermite_extrema(y0, y1, dy0, dy1, h):
 
 @_jit(inline="always")
 def _turning_value(y0, y1, dy0, dy1, h):
-    """The cubic Hermite interpolant's value where its slope turns inside the interval (at
-    an end if it does not); without branches, so a loop over such intervals vectorizes."""
+    """The cubic Hermite interpolant's value where its slope turns inside the interval (where
+    the quadratic has no root there, at the linear guess or the midpoint, clipped to the
+    interval); without branches, so a loop over such intervals vectorizes."""
     g0 = h * dy0
     g1 = h * dy1
     qa = 6.0 * (y0 - y1) + 3.0 * (g0 + g1)
@@ -554,22 +555,14 @@ def _crossing_fraction(lo, hi, g0, g1):
     return s
 
 
-@_jit(inline="always")
-def _interval_extremes(y0, y1, d0, d1, h):
-    """The highest and lowest value on one interval, as :func:`_interval` takes them: its
-    ends', or the Hermite interpolant's where the slope turns."""
-    if (d0 < 0.0) != (d1 < 0.0) or d0 == 0.0 or d1 == 0.0:
-        return _hermite_extrema(y0, y1, d0, d1, h)
-    return max(y0, y1), min(y0, y1)
-
-
 @_jit
 def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope, p0, p_count):
     """What a window's :func:`_interval` passes and :func:`_close_cycles` give, from its
-    samples ``xs`` and slopes ``ds`` (steps + 1 or more, n, p_count or more) once it has run,
-    for points p0 to p0 + p_count of ``h``, ``t0`` and the outputs: the end state, the last
-    three whole cycles' amplitudes (3, n, P), their mean period and the envelope. The same numbers (where finite): a cycle's extremes are those of its intervals,
-    and only the last four upward crossings of x_m are looked for, from the end back.
+    samples ``xs`` and slopes ``ds`` (steps + 1 or more, n, p_count or more) once it has
+    run, for points p0 to p0 + p_count of ``h``, ``t0`` and the outputs: the end state, the
+    last three whole cycles' amplitudes (3, n, .), their mean period and the envelope. The
+    same numbers: a cycle's extremes are those of its intervals, taken in step order, and
+    only the last four upward crossings of x_m are looked for, from the end back.
 
     Every pass takes a row of samples for all points at once, vectorized: a pass of each
     point through time had met a new cache line at every sample. Running extremes go from
@@ -604,17 +597,17 @@ def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope, p0,
     start, stop = np.full((3, p_count), np.inf), np.full((3, p_count), -np.inf)
     first = np.full(3, steps)
     last = np.full(3, -1)
+    times = np.empty(2)
     for p in range(p_count):
         if found[p] < 4:
             _no_cycles(cycles, period, p0 + p)
             continue
         hp = h[p0 + p]
-        j0, j3 = marks[0, p], marks[3, p]
-        s0 = _crossing_fraction(xs[j0, m, p], xs[j0 + 1, m, p], hp * ds[j0, m, p],
-                                hp * ds[j0 + 1, m, p])  # fmt: skip
-        s3 = _crossing_fraction(xs[j3, m, p], xs[j3 + 1, m, p], hp * ds[j3, m, p],
-                                hp * ds[j3 + 1, m, p])  # fmt: skip
-        period[p0 + p] = ((t0[p0 + p] + (j3 + s3) * hp) - (t0[p0 + p] + (j0 + s0) * hp)) / 3.0
+        for slot, j in enumerate((marks[0, p], marks[3, p])):  # through memory, as before
+            s = _crossing_fraction(xs[j, m, p], xs[j + 1, m, p], hp * ds[j, m, p],
+                                   hp * ds[j + 1, m, p])  # fmt: skip
+            times[slot] = t0[p0 + p] + (j + s) * hp
+        period[p0 + p] = (times[1] - times[0]) / 3.0
         for c in range(3):
             stop_c = min(marks[c + 1, p] + 1, steps - 1)
             start[c, p], stop[c, p] = marks[c, p], stop_c
@@ -676,8 +669,9 @@ def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope, p0,
         for c in range(3):
             opening = marks[c, p]
             for i in range(n):
-                if xs[opening, i, p] != xs[opening, i, p]:
-                    cycles[c, i, p0 + p] = np.nan
+                x = xs[opening, i, p]
+                if x != x:  # its extremes were this NaN itself, as in step order
+                    cycles[c, i, p0 + p] = 0.5 * (x - x)
                 else:
                     high, low = extremes[now[c], 0, c, i, p], extremes[now[c], 1, c, i, p]
                     cycles[c, i, p0 + p] = 0.5 * (high - low)
@@ -685,9 +679,10 @@ def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope, p0,
 
 def _by_chunks(p: int, run, outputs: list[np.ndarray], threads: int = 1) -> None:
     """``run(c, parts)`` for each chunk c of the P points (slices of CHUNK), with fresh
-    contiguous ``parts`` of the ``outputs`` (points last) copied into them afterwards: the
-    kernels' loops over a chunk's points start at 0 (LLVM then drops numba's negative-index
-    checks and vectorizes them) and its coefficients stay in the L1 cache. The chunks are
+    contiguous ``parts`` of the ``outputs`` (points last) copied into them afterwards (none
+    where ``run`` writes the outputs itself, at the chunk's points): the kernels' loops over a
+    chunk's points start at 0 (LLVM then drops numba's negative-index checks and vectorizes
+    them) and its coefficients stay in the L1 cache. The chunks are
     shared among ``threads`` threads, this one included (the kernels release the GIL), each
     taking the next chunk when it is free: a core slowed by other load takes fewer."""
     stop = threading.Event()  # set on an error or Ctrl-C: the others stop after their chunk
