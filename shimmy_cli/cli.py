@@ -492,6 +492,8 @@ def _signals_stop_the_run() -> Iterator[None]:
     previous = {sig: handler for sig in ours if (handler := signal.getsignal(sig)) is not None}
     for sig in previous:
         signal.signal(sig, ours[sig])
+    hook = sys.unraisablehook
+    sys.unraisablehook = _stops_dropped_quietly(hook)
     try:
         yield
     finally:
@@ -499,6 +501,19 @@ def _signals_stop_the_run() -> Iterator[None]:
             signal.setitimer(signal.ITIMER_REAL, 0)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        sys.unraisablehook = hook
+
+
+def _stops_dropped_quietly(hook: Callable[[Any], None]) -> Callable[[Any], None]:
+    """``hook`` but for a stop (KeyboardInterrupt) that Python drops where it cannot be raised,
+    an import's module lock say: it is raised again (_STOP_RETRY), so its "Exception ignored"
+    traceback would only break the one-message rule (seen on CI, 2026-12-18)."""
+
+    def quiet(unraisable: Any) -> None:
+        if not isinstance(unraisable.exc_value, KeyboardInterrupt):
+            hook(unraisable)
+
+    return quiet
 
 
 def _written_whole(

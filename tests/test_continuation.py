@@ -262,9 +262,11 @@ def test_continue_and_sweep_run_outside_the_main_thread(tmp_path):
 
 
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
-def test_a_stop_dropped_inside_a_callback_is_raised_again():
+def test_a_stop_dropped_inside_a_callback_is_raised_again(monkeypatch):
     # a KeyboardInterrupt raised in a weakref callback (an import's module lock) is dropped:
-    # an interrupted continue ran on (CI, 2026-12-17); the stop is raised again until taken
+    # an interrupted continue ran on (CI, 2026-12-17); the stop is raised again until taken,
+    # and Python's "Exception ignored" traceback for it is not printed (CI, 2026-12-18)
+    import sys
     import time
     import weakref
 
@@ -273,15 +275,25 @@ def test_a_stop_dropped_inside_a_callback_is_raised_again():
     class Owner:
         pass
 
+    def fails(_: object) -> None:
+        raise ValueError("not a stop")
+
+    reported: list[BaseException] = []  # what reaches the hook before the run's (it prints)
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: reported.append(u.exc_value))
+    hook = sys.unraisablehook
     started = time.monotonic()
     with pytest.raises(KeyboardInterrupt), cli._signals_stop_the_run():
-        owner = Owner()
+        owner, other = Owner(), Owner()
         ref = weakref.ref(owner, lambda _: cli._interrupt(2, None))  # noqa: F841
+        ref_other = weakref.ref(other, fails)  # noqa: F841
+        del other  # any other exception dropped there is still reported
         del owner  # the callback's KeyboardInterrupt is dropped ("Exception ignored in")
         while time.monotonic() - started < 5.0:
             time.sleep(0.01)
     assert time.monotonic() - started < 2.0  # raised again, not run to the end
     assert signal.getsignal(signal.SIGALRM) is signal.SIG_DFL
+    assert sys.unraisablehook is hook
+    assert [type(e) for e in reported] == [ValueError]
 
 
 @settings(max_examples=60, deadline=None)
