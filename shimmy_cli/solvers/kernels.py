@@ -513,7 +513,8 @@ def _interval(
             bottom = min(y0, y1)
             a = abs(y1)
             envelope[i, p] = envelope[i, p] if a <= envelope[i, p] else a
-            # the slope turns in a few intervals a cycle: refine those
+            # the slope turns in a few intervals a cycle: refine those (a cheap superset of
+            # _hermite_extrema's own test, which costs this loop 5 % more alone)
             if (d_prev[i, p] < 0.0) != (d[i, p] < 0.0) or d_prev[i, p] == 0.0 or d[i, p] == 0.0:
                 top, bottom = _hermite_extrema(y0, y1, d_prev[i, p], d[i, p], h[p])
             if crossed[p]:  # it opens a segment, and closes the last crossing's
@@ -603,7 +604,7 @@ def _stored_cycles(xs, ds, h, t0, m, steps, x_end, cycles, period, envelope, p0,
             _no_cycles(cycles, period, p0 + p)
             continue
         hp = h[p0 + p]
-        for slot, j in enumerate((marks[0, p], marks[3, p])):  # through memory, as before
+        for slot, j in enumerate((marks[0, p], marks[3, p])):  # the first and last crossing
             s = _crossing_fraction(xs[j, m, p], xs[j + 1, m, p], hp * ds[j, m, p],
                                    hp * ds[j + 1, m, p])  # fmt: skip
             times[slot] = t0[p0 + p] + (j + s) * hp
