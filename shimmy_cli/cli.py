@@ -1322,4 +1322,7 @@ def main(args: list[str] | None = None) -> None:
     except BrokenPipeError:  # the reader went away (| head): no traceback, exit 1
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         code = 1
+    # under python -m, CPython dies by SIGINT at exit (not 130) once a KeyboardInterrupt has
+    # left an exec'd string (a dataclass's, numba's), caught or not; a string run whole clears it
+    exec("pass")
     sys.exit(code)

@@ -179,6 +179,23 @@ def test_ctrl_c_while_loading_exits_130(monkeypatch):
     assert r.stderr == "error: interrupted; nothing was written\n"
 
 
+def test_ctrl_c_out_of_an_exec_string_still_exits_130(tmp_path):
+    # CPython marks the process to die by SIGINT once a KeyboardInterrupt leaves exec'd code
+    # (seen on CI: -2 after the message); python -m is the entry where the mark is kept
+    (tmp_path / "interrupted_cli").mkdir()
+    (tmp_path / "interrupted_cli" / "__main__.py").write_text(
+        "import shimmy_cli.models.build as build\n"
+        "from shimmy_cli.cli import main\n"
+        "def interrupted(path):\n"
+        "    exec('raise KeyboardInterrupt')\n"
+        "build.load_config = interrupted\n"
+        f"main(['critical-speed', {str(CONFIGS / 'nose_gear.toml')!r}])\n"
+    )
+    cmd = [sys.executable, "-m", "interrupted_cli"]
+    r = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert (r.returncode, r.stderr) == (130, "error: interrupted; nothing was written\n")
+
+
 def test_an_error_raised_while_ctrl_c_unwinds_is_still_an_interrupt():
     from shimmy_cli.cli import _Exit, _guarded
 
