@@ -9,7 +9,8 @@ promises for bad input (exit 2) and runtime failures (exit 1):
 * no traceback and no ``internal error`` anywhere, nothing on stdout;
 * stderr names the file (or the option) and the offending key;
 * nothing was written next to the inputs (no table, no temporary file, no picture);
-* it finished quickly: 2 s wall in process, 5 s for a process (interpreter start included);
+* it finished quickly: 2 s wall in process, 5 s for a process (interpreter start included;
+  a case that integrates runs once untimed first, as its first run compiles kernels);
 * bounded memory: the peak RSS grew by less than 200 MB (in process: this process's peak,
   ``RUSAGE_SELF``; a process: its own peak from ``wait4``, against a process that only
   refuses a missing file);
@@ -204,6 +205,9 @@ class Case:
     marks: tuple = field(default=())
     shape: bool = True  # the one-line "error: " check applies (not to --strict's summary)
     outputs: tuple[str, ...] = ()  # files a failing run may write (--strict writes its table)
+    # a process run once untimed before: a first run compiles the kernels it meets into the
+    # cache (13 s here into an empty one; benchmark case 12 measures that), the budget is after
+    warm: bool = False
 
     def param(self) -> object:
         return pytest.param(self, id=self.id, marks=self.marks)
@@ -1196,6 +1200,7 @@ RUNTIME_CASES = [
         after=_no_ok_rows_with_inf,
         code=1,
         budget=10.0,
+        warm=True,
         process=True,
         names_file=False,
         shape=False,
@@ -1217,6 +1222,7 @@ RUNTIME_CASES = [
         after=_no_ok_rows_with_inf,
         code=1,
         budget=10.0,
+        warm=True,
         process=True,
         names_file=False,
         shape=False,
@@ -2172,6 +2178,10 @@ def test_input(case: Case, tmp_path: Path) -> None:
     previous = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
     try:
         if case.process:
+            if case.warm:
+                first = tmp_path / "first"
+                first.mkdir()
+                _run_process(case.build(first).args, first, first)
             capture = tmp_path / "capture"
             capture.mkdir()
             outcome = run_process(setup.args, work, capture)
