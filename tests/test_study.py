@@ -174,6 +174,32 @@ def test_bad_studies(tmp_path, study, message):
     assert message in r.stderr
 
 
+@pytest.mark.parametrize(
+    "study",
+    [
+        "[sweep.parameters]\ndamper_coefficient = [1000.0, 2000.0]\n",
+        "[sweep.samples]\nn = 2\n[sweep.samples.parameters]\n"
+        'damper_coefficient = { distribution = "uniform", low = 1000.0, high = 2000.0 }\n',
+    ],
+    ids=["grid", "samples"],
+)
+def test_a_study_of_c_d_beside_the_swept_c_d_is_refused(tmp_path, study):
+    # the sweep's C_d set every combination's: the rows of C_d = 1000 and 2000 were the same
+    config = write(tmp_path, study, "velocity = [300.0]\ndamper_coefficient = [1134.0, 4536.0]\n")
+    table = (
+        "sweep.parameters" if study.startswith("[sweep.parameters]") else "sweep.samples.parameters"
+    )
+    for command in (["sweep", config, "-o", str(tmp_path / "t.csv")], ["critical-speed", config]):
+        r = runner.invoke(app, command)
+        assert r.exit_code == 2, r.stderr
+        assert r.stderr.startswith("error: ") and "study.toml" in r.stderr
+        assert f"{table}.damper_coefficient: C_d is swept by sweep.damper_coefficient" in r.stderr
+    assert not (tmp_path / "t.csv").exists()
+    # either one alone is a study
+    alone = write(tmp_path, study, "velocity = [300.0]\n")
+    assert runner.invoke(app, ["critical-speed", alone]).exit_code == 0
+
+
 def test_chart_output_needs_a_study(tmp_path):
     r = runner.invoke(
         app, ["critical-speed", str(CONFIGS / "nose_gear.toml"), "-o", str(tmp_path / "c.csv")]

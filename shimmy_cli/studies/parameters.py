@@ -87,6 +87,12 @@ def parameter_sets(
                 f"of a {config.model.kind} model can vary ({', '.join(allowed)})"
                 f"{did_you_mean(name, allowed)}"
             )
+    if "damper_coefficient" in chosen and sweep.damper_coefficient is not None:
+        # the swept C_d is every combination's: the study's axis would change nothing
+        raise ConfigError(
+            f"{source}: invalid configuration:\n  - {table}.damper_coefficient: C_d is swept "
+            "by sweep.damper_coefficient already; give C_d in one of the two"
+        )
     names = tuple(chosen)
     _check_size(config, source, table, sweep_table)
     if sweep.parameters:
