@@ -101,3 +101,31 @@ velocity_range = [1.0, 1000.0]
     (c,) = run_json(path)["crossings"]
     assert c["kind"] == "divergence" and c["V0"] == pytest.approx(100.0)
     assert c["criticality"] is None and c["gamma"] is None and c["amplitude_slope"] is None
+
+
+def test_critical_speed_branches_of_a_huge_damper_scale_as_one_over_c_d(tmp_path):
+    """C_d = 1e13 puts the first-order branch below the default amplitude scan (it crashed,
+    and a truncated branch was reported before that): the scan moves to it. Amplitudes go as
+    1 / C_d at each V (the square-law damper's first order is linear in V - V0), so the
+    branch's d amp / dV over its whole range is the paper's C_d's times 2268 / 1e13."""
+    text = (CONFIGS / "nose_gear.toml").read_text()
+    huge = tmp_path / "huge.toml"
+    huge.write_text(text.replace("damper_coefficient = 2268.0 ", "damper_coefficient = 1e13 ", 1))
+    records = []
+    for path in (CONFIGS / "nose_gear.toml", huge):
+        r = CliRunner().invoke(app, ["critical-speed", str(path), "--json"])
+        assert r.exit_code == 0, r.stderr
+        records.append(json.loads(r.stdout)["crossings"])
+    for paper, big in zip(*records, strict=True):
+        assert big["V0"] == pytest.approx(paper["V0"], rel=1e-12)
+        (bp,), (bb,) = paper["branches"], big["branches"]
+
+        def slope(branch):
+            (v0, v1), (a0, a1) = branch["velocity"], branch["amplitude"]
+            return (a1 - a0) / (v1 - v0)
+
+        assert abs(slope(bb)) == pytest.approx(abs(slope(bp)) * 2268.0 / 1e13, rel=1e-6)
+        # the branch spans V0 to V0 of V0 (its local theory's reach) to the scan's 10 % steps in
+        # amplitude, not a piece of it (the truncated one spanned 9 % of V0)
+        lo, hi = sorted(bb["velocity"])
+        assert 0.85 * big["V0"] < hi - lo <= big["V0"] * (1 + 1e-9)

@@ -79,6 +79,35 @@ def crossing_record(
 REFERENCE_OFFSET = 0.01
 
 
+def _branch_scan(
+    ms: MultipleScalesResult, a: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """V(a) = V0 - Re Gamma(a) / b_R on the amplitudes ``a``, and where it lies within V0 of
+    V0 (a local theory: its branches there). A scan whose smallest amplitude is already far
+    from V0 (an element so strong, C_d = 1e13, that the branch lies below it) moves by the
+    factor V(a) - V0 ~ a^p asks for, p from its two smallest amplitudes."""
+
+    def at(a: np.ndarray) -> np.ndarray:
+        return ms.V0 - ms.nonlinear_coefficient(a).real / ms.beta_per_velocity.real
+
+    v = at(a)
+    off = np.abs(v[:2] - ms.V0)
+    if off[0] > _BRANCH_MISSED * ms.V0 and np.all(np.isfinite(off)) and off[1] > off[0]:
+        power = math.log(off[1] / off[0]) / math.log(a[1] / a[0])
+        with np.errstate(over="ignore", under="ignore"):  # a power near 0: no move
+            factor = np.exp(math.log(_BRANCH_START * ms.V0 / off[0]) / power)
+        moved = a * factor
+        if moved[0] > _SMALLEST_AMPLITUDE and np.isfinite(moved[-1]):
+            a, v = moved, at(moved)
+    return a, v, np.isfinite(v) & (v >= 0) & (v <= 2 * ms.V0)
+
+
+#: A scan whose smallest amplitude is this fraction of V0 from V0 has missed the branch's
+#: start; it moves to start where V is _BRANCH_START of V0 from V0, never below the smallest
+#: amplitude (where Gamma's powers of a underflow).
+_BRANCH_MISSED, _BRANCH_START, _SMALLEST_AMPLITUDE = 1e-3, 1e-6, 1e-150
+
+
 def _element_contributions(model: ShimmyModel, ms: MultipleScalesResult) -> dict[str, Any]:
     """Each element's part of Gamma(a) at a reference amplitude, and the first-order branches.
 
@@ -98,11 +127,14 @@ def _element_contributions(model: ShimmyModel, ms: MultipleScalesResult) -> dict
         {"name": e.name, "law": e.law, "gamma": _pair(complex(parts[j]) / a_ref)}
         for j, e in enumerate(ms.elements)
     ]
-    a = _amplitude_grid(ms)
-    v = ms.V0 - ms.nonlinear_coefficient(a).real / ms.beta_per_velocity.real
-    near = (v >= 0) & (v <= 2 * ms.V0)  # a local theory: its branches within V0 of V0
+    a, v, near = _branch_scan(ms, _amplitude_grid(ms))
     a, v = a[near], v[near]
     amp = 2.0 * a * abs(ms.u[out])
+    if a.size < 2:  # no piece of the first-order branch within V0 of V0 on the scan
+        return {
+            "reference_amplitude": float(2.0 * a_ref * abs(ms.u[out])),
+            "elements": elements, "branches": [], "folds": [],
+        }  # fmt: skip
     slope = np.gradient(ms.nonlinear_coefficient(a).real, a)
     stable = slope > 0
     branches, folds = [], []
