@@ -319,9 +319,11 @@ def sweep(
 
     def open_checkpoints() -> Any:
         from shimmy_cli.io.checkpoint import Checkpoint, partial_directory, sweep_key
+        from shimmy_cli.solvers.time_domain import STATUSES
 
         partial = partial_directory(out)
-        return partial, Checkpoint(partial, sweep_key(models, plan), resume)
+        key = sweep_key(models, plan)
+        return partial, Checkpoint(partial, key, resume, models[0].n_states, STATUSES)
 
     partial, checkpoint = (
         _guarded(debug, open_checkpoints) if "time_domain" in plan.methods else (None, None)

@@ -2133,7 +2133,117 @@ def _no_key(work: Path) -> Setup:
     )
 
 
+def _checkpoint_file(
+    name: str, make: Callable[[Path, Path], None], resume: bool = True
+) -> Callable[[Path], Setup]:
+    """The directory's ``name`` (key, lock) replaced by what ``make(path, work)`` puts there."""
+
+    def build(work: Path) -> Setup:
+        path = _checkpoints(work) / name
+        path.unlink()
+        make(path, work)
+        return Setup(
+            ["sweep", "gear.toml", "-o", "t.parquet", *(["--resume"] if resume else [])],
+            (name, "not a regular file" if name == "lock" else "run without --resume"),
+            lambda outcome, work: _nothing_outside(work),
+        )
+
+    return build
+
+
+def _nothing_outside(work: Path) -> None:
+    assert not (work / "outside").exists(), "written through a link out of the checkpoints"
+
+
+def _saved_batch(change: Callable[[dict], None]) -> Callable[[Path], Setup]:
+    """A batch a real sweep saved, its arrays edited by ``change`` and saved under its key."""
+
+    def build(work: Path) -> Setup:
+        from shimmy_cli.io.checkpoint import Checkpoint, partial_directory, sweep_key
+        from shimmy_cli.models.build import load_model
+        from shimmy_cli.studies.sweep import plan_sweep, run_sweep
+
+        config = write(work, "gear.toml", CHECKPOINT_TEXT)
+        cfg, model = load_model(config)
+        plan = plan_sweep(cfg, model, source=str(config))
+        checkpoint = Checkpoint(partial_directory(work / "t.parquet"), sweep_key([model], plan))
+        run_sweep(model, plan, checkpoint=checkpoint)
+        checkpoint._release_lock()
+        batch = checkpoint.directory / "batch_000000.npz"
+        with np.load(batch) as data:
+            arrays = dict(data)
+        change(arrays)
+        with open(batch, "wb") as fh:
+            np.savez(fh, **arrays)
+        return Setup(
+            ["sweep", "gear.toml", "-o", "t.parquet", "--resume"],
+            ("batch_000000.npz", "run without --resume"),
+        )
+
+    return build
+
+
+def _batch_replaced(make: Callable[[Path], None]) -> Callable[[Path], Setup]:
+    def build(work: Path) -> Setup:
+        batch = _checkpoints(work) / "batch_000000.npz"
+        make(batch)
+        return Setup(
+            ["sweep", "gear.toml", "-o", "t.parquet", "--resume"],
+            ("batch_000000.npz", "run without --resume"),
+        )
+
+    return build
+
+
+def _one_array() -> bytes:
+    """A plain .npy file's bytes (np.save), not an archive."""
+    import io
+
+    out = io.BytesIO()
+    np.save(out, np.zeros(3))
+    return out.getvalue()
+
+
+def _more_columns(arrays: dict) -> None:
+    arrays["amplitude"] = np.zeros((arrays["amplitude"].shape[0], 7))
+
+
+def _status(value: object) -> Callable[[dict], None]:
+    def change(arrays: dict) -> None:
+        arrays["status"] = np.full(arrays["status"].shape, value)
+
+    return change
+
+
 CHECKPOINT_CASES = [
+    # found by an adversarial helper (2026-12-18): internal errors, a hang, a write out of the
+    # directory, and statuses taken as they were
+    custom("checkpoint-key-is-a-directory", _checkpoint_file("key", lambda p, w: p.mkdir())),
+    custom(
+        "checkpoint-key-is-binary",
+        _checkpoint_file("key", lambda p, w: p.write_bytes(b"\xff\xfe\x00garbage")),
+    ),
+    custom("checkpoint-lock-is-a-directory", _checkpoint_file("lock", lambda p, w: p.mkdir())),
+    custom(
+        "checkpoint-lock-links-out",
+        _checkpoint_file("lock", lambda p, w: p.symlink_to(w / "outside")),
+    ),
+    custom(
+        "checkpoint-lock-links-out-fresh-run",
+        _checkpoint_file("lock", lambda p, w: p.symlink_to(w / "outside"), resume=False),
+    ),
+    custom(
+        "checkpoint-batch-is-a-fifo",
+        _batch_replaced(lambda p: os.mkfifo(p)),
+        process=True,  # a read of it would block: the hard timeout ends a regression
+    ),
+    custom(
+        "checkpoint-batch-is-one-array",
+        _batch_replaced(lambda p: p.write_bytes(_one_array())),
+    ),
+    custom("checkpoint-batch-of-more-states", _saved_batch(_more_columns)),
+    custom("checkpoint-batch-status-numbers", _saved_batch(_status(1))),
+    custom("checkpoint-batch-status-unknown", _saved_batch(_status("bogus"))),
     custom("partial-directory-with-foreign-file", _foreign_file(resume=False)),
     custom("partial-directory-with-foreign-file-resume", _foreign_file(resume=True)),
     custom("partial-path-is-a-regular-file", _partial_is_file),

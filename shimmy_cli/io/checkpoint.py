@@ -20,6 +20,7 @@ import hashlib
 import json
 import os
 import shutil
+import stat
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -85,6 +86,9 @@ class Checkpoint:
     resume : bool
         Reuse the batches of an earlier run with the same key; without it, an existing
         directory is cleared.
+    columns, statuses : int and tuple of str, optional
+        The states of a batch's amplitudes and the statuses it may hold: a batch saved with
+        others is damaged.
 
     Raises
     ------
@@ -93,9 +97,13 @@ class Checkpoint:
         settings): it refuses, and says what to do.
     """
 
-    def __init__(self, directory: str | Path, key: str, resume: bool = False) -> None:
+    def __init__(
+        self, directory: str | Path, key: str, resume: bool = False, columns: int | None = None,
+        statuses: tuple[str, ...] | None = None,
+    ) -> None:  # fmt: skip
         self.directory = Path(directory)
         self.key = key
+        self.columns, self.statuses = columns, statuses
         self.resumed = 0
         self._lock: int | None = None
         key_file = self.directory / "key"
@@ -103,12 +111,12 @@ class Checkpoint:
         if self.directory.exists():
             self._take_lock()
         if self.directory.exists() and resume:
-            if not key_file.exists():
+            if not key_file.exists() and not key_file.is_symlink():
                 raise ConfigError(
                     f"{self.directory}: this checkpoint directory has no key (its run stopped "
                     "while creating it); run without --resume to start again"
                 )
-            if key_file.read_text().strip() != key:
+            if _read_key(key_file) != key:
                 raise ConfigError(
                     f"{self.directory}: these checkpoints were made with another config or other "
                     "settings, so they cannot be resumed; run without --resume to start again "
@@ -137,7 +145,13 @@ class Checkpoint:
         if where in _HELD:
             self._lock = _HELD[where]
             return
-        fd = os.open(self.directory / "lock", os.O_RDWR | os.O_CREAT, 0o644)
+        lock = self.directory / "lock"
+        if (lock.is_symlink() or lock.exists()) and not stat.S_ISREG(os.lstat(lock).st_mode):
+            raise ConfigError(  # a link would create or lock a file elsewhere
+                f"{shown_path(lock)}: not a regular file (the checkpoints' lock); remove "
+                f"{shown_path(self.directory)} or give another -o"
+            )
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
@@ -161,7 +175,7 @@ class Checkpoint:
         """The saved arrays of batch ``index``, or None; ``points`` (its (V, C_d) rows) must
         match what was saved with it."""
         path = self.directory / f"batch_{index:06d}.npz"
-        if not path.exists():
+        if not path.exists() and not path.is_symlink():
             return None
         data = self._verified(path)
         if not np.array_equal(data["points"], points, equal_nan=True):
@@ -170,27 +184,50 @@ class Checkpoint:
                 "--resume to start again"
             )
         out = tuple(data[f] for f in _FIELDS)
-        if any(a.shape[0] != points.shape[0] for a in out) or out[0].ndim != 2:
+        if any(a.shape[0] != points.shape[0] for a in out):
             raise ConfigError(f"{shown_path(path)}: {_DAMAGED.format('arrays of the wrong shape')}")
         return out[0], out[1], out[2].astype(object), out[3], out[4]
 
     def _verified(self, path: Path) -> dict[str, np.ndarray]:
         """The arrays of a saved batch of this run; a damaged one, or one of another run, is
         a ConfigError naming the file."""
+        _regular(path)  # a FIFO would block the read
         try:
-            with np.load(path, allow_pickle=False) as data:
+            loaded = np.load(path, allow_pickle=False)
+            if not isinstance(loaded, np.lib.npyio.NpzFile):
+                raise ValueError("not an archive of arrays")
+            with loaded as data:
                 if "key" not in data or str(data["key"]) != self.key:
                     raise ConfigError(
                         f"{shown_path(path)}: this batch belongs to another run (another config or "
                         "settings); run without --resume to start again"
                     )
-                return {f: data[f] for f in (*_FIELDS, "points")}
+                arrays = {f: data[f] for f in (*_FIELDS, "points")}
         except ConfigError:
             raise
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
             raise ConfigError(
                 f"{shown_path(path)}: {_DAMAGED.format(type(exc).__name__)}"
             ) from None
+        problem = self._content_problem(arrays)
+        if problem:
+            raise ConfigError(f"{shown_path(path)}: {_DAMAGED.format(problem)}")
+        return arrays
+
+    def _content_problem(self, arrays: dict[str, np.ndarray]) -> str | None:
+        """What is wrong with a batch's arrays, if anything: their dimensions and types,
+        the amplitudes' states and the statuses, where the run gave them."""
+        out = [arrays[f] for f in _FIELDS]
+        rows = out[0].shape[0] if out[0].ndim == 2 else -1
+        if any(a.ndim != 1 or a.shape[0] != rows for a in out[1:]) or (
+            self.columns is not None and out[0].shape[1] != self.columns
+        ):
+            return "arrays of the wrong shape"
+        if any(out[k].dtype.kind != "f" for k in (0, 1, 3, 4)) or out[2].dtype.kind != "U":
+            return "arrays of the wrong type"
+        if self.statuses is not None and not np.isin(out[2], self.statuses).all():
+            return "an unknown status"
+        return None
 
     def save(self, index: int, points: np.ndarray, arrays: tuple[np.ndarray, ...]) -> None:
         """Save batch ``index`` (computed at ``points``) atomically."""
@@ -215,6 +252,22 @@ class Checkpoint:
         """Atomically: ``write(file)`` into a temporary file, then rename it to ``path``."""
         with atomic_path(path, "checkpoint") as tmp, open(tmp, "wb") as fh:
             write(fh)
+
+
+def _regular(path: Path) -> None:
+    """Refuse a checkpoint file that is not a regular file (a link, a FIFO, a folder)."""
+    mode = os.lstat(path).st_mode
+    if not stat.S_ISREG(mode):
+        raise ConfigError(f"{shown_path(path)}: {_DAMAGED.format('not a regular file')}")
+
+
+def _read_key(path: Path) -> str:
+    """The key a checkpoint directory was made with."""
+    _regular(path)
+    try:
+        return path.read_bytes()[:1000].decode("ascii").strip()
+    except UnicodeDecodeError:
+        raise ConfigError(f"{shown_path(path)}: {_DAMAGED.format('not a key')}") from None
 
 
 def _check_ours(directory: Path) -> None:
