@@ -1520,7 +1520,37 @@ STATE_SPACE_CASES = [
 
 # --------------------------------------------------------------------------- elements
 
+
+def _nose_with(element: str) -> Callable[[], str]:
+    """The nose gear with one more element (TOML lines of its table)."""
+    return edit(NOSE, "[sweep]", f'[[model.elements]]\nname = "e1"\n{element}\n\n[sweep]')
+
+
+_FREEPLAY_E1 = 'law = "freeplay"\ninput = "theta"\noutput = [1.0, 0.0, 0.0]\nstiffness = 2.4741e6'
+_POWER_E1 = (
+    'law = "power_damper"\ninput = "theta_dot"\noutput = [1.0, 0.0, 0.0]\ncoefficient = 100.0'
+)
+
 ELEMENT_CASES = [
+    # found by an adversarial helper (2026-12-18): internal errors on values that passed
+    config_case(
+        "element-power-exponent-past-its-bound",
+        _nose_with(_POWER_E1 + "\nexponent = 345.0"),
+        "model.elements.0.exponent",
+        "less than or equal to 100",
+    ),
+    config_case("element-freeplay-gap-1e308", _nose_with(_FREEPLAY_E1 + "\ngap = 1e308"), code=0),
+    config_case("element-freeplay-gap-1e-200", _nose_with(_FREEPLAY_E1 + "\ngap = 1e-200"), code=0),
+    config_case(
+        "element-power-regularization-1e308",
+        _nose_with(_POWER_E1 + "\nexponent = 1.5\nregularization = 1e308"),
+        code=0,
+    ),
+    config_case(
+        "element-huge-damper-coefficient-1e13",
+        edit(NOSE, "damper_coefficient = 2268.0 ", "damper_coefficient = 1e13 "),
+        code=0,
+    ),
     config_case(
         "element-unknown-law",
         edit(TWO, POWER_LAW, 'law = "viscous"'),

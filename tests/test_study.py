@@ -166,6 +166,9 @@ def eq42_v0_for(row) -> float:
          "give [sweep.parameters] (a grid) or [sweep.samples], not both"),
         ('[sweep.samples]\nn = 2\n[sweep.samples.parameters]\ninertia = { distribution = "normal", mean = 189.0 }\n',
          "sweep.samples.parameters.inertia: a normal distribution takes exactly mean and std"),
+        ('[sweep.samples]\nn = 3\n[sweep.samples.parameters]\n'
+         'mechanical_trail = { distribution = "uniform", low = -1e308, high = 1e308 }\n',
+         "sweep.samples.parameters.mechanical_trail: expected high - low to be finite"),
     ],
 )  # fmt: skip
 def test_bad_studies(tmp_path, study, message):

@@ -7,6 +7,7 @@ model) and optional tables for each command. Every problem is reported as one
 
 from __future__ import annotations
 
+import math
 import re
 import stat
 import tomllib
@@ -90,7 +91,10 @@ class ElementParameters(Record):
         "equation by default)",
     )
     coefficient: float | None = Field(default=None, description="C (dampers), k3 (cubic)")
-    exponent: Annotated[float, Field(gt=0)] | None = Field(default=None, description="p > 0")
+    # past ~340 the describing function's Gamma((p + 2) / 2) overflows; dampers have p ~ 0.5-3
+    exponent: Annotated[float, Field(gt=0, le=100)] | None = Field(
+        default=None, description="0 < p <= 100"
+    )
     force: Annotated[float, Field(gt=0)] | None = Field(default=None, description="F > 0")
     regularization: Annotated[float, Field(gt=0)] | None = Field(
         default=None, description="s_reg > 0, the input scale of the regularization"
@@ -481,6 +485,10 @@ class Distribution(Record):
             )
         if self.distribution == "uniform" and not self.low < self.high:
             raise ValueError(f"expected low < high, got low = {self.low:g}, high = {self.high:g}")
+        if self.distribution == "uniform" and not math.isfinite(self.high - self.low):
+            raise ValueError(  # numpy's uniform draws from low + (high - low) u
+                f"expected high - low to be finite, got low = {self.low:g}, high = {self.high:g}"
+            )
         return self
 
 

@@ -338,8 +338,9 @@ def _amplitude_grid(result: MultipleScalesResult) -> np.ndarray:
     centre = float(np.exp(np.mean(np.log(scales)))) if scales else 1.0
     # laws without a scale of their own compete at any amplitude: scan wider around them
     reach = 1e6 if scales else 1e12
-    lo = min([*scales, centre]) / reach
-    hi = max([*scales, centre]) * reach
+    # within the doubles' range: a freeplay gap of 1e308 (or 1e-200) took the scan past it
+    hi = min(max([*scales, centre]) * reach, 1e300)
+    lo = min(max(min([*scales, centre]) / reach, 1e-300), hi / reach**2)
     count = int(np.ceil(np.log10(hi / lo) * _SCAN_PER_DECADE)) + 1
     return np.geomspace(lo, hi, count)
 

@@ -121,7 +121,10 @@ def _element_contributions(model: ShimmyModel, ms: MultipleScalesResult) -> dict
     v_ref = ms.V0 * (1.0 + side * REFERENCE_OFFSET)
     cycles = perturbation_cycles(ms, np.array([v_ref]))
     out = ms.output_state
-    a_ref = float(cycles.a[0]) if cycles.a.size else 1e-3 / (2.0 * abs(ms.u[out]))
+    # a cycle's a can underflow to 0 (a freeplay gap of 1e-200): the default reference then
+    a_ref = (
+        float(cycles.a[0]) if cycles.a.size and cycles.a[0] > 0 else 1e-3 / (2.0 * abs(ms.u[out]))
+    )
     parts = ms.element_coefficients(np.array(a_ref))
     elements = [
         {"name": e.name, "law": e.law, "gamma": _pair(complex(parts[j]) / a_ref)}
