@@ -1097,8 +1097,26 @@ def plot_table(
                 raise ConfigError(f"{source}: {text.removeprefix('the table: ')}") from None
             raise
 
-    written = _guarded(debug, work)
+    before = _file_identity(output)
+    try:
+        written = _guarded(debug, work, interrupts=False)
+    except KeyboardInterrupt:
+        if debug or _state["debug"]:
+            raise
+        # a picture is renamed into place whole: one that changed is this run's, complete
+        changed = _file_identity(output) not in (before, None)
+        done = f"the picture was complete: wrote {output}" if changed else "nothing was written"
+        raise _fail(f"interrupted; {done}", 130) from None
     echo(f"wrote {written}", err=True)
+
+
+def _file_identity(path: Path) -> tuple[int, int, int] | None:
+    """Which file is at ``path`` (inode, change time, size), or None."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_ino, st.st_mtime_ns, st.st_size
 
 
 #: What ``plot --crossings`` takes besides crossing indices.

@@ -520,3 +520,34 @@ def test_same_figure_same_bytes(nose, tmp_path, suffix):
     a = plot_amplitudes(frame, tmp_path / f"a{suffix}", metadata=meta).read_bytes()
     b = plot_amplitudes(frame, tmp_path / f"b{suffix}", metadata=meta).read_bytes()
     assert a == b  # no timestamps or random ids: regenerated docs figures do not churn
+
+
+@pytest.mark.parametrize("after_the_save", [True, False], ids=["after", "before"])
+def test_ctrl_c_during_plot_says_whether_the_picture_is_there(
+    nose, tmp_path, monkeypatch, after_the_save
+):
+    """A stop right after the picture's rename had been told "nothing was written" beside a
+    whole picture (found by an adversarial helper): the message says what is on disk."""
+    import shimmy_cli.plotting as plotting
+    from shimmy_cli.cli import main as app
+    from tests.clirunner import CliRunner
+
+    frame, meta = nose
+    table = write_table(frame, tmp_path / "t.parquet", "parquet", meta)
+    real = plotting.plot_amplitudes
+
+    def stopped(*args, **kwargs):
+        if after_the_save:
+            real(*args, **kwargs)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(plotting, "plot_amplitudes", stopped)
+    out = tmp_path / "f.png"
+    r = CliRunner().invoke(app, ["plot", str(table), "-o", str(out)])
+    assert r.exit_code == 130
+    if after_the_save:
+        assert r.stderr == f"error: interrupted; the picture was complete: wrote {out}\n"
+        assert out.read_bytes().startswith(MAGIC[".png"])
+    else:
+        assert r.stderr == "error: interrupted; nothing was written\n"
+        assert not out.exists()
