@@ -1111,7 +1111,7 @@ def plot_table(
 
 
 def _file_identity(path: Path) -> tuple[int, int, int] | None:
-    """Which file is at ``path`` (inode, change time, size), or None."""
+    """Which file is at ``path`` (inode, modification time, size), or None."""
     try:
         st = os.stat(path)
     except OSError:

@@ -2062,17 +2062,22 @@ CLI_CASES = [
 CHECKPOINT_TEXT = TINY_TD
 
 
-def _checkpoints(work: Path, text: str = CHECKPOINT_TEXT, output: str = "t.parquet") -> Path:
-    """A checkpoint directory as an interrupted sweep of ``text`` leaves it, with no batch."""
+def _checkpoints(
+    work: Path, text: str = CHECKPOINT_TEXT, output: str = "t.parquet", saved: bool = False
+) -> Path:
+    """A checkpoint directory as an interrupted sweep of ``text`` leaves it: with no batch, or
+    with every batch of the run ``saved``."""
     from shimmy_cli.io.checkpoint import Checkpoint, partial_directory, sweep_key
     from shimmy_cli.models.build import load_model
-    from shimmy_cli.studies.sweep import plan_sweep
+    from shimmy_cli.studies.sweep import plan_sweep, run_sweep
 
     config = write(work, "gear.toml", text)
     cfg, model = load_model(config)
     plan = plan_sweep(cfg, model, source=str(config))
     directory = partial_directory(work / output)
     checkpoint = Checkpoint(directory, sweep_key([model], plan))
+    if saved:
+        run_sweep(model, plan, checkpoint=checkpoint)
     checkpoint._release_lock()
     return directory
 
@@ -2189,17 +2194,7 @@ def _saved_batch(change: Callable[[dict], None]) -> Callable[[Path], Setup]:
     """A batch a real sweep saved, its arrays edited by ``change`` and saved under its key."""
 
     def build(work: Path) -> Setup:
-        from shimmy_cli.io.checkpoint import Checkpoint, partial_directory, sweep_key
-        from shimmy_cli.models.build import load_model
-        from shimmy_cli.studies.sweep import plan_sweep, run_sweep
-
-        config = write(work, "gear.toml", CHECKPOINT_TEXT)
-        cfg, model = load_model(config)
-        plan = plan_sweep(cfg, model, source=str(config))
-        checkpoint = Checkpoint(partial_directory(work / "t.parquet"), sweep_key([model], plan))
-        run_sweep(model, plan, checkpoint=checkpoint)
-        checkpoint._release_lock()
-        batch = checkpoint.directory / "batch_000000.npz"
+        batch = _checkpoints(work, saved=True) / "batch_000000.npz"
         with np.load(batch) as data:
             arrays = dict(data)
         change(arrays)
@@ -2213,16 +2208,12 @@ def _saved_batch(change: Callable[[dict], None]) -> Callable[[Path], Setup]:
     return build
 
 
-def _batch_replaced(make: Callable[[Path], None]) -> Callable[[Path], Setup]:
-    def build(work: Path) -> Setup:
-        batch = _checkpoints(work) / "batch_000000.npz"
-        make(batch)
-        return Setup(
-            ["sweep", "gear.toml", "-o", "t.parquet", "--resume"],
-            ("batch_000000.npz", "run without --resume"),
-        )
-
-    return build
+def _batch_is_a_fifo(work: Path) -> Setup:
+    os.mkfifo(_checkpoints(work) / "batch_000000.npz")
+    return Setup(
+        ["sweep", "gear.toml", "-o", "t.parquet", "--resume"],
+        ("batch_000000.npz", "run without --resume"),
+    )
 
 
 def _one_array() -> bytes:
@@ -2264,13 +2255,10 @@ CHECKPOINT_CASES = [
     ),
     custom(
         "checkpoint-batch-is-a-fifo",
-        _batch_replaced(lambda p: os.mkfifo(p)),
+        _batch_is_a_fifo,
         process=True,  # a read of it would block: the hard timeout ends a regression
     ),
-    custom(
-        "checkpoint-batch-is-one-array",
-        _batch_replaced(lambda p: p.write_bytes(_one_array())),
-    ),
+    custom("checkpoint-batch-is-one-array", _tampered_batch(_one_array())),
     custom("checkpoint-batch-of-more-states", _saved_batch(_more_columns)),
     custom("checkpoint-batch-status-numbers", _saved_batch(_status(1))),
     custom("checkpoint-batch-status-unknown", _saved_batch(_status("bogus"))),

@@ -111,7 +111,7 @@ class Checkpoint:
         if self.directory.exists():
             self._take_lock()
         if self.directory.exists() and resume:
-            if not key_file.exists() and not key_file.is_symlink():
+            if not os.path.lexists(key_file):
                 raise ConfigError(
                     f"{self.directory}: this checkpoint directory has no key (its run stopped "
                     "while creating it); run without --resume to start again"
@@ -146,7 +146,7 @@ class Checkpoint:
             self._lock = _HELD[where]
             return
         lock = self.directory / "lock"
-        if (lock.is_symlink() or lock.exists()) and not stat.S_ISREG(os.lstat(lock).st_mode):
+        if os.path.lexists(lock) and not _is_regular(lock):
             raise ConfigError(  # a link would create or lock a file elsewhere
                 f"{shown_path(lock)}: not a regular file (the checkpoints' lock); remove "
                 f"{shown_path(self.directory)} or give another -o"
@@ -175,7 +175,7 @@ class Checkpoint:
         """The saved arrays of batch ``index``, or None; ``points`` (its (V, C_d) rows) must
         match what was saved with it."""
         path = self.directory / f"batch_{index:06d}.npz"
-        if not path.exists() and not path.is_symlink():
+        if not os.path.lexists(path):
             return None
         data = self._verified(path)
         if not np.array_equal(data["points"], points, equal_nan=True):
@@ -254,18 +254,24 @@ class Checkpoint:
             write(fh)
 
 
+def _is_regular(path: Path) -> bool:
+    """Whether ``path`` itself is a regular file (not a link, a FIFO or a folder)."""
+    return stat.S_ISREG(os.lstat(path).st_mode)
+
+
 def _regular(path: Path) -> None:
-    """Refuse a checkpoint file that is not a regular file (a link, a FIFO, a folder)."""
-    mode = os.lstat(path).st_mode
-    if not stat.S_ISREG(mode):
+    """Refuse a checkpoint file that is not a regular file."""
+    if not _is_regular(path):
         raise ConfigError(f"{shown_path(path)}: {_DAMAGED.format('not a regular file')}")
 
 
 def _read_key(path: Path) -> str:
     """The key a checkpoint directory was made with."""
     _regular(path)
+    with open(path, "rb") as fh:
+        head = fh.read(1000)  # a key is 64 characters: a huge file is not read whole
     try:
-        return path.read_bytes()[:1000].decode("ascii").strip()
+        return head.decode("ascii").strip()
     except UnicodeDecodeError:
         raise ConfigError(f"{shown_path(path)}: {_DAMAGED.format('not a key')}") from None
 

@@ -99,7 +99,7 @@ def _branch_scan(
         moved = a * factor
         if moved[0] > _SMALLEST_AMPLITUDE and np.isfinite(moved[-1]):
             a, v = moved, at(moved)
-    return a, v, np.isfinite(v) & (v >= 0) & (v <= 2 * ms.V0)
+    return a, v, (v >= 0) & (v <= 2 * ms.V0)
 
 
 #: A scan whose smallest amplitude is this fraction of V0 from V0 has missed the branch's
