@@ -310,6 +310,27 @@ def test_yaml_reads_exponent_floats():
     assert config == parse_config(NOSE_TOML, "TOML", "configs/nose_gear.toml")
 
 
+@pytest.mark.parametrize(
+    "merge",
+    ["{inertia: 100.0, mechanical_trail: 3.0}", "[{inertia: 100.0}, {relaxation_length: 1.0}]"],
+)
+def test_yaml_merge_keys_merge_and_explicit_keys_override(merge):
+    # YAML 1.1's merge key: the merged keys fill in, the mapping's own win
+    text = NOSE_YAML.replace("model:\n", f"model:\n  <<: {merge}\n", 1)
+    assert text.count("<<:") == 1
+    assert parse_config(text, "YAML", SOURCE) == parse_config(NOSE_YAML, "YAML", SOURCE)
+    dropped = text.replace("  inertia: 189.0 ", "  # no inertia ")
+    assert parse_config(dropped, "YAML", SOURCE).model.inertia == 100.0
+
+
+def test_yaml_merge_key_does_not_hide_a_duplicate_key():
+    text = NOSE_YAML.replace(
+        "  inertia: 189.0", "  <<: {pivot_damping: 1.0}\n  inertia: 189.0\n  inertia: 190.0"
+    )
+    with pytest.raises(ConfigError, match="duplicate key 'inertia'"):
+        parse_config(text, "YAML", SOURCE)
+
+
 def _with_trail(written: str) -> str:
     old = "mechanical_trail: 3.0"
     assert NOSE_YAML.count(old) == 1

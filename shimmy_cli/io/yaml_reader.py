@@ -19,11 +19,14 @@ __all__ = ["load_yaml"]
 class _YamlLoader(yaml.SafeLoader):
     """SafeLoader that reads ``1e6`` and ``2.5e-3`` as floats, as TOML and YAML 1.2 do, reads
     no YAML 1.1 base-60 numbers (``3:09`` is a string, not 189), and refuses duplicate keys
-    (TOML does; the last one silently winning would hide a mistake)."""
+    (TOML does; the last one silently winning would hide a mistake). YAML 1.1's merge key
+    (``<<: *base``) works: the mapping's own keys override the merged ones, as the spec says."""
 
     def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict:
         seen: set = set()
         for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue  # no constructor of its own: the base class flattens it into the mapping
             key = self.construct_object(key_node, deep=True)
             try:
                 duplicate = key in seen
