@@ -991,6 +991,14 @@ VALUE_CASES = [
         marks=(),
     ),
     config_case(
+        "sweep-velocity-in-knots-past-the-cap",  # 1e12 kn is 2e13 in/s: the cap is the model's
+        edit(TINY, "velocity = [300.0]", 'velocity = { values = [1e12], unit = "kn" }'),
+        "sweep.velocity",
+        "past the largest velocity",
+        command="sweep",
+        marks=(),
+    ),
+    config_case(
         "sweep-damper-coefficient-negative",
         edit(TINY, NOSE_DAMPERS, "damper_coefficient = [1134.0, -2.0]"),
         "sweep.damper_coefficient.1",

@@ -30,6 +30,7 @@ import numpy as np
 from shimmy_cli.errors import ConfigError, ShimmyError, SolverError
 from shimmy_cli.io.checkpoint import Checkpoint
 from shimmy_cli.io.config import (
+    MAX_VELOCITY,
     METHODS,
     ShimmyConfig,
     TimeDomainOptions,
@@ -289,6 +290,12 @@ def plan_sweep(
                 'model\'s length unit to convert to; add [units] length = "in" (or m, cm, mm, ft)'
             )
         velocities = velocities * velocity_factor(unit, config.units.length)
+        if velocities.max() > MAX_VELOCITY:  # the cap is the model's: V K1 must stay finite
+            raise ConfigError(
+                f"{source}: invalid configuration:\n  - sweep.velocity: {velocities.max():.6g} "
+                f"{config.units.length}/s (from {unit}) is past the largest velocity, "
+                f"{MAX_VELOCITY:g} {config.units.length}/s"
+            )
 
     td = config.time_domain
     initial = resolve_initial_state(config, model, source)
