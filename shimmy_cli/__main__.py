@@ -27,8 +27,13 @@ def main() -> None:
     # at exit the interpreter's last collection walks every object the imports made; the
     # process frees them anyway: spare it that walk
     atexit.register(gc.freeze)
-    from shimmy_cli.cli import main as run
-
+    try:
+        from shimmy_cli.cli import main as run
+    except KeyboardInterrupt:  # Ctrl-C among the imports: the command line's message and code
+        if sys.stderr is not None:
+            sys.stderr.write("error: interrupted; nothing was written\n")
+        exec("pass")  # see cli.main: an interrupt out of an import's exec'd string marks the exit
+        sys.exit(130)
     run()
 
 

@@ -7,7 +7,10 @@ Heavy modules are imported inside the commands so that ``shimmy --version`` star
 
 from __future__ import annotations
 
+import codecs
 import contextlib
+import errno
+import io
 import json
 import math
 import os
@@ -697,9 +700,9 @@ def continue_branches(
                 pair = tuple(float(x) for x in second_range.split(","))
             except ValueError:
                 pair = ()
-            if len(pair) != 2 or not pair[0] < pair[1]:
+            if len(pair) != 2 or not pair[0] < pair[1] or not math.isfinite(pair[1] - pair[0]):
                 raise ConfigError(
-                    f"--second-range {second_range!r}: expected low,high with low < high"
+                    f"--second-range {second_range!r}: expected finite low,high with low < high"
                 )
         return cfg, model, out, out_fmt, pair
 
@@ -1333,9 +1336,47 @@ def run(args: list[str]) -> int:
     return 0
 
 
+class _ClosedOutput(io.TextIOBase):
+    """Standard output of a process started with it closed (``>&-``, ``sys.stdout`` None): a
+    write fails as a write to a closed descriptor does, into the usual message and exit 1."""
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, text: str) -> int:
+        raise OSError(errno.EBADF, "standard output is closed; nothing could be printed")
+
+
+def _usable_streams() -> None:
+    """Streams every command can write to: a closed stdout fails its writes with a message, a
+    closed stderr (messages nobody can read) is the null device, and text stdout's encoding
+    cannot show (a name's Omega under LC_ALL=C) is escaped, as Python escapes it on stderr."""
+    if sys.stdout is None:
+        sys.stdout = _ClosedOutput()
+    if sys.stderr is None:
+        sys.stderr = open(os.devnull, "w", encoding="utf-8")  # noqa: SIM115 (the process's own)
+    if isinstance(sys.stdout, io.TextIOWrapper) and sys.stdout.errors in _UNESCAPED:
+        codecs.register_error("shimmy.escape", _escape)
+        sys.stdout.reconfigure(errors="shimmy.escape")
+
+
+#: stdout's error handlers that fail on a character the encoding lacks (the C locale's too)
+_UNESCAPED = ("strict", "surrogateescape")
+
+
+def _escape(exc: UnicodeEncodeError) -> tuple[str | bytes, int]:
+    """Characters the encoding lacks as backslash escapes; bytes a file name could not
+    decode (surrogateescape's) as those bytes again."""
+    chunk = exc.object[exc.start : exc.end]
+    if all(0xDC80 <= ord(c) <= 0xDCFF for c in chunk):
+        return bytes(ord(c) - 0xDC00 for c in chunk), exc.end
+    return codecs.backslashreplace_errors(exc)
+
+
 def main(args: list[str] | None = None) -> None:
     """The console script's entry (:mod:`shimmy_cli.__main__` answers ``--version`` alone
     before it): run ``args`` (default ``sys.argv[1:]``) and exit with the command's code."""
+    _usable_streams()
     try:
         code = run(sys.argv[1:] if args is None else [str(a) for a in args])
         sys.stdout.flush()

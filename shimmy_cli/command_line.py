@@ -49,11 +49,17 @@ SUMMARY = "Predict landing-gear wheel shimmy: critical speeds and limit-cycle am
 
 
 def echo(message: str, err: bool = False) -> None:
-    """``message`` and a newline on stdout (or stderr, its control characters escaped),
-    flushed."""
-    stream = sys.stderr if err else sys.stdout
-    stream.write(f"{printable(message) if err else message}\n")
-    stream.flush()
+    """``message`` and a newline on stdout (or stderr, its control characters escaped, and
+    nothing said where stderr cannot be written), flushed."""
+    if not err:
+        sys.stdout.write(f"{message}\n")
+        sys.stdout.flush()
+        return
+    try:
+        sys.stderr.write(f"{printable(message)}\n")
+        sys.stderr.flush()
+    except (OSError, ValueError):  # stderr closed or full: the exit code still tells
+        pass
 
 
 class Option:
@@ -355,7 +361,8 @@ ROOT_OPTIONS = ("--version", "--debug", "--install-completion", "--show-completi
 def completions(words: list[str], index: int) -> list[str]:
     """What completes word ``index`` of ``words`` (``shimmy`` first): a command, an option, or
     the ``choices`` of an option's value or an argument; nothing where a file name goes (the
-    shell offers files then)."""
+    shell offers files then). An index past the words is the next word's."""
+    index = max(0, min(index, len(words)))  # a shell's (or a hand's) index out of range
     current = words[index] if index < len(words) else ""
     # the command is the first word after the root options
     at = next((i for i in range(1, min(index, len(words))) if not words[i].startswith("-")), None)

@@ -119,6 +119,9 @@ def test_plot_draws_both_kinds_of_diagram(tmp_path):
     [
         (["--second", "pivot_dampng"], "did you mean 'pivot_damping'?"),
         (["--second-range", "3,1"], "--second-range"),
+        (["--second", "pivot_damping", "--second-range", "-inf,1"], "expected finite low,high"),
+        (["--second", "pivot_damping", "--second-range", "-1e400,0"], "expected finite low,high"),
+        (["--second", "pivot_damping", "--second-range", "-1e308,1e308"], "expected finite"),
     ],
 )
 def test_bad_continue_arguments(tmp_path, args, expected):
@@ -128,6 +131,19 @@ def test_bad_continue_arguments(tmp_path, args, expected):
     assert r.exit_code == 2
     assert expected in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "d.csv").exists()
+
+
+def test_a_second_range_whose_span_overflows_is_refused_by_name(tmp_path):
+    config = tmp_path / "g.toml"
+    config.write_text(
+        (CONFIGS / "bautin.toml")
+        .read_text()
+        .replace("[continuation]\n", "[continuation]\nsecond_range = [-1e308, 1e308]\n")
+    )
+    r = runner.invoke(app, ["continue", str(config), "-o", str(tmp_path / "d.csv")])
+    assert r.exit_code == 2, r.stderr
+    assert "continuation.second_range" in r.stderr and "finite" in r.stderr
+    assert "not a parameter" not in r.stderr
 
 
 def test_a_range_without_a_hopf_point_is_refused(tmp_path):

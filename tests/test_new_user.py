@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
+import os
 import re
+import subprocess
 import sys
 import tomllib
 from pathlib import Path
@@ -198,6 +200,8 @@ def test_shell_completion_is_on():
         ("shimmy init -o", 3, []),  # a file name, not a kind
         ("shimmy init state-space", 2, ["state-space"]),
         ("shimmy init nose-gear x", 3, []),  # the kind is given
+        ("shimmy plot t.csv --crossings", 99, ["first", "all"]),  # past the words: the next
+        ("shimmy s", -5, []),  # before the words: the program's own name
     ],
 )
 def test_completion_offers_what_the_parser_takes(words, index, expected):
@@ -214,6 +218,68 @@ def test_completion_reads_the_words_one_a_line_as_the_scripts_send_them():
     words = "\n".join(["shimmy", "sweep", "my gear.toml", "--format", ""])
     env = {"_SHIMMY_COMPLETE": "complete_bash", "COMP_WORDS": words, "COMP_CWORD": "4"}
     assert runner.invoke(app, [], env=env).stdout.split() == ["parquet", "csv"]
+
+
+def _shimmy(*args: str, stderr=subprocess.PIPE, env=None, code="", shell=""):
+    """The console script as a process, its own ``code`` run before main(), and ``shell``'s
+    redirections (``>&-``: a stdout closed before Python starts)."""
+    program = (
+        f"import sys\n{code}\nsys.argv[0] = 'shimmy'\nfrom shimmy_cli.__main__ import main\nmain()"
+    )
+    command = [sys.executable, "-c", program, *args]
+    if shell:
+        command = ["sh", "-c", f'exec "$0" "$@" {shell}', *command]
+    env = {**os.environ, **(env or {})}
+    return subprocess.run(command, stdout=subprocess.PIPE, stderr=stderr, env=env, timeout=120)
+
+
+def test_a_closed_stdout_is_one_error_line_not_a_traceback():
+    gear = str(CONFIGS / "nose_gear.toml")
+    for command in (
+        ["critical-speed", gear, "--json"],
+        ["critical-speed", gear],
+        ["validate", gear],
+    ):
+        r = _shimmy(*command, shell=">&-")
+        assert r.returncode == 1, r.stderr
+        assert r.stderr == b"error: [Errno 9] standard output is closed; nothing could be printed\n"
+
+
+def test_a_closed_or_full_stderr_keeps_the_exit_code():
+    missing = str(CONFIGS / "no_such_gear.toml")
+    assert _shimmy("critical-speed", missing, code="import os; os.close(2)").returncode == 2
+    with open("/dev/full", "w") as full:
+        assert _shimmy("critical-speed", missing, stderr=full).returncode == 2
+
+
+def test_a_name_stdout_cannot_encode_is_escaped(tmp_path):
+    config = tmp_path / "g.toml"
+    config.write_text(
+        (CONFIGS / "nose_gear.toml").read_text(encoding="utf-8").replace(
+            'name = "gordon-merchant-nose-gear"', 'name = "Bugrad-Fahrwerk-\u03a9"'),
+        encoding="utf-8",
+    )  # fmt: skip
+    for env in (
+        {"PYTHONIOENCODING": "ascii"},
+        {"LC_ALL": "C", "PYTHONCOERCECLOCALE": "0", "PYTHONUTF8": "0"},
+    ):
+        r = _shimmy("critical-speed", str(config), env=env)
+        assert r.returncode == 0, r.stderr.decode()
+        assert b"Stability-boundary crossings: Bugrad-Fahrwerk-\\u03a9 (nose-gear)" in r.stdout
+
+
+def test_ctrl_c_among_the_imports_is_the_one_line_message():
+    # the interrupt arrives while the command line's modules load (the first ~50 ms)
+    hook = (
+        "class Stop:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name == 'shimmy_cli.cli':\n"
+        "            raise KeyboardInterrupt\n"
+        "sys.meta_path.insert(0, Stop())"
+    )
+    r = _shimmy("critical-speed", str(CONFIGS / "nose_gear.toml"), code=hook)
+    assert r.returncode == 130
+    assert r.stderr.decode() == "error: interrupted; nothing was written\n"
 
 
 def test_an_unwritable_home_is_one_error_line(tmp_path, monkeypatch):

@@ -644,6 +644,8 @@ class ContinuationOptions(Record):
     def _ordered(value: list[float] | None, data: dict) -> list[float] | None:
         if value is not None and not value[0] < value[1]:
             raise ValueError(f"expected [low, high] with low < high, got {value}")
+        if value is not None and not math.isfinite(value[1] - value[0]):
+            raise ValueError(f"expected a finite [low, high] (and high - low finite), got {value}")
         return value
 
 

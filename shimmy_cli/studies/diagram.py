@@ -553,6 +553,11 @@ def diagram_table(
             second_range = (0.5 * value, 1.5 * value) if value else (-1.0, 1.0)
             second_range = (min(second_range), max(second_range))
     values = np.linspace(*second_range, settings.second_points)
+    if not np.all(np.isfinite(values)) or not values[0] < values[-1]:
+        raise ConfigError(
+            f"{source}: the range of {second!r} (continuation.second_range, --second-range): "
+            f"expected a finite [low, high] with low < high, got {list(second_range)}"
+        )
 
     def build(p: float) -> ShimmyModel:
         return models_for(config, ParameterSets((second,), np.array([[p]])), source)[0]
