@@ -728,7 +728,13 @@ def continue_branches(
             lines.append(f"  {s['label']:<3} branch {s['branch']}: {at}V = {s['V']:.8g}{unit}")
         failed = frame[frame["status"] != "ok"]
         for _, r in failed.iterrows():
-            lines.append(f"  branch {r['branch']} stops at V = {r['V']:.6g}{unit}: {r['reason']}")
+            if math.isnan(r["V"]) and used.get("second"):  # a Hopf or fold point not found
+                at = f"{r['kind']} at {used['second']} = {r[used['second']]:.6g}"
+                lines.append(f"  branch {r['branch']}: no {at}: {r['reason']}")
+            else:
+                lines.append(
+                    f"  branch {r['branch']} stops at V = {r['V']:.6g}{unit}: {r['reason']}"
+                )
         lines.append(f"wrote {len(frame)} rows to {written}")
         echo("\n".join(lines), err=True)
 
@@ -1054,7 +1060,7 @@ def plot_table(
 
         from shimmy_cli.errors import ConfigError
         from shimmy_cli.io.table import read_metadata
-        from shimmy_cli.plotting import plot_amplitudes, require_matplotlib
+        from shimmy_cli.plotting import require_matplotlib
 
         require_matplotlib("shimmy plot")
         source = shown_path(table)  # the messages' name for it
@@ -1074,26 +1080,8 @@ def plot_table(
             raise ConfigError(
                 f"{source}: cannot read the table ({type(exc).__name__}: {exc})"
             ) from None
-        if metadata and metadata.get("parameters") and "crossing" in frame.columns:
-            from shimmy_cli.plotting import plot_chart
-
-            units = (metadata.get("units") or {}) if isinstance(metadata, dict) else {}
-            return plot_chart(
-                frame, output, parameters=list(metadata["parameters"]), x=x, y=y,
-                sampled=bool(metadata.get("sampled")), velocity_unit=units.get("velocity"),
-                crossings=_crossings_option(crossings),
-            )  # fmt: skip
-        # a diagram of shimmy continue (a chart has a kind column too: it is told apart above)
-        if (metadata or {}).get("table") == "continuation" or "kind" in frame.columns:
-            from shimmy_cli.plotting import plot_diagram
-
-            return plot_diagram(frame, output, metadata=metadata, state=state)
-        chosen = [m.strip() for m in methods.split(",") if m.strip()] if methods else None
         try:
-            return plot_amplitudes(
-                frame, output, metadata=metadata or None, state=state, methods=chosen,
-                degrees=degrees,
-            )  # fmt: skip
+            return _plot_frame(frame, metadata, output, state, methods, degrees, x, y, crossings)
         except ConfigError as exc:  # name the table the user gave
             text = str(exc)
             if text.startswith("the table: "):
@@ -1111,6 +1099,40 @@ def plot_table(
         done = f"the picture was complete: wrote {output}" if changed else "nothing was written"
         raise _fail(f"interrupted; {done}", 130) from None
     echo(f"wrote {written}", err=True)
+
+
+def _plot_frame(
+    frame: Any, metadata: dict, output: Path, state: str | None, methods: str | None,
+    degrees: bool, x: str | None, y: str | None, crossings: str | None,
+) -> Any:  # fmt: skip
+    """The picture a table asks for: a stability chart, a diagram, or amplitude curves."""
+    from shimmy_cli.errors import ConfigError
+    from shimmy_cli.plotting import plot_amplitudes
+
+    if metadata.get("parameters") and "crossing" in frame.columns:
+        from shimmy_cli.plotting import plot_chart
+
+        units = metadata.get("units") or {}
+        return plot_chart(
+            frame, output, parameters=list(metadata["parameters"]), x=x, y=y,
+            sampled=bool(metadata.get("sampled")), velocity_unit=units.get("velocity"),
+            crossings=_crossings_option(crossings),
+        )  # fmt: skip
+    # a diagram of shimmy continue (a chart has a kind column too: it is told apart above)
+    if metadata.get("table") == "continuation" or "kind" in frame.columns:
+        from shimmy_cli.plotting import plot_diagram
+
+        return plot_diagram(frame, output, metadata=metadata, state=state)
+    chosen = None
+    if methods is not None:
+        chosen = [m.strip() for m in methods.split(",") if m.strip()]
+        if not chosen:  # as sweep's --methods: an empty list is not "all"
+            raise ConfigError(
+                f"--methods {methods!r}: expected one or more methods, comma-separated"
+            )
+    return plot_amplitudes(
+        frame, output, metadata=metadata or None, state=state, methods=chosen, degrees=degrees
+    )
 
 
 def _file_identity(path: Path) -> tuple[int, int, int] | None:

@@ -68,6 +68,9 @@ FIGURE_FORMATS = {".png": "png", ".svg": "svg", ".pdf": "pdf"}
 REQUIRED_COLUMNS = ("V", "Cd", "method", "status", "stability")
 #: Statuses that are plotted: ``ok`` cycles, and ``no_cycle`` (rest, stable) at amplitude 0.
 PLOTTED_STATUSES = ("ok", "no_cycle")
+#: Most C_d values named one by one in the legend; more get a colour bar (the legend would
+#: not fit the figure).
+MAX_LEGEND_DAMPERS = 10
 #: Resolution of PNG output, dots per inch.
 PNG_DPI = 150
 
@@ -168,10 +171,11 @@ def plot_amplitudes(
     Raises
     ------
     ConfigError
-        A bad suffix or a missing output directory; missing columns; an unknown state
-        (with the closest one suggested); an unknown method or one not in the table;
-        metadata whose config is not valid; or ``degrees`` for a state whose declared unit
-        is not rad.
+        A bad suffix or a missing output directory; no rows, missing columns, no known
+        method or no finite velocity; an unknown state (with the closest one suggested);
+        an unknown method or one not in the table; metadata whose config is not valid; or
+        ``degrees`` for a state whose declared unit is not rad. A message about the table
+        begins ``the table: ``, for which ``shimmy plot`` puts the table's path.
     ShimmyError
         The figure could not be written (e.g. the disk is full).
 
@@ -209,8 +213,14 @@ def amplitude_figure(
     unstable cycle into a large stable one. Only rows with status ``ok`` are drawn, and
     ``no_cycle`` rows (the gear at rest, which is stable) at amplitude 0 as part of the
     stable curve; ``diverged`` and ``not_converged`` rows leave a gap. Stable cycles are
-    solid lines or filled markers, unstable ones dashed lines or open markers. Critical
-    speeds (Hopf points) within the table's velocity span are dotted vertical lines.
+    solid lines or filled markers, unstable ones dashed lines or open markers. Rows whose
+    velocity is inf or NaN (an edited table) have no place on the axis and are left out.
+    Critical speeds (Hopf points) within the table's velocity span are dotted vertical lines.
+
+    Up to :data:`MAX_LEGEND_DAMPERS` C_d values each get a tab10 colour named in the
+    legend. More (a fine damper sweep) would not fit beside the axes, so their colours run
+    through viridis in the order of C_d and a colour bar below the axes is their key, with
+    a few values labelled.
 
     Parameters
     ----------
@@ -238,7 +248,7 @@ def amplitude_figure(
     name = _resolve_state(frame, state, config)
     column = f"amp_{name}"
     if frame.empty:
-        raise ConfigError("frame: the table has no rows; expected a sweep table with results")
+        raise ConfigError("the table: no rows; expected a sweep table with results")
     chosen = _resolve_methods(frame, methods)
     units = model_units(config) if config is not None else ModelUnits()
     if length_unit is not None:
@@ -254,10 +264,17 @@ def amplitude_figure(
     # model units per plotted unit: 1, or e.g. in/s per knot for a table swept in knots
     factor = _axis_factor(data, x_column, units)
     data["V"] = data[x_column]  # from here on, V is the plotted velocity
-    data["method"] = frame["method"].astype(str).to_numpy()
-    data["status"] = frame["status"].astype(str).to_numpy()
+    data["method"] = _strings(frame["method"])
+    data["status"] = _strings(frame["status"])
     data["unstable"] = (frame["stability"].astype(object) == "unstable").to_numpy()
     data = data[data["method"].isin(chosen)]
+    placed = np.isfinite(data["V"].to_numpy())
+    if not placed.any():
+        raise ConfigError(
+            f"the table: column {x_column}: no finite velocities (each is inf or NaN); "
+            f"expected the taxi velocities of the sweep"
+        )
+    data = data[placed]  # a row without a velocity has no place on the axis
 
     scale = 180.0 / np.pi if degrees else 1.0
     cds = np.unique(data["Cd"].to_numpy())
@@ -369,19 +386,23 @@ def amplitude_figure(
                 handles.append(
                     Line2D(
                         [], [], color="0.35", linestyle=":", linewidth=1.3,
-                        label=f"$V_0$ = {with_unit(f'{at:.4g}', _plain(x_unit), 'space')} "
+                        label=f"$V_0$ = {with_unit(f'{at:.4g}', _plain(x_unit or ''), 'space')} "
                         f"({c.direction})",
                     )
                 )  # fmt: skip
         if config.name:
             ax.set_title(_plain(config.name))
 
-    headings.append(len(handles))
-    handles.append(_header(with_unit("damper $C_d$", _plain(units.damper_coefficient or ""))))
-    handles.extend(
-        Patch(color=colour, label=f"$C_d$ = {cd:g}")
-        for colour, cd in zip(colours, cds, strict=True)
-    )
+    damper = with_unit("damper $C_d$", _plain(units.damper_coefficient or ""))
+    if cds.size <= MAX_LEGEND_DAMPERS:
+        headings.append(len(handles))
+        handles.append(_header(damper))
+        handles.extend(
+            Patch(color=colour, label=f"$C_d$ = {cd:g}")
+            for colour, cd in zip(colours, cds, strict=True)
+        )
+    else:
+        _damper_bar(fig, ax, cds, colours, damper)
     legend = ax.legend(
         handles=handles,
         loc="upper left",
@@ -398,6 +419,22 @@ def amplitude_figure(
     ax.set_ylabel(with_unit(f"amplitude of {_plain(name)}", _plain(y_unit or "")))
     ax.grid(True, color="0.9", linewidth=0.6, zorder=0)
     return fig
+
+
+def _damper_bar(fig: Figure, ax: Any, cds: np.ndarray, colours: list[Any], label: str) -> None:
+    """A colour bar of the C_d values, one band per value in their order, a few labelled."""
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+
+    bands = BoundaryNorm(np.arange(cds.size + 1) - 0.5, cds.size)
+    bar = fig.colorbar(
+        ScalarMappable(norm=bands, cmap=ListedColormap(colours)), ax=ax, location="bottom",
+        shrink=0.6, aspect=40, pad=0.02,
+    )  # fmt: skip
+    ticks = np.unique(np.linspace(0, cds.size - 1, 6).round().astype(int))
+    bar.set_ticks(ticks, labels=[f"{cds[i]:g}" for i in ticks])
+    bar.minorticks_off()  # one tick per band would blacken the bar
+    bar.set_label(label)
 
 
 def _tracks(
@@ -506,8 +543,8 @@ def _config_from_metadata(metadata: dict[str, Any] | None) -> ShimmyConfig | Non
         )
     if "config" not in metadata:
         raise ConfigError(
-            "metadata: no 'config' key; expected the metadata of a shimmy sweep table "
-            "(shimmy_cli.io.table.read_metadata), or pass metadata=None"
+            "the table: metadata has no 'config' key; expected the metadata of a shimmy sweep "
+            "table (shimmy_cli.io.table.read_metadata), or metadata=None"
         )
     from shimmy_cli.io.config import ShimmyConfig
     from shimmy_cli.io.schema import ValidationError
@@ -518,7 +555,8 @@ def _config_from_metadata(metadata: dict[str, Any] | None) -> ShimmyConfig | Non
         first = exc.errors()[0]
         where = ".".join(str(p) for p in first.get("loc", ())) or "(top level)"
         raise ConfigError(
-            f"metadata['config'] is not a valid shimmy config: {where}: {first.get('msg')}"
+            f"the table: metadata['config'] is not a valid shimmy config: {where}: "
+            f"{first.get('msg')}"
         ) from None
 
 
@@ -558,12 +596,13 @@ def _resolve_state(frame: pd.DataFrame, state: str | None, config: ShimmyConfig 
 
 def _resolve_methods(frame: pd.DataFrame, methods: Sequence[str] | None) -> list[str]:
     """Methods to draw, in the canonical order; each must be known and in the table."""
-    present = [m for m in METHODS if m in set(frame["method"].astype(str))]
+    given = set(_strings(frame["method"])) - {""}
+    present = [m for m in METHODS if m in given]
     if methods is None:
         if not present:
-            found = sorted(set(frame["method"].astype(str)))
+            found = ", ".join(sorted(given)) or "only empty values"
             raise ConfigError(
-                f"frame: no known method in column 'method' (found {', '.join(found) or 'none'}); "
+                f"the table: column method: no known method (found {found}); "
                 f"expected any of {', '.join(METHODS)}"
             )
         return present
@@ -586,6 +625,14 @@ def _resolve_methods(frame: pd.DataFrame, methods: Sequence[str] | None) -> list
                 f"methods: method {m!r} is not in the table; it has {', '.join(present) or 'none'}"
             )
     return [m for m in METHODS if m in methods]
+
+
+def _strings(column: pd.Series) -> np.ndarray:
+    """A text column as ``str`` values, a missing one as ``""``.
+
+    pandas 3 keeps NaN through ``astype(str)``, so an edited column of nulls stays floats.
+    """
+    return column.astype(object).where(column.notna(), "").astype(str).to_numpy(dtype=object)
 
 
 def _numeric(frame: pd.DataFrame, columns: list[str]) -> pd.DataFrame:
@@ -1067,20 +1114,17 @@ def _check_chart(chart: pd.DataFrame, parameters: Sequence[str]) -> tuple[pd.Dat
     missing = [c for c in (*names, *CHART_REQUIRED_COLUMNS) if c not in chart.columns]
     if missing:
         raise ConfigError(
-            f"chart: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
+            f"the table: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
             f"expected a stability chart (shimmy critical-speed -o chart.parquet) with the "
             f"parameter columns and {', '.join(CHART_REQUIRED_COLUMNS)}"
         )
     if chart.empty:
-        raise ConfigError("chart: the chart has no rows; expected a stability chart with results")
-    try:
-        data = _numeric(chart, [*names, "V0"])
-    except ConfigError as exc:
-        raise ConfigError(str(exc).replace("the table:", "chart:", 1)) from None
+        raise ConfigError("the table: no rows; expected a stability chart with results")
+    data = _numeric(chart, [*names, "V0"])
     try:
         data["crossing"] = pd.to_numeric(chart["crossing"], errors="raise").astype(int).to_numpy()
     except (TypeError, ValueError):
-        raise ConfigError("chart: column crossing must hold whole numbers") from None
+        raise ConfigError("the table: column crossing must hold whole numbers") from None
     for c in ("kind", "direction", "criticality"):
         data[c] = chart[c].astype(object).where(chart[c].notna(), None).astype(str).to_numpy()
     if not np.all(np.isfinite(data[names].to_numpy())):
@@ -1357,7 +1401,10 @@ def diagram_figure(
     require_matplotlib()
     missing = [c for c in ("branch", "kind", "V", "stability", "label") if c not in frame.columns]
     if missing:
-        raise ConfigError(f"the diagram table lacks the columns {', '.join(missing)}")
+        raise ConfigError(
+            f"the table: missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
+            "expected a diagram table of shimmy continue"
+        )
     config = _config_from_metadata(metadata)
     units = model_units(config) if config is not None else ModelUnits()
     velocity = _plain(units.velocity) if units.velocity else None

@@ -125,7 +125,7 @@ def test_sampled_chart_is_a_scatter(two_axes):
         (lambda c: c, {"parameters": ["mechanical_trail", "pivot_dampin"]}, "missing column pivot_dampin"),
         (lambda c: c, {"parameters": []}, "at least one"),
         (lambda c: c.assign(inertia=c.index.astype(float)), {"parameters": ["mechanical_trail", "pivot_damping", "inertia"], "x": "mechanical_trail", "y": "pivot_damping"}, "inertia varies too"),
-        (lambda c: c.assign(V0="fast"), {}, "chart: column V0 must hold numbers"),
+        (lambda c: c.assign(V0="fast"), {}, "the table: column V0 must hold numbers"),
     ],
 )  # fmt: skip
 def test_bad_input(tmp_path, two_axes, change, kwargs, message):

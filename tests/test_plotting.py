@@ -356,7 +356,7 @@ def test_existing_file_kept_after_an_error(nose, tmp_path):
 
 def test_bad_metadata_and_frame(nose, tmp_path):
     frame, meta = nose
-    with pytest.raises(ConfigError, match=r"metadata: no 'config' key"):
+    with pytest.raises(ConfigError, match=r"metadata has no 'config' key"):
         plot_amplitudes(frame, tmp_path / "f.png", metadata={"methods": []})
     broken = {"config": {**meta["config"], "model": {"kind": "nose-gear"}}}
     with pytest.raises(ConfigError, match=r"metadata\['config'\] is not a valid shimmy config"):
@@ -551,3 +551,176 @@ def test_ctrl_c_during_plot_says_whether_the_picture_is_there(
     else:
         assert r.stderr == "error: interrupted; nothing was written\n"
         assert not out.exists()
+
+
+# --------------------------------------------------------------------------- edited tables
+
+
+def plot_cli(table, out):
+    """``shimmy plot TABLE -o OUT`` in-process, and the warnings it raised."""
+    import warnings
+
+    from shimmy_cli.cli import main as app
+    from tests.clirunner import CliRunner
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = CliRunner().invoke(app, ["plot", str(table), "-o", str(out)])
+    return result, [str(w.message) for w in caught]
+
+
+def with_shimmy_key(path, value: bytes):
+    """Rewrite the Parquet table at ``path`` with its ``shimmy`` metadata key set to ``value``."""
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path)
+    pq.write_table(table.replace_schema_metadata({**table.schema.metadata, b"shimmy": value}), path)
+    return path
+
+
+def bad_config(meta: dict) -> bytes:
+    import json
+
+    return json.dumps(
+        {**meta, "config": {**meta["config"], "model": {"kind": "nose-gear"}}}
+    ).encode()
+
+
+def huge_row_csv(tmp_path, frame):
+    (tmp_path / "t.csv").write_text(",".join(frame.columns) + "\n" + "9" * 400 + "\n")
+    return tmp_path / "t.csv"
+
+
+EDITED_TABLES = {
+    # name: (write the edited table into tmp_path, the message shimmy plot prints)
+    "V-inf-parquet": (
+        lambda d, f, m: write_table(f.assign(V=np.inf), d / "t.parquet", "parquet", m),
+        "column V: no finite velocities",
+    ),
+    "V-nan-parquet": (
+        lambda d, f, m: write_table(f.assign(V=np.nan), d / "t.parquet", "parquet", m),
+        "column V: no finite velocities",
+    ),
+    "V-inf-csv": (
+        lambda d, f, m: write_table(f.assign(V=np.inf), d / "t.csv", "csv", {}),
+        "column V: no finite velocities",
+    ),
+    "method-null-parquet": (
+        lambda d, f, m: write_table(f.assign(method=None), d / "t.parquet", "parquet", m),
+        "column method: no known method (found only empty values); expected any of",
+    ),
+    "method-null-csv": (
+        lambda d, f, m: write_table(f.assign(method=None), d / "t.csv", "csv", {}),
+        "column method: no known method (found only empty values); expected any of",
+    ),
+    "one-huge-number-csv": (
+        lambda d, f, m: huge_row_csv(d, f),
+        "column method: no known method",
+    ),
+    "method-unknown": (
+        lambda d, f, m: write_table(f.assign(method="foo"), d / "t.parquet", "parquet", m),
+        "column method: no known method (found foo)",
+    ),
+    "no-rows-parquet": (
+        lambda d, f, m: write_table(f.iloc[:0], d / "t.parquet", "parquet", m),
+        "no rows; expected a sweep table",
+    ),
+    "header-only-csv": (
+        lambda d, f, m: write_table(f.iloc[:0], d / "t.csv", "csv", {}),
+        "no rows; expected a sweep table",
+    ),
+    "config-invalid": (
+        lambda d, f, m: with_shimmy_key(
+            write_table(f, d / "t.parquet", "parquet", m), bad_config(m)
+        ),
+        "metadata['config'] is not a valid shimmy config: model.nose-gear.",
+    ),
+    "metadata-without-config": (
+        lambda d, f, m: with_shimmy_key(write_table(f, d / "t.parquet", "parquet", m), b'{"a": 1}'),
+        "metadata has no 'config' key",
+    ),
+}
+
+
+@pytest.mark.parametrize("edit", list(EDITED_TABLES))
+def test_an_edited_table_gets_one_message_naming_the_file(nose, tmp_path, edit):
+    """Each of these was an internal error (exit 1) or named 'frame' instead of the file."""
+    frame, meta = nose
+    write, message = EDITED_TABLES[edit]
+    table = write(tmp_path, frame, meta)
+    result, warned = plot_cli(table, tmp_path / "f.png")
+    assert result.exit_code == 2, result.stderr
+    assert result.stderr.startswith(f"error: {table}: {message}"), result.stderr
+    assert result.stderr.count("\n") == 1 and warned == []
+    assert not (tmp_path / "f.png").exists()
+
+
+def test_rows_without_a_finite_velocity_are_left_out(nose, tmp_path):
+    """With the config in the metadata, one inf velocity made the rest state's eigenvalues fail."""
+    frame, meta = nose
+    edited = frame.assign(V=frame.V.where(frame.V < 800.0, np.inf))
+    result, warned = plot_cli(write_table(edited, tmp_path / "t.parquet", "parquet", meta),
+                              tmp_path / "f.png")  # fmt: skip
+    assert result.exit_code == 0 and warned == [], result.stderr
+    ax = amplitude_figure(edited, metadata=meta).axes[0]
+    shown = np.concatenate([np.asarray(line.get_xdata(), float) for line in ax.lines])
+    assert np.isfinite(shown).all() and shown.max() == 500.0
+
+
+def test_many_dampers_get_a_colour_bar_not_a_legend_entry_each(nose, tmp_path):
+    """40 C_d values made a legend taller than the figure: constrained layout gave up, warning."""
+    frame, meta = nose
+    one = frame[(frame.Cd == 2268.0) & (frame.method == "perturbation")]
+    many = pd.concat([one.assign(Cd=1000.0 + 10.0 * k) for k in range(40)], ignore_index=True)
+    result, warned = plot_cli(write_table(many, tmp_path / "t.parquet", "parquet", meta),
+                              tmp_path / "f.png")  # fmt: skip
+    assert result.exit_code == 0 and warned == [], result.stderr
+    assert result.stderr == f"wrote {tmp_path / 'f.png'}\n"
+    fig = amplitude_figure(many, metadata=meta)
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert not any(label.startswith("$C_d$") for label in labels)
+    (bar,) = fig.axes[1:]
+    ticks = [t.get_text() for t in bar.get_xticklabels()]
+    assert ticks[0] == "1000" and ticks[-1] == "1390" and len(ticks) == 6
+    assert bar.get_xlabel() == "damper $C_d$"
+
+
+def test_metadata_that_is_json_but_not_an_object(nose, tmp_path):
+    frame, meta = nose
+    table = with_shimmy_key(write_table(frame, tmp_path / "t.parquet", "parquet", meta), b"[1,2]")
+    result, _ = plot_cli(table, tmp_path / "f.png")
+    assert result.exit_code == 2 and result.stderr.startswith(f"error: {table}: "), result.stderr
+
+
+def test_an_empty_methods_list_is_refused_as_sweep_refuses_it(nose, tmp_path):
+    frame, meta = nose
+    table = write_table(frame, tmp_path / "t.parquet", "parquet", meta)
+    from shimmy_cli.cli import main as app
+    from tests.clirunner import CliRunner
+
+    r = CliRunner().invoke(
+        app, ["plot", str(table), "-o", str(tmp_path / "f.png"), "--methods", " ,"]
+    )
+    assert r.exit_code == 2 and "--methods ' ,': expected one or more methods" in r.stderr
+    assert not (tmp_path / "f.png").exists()
+
+
+def test_diagram_and_chart_tables_are_named_by_their_file(nose, tmp_path):
+    frame, meta = nose
+    diagram = frame.assign(kind="cycle", branch=1, label="")  # told apart by its kind column
+    broken = with_shimmy_key(
+        write_table(diagram, tmp_path / "d.parquet", "parquet", meta), bad_config(meta)
+    )
+    lacking = write_table(frame.assign(kind="cycle"), tmp_path / "e.parquet", "parquet", meta)
+    chart = write_table(
+        pd.DataFrame({"Cd": [1.0], "crossing": [0], "V0": [1.0]}).iloc[:0],
+        tmp_path / "c.parquet", "parquet", {**meta, "parameters": ["Cd"]},
+    )  # fmt: skip
+    for table, says in (
+        (broken, "metadata['config'] is not a valid shimmy config"),
+        (lacking, "missing column label; expected a diagram table"),
+        (chart, "missing column"),
+    ):
+        result, _ = plot_cli(table, tmp_path / "f.png")
+        assert result.exit_code == 2, result.stderr
+        assert result.stderr.startswith(f"error: {table}: {says}"), result.stderr

@@ -240,8 +240,15 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
                 "shimmy wrote it: its SHA-256 differs); write the table again, or move the "
                 "sidecar away to use the table without its provenance"
             )
-        return data["metadata"]
-    import pyarrow.parquet as pq
+        metadata = data["metadata"]
+    else:
+        import pyarrow.parquet as pq
 
-    meta = pq.read_schema(path).metadata or {}
-    return json.loads(meta[METADATA_KEY]) if METADATA_KEY in meta else {}
+        meta = pq.read_schema(path).metadata or {}
+        metadata = json.loads(meta[METADATA_KEY]) if METADATA_KEY in meta else {}
+    if not isinstance(metadata, dict):  # JSON, but edited into a list or a number
+        raise ConfigError(
+            f"{shown_path(path)}: its shimmy metadata is a JSON {type(metadata).__name__}, "
+            "expected an object (a table shimmy wrote has one)"
+        )
+    return metadata
