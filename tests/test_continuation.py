@@ -146,6 +146,27 @@ def test_a_second_range_whose_span_overflows_is_refused_by_name(tmp_path):
     assert "not a parameter" not in r.stderr
 
 
+def test_folds_not_found_have_no_amplitude_and_say_where(tmp_path):
+    # just past the Bautin point (d2 = -1.22019) the branches show no fold within the range
+    config = tmp_path / "g.toml"
+    config.write_text(
+        (CONFIGS / "bautin.toml")
+        .read_text()
+        .replace("[continuation]\n", "[continuation]\nsecond_range = [-1.2202, -1.2201]\n")
+    )
+    out = tmp_path / "d.csv"
+    r = runner.invoke(app, ["continue", str(config), "-o", str(out)])
+    assert r.exit_code == 0, r.stderr
+    table = pd.read_csv(out)
+    lost = table[(table["kind"] == "fold") & (table["status"] == "not_converged")]
+    assert len(lost) > 0
+    amplitudes = lost[[c for c in table.columns if c.startswith("amp_")]].to_numpy()
+    assert np.isnan(amplitudes).all() and lost["V"].isna().all()  # as a sweep's failed rows
+    for d2 in lost["d2"]:
+        assert f"no fold at d2 = {d2:.6g}: the cycle branch showed no fold" in r.stderr
+    assert "stops at V = nan" not in r.stderr
+
+
 def test_a_range_without_a_hopf_point_is_refused(tmp_path):
     config = tmp_path / "g.toml"
     config.write_text(

@@ -89,7 +89,9 @@ def _row(model: ShimmyModel, **values: Any) -> dict[str, Any]:
         "period": np.nan, "floquet_max": np.nan, "stability": None, "label": "",
         "status": "ok", "reason": None,
     }  # fmt: skip
-    amplitude = values.pop("amplitude", np.zeros(model.n_states))
+    # a row found without a cycle (not_converged) has no amplitude: NaN, as the sweep's rows
+    missing = np.nan if values.get("status") == "not_converged" else 0.0
+    amplitude = values.pop("amplitude", np.full(model.n_states, missing))
     row.update({f"amp_{s}": float(a) for s, a in zip(model.states, amplitude, strict=True)})
     row.update(values)
     return row
