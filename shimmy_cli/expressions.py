@@ -293,6 +293,11 @@ def _tree(node: ast.AST, text: str, variable: str, parameters: Mapping[str, floa
         ):
             return _const(n.value)
         if isinstance(n, ast.Name):
+            if n.id == variable and variable in parameters:
+                raise ExpressionError(
+                    f"{_shown(text)} uses {n.id!r}, which is both the law's input and a "
+                    "parameter; rename the parameter"
+                )
             if n.id == variable:
                 return ("var",)
             if n.id not in parameters:

@@ -276,6 +276,13 @@ BOUNDS = {
 }
 
 
+def test_a_parameter_named_as_the_law_input_is_refused_not_shadowed():
+    # 'c * s * abs(s)' beside a parameter s = 100: which s was meant cannot be told
+    with pytest.raises(ExpressionError, match="'s', which is both the law's input and a parameter"):
+        Formula("c * s * abs(s)", "s", {"c": 2.0, "s": 100.0})
+    assert Formula("c * abs(x)", "x", {"c": 2.0, "s": 100.0})(np.array([-3.0])) == 6.0
+
+
 @pytest.mark.parametrize("text", list(BOUNDS.values()), ids=list(BOUNDS))
 def test_expression_bounds_are_quick_errors(text):
     start = time.perf_counter()
