@@ -337,13 +337,17 @@ def test_a_few_points_flow_as_they_do_in_a_batch(config):
     # the orbit-only points of continuation's difference quotient: the same orbit, no Phi
     out = [np.empty((n, 3)), np.empty((n, n, 3)), np.empty((n, 3))]
     out += [np.empty((51, n, 3)), np.empty((51, n, 3))]
-    kernels._few_chunk(
+    ops, dops = laws["ops"], laws["dops"]
+    args = (
         np.ascontiguousarray(a[..., :3]), np.ascontiguousarray(directions[..., :3]),
         np.ascontiguousarray(elements.inputs, dtype=float), laws["codes"],
-        np.ascontiguousarray(laws["params"][..., :3]), laws["ops"], laws["consts"],
-        laws["dops"], laws["dconsts"], np.ascontiguousarray(x0[:, :3]), h[:3], 50, *out,
-        np.int64(2), kernels.compiled_sizes(n),
+        np.ascontiguousarray(laws["params"][..., :3]), ops, laws["consts"], dops,
+        laws["dconsts"], kernels._stack(ops, dops), kernels._acting(directions[..., :3].copy()),
     )  # fmt: skip
+    states, full, one = kernels.compiled_sizes(n)
+    work, x3, h3 = kernels._few_work(n), np.ascontiguousarray(x0[:, :3]), h[:3].copy()
+    for p, columns in ((0, full), (1, full), (2, one)):  # as continuation's corrector flows them
+        kernels._few_point(args, np.int64(p), x3, h3, 50, work, *out, columns, states)
     x_end, phi, f_end, xs, fs = out
     for got, k in zip((x_end, f_end, xs, fs), (0, 2, 3, 4), strict=True):
         np.testing.assert_array_equal(got, batch[k][..., :3])

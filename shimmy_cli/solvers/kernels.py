@@ -1331,40 +1331,52 @@ def _few_steps(args, p, y, k1, k2, k3, k4, tmp, hp, steps, xs, fs, columns, stat
 @_jit
 def _few_chunk(
     a, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps, x_end, phi_end,
-    f_end, xs, fs, orbit_only, sizes,
+    f_end, xs, fs, sizes,
 ):  # fmt: skip
     """:func:`_flow_chunk` point after point, each point's [x | Phi] (n, n + 1) in arrays of
     its own: for a few points (continuation flows two) loops over the points cost more to
-    enter than their arithmetic. The same arithmetic in the same order. Points from
-    ``orbit_only`` on integrate x alone (their Phi is NaN): a derivative by differences.
-    ``sizes``: :func:`compiled_sizes`, so a compile for each n (its loops unroll)."""
-    states, full, one = sizes
-    n = len(states)
-    stack = np.empty(max(ops.shape[1], dops.shape[1], 1))
-    y = np.zeros((n, n + 1))
-    k1 = np.empty((n, n + 1))
-    k2 = np.empty((n, n + 1))
-    k3 = np.empty((n, n + 1))
-    k4 = np.empty((n, n + 1))
-    tmp = np.empty((n, n + 1))
-    acting = _acting(dirs)
-    args = (a, dirs, inputs, codes, params, ops, consts, dops, dconsts, stack, acting)
+    enter than their arithmetic. The same arithmetic in the same order. ``sizes``:
+    :func:`compiled_sizes`, so a compile for each n (its loops unroll)."""
+    states, full, _ = sizes
+    args = (a, dirs, inputs, codes, params, ops, consts, dops, dconsts,
+            _stack(ops, dops), _acting(dirs))  # fmt: skip
+    work = _few_work(len(states))
     for p in range(x0.shape[1]):
-        y[:] = 0.0
-        for i in range(n):
-            y[i, 0] = x0[i, p]
-            y[i, 1 + i] = 1.0
-            xs[0, i, p] = x0[i, p]
-        if p >= orbit_only:  # apart: as tuples, the two columns' sizes are two types
-            _few_steps(args, p, y, k1, k2, k3, k4, tmp, h[p], steps, xs, fs, one, states)
-        else:
-            _few_steps(args, p, y, k1, k2, k3, k4, tmp, h[p], steps, xs, fs, full, states)
-        for i in range(n):
-            x_end[i, p] = y[i, 0]
-            f_end[i, p] = k1[i, 0]
-            fs[steps, i, p] = k1[i, 0]
-            for c in range(n):
-                phi_end[i, c, p] = y[i, 1 + c] if p < orbit_only else np.nan
+        _few_point(args, p, x0, h, steps, work, x_end, phi_end, f_end, xs, fs, full, states)
+
+
+@_jit
+def _stack(ops, dops):
+    """The expression programs' stack."""
+    return np.empty(max(ops.shape[1], dops.shape[1], 1))
+
+
+@_jit
+def _few_work(n):
+    """y, k1..k4 and the stage input of one point's [x | Phi], (n, n + 1) each."""
+    return (np.zeros((n, n + 1)), np.empty((n, n + 1)), np.empty((n, n + 1)),
+            np.empty((n, n + 1)), np.empty((n, n + 1)), np.empty((n, n + 1)))  # fmt: skip
+
+
+@_jit
+def _few_point(args, p, x0, h, steps, work, x_end, phi_end, f_end, xs, fs, columns, states):
+    """Point p of :func:`_few_chunk` in ``work`` (:func:`_few_work`): its [x | Phi] in the
+    first ``len(columns)`` columns, 1 for the orbit alone (its Phi is then NaN: a derivative
+    by differences). Each column count its own compile: shooting's flows never need 1."""
+    y, k1, k2, k3, k4, tmp = work
+    n = len(states)
+    y[:] = 0.0
+    for i in range(n):
+        y[i, 0] = x0[i, p]
+        y[i, 1 + i] = 1.0
+        xs[0, i, p] = x0[i, p]
+    _few_steps(args, p, y, k1, k2, k3, k4, tmp, h[p], steps, xs, fs, columns, states)
+    for i in range(n):
+        x_end[i, p] = y[i, 0]
+        f_end[i, p] = k1[i, 0]
+        fs[steps, i, p] = k1[i, 0]
+        for c in range(n):
+            phi_end[i, c, p] = y[i, 1 + c] if len(columns) > 1 else np.nan
 
 
 @_jit
@@ -1467,7 +1479,7 @@ def flow(
             np.ascontiguousarray(x0[..., c]), np.ascontiguousarray(h[c]), steps,
         )  # fmt: skip
         if p <= _FEW_POINTS and not kinked:  # its own entry: compiled only where used
-            _few_chunk(*args, *parts, p, sizes)
+            _few_chunk(*args, *parts, sizes)
         else:
             _flow_chunk(*args, kinked, *parts)
 
@@ -1529,9 +1541,14 @@ def _residual_flow(model, u, dv, steps, work, sizes):
             a[i, k, 1] = a0[i, k] + (v + dv) * a1[i, k]
     h[0] = 0.5 * u[n - 1] / steps
     h[1] = h[0]
-    # the second point's orbit alone, from an int64 1 (a literal 1 would compile it again)
-    _few_chunk(a, dirs, inputs, codes, params, ops, consts, dops, dconsts, x0, h, steps,
-               x_end, phi, f_end, xs, fs, np.int64(1), sizes)  # fmt: skip
+    # the second point's orbit alone: from V + dv, a derivative by differences
+    states, full, one = sizes
+    args = (a, dirs, inputs, codes, params, ops, consts, dops, dconsts,
+            _stack(ops, dops), _acting(dirs))  # fmt: skip
+    flowed = _few_work(n)
+    # points as int64s: literals would compile _few_point again for each
+    _few_point(args, np.int64(0), x0, h, steps, flowed, x_end, phi, f_end, xs, fs, full, states)
+    _few_point(args, np.int64(1), x0, h, steps, flowed, x_end, phi, f_end, xs, fs, one, states)
     for i in range(n):
         g[i] = x_end[i, 0] + x0[i, 0]
         for c in range(n - 1):
