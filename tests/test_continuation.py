@@ -206,6 +206,23 @@ def test_a_branch_without_its_hopf_point_starts_from_a_given_cycle(tmp_path):
     }
 
 
+def test_a_start_velocity_outside_the_range_is_refused_by_name(tmp_path):
+    text = (
+        (CONFIGS / "subcritical.toml")
+        .read_text()
+        .replace(
+            "[critical_speed]",
+            "[continuation]\nvelocity_range = [0.1, 1.9]\nstart_velocities = [1.8, 2.5]\n\n[critical_speed]",
+        )
+    )
+    config = tmp_path / "iso.toml"
+    config.write_text(text)
+    r = runner.invoke(app, ["continue", str(config), "-o", str(tmp_path / "d.csv")])
+    assert r.exit_code == 2, r.stderr
+    assert "continuation.start_velocities: 2.5 outside V = [0.1, 1.9]" in r.stderr
+    assert not (tmp_path / "d.csv").exists()
+
+
 def test_large_orbits_of_the_subcritical_branch_are_orbits_under_dop853():
     # Along the large branch the damper's slope 2 C |s| stiffens the flow far past the
     # linear scales: with steps from those, orbits past V = 4 missed their start by ~3 % under

@@ -527,6 +527,13 @@ def diagram_table(
     used = {"velocity_range": list(vrange), "second": second}
     if second is None:
         starts = tuple(options.start_velocities or ())
+        outside = [v for v in starts if not vrange[0] <= v <= vrange[1]]
+        if outside:  # a branch is continued within the range only: it would find nothing
+            raise ConfigError(
+                f"{source}: continuation.start_velocities: {', '.join(f'{v:g}' for v in outside)} "
+                f"outside V = [{vrange[0]:g}, {vrange[1]:g}]; expected velocities within "
+                "[continuation] velocity_range (default: [critical_speed] velocity_range)"
+            )
         rows, special = one_parameter_diagram(model, vrange, settings, grid, starts)
         if not any(r["kind"] == "cycle" for r in rows):
             raise ConfigError(
