@@ -1042,14 +1042,15 @@ def plot_table(
         Option("--y", help="Stability charts: a second parameter (regions over two)."),
     ] = None,
     crossings: Annotated[
-        str,
+        str | None,
         Option(
             "--crossings",
             choices=CROSSINGS,
             help="Stability charts against one parameter: the crossings to draw, 'first' "
-            "(crossing 0, each combination's lowest V0), 'all', or indices such as 0,1.",
+            "(crossing 0, each combination's lowest V0; the default), 'all', or indices such "
+            "as 0,1.",
         ),
-    ] = "first",
+    ] = None,
     debug: DebugOpt = False,
 ) -> None:
     """Plot a sweep table (amplitude against V for every method and C_d) or a stability chart
@@ -1105,21 +1106,36 @@ def _plot_frame(
     frame: Any, metadata: dict, output: Path, state: str | None, methods: str | None,
     degrees: bool, x: str | None, y: str | None, crossings: str | None,
 ) -> Any:  # fmt: skip
-    """The picture a table asks for: a stability chart, a diagram, or amplitude curves."""
+    """The picture a table asks for: a stability chart, a diagram, or amplitude curves; an
+    option the picture has no use for is refused, not ignored."""
     from shimmy_cli.errors import ConfigError
     from shimmy_cli.plotting import plot_amplitudes
 
+    given = {"--state": state, "--methods": methods, "--degrees": degrees or None, "--x": x,
+             "--y": y, "--crossings": crossings}  # fmt: skip
     if metadata.get("parameters") and "crossing" in frame.columns:
+        kind, takes = "a stability chart", ("--x", "--y", "--crossings")
+    elif metadata.get("table") == "continuation" or "kind" in frame.columns:
+        kind, takes = "a bifurcation diagram", ("--state",)
+    else:
+        kind, takes = "a sweep table", ("--state", "--methods", "--degrees")
+    unused = [flag for flag, value in given.items() if value is not None and flag not in takes]
+    if unused:
+        raise ConfigError(
+            f"the table: {' and '.join(unused)} {'does' if len(unused) == 1 else 'do'} not "
+            f"apply to {kind}, which takes {', '.join(takes)}"
+        )
+    if kind == "a stability chart":
         from shimmy_cli.plotting import plot_chart
 
         units = metadata.get("units") or {}
         return plot_chart(
             frame, output, parameters=list(metadata["parameters"]), x=x, y=y,
             sampled=bool(metadata.get("sampled")), velocity_unit=units.get("velocity"),
-            crossings=_crossings_option(crossings),
+            crossings=_crossings_option(crossings or "first"),
         )  # fmt: skip
     # a diagram of shimmy continue (a chart has a kind column too: it is told apart above)
-    if metadata.get("table") == "continuation" or "kind" in frame.columns:
+    if kind == "a bifurcation diagram":
         from shimmy_cli.plotting import plot_diagram
 
         return plot_diagram(frame, output, metadata=metadata, state=state)

@@ -724,3 +724,23 @@ def test_diagram_and_chart_tables_are_named_by_their_file(nose, tmp_path):
         result, _ = plot_cli(table, tmp_path / "f.png")
         assert result.exit_code == 2, result.stderr
         assert result.stderr.startswith(f"error: {table}: {says}"), result.stderr
+
+
+@pytest.mark.parametrize(
+    ("options", "says"),
+    [
+        (["--x", "mechanical_trail"], "--x does not apply to a sweep table"),
+        (["--crossings", "all"], "--crossings does not apply to a sweep table"),
+        (["--x", "Cd", "--y", "V"], "--x and --y do not apply to a sweep table"),
+    ],
+)
+def test_an_option_the_picture_has_no_use_for_is_refused(nose, tmp_path, options, says):
+    frame, meta = nose
+    table = write_table(frame, tmp_path / "t.parquet", "parquet", meta)
+    from shimmy_cli.cli import main as app
+    from tests.clirunner import CliRunner
+
+    r = CliRunner().invoke(app, ["plot", str(table), "-o", str(tmp_path / "f.png"), *options])
+    assert r.exit_code == 2 and r.stderr.startswith(f"error: {table}: {says}"), r.stderr
+    assert "which takes --state, --methods, --degrees" in r.stderr
+    assert not (tmp_path / "f.png").exists()
