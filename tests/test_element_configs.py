@@ -266,6 +266,12 @@ BAD = [
         ("is not an odd law",),
         id="non-odd-expression-abs",
     ),
+    pytest.param(  # six digits of each side look alike: the sum says what is wrong
+        nose(table(name="f", law="expression", input="theta", expression="s*abs(s) + 1e-9*s**2")),
+        "model.elements.0.expression",
+        ("f(1e-06) = 1e-12 but f(-1e-06) = -1e-12 (their sum is 2e-21, not 0)",),
+        id="non-odd-expression-by-a-hair",
+    ),
     pytest.param(
         state_space(
             table(name="f", law="expression", input="y", output=TORQUE, expression="k * s**3"),
