@@ -773,7 +773,7 @@ def simulate(
         import numpy as np
 
         from shimmy_cli.errors import ConfigError
-        from shimmy_cli.io.table import resolve_output
+        from shimmy_cli.io.table import check_destination, resolve_output
         from shimmy_cli.models.build import load_model
         from shimmy_cli.solvers.time_domain import integrate_to_cycle, time_history
         from shimmy_cli.studies.sweep import (
@@ -801,9 +801,9 @@ def simulate(
             from shimmy_cli.plotting import require_matplotlib
 
             require_matplotlib("--plot")  # before the simulation, not after it
-            resolve_output(plot.with_suffix(".csv"))  # the directory must exist
             if plot.suffix.lower() not in {".png", ".svg", ".pdf"}:
                 raise ConfigError(f"--plot {plot}: expected a .png, .svg or .pdf file")
+            check_destination(plot, "history.png")
         spec = resolve_initial_state(cfg, model, shown_path(config))
         x0 = initial_states(
             model, spec, np.array([velocity]), np.array([np.nan if c_d is None else c_d])
@@ -921,26 +921,13 @@ def init(
             raise ConfigError(
                 f"{shown_path(output)}: the starter config is TOML; give a .toml file name"
             )
-        if output.is_dir():
-            raise ConfigError(
-                f"{shown_path(output)}: is a directory; give a file name such as my_gear.toml"
-            )
+        from shimmy_cli.io.table import check_destination
+
+        check_destination(output, "my_gear.toml")
         if output.exists() and not force:
             raise ConfigError(
                 f"{shown_path(output)}: exists already; give another -o or add --force"
             )
-        parent = output.parent if str(output.parent) else Path(".")
-        if not parent.is_dir():
-            raise ConfigError(
-                f"{shown_path(output)}: output directory {str(parent)!r} does not exist"
-            )
-        if not os.access(parent, os.W_OK):
-            raise ConfigError(
-                f"{shown_path(output)}: output directory {str(parent)!r} is not writable"
-            )
-        from shimmy_cli.io.table import check_name_length
-
-        check_name_length(output)
         from shimmy_cli.io.atomic import atomic_path
 
         with atomic_path(output, "starter config") as tmp:

@@ -60,3 +60,79 @@ def test_files_get_the_usual_mode(tmp_path):
     finally:
         os.umask(umask)
     assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o644
+
+
+def _special_outputs(tmp_path):
+    """A FIFO, a link to /dev/null and a link to a directory: files no output may replace."""
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    null = tmp_path / "null.csv"
+    null.symlink_to("/dev/null")
+    return {"fifo": fifo, "null": null}
+
+
+def _untouched(paths):
+    assert stat.S_ISFIFO(os.lstat(paths["fifo"]).st_mode)
+    assert os.readlink(paths["null"]) == "/dev/null"
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)  # /dev/null itself is still the device
+
+
+@pytest.mark.parametrize("kind", ["fifo", "null"])
+def test_atomic_writes_never_replace_a_device_or_fifo(tmp_path, kind):
+    paths = _special_outputs(tmp_path)
+    with pytest.raises(ShimmyError, match="not a regular file"), atomic_path(paths[kind]) as tmp:
+        tmp.write_text("x")
+    _untouched(paths)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["null.csv", "pipe.csv"]
+
+
+@pytest.mark.parametrize("kind", ["fifo", "null"])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["sweep", "configs/nose_gear.toml", "-o", "{out}", "--format", "csv"],
+        ["simulate", "configs/nose_gear.toml", "--velocity", "600", "-o", "{out}"],
+        ["continue", "configs/subcritical.toml", "-o", "{out}"],
+        ["simulate", "configs/nose_gear.toml", "--velocity", "600", "--plot", "{out}.png"],
+        ["init", "-o", "{out}.toml", "--force"],
+    ],
+    ids=["sweep", "simulate", "continue", "simulate-plot", "init"],
+)
+def test_no_command_writes_over_a_device_or_fifo(tmp_path, kind, command):
+    from shimmy_cli.cli import main as app
+    from tests.clirunner import CliRunner
+    from tests.conftest import CONFIGS
+
+    paths = _special_outputs(tmp_path)
+    for suffix in (".png", ".toml"):
+        os.mkfifo(tmp_path / f"pipe.csv{suffix}")
+        (tmp_path / f"null.csv{suffix}").symlink_to("/dev/null")
+    root = CONFIGS.parent
+    args = [a.format(out=paths[kind]).replace("configs/", f"{root}/configs/") for a in command]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 2, r.stderr
+    assert "not a regular file" in r.stderr and "Traceback" not in r.stderr
+    _untouched(paths)
+    assert len(list(tmp_path.iterdir())) == 6  # nothing written beside them
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["sweep", "configs/nose_gear.toml", "-o", "{long}.csv"],
+        ["sweep", "configs/nose_gear.toml", "-o", "{long}/x.csv"],
+        ["init", "-o", "{long}.toml"],
+        ["simulate", "configs/nose_gear.toml", "--velocity", "600", "--plot", "{long}.png"],
+    ],
+)
+def test_a_name_past_the_file_system_limit_is_one_message(tmp_path, command):
+    from shimmy_cli.cli import main as app
+    from tests.clirunner import CliRunner
+    from tests.conftest import CONFIGS
+
+    long = str(tmp_path / ("a" * 300))
+    args = [a.format(long=long).replace("configs/", f"{CONFIGS}/") for a in command]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 2, r.stderr
+    assert "255" in r.stderr and "internal error" not in r.stderr
+    assert list(tmp_path.iterdir()) == []

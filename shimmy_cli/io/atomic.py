@@ -11,12 +11,13 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import stat
 import tempfile
 import threading
 from collections.abc import Iterator
 from pathlib import Path
 
-from shimmy_cli.errors import ShimmyError
+from shimmy_cli.errors import ConfigError, ShimmyError
 from shimmy_cli.io.messages import shown_path
 
 __all__ = ["atomic_path", "signals_deferred"]
@@ -68,6 +69,8 @@ def atomic_path(path: str | Path, what: str = "file", mode: int | None = None) -
 
     Raises
     ------
+    ConfigError
+        ``path`` is a device, FIFO, socket or directory, which a rename would replace.
     ShimmyError
         The file could not be written (full disk, permissions, ...); nothing is left behind.
 
@@ -82,6 +85,15 @@ def atomic_path(path: str | Path, what: str = "file", mode: int | None = None) -
     """
     path = Path(path)
     parent = path.parent if str(path.parent) else Path(".")
+    try:
+        special = not stat.S_ISREG(os.stat(path).st_mode)
+    except OSError:  # nothing there (or a dangling link): the rename makes the file
+        special = False
+    if special:  # a rename over /dev/null or a FIFO would put a file in its place
+        raise ConfigError(
+            f"{shown_path(path)}: not a regular file (a device, FIFO, socket or directory), "
+            f"which the {what} would replace; give a file name"
+        )
     with signals_deferred():
         try:
             fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=parent)

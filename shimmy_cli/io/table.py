@@ -90,16 +90,33 @@ def _check_sidecar_destination(table: Path) -> None:
 
 
 def check_destination(path: Path, example: str) -> None:
-    """An output path's directory exists and is writable, the path is no directory, and its
+    """An output path's directory exists and is writable, the path is no directory, device,
+    FIFO or socket (an output replaces its file: /dev/null would become a table), and its
     name leaves room for shimmy's temporary suffixes; ``example`` is a name to suggest."""
+    check_name_length(path)  # first: past the file system's limit, every look at it fails
     parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise ConfigError(f"{shown_path(path)}: output directory {str(parent)!r} does not exist")
-    if path.is_dir():
-        raise ConfigError(f"{shown_path(path)}: is a directory; give a file name such as {example}")
-    if not os.access(parent, os.W_OK):
-        raise ConfigError(f"{shown_path(path)}: output directory {str(parent)!r} is not writable")
-    check_name_length(path)
+    try:
+        if not parent.is_dir():
+            raise ConfigError(
+                f"{shown_path(path)}: output directory {str(parent)!r} does not exist"
+            )
+        if path.is_dir():
+            raise ConfigError(
+                f"{shown_path(path)}: is a directory; give a file name such as {example}"
+            )
+        if path.exists() and not path.is_file():
+            raise ConfigError(
+                f"{shown_path(path)}: not a regular file (a device, FIFO or socket), which an "
+                f"output would replace; give a file name such as {example}"
+            )
+        if not os.access(parent, os.W_OK):
+            raise ConfigError(
+                f"{shown_path(path)}: output directory {str(parent)!r} is not writable"
+            )
+    except OSError as exc:  # a path component too long, a loop of links...
+        raise ConfigError(
+            f"{shown_path(path)}: cannot write there ({exc.strerror or exc})"
+        ) from None
 
 
 #: Characters shimmy adds to an output's name: ``.partial`` for checkpoints, and the
@@ -114,6 +131,12 @@ def check_name_length(path: Path) -> None:
         limit = os.pathconf(parent, "PC_NAME_MAX")
     except (OSError, ValueError):
         limit = 255
+    for part in parent.parts:
+        if len(os.fsencode(part)) > limit:
+            raise ConfigError(
+                f"{shown_path(path)}: its directory name {part[:40]!r}... has more than "
+                f"{limit} bytes, the file system's limit"
+            )
     if len(os.fsencode(path.name)) + _NAME_OVERHEAD > limit:
         raise ConfigError(
             f"{path.name[:40]}...: a name of {len(path.name)} characters; with the "
