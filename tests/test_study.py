@@ -321,3 +321,73 @@ def _each_combination_as_swept_alone(text: str) -> tuple:
         mine = study[study[name] == value].drop(columns=name)
         pd.testing.assert_frame_equal(mine.reset_index(drop=True), alone, rtol=1e-10)
     return cfg, models, sets, study
+
+
+def _oscillator_with_parameter(name: str, study: str) -> str:
+    """A two-state model whose stiffness entry is the parameter ``name``, studied by ``study``."""
+    return f"""
+[model]
+kind = "state-space"
+states = ["v", "x"]
+mass = [[1.0, 0.0], [0.0, 1.0]]
+stiffness = [[0.1, "{name}"], [-1.0, 0.0]]
+stiffness_velocity = [[-0.1, 0.0], [0.0, 0.0]]
+damper_state = "v"
+damper_vector = [1.0, 0.0]
+damper_coefficient = 1.0
+output_state = "x"
+[model.parameters]
+{name} = 1.0
+[critical_speed]
+velocity_range = [0.1, 5.0]
+[sweep]
+velocity = [1.0, 2.0, 3.0]
+methods = ["perturbation", "harmonic_balance"]
+{study}
+"""
+
+
+@pytest.mark.parametrize(
+    ("name", "column"),
+    [
+        ("V", "V"),
+        ("Cd", "Cd"),
+        ("status", "status"),
+        ("omega", "omega"),
+        ("amp_x", "amp_..."),
+        ("V_kn", "V_..."),
+        ("V0", "V0"),
+        ("kind", "kind"),
+        ("crossing", "crossing"),
+        ("label", "label"),
+    ],
+)
+@pytest.mark.parametrize("command", ["sweep", "critical-speed"])
+def test_a_study_parameter_named_like_a_column_is_refused(tmp_path, name, column, command):
+    # its values had overwritten the sweep's V column (the rows of V = 1 and 2 alike), and a
+    # chart's V0 had been written twice, then a traceback
+    config = tmp_path / "g.toml"
+    config.write_text(_oscillator_with_parameter(name, f"[sweep.parameters]\n{name} = [1.0, 2.0]"))
+    r = runner.invoke(app, [command, str(config), "-o", str(tmp_path / "t.csv")])
+    assert r.exit_code == 2, r.stderr
+    assert f"sweep.parameters.{name}: the tables of a study have a column {column!r}" in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["g.toml"]
+
+
+def test_a_second_parameter_named_like_a_diagram_column_is_refused(tmp_path):
+    config = tmp_path / "g.toml"
+    config.write_text(_oscillator_with_parameter("point", ""))
+    r = runner.invoke(
+        app, ["continue", str(config), "-o", str(tmp_path / "d.csv"), "--second", "point"]
+    )
+    assert r.exit_code == 2, r.stderr
+    assert "--second 'point': the diagram table has a column 'point'" in r.stderr
+
+
+def test_a_parameter_whose_name_only_starts_like_a_column_is_studied(tmp_path):
+    config = tmp_path / "g.toml"
+    config.write_text(_oscillator_with_parameter("Vk", "[sweep.parameters]\nVk = [1.0, 2.0]"))
+    r = runner.invoke(app, ["sweep", str(config), "-o", str(tmp_path / "t.csv")])
+    assert r.exit_code == 0, r.stderr
+    table = pd.read_csv(tmp_path / "t.csv")
+    assert sorted(set(table["Vk"])) == [1.0, 2.0] and sorted(set(table["V"])) == [1.0, 2.0, 3.0]

@@ -511,7 +511,12 @@ def diagram_table(
 
     from shimmy_cli.errors import ConfigError
     from shimmy_cli.io.config import did_you_mean
-    from shimmy_cli.studies.parameters import ParameterSets, models_for, varying_parameters
+    from shimmy_cli.studies.parameters import (
+        ParameterSets,
+        column_clash,
+        models_for,
+        varying_parameters,
+    )
     from shimmy_cli.studies.sweep import shooting_settings
 
     options = config.continuation
@@ -549,6 +554,11 @@ def diagram_table(
         raise ConfigError(
             f"{source}: --second {second!r}: not a parameter of this {config.model.kind} model "
             f"({', '.join(allowed)}){did_you_mean(second, allowed)}"
+        )
+    if column_clash(second) is not None:
+        raise ConfigError(
+            f"{source}: --second {second!r}: the diagram table has a column "
+            f"{column_clash(second)!r} already; rename the parameter"
         )
     if second_range is None and options.second_range is not None:
         second_range = tuple(options.second_range)

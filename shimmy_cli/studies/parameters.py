@@ -23,7 +23,7 @@ from shimmy_cli.io.schema import ValidationError
 from shimmy_cli.models.build import build_model
 from shimmy_cli.models.system import ShimmyModel
 
-__all__ = ["ParameterSets", "models_for", "parameter_sets", "varying_parameters"]
+__all__ = ["ParameterSets", "column_clash", "models_for", "parameter_sets", "varying_parameters"]
 
 #: Parameter combinations a study may have.
 MAX_COMBINATIONS = 1_000_000
@@ -40,6 +40,25 @@ class ParameterSets:
 
     def __len__(self) -> int:
         return self.values.shape[0]
+
+
+def column_clash(name: str) -> str | None:
+    """The column of a table a study writes (a sweep's, a stability chart's, a diagram's)
+    that a parameter named ``name`` would overwrite or be lost beside, or None."""
+    from types import SimpleNamespace
+
+    from shimmy_cli.studies.critical_speed import CHART_COLUMNS
+    from shimmy_cli.studies.sweep import table_columns
+
+    # a diagram's own columns besides those (studies.diagram.diagram_columns)
+    columns = {*table_columns(SimpleNamespace(states=())), *CHART_COLUMNS, "point", "period",
+               "label"}  # fmt: skip
+    if name in columns:
+        return name
+    for prefix in ("amp_", "V_"):  # amplitudes, and velocities in a unit (V_kn)
+        if name.startswith(prefix):
+            return f"{prefix}..."
+    return None
 
 
 _NUMERIC_LAW_PARAMETERS = ("coefficient", "exponent", "force", "regularization", "stiffness", "gap")
@@ -86,6 +105,14 @@ def parameter_sets(
                 f"{source}: invalid configuration:\n  - {table}.{name}: not a parameter a study "
                 f"of a {config.model.kind} model can vary ({', '.join(allowed)})"
                 f"{did_you_mean(name, allowed)}"
+            )
+    for name in chosen:
+        clash = column_clash(name)
+        if clash is not None:  # its values would overwrite the column, or the column them
+            raise ConfigError(
+                f"{source}: invalid configuration:\n  - {table}.{name}: the tables of a study "
+                f"have a column {clash!r} already; rename the parameter (in [model.parameters] "
+                "and the matrices' expressions)"
             )
     if "damper_coefficient" in chosen and sweep.damper_coefficient is not None:
         # the swept C_d is every combination's: the study's axis would change nothing
