@@ -797,6 +797,11 @@ def simulate(
         if not (np.isfinite(duration) and duration > 0):
             raise ConfigError(f"--duration: expected a simulated time > 0 s, got {duration}")
         out = resolve_output(output) if output is not None else None
+        if out is not None and "t" in model.states:  # the history's first column is t
+            raise ConfigError(
+                f"{shown_path(config)}: model.states: 't' is the time column of the history "
+                "-o writes; rename the state"
+            )
         if plot is not None:
             from shimmy_cli.plotting import require_matplotlib
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -66,6 +68,18 @@ def test_simulate_bad_arguments(tmp_path):
         assert r.exit_code == 2, (args, r.stderr)
         assert message in r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_state_named_t_is_refused_where_the_history_has_its_time_column(tmp_path):
+    # the state's values had been written in place of the times (a header 't,x')
+    text = (CONFIGS / "nose_gear_state_space.toml").read_text()
+    assert text.count('"theta"') > 1
+    config = tmp_path / "g.toml"
+    config.write_text(re.sub(r"\btheta\b", "t", text))  # theta_dot stays
+    r = invoke("simulate", config, "--velocity", "400", "-o", tmp_path / "h.csv")
+    assert r.exit_code == 2, r.stderr
+    assert "model.states: 't' is the time column of the history -o writes" in r.stderr
+    assert invoke("simulate", config, "--velocity", "400", "--duration", "0.1").exit_code == 0
 
 
 @pytest.mark.parametrize("kind", ["nose-gear", "state-space"])
