@@ -256,3 +256,17 @@ def test_unstable_at_extreme_scales_matches_the_eigenvalues(paper_model, scale):
         warnings.simplefilter("error")
         got = unstable(a)
     np.testing.assert_array_equal(got, margin_of(np.linalg.eigvals(a)) > 0)
+
+
+@pytest.mark.parametrize("scale", [1.0, 1e-150, 1e-160, 1e-300])
+def test_brent_root_of_tiny_values_is_scipys(scale):
+    # a margin of 1e-154 (a mass of 1e150) had its interpolation's differences underflow to
+    # 0: ZeroDivisionError; it bisects there now, as scipy's brentq does
+    from scipy.optimize import brentq
+
+    from shimmy_cli.solvers.roots import brent_root
+
+    def f(x: float) -> float:
+        return scale * (x - 0.3) * (1 + x) ** 3
+
+    assert brent_root(f, 0.0, 1.0) == pytest.approx(brentq(f, 0.0, 1.0), abs=4e-12)

@@ -27,6 +27,7 @@ near V0 is a predicted fold of cycles.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -333,8 +334,9 @@ def _amplitude_grid(result: MultipleScalesResult) -> np.ndarray:
     scales = []
     for e in result.elements:
         cu = abs(complex(e.input @ result.u))
-        if e.scale and cu > 0:
-            scales.append(e.scale / (2.0 * cu))
+        scale = e.scale / (2.0 * cu) if e.scale and cu > 0 else 0.0
+        if 0.0 < scale < math.inf:  # a gap of 5e-324 underflows here: a law without a scale
+            scales.append(scale)
     centre = float(np.exp(np.mean(np.log(scales)))) if scales else 1.0
     # laws without a scale of their own compete at any amplitude: scan wider around them
     reach = 1e6 if scales else 1e12

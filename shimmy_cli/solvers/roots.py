@@ -8,6 +8,7 @@ start-up; the iterates, and so the root, are the same to the last bit.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable
 
@@ -66,12 +67,7 @@ def brent_root(
         if fcur == 0 or abs(sbis) < delta:
             return xcur
         if abs(spre) > delta and abs(fcur) < abs(fpre):
-            if xpre == xblk:
-                stry = -fcur * (xcur - xpre) / (fcur - fpre)  # interpolate
-            else:
-                dpre = (fpre - fcur) / (xpre - xcur)  # extrapolate
-                dblk = (fblk - fcur) / (xblk - xcur)
-                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+            stry = _trial_step(xpre, xcur, xblk, fpre, fcur, fblk)
             if 2 * abs(stry) < min(abs(spre), 3 * abs(sbis) - delta):
                 spre, scur = scur, stry  # a good short step
             else:
@@ -82,3 +78,15 @@ def brent_root(
         xcur += scur if abs(scur) > delta else (delta if sbis > 0 else -delta)
         fcur = float(f(xcur))
     return xcur
+
+
+def _trial_step(xpre, xcur, xblk, fpre, fcur, fblk) -> float:
+    """Brent's interpolated step, inf where its differences vanish (values of 1e-300 and
+    less: a mass of 1e150), so that the caller bisects."""
+    with contextlib.suppress(ZeroDivisionError):
+        if xpre == xblk:
+            return -fcur * (xcur - xpre) / (fcur - fpre)  # interpolate
+        dpre = (fpre - fcur) / (xpre - xcur)  # extrapolate
+        dblk = (fblk - fcur) / (xblk - xcur)
+        return -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+    return math.inf
