@@ -825,7 +825,12 @@ def simulate(
             time_domain_settings(cfg),
         )  # fmt: skip
         if scaling:
-            settled.amplitude[:] *= ref_cd / c_d
+            with np.errstate(over="ignore"):
+                settled.amplitude[:] *= ref_cd / c_d
+            if settled.status[0] == "ok" and not np.isfinite(settled.amplitude).all():
+                # past the largest double (C_d = 1e-310): no result, as a sweep's row says
+                settled.status[:] = "not_converged"
+                settled.amplitude[:] = np.nan
         return cfg, model, c_d, out, settled, t, x
 
     cfg, model, c_d, out, settled, t, x = _guarded(debug, work)
@@ -885,6 +890,8 @@ def simulate(
         sys.stdout.write(json.dumps(_finite(result), allow_nan=False) + "\n")
     else:
         lines = [f"{at}: {status} after {settled.simulated_time[0]:.3g} s"]
+        if status == "not_converged" and all(math.isnan(a) for a in settled.amplitude[0]):
+            lines.append("  the amplitude (scaled as 1 / C_d) or frequency is not a finite number")
         if status == "ok":
             lines.append(f"  frequency {omega:.6g} rad/s ({omega / (2 * math.pi):.6g} Hz)")
             lines += [

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 
 import numpy as np
@@ -68,6 +69,21 @@ def test_simulate_bad_arguments(tmp_path):
         assert r.exit_code == 2, (args, r.stderr)
         assert message in r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_damper_so_small_its_cycle_overflows_is_no_result():
+    # scaled as 1 / C_d from the model's C_d, the cycle at 1e-310 is past the largest double:
+    # it had been 'ok' with inf amplitudes (null in --json); 1e-300 still fits
+    r = invoke("simulate", CONFIGS / "nose_gear.toml", "--velocity", "600", "--cd", "1e-310",
+               "--duration", "0.1", "--json")  # fmt: skip
+    assert r.exit_code == 0, r.stderr
+    report = json.loads(r.stdout)
+    assert report["status"] == "not_converged" and report["amplitude"] is None
+    r = invoke("simulate", CONFIGS / "nose_gear.toml", "--velocity", "600", "--cd", "1e-300",
+               "--duration", "0.1", "--json")  # fmt: skip
+    fits = json.loads(r.stdout)
+    assert fits["status"] == "ok"
+    assert all(np.isfinite(a) and a > 1e300 for a in fits["amplitude"].values())
 
 
 def test_a_state_named_t_is_refused_where_the_history_has_its_time_column(tmp_path):

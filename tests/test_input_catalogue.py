@@ -1174,6 +1174,9 @@ def _no_ok_rows_with_inf(outcome: Outcome, work: Path) -> None:
     amplitudes = frame[[c for c in frame.columns if c.startswith("amp_")]].to_numpy()
     bad = (frame["status"] == "ok").to_numpy() & ~np.isfinite(amplitudes).all(axis=1)
     assert not bad.any(), frame[bad]
+    # and a row without a result has empty amplitudes, as the README's table says (had inf)
+    failed = frame["status"].isin(["not_converged", "diverged"]).to_numpy()
+    assert np.isnan(amplitudes[failed]).all(), frame[failed]
     no_python_warnings(outcome, work)
     lines = outcome.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith("--strict: "), outcome.stderr

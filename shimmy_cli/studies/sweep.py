@@ -710,6 +710,8 @@ def _rows(
         reason = np.array(rows["reason"], dtype=object)
         reason[bad] = "the amplitude or frequency is not a finite number"
         rows["reason"] = reason
+        for name in model.states:  # no result: empty, as every not_converged row's
+            rows[f"amp_{name}"] = np.where(bad, np.nan, rows[f"amp_{name}"])
         rows["stability"] = np.where(bad, None, np.asarray(stability, dtype=object))
     return rows
 
