@@ -28,6 +28,7 @@ Like the rest of the library these functions never print or exit: a bad input ra
 from __future__ import annotations
 
 import itertools
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -240,12 +241,27 @@ def rest_stability(
     """
     import numpy as np
 
+    from shimmy_cli.errors import ConfigError
+    from shimmy_cli.models.system import ShimmyModel
     from shimmy_cli.solvers.linear import (
         critical_speeds as _crossings,
     )
     from shimmy_cli.solvers.linear import neutral_mode_count, stability_margin
 
-    lo, hi = float(velocity_range[0]), float(velocity_range[1])
+    if not isinstance(model, ShimmyModel):
+        raise ConfigError(
+            f"model: expected a ShimmyModel (from load_model or build_model), got "
+            f"{type(model).__name__}"
+        )
+    try:
+        lo, hi = (float(v) for v in velocity_range)
+    except (TypeError, ValueError):
+        lo = hi = math.nan
+    if not (0.0 <= lo < hi < math.inf):
+        raise ConfigError(
+            f"velocity_range: expected (low, high) with 0 <= low < high, finite, got "
+            f"{velocity_range!r}"
+        )
     if crossings is None:
         found = [c.V0 for c in _crossings(model, (lo, hi), grid_points)]
     else:

@@ -40,6 +40,8 @@ FUNCTIONS = tuple(_FUNCTIONS)
 #: Longest expression text, and deepest nesting, accepted: a bound on time and memory.
 MAX_LENGTH = 2000
 MAX_DEPTH = 60
+#: Largest exponent a power of the law's input may have (a power law's bound too).
+MAX_EXPONENT = 100.0
 
 
 class ExpressionError(ValueError):
@@ -310,7 +312,16 @@ def _tree(node: ast.AST, text: str, variable: str, parameters: Mapping[str, floa
             op = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**"}[
                 type(n.op)
             ]
-            return (op, walk(n.left), walk(n.right))
+            left, right = walk(n.left), walk(n.right)
+            if op == "**" and _uses_variable(left) and not _uses_variable(right):
+                with np.errstate(all="ignore"):
+                    exponent = float(_evaluator(right)(np.zeros(1))[0])
+                if not abs(exponent) <= MAX_EXPONENT:  # s**3**3**3 is s to 7.6e12
+                    raise ExpressionError(
+                        f"{_shown(text)}: a power of {variable!r} to {exponent:.6g}; at most "
+                        f"{MAX_EXPONENT:g} either way, as a power law's exponent"
+                    )
+            return (op, left, right)
         if isinstance(n, ast.UnaryOp) and type(n.op) in _UNARY:
             inner = walk(n.operand)
             return ("neg", inner) if isinstance(n.op, ast.USub) else inner
@@ -325,3 +336,10 @@ def _tree(node: ast.AST, text: str, variable: str, parameters: Mapping[str, floa
         )
 
     return walk(node)
+
+
+def _uses_variable(node: _Node) -> bool:
+    """Whether a formula node holds the variable (its depth is bounded by MAX_DEPTH)."""
+    if node[0] == "var":
+        return True
+    return any(isinstance(part, tuple) and _uses_variable(part) for part in node[1:])

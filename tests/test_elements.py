@@ -276,6 +276,15 @@ BOUNDS = {
 }
 
 
+@pytest.mark.parametrize("text", ["s**3**3**3", "s**101", "abs(s)**-101 * s", "s**p"])
+def test_a_power_of_the_input_past_the_power_laws_bound_is_refused(text):
+    # s**3**3**3 (s to 7.6e12) had passed, and every method then called the gear diverged
+    with pytest.raises(ExpressionError, match=r"a power of 's' to .*; at most 100"):
+        Formula(text, "s", {"p": 150.0})
+    law = Formula("s * abs(s)**99 + 2**200 * s", "s", {})  # within the bound; a big constant
+    assert law(np.array([1.0]))[0] == 1.0 + 2.0**200
+
+
 def test_a_parameter_named_as_the_law_input_is_refused_not_shadowed():
     # 'c * s * abs(s)' beside a parameter s = 100: which s was meant cannot be told
     with pytest.raises(ExpressionError, match="'s', which is both the law's input and a parameter"):

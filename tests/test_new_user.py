@@ -901,6 +901,19 @@ def test_api_tables_round_trip_with_their_metadata(tmp_path):
     assert rest == [{"from": 1.0, "to": 50.0, "stability": "stable"}]  # below V0
 
 
+@pytest.mark.parametrize("velocity_range", [(1.0, 1e4, 3.0), (2.0, 1.0), "ab", (1.0, np.inf), None])
+def test_rest_stability_refuses_a_range_it_cannot_read(velocity_range):
+    # a third value had been ignored, and a reversed range a plain ValueError
+    import shimmy_cli as shimmy
+    from shimmy_cli.errors import ConfigError
+
+    model = shimmy.build_model(CONFIGS / "nose_gear.toml")
+    with pytest.raises(ConfigError, match="velocity_range: expected \\(low, high\\)"):
+        shimmy.rest_stability(model, velocity_range)
+    with pytest.raises(ConfigError, match="model: expected a ShimmyModel"):
+        shimmy.rest_stability(CONFIGS / "nose_gear.toml", (1.0, 2.0))
+
+
 def _words() -> object:
     """Words a command line is made of: every command's flags, values, junk and a missing
     config file (so that no command gets as far as real work)."""
