@@ -391,3 +391,18 @@ def test_a_parameter_whose_name_only_starts_like_a_column_is_studied(tmp_path):
     assert r.exit_code == 0, r.stderr
     table = pd.read_csv(tmp_path / "t.csv")
     assert sorted(set(table["Vk"])) == [1.0, 2.0] and sorted(set(table["V"])) == [1.0, 2.0, 3.0]
+
+
+def test_a_study_of_a_parameter_no_entry_uses_is_refused(tmp_path):
+    # its column had been written beside rows it changed nothing in
+    text = _oscillator_with_parameter("k", "[sweep.parameters]\nkk = [1.0, 2.0]").replace(
+        "k = 1.0", "k = 1.0\nkk = 1.0"
+    )
+    config = tmp_path / "g.toml"
+    config.write_text(text)
+    r = runner.invoke(app, ["sweep", str(config), "-o", str(tmp_path / "t.csv")])
+    assert r.exit_code == 2, r.stderr
+    assert "sweep.parameters.kk: no matrix entry or law uses this parameter" in r.stderr
+    used = text.replace("kk = [1.0, 2.0]", "k = [1.0, 2.0]")
+    config.write_text(used)
+    assert runner.invoke(app, ["sweep", str(config), "-o", str(tmp_path / "t.csv")]).exit_code == 0

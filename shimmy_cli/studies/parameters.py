@@ -42,6 +42,23 @@ class ParameterSets:
         return self.values.shape[0]
 
 
+def _names_used(value: object) -> set[str]:
+    """The names every string of a config's model uses (its expressions: entries, laws,
+    parameters of parameters; names of states and laws count too, which only widens it)."""
+    from shimmy_cli.expressions import ExpressionError, names_in
+
+    if isinstance(value, str):
+        try:
+            return names_in(value)
+        except ExpressionError:
+            return set()
+    if isinstance(value, dict):
+        return set().union(*(_names_used(v) for v in value.values()))
+    if isinstance(value, list | tuple):
+        return set().union(*(_names_used(v) for v in value))
+    return set()
+
+
 def column_clash(name: str) -> str | None:
     """The column of a table a study writes (a sweep's, a stability chart's, a diagram's)
     that a parameter named ``name`` would overwrite or be lost beside, or None."""
@@ -106,6 +123,15 @@ def parameter_sets(
                 f"of a {config.model.kind} model can vary ({', '.join(allowed)})"
                 f"{did_you_mean(name, allowed)}"
             )
+    if config.model.kind == "state-space":
+        used = _names_used(config.model.model_dump())
+        for name in chosen:
+            if name in config.model.parameters and name not in used:
+                raise ConfigError(
+                    f"{source}: invalid configuration:\n  - {table}.{name}: no matrix entry "
+                    "or law uses this parameter, so the study would change nothing; use it in "
+                    "an entry, or leave it out"
+                )
     for name in chosen:
         clash = column_clash(name)
         if clash is not None:  # its values would overwrite the column, or the column them
