@@ -1332,10 +1332,19 @@ def _print_crossings(report: dict[str, Any]) -> None:
 # --------------------------------------------------------------------------- entry point
 
 
+#: The environment variables shimmy reads, and the values each takes.
+_ENVIRONMENT = {"SHIMMY_KERNELS": ("auto", "numba", "numpy"), "SHIMMY_SHAPED_WINDOWS": ("0", "1")}
+
+
 def run(args: list[str]) -> int:
     """Run the command line ``args`` (without the program's name); the exit code."""
     _state["debug"] = False  # until the root's --debug says otherwise, run by run
     try:
+        for name, allowed in _ENVIRONMENT.items():  # a typo would silently be the default
+            value = os.environ.get(name)
+            if value is not None and value.strip().lower() not in allowed:
+                echo(f"error: {name}={value!r}: expected one of {', '.join(allowed)}", err=True)
+                return 2
         if "_SHIMMY_COMPLETE" in os.environ:
             answer_completion()
             return 0

@@ -914,6 +914,17 @@ def test_rest_stability_refuses_a_range_it_cannot_read(velocity_range):
         shimmy.rest_stability(CONFIGS / "nose_gear.toml", (1.0, 2.0))
 
 
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [("SHIMMY_KERNELS", "foo"), ("SHIMMY_KERNELS", "numbа"), ("SHIMMY_SHAPED_WINDOWS", "false")],
+)
+def test_an_environment_variable_shimmy_cannot_read_is_one_message(name, value):
+    # a typo had silently been the default
+    r = runner.invoke(app, ["critical-speed", str(CONFIGS / "nose_gear.toml")], env={name: value})
+    assert r.exit_code == 2 and r.stdout == ""
+    assert r.stderr.startswith(f"error: {name}=") and "expected one of" in r.stderr
+
+
 def _words() -> object:
     """Words a command line is made of: every command's flags, values, junk and a missing
     config file (so that no command gets as far as real work)."""
