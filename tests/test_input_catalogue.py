@@ -958,6 +958,24 @@ VALUE_CASES = [
         command="sweep",
         marks=(),
     ),
+    config_case(  # the grid had silently been [300.0] alone
+        "sweep-velocity-step-past-the-span",
+        edit(
+            TINY, "velocity = [300.0]", "velocity = { start = 300.0, stop = 600.0, step = 1000.0 }"
+        ),
+        "sweep.velocity",
+        "would be [300] alone",
+        command="sweep",
+        marks=(),
+    ),
+    config_case(
+        "sweep-velocity-num-1-between-two-values",
+        edit(TINY, "velocity = [300.0]", "velocity = { start = 300.0, stop = 600.0, num = 1 }"),
+        "sweep.velocity",
+        "would give [300] alone",
+        command="sweep",
+        marks=(),
+    ),
     config_case(
         "sweep-velocity-negative",
         edit(TINY, "velocity = [300.0]", "velocity = [-300.0]"),

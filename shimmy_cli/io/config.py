@@ -389,6 +389,17 @@ class ParameterGrid(Record):
                     f"step = {self.step:.6g} from {self.start:.6g} to {self.stop:.6g} would give "
                     f"more than {MAX_GRID_VALUES:,} values; use a larger step"
                 )
+            if span != 0 and count < 1:  # the grid would be start alone, stop never reached
+                raise ValueError(
+                    f"step = {self.step:.6g} is longer than stop - start = {span:.6g}: the grid "
+                    f"would be [{self.start:.6g}] alone; give a smaller step, or values = "
+                    f"[{self.start:.6g}]"
+                )
+        if self.num == 1 and self.start != self.stop:  # numpy's linspace would give start alone
+            raise ValueError(
+                f"num = 1 from {self.start:.6g} to {self.stop:.6g} would give [{self.start:.6g}] "
+                "alone; give num >= 2, or start = stop"
+            )
         if self.num is not None and self.num > MAX_GRID_VALUES:
             raise ValueError(f"num = {self.num:,}: at most {MAX_GRID_VALUES:,} values")
         if self.values is not None and len(self.values) > MAX_GRID_VALUES:
