@@ -30,7 +30,9 @@ def main() -> None:
     try:
         from shimmy_cli.cli import main as run
     except KeyboardInterrupt:  # Ctrl-C among the imports: the command line's message and code
-        if sys.stderr is not None:
+        import contextlib
+
+        with contextlib.suppress(AttributeError, OSError, ValueError):  # stderr closed
             sys.stderr.write("error: interrupted; nothing was written\n")
         exec("pass")  # see cli.main: an interrupt out of an import's exec'd string marks the exit
         sys.exit(130)

@@ -824,16 +824,17 @@ def simulate(
             model, np.array([velocity]), None if ref_cd is None else cds, ref_x0,
             time_domain_settings(cfg),
         )  # fmt: skip
+        overflowed = False
         if scaling:
             with np.errstate(over="ignore"):
                 settled.amplitude[:] *= ref_cd / c_d
-            if settled.status[0] == "ok" and not np.isfinite(settled.amplitude).all():
-                # past the largest double (C_d = 1e-310): no result, as a sweep's row says
+            overflowed = settled.status[0] == "ok" and not np.isfinite(settled.amplitude).all()
+            if overflowed:  # past the largest double (C_d = 1e-310): no result, as in a sweep
                 settled.status[:] = "not_converged"
                 settled.amplitude[:] = np.nan
-        return cfg, model, c_d, out, settled, t, x
+        return cfg, model, c_d, out, settled, t, x, overflowed
 
-    cfg, model, c_d, out, settled, t, x = _guarded(debug, work)
+    cfg, model, c_d, out, settled, t, x, overflowed = _guarded(debug, work)
     from shimmy_cli.io.units import model_units, with_unit
 
     units = model_units(cfg)
@@ -875,6 +876,7 @@ def simulate(
             "velocity": float(velocity),
             "damper_coefficient": None if c_d is None else float(c_d),
             "status": status,
+            "reason": _OVERFLOW if overflowed else None,
             "simulated_time": float(settled.simulated_time[0]),
             "periods": float(settled.periods[0]),
             "omega": omega if ok else None,
@@ -890,8 +892,8 @@ def simulate(
         sys.stdout.write(json.dumps(_finite(result), allow_nan=False) + "\n")
     else:
         lines = [f"{at}: {status} after {settled.simulated_time[0]:.3g} s"]
-        if status == "not_converged" and all(math.isnan(a) for a in settled.amplitude[0]):
-            lines.append("  the amplitude (scaled as 1 / C_d) or frequency is not a finite number")
+        if overflowed:
+            lines.append(f"  {_OVERFLOW}")
         if status == "ok":
             lines.append(f"  frequency {omega:.6g} rad/s ({omega / (2 * math.pi):.6g} Hz)")
             lines += [
@@ -904,6 +906,10 @@ def simulate(
         echo(f"wrote {len(t)} samples of {duration:g} s to {out[0]}", err=True)
     if plot is not None:
         echo(f"wrote {plot}", err=True)
+
+
+#: Why simulate has no result where the cycle's 1 / C_d scaling overflows.
+_OVERFLOW = "its amplitude, scaled as 1 / C_d from the model's C_d, is past the largest double"
 
 
 @command("init")
@@ -1110,9 +1116,16 @@ def _plot_frame(
     from shimmy_cli.errors import ConfigError
     from shimmy_cli.plotting import plot_amplitudes
 
+    parameters, units = metadata.get("parameters"), metadata.get("units")
+    if parameters is not None and not (
+        isinstance(parameters, list) and all(isinstance(p, str) for p in parameters)
+    ):
+        raise ConfigError("the table: metadata 'parameters' is not a list of parameter names")
+    if units is not None and not isinstance(units, dict):
+        raise ConfigError("the table: metadata 'units' is not a mapping of quantity to unit")
     given = {"--state": state, "--methods": methods, "--degrees": degrees or None, "--x": x,
              "--y": y, "--crossings": crossings}  # fmt: skip
-    if metadata.get("parameters") and "crossing" in frame.columns:
+    if parameters and "crossing" in frame.columns:
         kind, takes = "a stability chart", ("--x", "--y", "--crossings")
     elif metadata.get("table") == "continuation" or "kind" in frame.columns:
         kind, takes = "a bifurcation diagram", ("--state",)
@@ -1127,11 +1140,10 @@ def _plot_frame(
     if kind == "a stability chart":
         from shimmy_cli.plotting import plot_chart
 
-        units = metadata.get("units") or {}
         return plot_chart(
-            frame, output, parameters=list(metadata["parameters"]), x=x, y=y,
-            sampled=bool(metadata.get("sampled")), velocity_unit=units.get("velocity"),
-            crossings=_crossings_option(crossings or "first"),
+            frame, output, parameters=list(parameters), x=x, y=y,
+            sampled=bool(metadata.get("sampled")), velocity_unit=(units or {}).get("velocity"),
+            crossings=_crossings_option("first" if crossings is None else crossings),
         )  # fmt: skip
     # a diagram of shimmy continue (a chart has a kind column too: it is told apart above)
     if kind == "a bifurcation diagram":
@@ -1332,22 +1344,19 @@ def _print_crossings(report: dict[str, Any]) -> None:
 # --------------------------------------------------------------------------- entry point
 
 
-#: The environment variables shimmy reads, and the values each takes.
-_ENVIRONMENT = {"SHIMMY_KERNELS": ("auto", "numba", "numpy"), "SHIMMY_SHAPED_WINDOWS": ("0", "1")}
-
-
 def run(args: list[str]) -> int:
     """Run the command line ``args`` (without the program's name); the exit code."""
     _state["debug"] = False  # until the root's --debug says otherwise, run by run
     try:
-        for name, allowed in _ENVIRONMENT.items():  # a typo would silently be the default
-            value = os.environ.get(name)
-            if value is not None and value.strip().lower() not in allowed:
-                echo(f"error: {name}={value!r}: expected one of {', '.join(allowed)}", err=True)
-                return 2
         if "_SHIMMY_COMPLETE" in os.environ:
             answer_completion()
             return 0
+        from shimmy_cli.solvers.environment import environment_problem
+
+        problem = environment_problem()  # before any work: a typo would be the default
+        if problem is not None:
+            echo(f"error: {problem}", err=True)
+            return 2
         root = parse_root(args)
         _state["debug"] = root.debug
         if root.version:
@@ -1371,8 +1380,9 @@ def run(args: list[str]) -> int:
         where = f"{PROGRAM} {exc.command}" if exc.command else PROGRAM
         echo(f"error: {one_line(str(exc))} (see {where} --help)", err=True)
         return 2
-    except OSError as exc:  # the completion script's files (the commands map their own)
-        echo(f"error: {exc}", err=True)
+    except OSError as exc:  # stdout closed or full, the completion script's files
+        where = f": {exc.filename}" if exc.filename else ""
+        echo(f"error: {exc.strerror or exc}{where}", err=True)
         return 1
     except _Exit as exc:
         return exc.exit_code

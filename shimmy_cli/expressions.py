@@ -40,7 +40,7 @@ FUNCTIONS = tuple(_FUNCTIONS)
 #: Longest expression text, and deepest nesting, accepted: a bound on time and memory.
 MAX_LENGTH = 2000
 MAX_DEPTH = 60
-#: Largest exponent a power of the law's input may have (a power law's bound too).
+#: Largest size of an exponent of the law's input, and of a power law's exponent.
 MAX_EXPONENT = 100.0
 
 
@@ -318,8 +318,8 @@ def _tree(node: ast.AST, text: str, variable: str, parameters: Mapping[str, floa
                     exponent = float(_evaluator(right)(np.zeros(1))[0])
                 if not abs(exponent) <= MAX_EXPONENT:  # s**3**3**3 is s to 7.6e12
                     raise ExpressionError(
-                        f"{_shown(text)}: a power of {variable!r} to {exponent:.6g}; at most "
-                        f"{MAX_EXPONENT:g} either way, as a power law's exponent"
+                        f"{_shown(text)}: a power of {variable!r} to {exponent:.6g}; its size "
+                        f"may be at most {MAX_EXPONENT:g}, as a power law's exponent"
                     )
             return (op, left, right)
         if isinstance(n, ast.UnaryOp) and type(n.op) in _UNARY:

@@ -63,7 +63,7 @@ def test_files_get_the_usual_mode(tmp_path):
 
 
 def _special_outputs(tmp_path):
-    """A FIFO, a link to /dev/null and a link to a directory: files no output may replace."""
+    """A FIFO and a link to /dev/null: files no output may replace."""
     fifo = tmp_path / "pipe.csv"
     os.mkfifo(fifo)
     null = tmp_path / "null.csv"

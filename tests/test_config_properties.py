@@ -375,3 +375,15 @@ def test_yaml_float_round_trip(x, spelling):
     config = parse_config(_with_trail(written), "YAML", SOURCE)
     assert type(config.model.mechanical_trail) is float
     assert config.model.mechanical_trail == float(written)
+
+
+def test_a_step_equal_to_the_span_to_rounding_gives_both_ends():
+    # 0.3 - 0.1 is 0.19999999999999998: the grid's own 1e-12 tolerance keeps the stop
+    from shimmy_cli.io.config import ParameterGrid
+
+    assert ParameterGrid(start=0.1, stop=0.3, step=0.2).grid().tolist() == [
+        0.1,
+        0.30000000000000004,
+    ]
+    with pytest.raises(ValueError, match=r"the grid would be \[300\] alone"):
+        ParameterGrid(start=300.0, stop=600.0, step=1000.0)

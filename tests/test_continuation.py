@@ -146,6 +146,16 @@ def test_a_second_range_whose_span_overflows_is_refused_by_name(tmp_path):
     assert "not a parameter" not in r.stderr
 
 
+def test_a_second_range_from_a_one_value_grid_says_where_it_came_from(tmp_path):
+    config = tmp_path / "g.toml"
+    text = (CONFIGS / "bautin.toml").read_text()
+    assert "d2 = { start = -2.0, stop = 0.0, num = 21 }" in text
+    config.write_text(text.replace("d2 = { start = -2.0, stop = 0.0, num = 21 }", "d2 = [-1.0]"))
+    r = runner.invoke(app, ["continue", str(config), "-o", str(tmp_path / "d.csv")])
+    assert r.exit_code == 2, r.stderr
+    assert "the range of 'd2' from the study's grid sweep.parameters.d2: expected" in r.stderr
+
+
 def test_folds_not_found_have_no_amplitude_and_say_where(tmp_path):
     # just past the Bautin point (d2 = -1.22019) the branches show no fold within the range
     config = tmp_path / "g.toml"

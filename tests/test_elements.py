@@ -10,6 +10,7 @@ force, describing functions by scipy's adaptive quadrature of
 
 from __future__ import annotations
 
+import math
 import time
 import warnings
 from math import pi
@@ -279,8 +280,20 @@ BOUNDS = {
 @pytest.mark.parametrize("text", ["s**3**3**3", "s**101", "abs(s)**-101 * s", "s**p"])
 def test_a_power_of_the_input_past_the_power_laws_bound_is_refused(text):
     # s**3**3**3 (s to 7.6e12) had passed, and every method then called the gear diverged
-    with pytest.raises(ExpressionError, match=r"a power of 's' to .*; at most 100"):
+    with pytest.raises(ExpressionError, match=r"a power of 's' to .*; its size may be at most 100"):
         Formula(text, "s", {"p": 150.0})
+    from shimmy_cli.expressions import MAX_EXPONENT
+    from shimmy_cli.io.config import ElementParameters
+    from shimmy_cli.io.schema import ValidationError
+
+    past = math.nextafter(MAX_EXPONENT, math.inf)  # the power law's bound is the same
+    power = {"name": "e", "law": "power_damper", "input": "theta", "coefficient": 1.0}
+    ElementParameters.model_validate({**power, "exponent": MAX_EXPONENT})
+    with pytest.raises(ValidationError):
+        ElementParameters.model_validate({**power, "exponent": past})
+    Formula(f"s * abs(s)**{MAX_EXPONENT!r}", "s", {})
+    with pytest.raises(ExpressionError):
+        Formula(f"s * abs(s)**{past!r}", "s", {})
     law = Formula("s * abs(s)**99 + 2**200 * s", "s", {})  # within the bound; a big constant
     assert law(np.array([1.0]))[0] == 1.0 + 2.0**200
 

@@ -242,7 +242,7 @@ def test_a_closed_stdout_is_one_error_line_not_a_traceback():
     ):
         r = _shimmy(*command, shell=">&-")
         assert r.returncode == 1, r.stderr
-        assert r.stderr == b"error: [Errno 9] standard output is closed; nothing could be printed\n"
+        assert r.stderr == b"error: standard output is closed; nothing could be printed\n"
 
 
 def test_a_closed_or_full_stderr_keeps_the_exit_code():
@@ -923,6 +923,13 @@ def test_an_environment_variable_shimmy_cannot_read_is_one_message(name, value):
     r = runner.invoke(app, ["critical-speed", str(CONFIGS / "nose_gear.toml")], env={name: value})
     assert r.exit_code == 2 and r.stdout == ""
     assert r.stderr.startswith(f"error: {name}=") and "expected one of" in r.stderr
+    # empty is unset (the default), and tab completion never fails on it
+    r = runner.invoke(
+        app, ["critical-speed", str(CONFIGS / "nose_gear.toml"), "--json"], env={name: ""}
+    )
+    assert r.exit_code == 0, r.stderr
+    words = {"_SHIMMY_COMPLETE": "complete_bash", "COMP_WORDS": "shimmy cri", "COMP_CWORD": "1"}
+    assert runner.invoke(app, [], env={name: value, **words}).stdout.split() == ["critical-speed"]
 
 
 def _words() -> object:

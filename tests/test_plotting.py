@@ -744,3 +744,50 @@ def test_an_option_the_picture_has_no_use_for_is_refused(nose, tmp_path, options
     assert r.exit_code == 2 and r.stderr.startswith(f"error: {table}: {says}"), r.stderr
     assert "which takes --state, --methods, --degrees" in r.stderr
     assert not (tmp_path / "f.png").exists()
+
+
+@pytest.mark.parametrize(
+    ("edit", "says"),
+    [
+        ({"parameters": 3}, "metadata 'parameters' is not a list"),
+        ({"parameters": [1, 2]}, "metadata 'parameters' is not a list"),
+        ({"units": ["in"]}, "metadata 'units' is not a mapping"),
+    ],
+)
+def test_edited_metadata_of_the_wrong_type_is_one_message(nose, tmp_path, edit, says):
+    import json
+
+    frame, meta = nose
+    table = write_table(frame, tmp_path / "t.parquet", "parquet", meta)
+    with_shimmy_key(table, json.dumps({**meta, **edit}).encode())
+    result, _ = plot_cli(table, tmp_path / "f.png")
+    assert result.exit_code == 2 and result.stderr.startswith(f"error: {table}: {says}"), (
+        result.stderr
+    )
+
+
+@pytest.mark.parametrize(
+    ("kind", "options", "says"),
+    [
+        ("chart", ["--methods", "shooting"], "--methods does not apply to a stability chart"),
+        ("chart", ["--state", "theta"], "--state does not apply to a stability chart"),
+        ("diagram", ["--x", "Cd"], "--x does not apply to a bifurcation diagram"),
+        ("diagram", ["--degrees"], "--degrees does not apply to a bifurcation diagram"),
+    ],
+)
+def test_an_option_a_chart_or_diagram_has_no_use_for_is_refused(
+    nose, tmp_path, kind, options, says
+):
+    from shimmy_cli.cli import main as app
+    from tests.clirunner import CliRunner
+
+    frame, meta = nose
+    if kind == "chart":
+        table = write_table(
+            pd.DataFrame({"Cd": [1.0], "crossing": [0], "V0": [1.0]}), tmp_path / "c.parquet",
+            "parquet", {**meta, "parameters": ["Cd"]},
+        )  # fmt: skip
+    else:
+        table = write_table(frame.assign(kind="cycle"), tmp_path / "d.parquet", "parquet", meta)
+    r = CliRunner().invoke(app, ["plot", str(table), "-o", str(tmp_path / "f.png"), *options])
+    assert r.exit_code == 2 and r.stderr.startswith(f"error: {table}: {says}"), r.stderr

@@ -348,29 +348,35 @@ methods = ["perturbation", "harmonic_balance"]
 
 
 @pytest.mark.parametrize(
-    ("name", "column"),
+    ("name", "unit"),
     [
-        ("V", "V"),
-        ("Cd", "Cd"),
-        ("status", "status"),
-        ("omega", "omega"),
-        ("amp_x", "amp_..."),
-        ("V_kn", "V_..."),
-        ("V0", "V0"),
-        ("kind", "kind"),
-        ("crossing", "crossing"),
-        ("label", "label"),
+        ("V", None),
+        ("Cd", None),
+        ("status", None),
+        ("omega", None),
+        ("amp_x", None),
+        ("V_kn", "kn"),
+        ("V0", None),
+        ("kind", None),
+        ("crossing", None),
     ],
 )
 @pytest.mark.parametrize("command", ["sweep", "critical-speed"])
-def test_a_study_parameter_named_like_a_column_is_refused(tmp_path, name, column, command):
+def test_a_study_parameter_named_like_a_column_is_refused(tmp_path, name, unit, command):
     # its values had overwritten the sweep's V column (the rows of V = 1 and 2 alike), and a
     # chart's V0 had been written twice, then a traceback
+    study = f"[sweep.parameters]\n{name} = [1.0, 2.0]"
+    text = _oscillator_with_parameter(name, study)
+    if unit is not None:  # the sweep's velocities in knots: a V_kn column
+        text = text.replace(
+            "velocity = [1.0, 2.0, 3.0]", f'velocity = {{ values = [1.0, 2.0], unit = "{unit}" }}'
+        )
+        text += '[units]\nlength = "m"\n'
     config = tmp_path / "g.toml"
-    config.write_text(_oscillator_with_parameter(name, f"[sweep.parameters]\n{name} = [1.0, 2.0]"))
+    config.write_text(text)
     r = runner.invoke(app, [command, str(config), "-o", str(tmp_path / "t.csv")])
     assert r.exit_code == 2, r.stderr
-    assert f"sweep.parameters.{name}: the tables of a study have a column {column!r}" in r.stderr
+    assert f"sweep.parameters.{name}: the tables of a study have a column of this name" in r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["g.toml"]
 
 
@@ -384,13 +390,16 @@ def test_a_second_parameter_named_like_a_diagram_column_is_refused(tmp_path):
     assert "--second 'point': the diagram table has a column 'point'" in r.stderr
 
 
-def test_a_parameter_whose_name_only_starts_like_a_column_is_studied(tmp_path):
+@pytest.mark.parametrize("name", ["Vk", "V_ref", "amp_gain", "label", "point"])
+def test_a_parameter_whose_name_only_looks_like_a_column_is_studied(tmp_path, name):
+    # no V_ref column without a velocity unit, no amp_gain without a state gain, and a
+    # sweep's table has no diagram's label or point
     config = tmp_path / "g.toml"
-    config.write_text(_oscillator_with_parameter("Vk", "[sweep.parameters]\nVk = [1.0, 2.0]"))
+    config.write_text(_oscillator_with_parameter(name, f"[sweep.parameters]\n{name} = [1.0, 2.0]"))
     r = runner.invoke(app, ["sweep", str(config), "-o", str(tmp_path / "t.csv")])
     assert r.exit_code == 0, r.stderr
     table = pd.read_csv(tmp_path / "t.csv")
-    assert sorted(set(table["Vk"])) == [1.0, 2.0] and sorted(set(table["V"])) == [1.0, 2.0, 3.0]
+    assert sorted(set(table[name])) == [1.0, 2.0] and sorted(set(table["V"])) == [1.0, 2.0, 3.0]
 
 
 def test_a_study_of_a_parameter_no_entry_uses_is_refused(tmp_path):

@@ -92,6 +92,7 @@ class ElementParameters(Record):
     )
     coefficient: float | None = Field(default=None, description="C (dampers), k3 (cubic)")
     # past ~340 the describing function's Gamma((p + 2) / 2) overflows; dampers have p ~ 0.5-3
+    # le: expressions.MAX_EXPONENT, not imported here (its ast costs start-up 8 ms)
     exponent: Annotated[float, Field(gt=0, le=100)] | None = Field(
         default=None, description="0 < p <= 100"
     )
@@ -389,7 +390,7 @@ class ParameterGrid(Record):
                     f"step = {self.step:.6g} from {self.start:.6g} to {self.stop:.6g} would give "
                     f"more than {MAX_GRID_VALUES:,} values; use a larger step"
                 )
-            if span != 0 and count < 1:  # the grid would be start alone, stop never reached
+            if span != 0 and self.count() < 2:  # the grid would be start alone
                 raise ValueError(
                     f"step = {self.step:.6g} is longer than stop - start = {span:.6g}: the grid "
                     f"would be [{self.start:.6g}] alone; give a smaller step, or values = "

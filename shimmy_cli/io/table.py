@@ -134,8 +134,8 @@ def check_name_length(path: Path) -> None:
     for part in parent.parts:
         if len(os.fsencode(part)) > limit:
             raise ConfigError(
-                f"{shown_path(path)}: its directory name {part[:40]!r}... has more than "
-                f"{limit} bytes, the file system's limit"
+                f"{path.name[:40]}: its directory name {part[:40]}... has more than {limit} "
+                "bytes, the file system's limit: give a shorter path"
             )
     if len(os.fsencode(path.name)) + _NAME_OVERHEAD > limit:
         raise ConfigError(
@@ -244,7 +244,8 @@ def read_metadata(path: str | Path) -> dict[str, Any]:
     ------
     ConfigError
         A CSV's sidecar that shimmy did not write or cannot read, or that describes another
-        table (the CSV changed after shimmy wrote it: its SHA-256 differs).
+        table (the CSV changed after shimmy wrote it: its SHA-256 differs), or metadata that
+        is not a JSON object.
     """
     path = Path(path)
     if path.suffix.lower() == ".csv":

@@ -442,8 +442,8 @@ class Element:
             scale = np.maximum(np.abs(f_pos), np.abs(f_neg))
             bad = both & (np.abs(f_pos + f_neg) > 1e-9 * scale + 1e-300)
         if bad.any():
-            at, k = float(s[np.argmax(bad)]), np.argmax(bad)
-            pos, neg = float(f_pos[k]), float(f_neg[k])
+            k = np.argmax(bad)
+            at, pos, neg = float(s[k]), float(f_pos[k]), float(f_neg[k])
             raise ModelError(  # the sum too: six digits of each can look the same
                 f"{shown} is not an odd law: f({at:.3g}) = {pos:.6g} but f({-at:.3g}) = "
                 f"{neg:.6g} (their sum is {pos + neg:.3g}, not 0); every law must satisfy "

@@ -37,6 +37,7 @@ import numba
 import numpy as np
 
 from shimmy_cli.solvers import window_source
+from shimmy_cli.solvers.environment import setting
 
 __all__ = [
     "LAW_CODES",
@@ -829,7 +830,7 @@ def shaped_chunk(n: int, codes: tuple[int, ...]):
     disk cache as the other kernels are. ``SHIMMY_SHAPED_WINDOWS=0`` turns them off (the
     generic window then runs every model: the same numbers, where a shape's first compile,
     a few seconds, would not pay)."""
-    if os.environ.get("SHIMMY_SHAPED_WINDOWS", "1").strip() == "0":
+    if setting("SHIMMY_SHAPED_WINDOWS") == "0":
         return None
     key = (n, codes)
     if key not in _shaped_chunks:

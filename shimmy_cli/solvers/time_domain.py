@@ -23,7 +23,6 @@ left out of the settling test.
 from __future__ import annotations
 
 import math
-import os
 import sys
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass
@@ -33,6 +32,7 @@ import numpy as np
 from shimmy_cli.errors import ConfigError, ModelError
 from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
+from shimmy_cli.solvers.environment import setting
 from shimmy_cli.solvers.linear import margin_of, neutral_mode_count
 
 __all__ = [
@@ -544,7 +544,7 @@ def compiled_kernels(numpy_work: float = np.inf, spend: bool = False):
     1e-12.
     """
     global _numpy_spent
-    choice = os.environ.get("SHIMMY_KERNELS", "auto").strip().lower()
+    choice = setting("SHIMMY_KERNELS")
     if choice == "numpy":
         return None
     loaded = sys.modules.get("shimmy_cli.solvers.kernels")

@@ -511,12 +511,7 @@ def diagram_table(
 
     from shimmy_cli.errors import ConfigError
     from shimmy_cli.io.config import did_you_mean
-    from shimmy_cli.studies.parameters import (
-        ParameterSets,
-        column_clash,
-        models_for,
-        varying_parameters,
-    )
+    from shimmy_cli.studies.parameters import ParameterSets, models_for, varying_parameters
     from shimmy_cli.studies.sweep import shooting_settings
 
     options = config.continuation
@@ -555,27 +550,31 @@ def diagram_table(
             f"{source}: --second {second!r}: not a parameter of this {config.model.kind} model "
             f"({', '.join(allowed)}){did_you_mean(second, allowed)}"
         )
-    if column_clash(second) is not None:
+    if second in diagram_columns(model):
         raise ConfigError(
-            f"{source}: --second {second!r}: the diagram table has a column "
-            f"{column_clash(second)!r} already; rename the parameter"
+            f"{source}: --second {second!r}: the diagram table has a column {second!r} "
+            "already; rename the parameter"
         )
+    origin = "--second-range"
     if second_range is None and options.second_range is not None:
-        second_range = tuple(options.second_range)
+        second_range, origin = tuple(options.second_range), "continuation.second_range"
     if second_range is None:
         grid_axis = (config.sweep.parameters or {}).get(second) if config.sweep else None
         if grid_axis is not None:
             values = grid_axis.grid()
             second_range = (float(values.min()), float(values.max()))
+            origin = f"the study's grid sweep.parameters.{second}"
         else:
             value = _current_value(config, second)
             second_range = (0.5 * value, 1.5 * value) if value else (-1.0, 1.0)
             second_range = (min(second_range), max(second_range))
+            origin = f"+-50 % of {second}'s value"
     values = np.linspace(*second_range, settings.second_points)
     if not np.all(np.isfinite(values)) or not values[0] < values[-1]:
         raise ConfigError(
-            f"{source}: the range of {second!r} (continuation.second_range, --second-range): "
-            f"expected a finite [low, high] with low < high, got {list(second_range)}"
+            f"{source}: the range of {second!r} from {origin}: expected a finite [low, high] "
+            f"with low < high, got {list(second_range)}; give continuation.second_range or "
+            "--second-range"
         )
 
     def build(p: float) -> ShimmyModel:

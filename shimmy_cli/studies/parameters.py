@@ -21,6 +21,7 @@ from shimmy_cli.errors import ConfigError, ModelError
 from shimmy_cli.io.config import ShimmyConfig, did_you_mean
 from shimmy_cli.io.schema import ValidationError
 from shimmy_cli.models.build import build_model
+from shimmy_cli.models.nose_gear import NOSE_GEAR_STATES
 from shimmy_cli.models.system import ShimmyModel
 
 __all__ = ["ParameterSets", "column_clash", "models_for", "parameter_sets", "varying_parameters"]
@@ -43,8 +44,8 @@ class ParameterSets:
 
 
 def _names_used(value: object) -> set[str]:
-    """The names every string of a config's model uses (its expressions: entries, laws,
-    parameters of parameters; names of states and laws count too, which only widens it)."""
+    """The names every string of a config's model uses (its expressions: matrix entries and
+    laws; names of states and laws count too, which only widens it)."""
     from shimmy_cli.expressions import ExpressionError, names_in
 
     if isinstance(value, str):
@@ -59,23 +60,22 @@ def _names_used(value: object) -> set[str]:
     return set()
 
 
-def column_clash(name: str) -> str | None:
-    """The column of a table a study writes (a sweep's, a stability chart's, a diagram's)
-    that a parameter named ``name`` would overwrite or be lost beside, or None."""
+def column_clash(
+    name: str, states: tuple[str, ...] = (), velocity_unit: str | None = None
+) -> str | None:
+    """The column of a table a study writes (a sweep's or a stability chart's) that a
+    parameter named ``name`` would overwrite or be lost beside, or None; ``states`` name the
+    amp_<state> columns, ``velocity_unit`` a sweep's V_<unit> column."""
     from types import SimpleNamespace
 
+    from shimmy_cli.io.units import velocity_column
     from shimmy_cli.studies.critical_speed import CHART_COLUMNS
     from shimmy_cli.studies.sweep import table_columns
 
-    # a diagram's own columns besides those (studies.diagram.diagram_columns)
-    columns = {*table_columns(SimpleNamespace(states=())), *CHART_COLUMNS, "point", "period",
-               "label"}  # fmt: skip
-    if name in columns:
-        return name
-    for prefix in ("amp_", "V_"):  # amplitudes, and velocities in a unit (V_kn)
-        if name.startswith(prefix):
-            return f"{prefix}..."
-    return None
+    columns = {*table_columns(SimpleNamespace(states=states)), *CHART_COLUMNS}
+    if velocity_unit is not None:
+        columns.add(velocity_column(velocity_unit))
+    return name if name in columns else None
 
 
 _NUMERIC_LAW_PARAMETERS = ("coefficient", "exponent", "force", "regularization", "stiffness", "gap")
@@ -132,13 +132,15 @@ def parameter_sets(
                     "or law uses this parameter, so the study would change nothing; use it in "
                     "an entry, or leave it out"
                 )
+    model = config.model
+    states = tuple(model.states) if model.kind == "state-space" else NOSE_GEAR_STATES
     for name in chosen:
-        clash = column_clash(name)
+        clash = column_clash(name, states, sweep.velocity.unit)
         if clash is not None:  # its values would overwrite the column, or the column them
             raise ConfigError(
                 f"{source}: invalid configuration:\n  - {table}.{name}: the tables of a study "
-                f"have a column {clash!r} already; rename the parameter (in [model.parameters] "
-                "and the matrices' expressions)"
+                "have a column of this name already; rename the parameter (in "
+                "[model.parameters] and the matrices' expressions)"
             )
     if "damper_coefficient" in chosen and sweep.damper_coefficient is not None:
         # the swept C_d is every combination's: the study's axis would change nothing
