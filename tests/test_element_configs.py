@@ -266,6 +266,12 @@ BAD = [
         ("is not an odd law",),
         id="non-odd-expression-abs",
     ),
+    pytest.param(  # accepted, where a cubic of coefficient 0 is refused as no element
+        nose(table(name="f", law="expression", input="theta", expression="0 * s")),
+        "model.elements.0.expression",
+        ("'0 * s' is 0 for every s: no element; leave it out",),
+        id="expression-zero-everywhere",
+    ),
     pytest.param(  # six digits of each side look alike: the sum says what is wrong
         nose(table(name="f", law="expression", input="theta", expression="s*abs(s) + 1e-9*s**2")),
         "model.elements.0.expression",

@@ -438,6 +438,8 @@ class Element:
         shown = repr(text) if len(text) <= 60 else repr(text[:57] + "...")
         if not both[:31].any():
             raise ModelError(f"{shown} is not finite for |s| <= 1", key=key)
+        if not (np.any(f_pos) or np.any(f_neg)):  # as a cubic of coefficient 0 is refused
+            raise ModelError(f"{shown} is 0 for every s: no element; leave it out", key=key)
         with np.errstate(all="ignore"):
             scale = np.maximum(np.abs(f_pos), np.abs(f_neg))
             bad = both & (np.abs(f_pos + f_neg) > 1e-9 * scale + 1e-300)
