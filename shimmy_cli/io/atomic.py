@@ -20,7 +20,7 @@ from pathlib import Path
 from shimmy_cli.errors import ConfigError, ShimmyError
 from shimmy_cli.io.messages import shown_path
 
-__all__ = ["atomic_path", "signals_deferred"]
+__all__ = ["atomic_path", "is_special", "signals_deferred"]
 
 _DEFERRED = tuple(s for s in (signal.SIGINT, getattr(signal, "SIGTERM", None)) if s is not None)
 
@@ -85,11 +85,7 @@ def atomic_path(path: str | Path, what: str = "file", mode: int | None = None) -
     """
     path = Path(path)
     parent = path.parent if str(path.parent) else Path(".")
-    try:
-        special = not stat.S_ISREG(os.stat(path).st_mode)
-    except OSError:  # nothing there (or a dangling link): the rename makes the file
-        special = False
-    if special:  # a rename over /dev/null or a FIFO would put a file in its place
+    if is_special(path):  # a rename over /dev/null or a FIFO would put a file in its place
         raise ConfigError(
             f"{shown_path(path)}: not a regular file (a device, FIFO, socket or directory), "
             f"which the {what} would replace; give a file name"
@@ -121,6 +117,15 @@ def atomic_path(path: str | Path, what: str = "file", mode: int | None = None) -
         finally:
             if tmp.exists():
                 tmp.unlink()
+
+
+def is_special(path: str | Path) -> bool:
+    """Whether something other than a regular file is at ``path`` (links followed): a
+    device, FIFO, socket or directory, which a rename into place would replace."""
+    try:
+        return not stat.S_ISREG(os.stat(path).st_mode)
+    except OSError:  # nothing there (or a dangling link): the rename makes the file
+        return False
 
 
 def _fsync_directory(directory: Path) -> None:

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from shimmy_cli.errors import ConfigError, ShimmyError
-from shimmy_cli.io.atomic import atomic_path, signals_deferred
+from shimmy_cli.io.atomic import atomic_path, is_special, signals_deferred
 from shimmy_cli.io.messages import shown_path
 
 if TYPE_CHECKING:
@@ -104,7 +104,7 @@ def check_destination(path: Path, example: str) -> None:
             raise ConfigError(
                 f"{shown_path(path)}: is a directory; give a file name such as {example}"
             )
-        if path.exists() and not path.is_file():
+        if is_special(path):
             raise ConfigError(
                 f"{shown_path(path)}: not a regular file (a device, FIFO or socket), which an "
                 f"output would replace; give a file name such as {example}"

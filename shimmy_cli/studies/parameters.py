@@ -24,7 +24,7 @@ from shimmy_cli.models.build import build_model
 from shimmy_cli.models.nose_gear import NOSE_GEAR_STATES
 from shimmy_cli.models.system import ShimmyModel
 
-__all__ = ["ParameterSets", "column_clash", "models_for", "parameter_sets", "varying_parameters"]
+__all__ = ["ParameterSets", "models_for", "parameter_sets", "varying_parameters"]
 
 #: Parameter combinations a study may have.
 MAX_COMBINATIONS = 1_000_000
@@ -60,12 +60,9 @@ def _names_used(value: object) -> set[str]:
     return set()
 
 
-def column_clash(
-    name: str, states: tuple[str, ...] = (), velocity_unit: str | None = None
-) -> str | None:
-    """The column of a table a study writes (a sweep's or a stability chart's) that a
-    parameter named ``name`` would overwrite or be lost beside, or None; ``states`` name the
-    amp_<state> columns, ``velocity_unit`` a sweep's V_<unit> column."""
+def _study_columns(states: tuple[str, ...], velocity_unit: str | None) -> set[str]:
+    """The columns of the tables a study writes (a sweep's and a stability chart's) beside
+    its parameters' own: amp_<state> of ``states``, and V_<unit> where the sweep has one."""
     from types import SimpleNamespace
 
     from shimmy_cli.io.units import velocity_column
@@ -75,7 +72,7 @@ def column_clash(
     columns = {*table_columns(SimpleNamespace(states=states)), *CHART_COLUMNS}
     if velocity_unit is not None:
         columns.add(velocity_column(velocity_unit))
-    return name if name in columns else None
+    return columns
 
 
 _NUMERIC_LAW_PARAMETERS = ("coefficient", "exponent", "force", "regularization", "stiffness", "gap")
@@ -123,20 +120,20 @@ def parameter_sets(
                 f"of a {config.model.kind} model can vary ({', '.join(allowed)})"
                 f"{did_you_mean(name, allowed)}"
             )
-    if config.model.kind == "state-space":
-        used = _names_used(config.model.model_dump())
+    model = config.model
+    if model.kind == "state-space":
+        used = _names_used(model.model_dump())
         for name in chosen:
-            if name in config.model.parameters and name not in used:
+            if name in model.parameters and name not in used:
                 raise ConfigError(
                     f"{source}: invalid configuration:\n  - {table}.{name}: no matrix entry "
                     "or law uses this parameter, so the study would change nothing; use it in "
                     "an entry, or leave it out"
                 )
-    model = config.model
     states = tuple(model.states) if model.kind == "state-space" else NOSE_GEAR_STATES
+    columns = _study_columns(states, sweep.velocity.unit)
     for name in chosen:
-        clash = column_clash(name, states, sweep.velocity.unit)
-        if clash is not None:  # its values would overwrite the column, or the column them
+        if name in columns:  # its values would overwrite the column, or the column them
             raise ConfigError(
                 f"{source}: invalid configuration:\n  - {table}.{name}: the tables of a study "
                 "have a column of this name already; rename the parameter (in "
