@@ -273,10 +273,9 @@ def rest_stability(
     scale = np.max(np.abs(np.linalg.eigvals(model.state_matrix(middles))), axis=-1)
     out = []
     for (a, b), m, s in zip(itertools.pairwise(edges), margin, scale, strict=True):
-        if abs(m) <= 1e-12 * max(float(s), 1.0):
-            verdict = "neutral"
-        else:
-            verdict = "unstable" if m > 0 else "stable"
+        # relative to the spectrum: a gear in slow units has tiny eigenvalues, not 0 ones
+        neutral_here = abs(m) <= 1e-12 * float(s)
+        verdict = "neutral" if neutral_here else ("unstable" if m > 0 else "stable")
         out.append({"from": float(a), "to": float(b), "stability": verdict})
     return out
 

@@ -270,3 +270,24 @@ def test_brent_root_of_tiny_values_is_scipys(scale):
         return scale * (x - 0.3) * (1 + x) ** 3
 
     assert brent_root(f, 0.0, 1.0) == pytest.approx(brentq(f, 0.0, 1.0), abs=4e-12)
+
+
+@pytest.mark.parametrize("factor", [1e-8, 1e12, 1e16, 1e100])
+def test_a_model_in_slower_units_has_the_same_crossings(paper_model, factor):
+    """M -> c M is the same gear with time in units c times longer (Eq. 1): every
+    eigenvalue is divided by c, so V0, kind, direction and the rest state's stability stay,
+    and Omega0 is divided by c. Tolerances fixed in 1/s had read the slow gear's Hopf
+    points as divergence and its rest state as neutral."""
+    import shimmy_cli as shimmy
+
+    slow = dataclasses.replace(paper_model, mass=factor * paper_model.mass)
+    plain, scaled = (critical_speeds(m, (1.0, 1e4)) for m in (paper_model, slow))
+    assert [c.kind for c in scaled] == [c.kind for c in plain] == ["hopf", "hopf"]
+    assert [c.direction for c in scaled] == [c.direction for c in plain]
+    np.testing.assert_allclose([c.V0 for c in scaled], [c.V0 for c in plain], rtol=1e-9)
+    np.testing.assert_allclose(
+        [c.omega0 * factor for c in scaled], [c.omega0 for c in plain], rtol=1e-9
+    )
+    rest = [shimmy.rest_stability(m, (1.0, 1e4)) for m in (paper_model, slow)]
+    assert [r["stability"] for r in rest[1]] == [r["stability"] for r in rest[0]]
+    assert [r["stability"] for r in rest[0]] == ["stable", "unstable", "stable"]

@@ -375,9 +375,8 @@ def eigenvalue_crossings(
         s = eigenvalues(model, v0)
         if neutral:
             s = s[np.argsort(np.abs(s))[neutral:]]
-        scale = max(np.abs(s).max(), 1.0)
         omega = float(np.abs(s[np.argmin(np.abs(s.real))].imag))  # the crossing one
-        hopf = omega > 1e-9 * scale
+        hopf = omega > 1e-9 * _spectral_scale(s)
         crossings.append(Crossing(
             V0=float(v0), omega0=omega if hopf else 0.0, kind="hopf" if hopf else "divergence",
             direction="destabilizing" if counts[i + 1] > counts[i] else "restabilizing",
@@ -400,11 +399,17 @@ def _bracketing_grid(velocity_range: tuple[float, float], grid_points: int) -> n
     return both[keep]
 
 
+def _spectral_scale(s: np.ndarray) -> float:
+    """max |s| (1/s), the scale of "the crossing pair has a frequency": relative, so that a
+    model in slow units (eigenvalues of 1e-10, the mass x 1e10) is read as in fast ones."""
+    return float(np.abs(s).max()) if s.size else 0.0
+
+
 def _crossing(s: np.ndarray, neutral: int, v0: float, rising: bool) -> Crossing:
     """The crossing at V0 from the spectrum there: Hopf if the leading eigenvalue is complex."""
     if neutral:
         s = s[np.argsort(np.abs(s))[neutral:]]
-    scale = max(np.abs(s).max(), 1.0)
+    scale = _spectral_scale(s)
     # At V0 the crossing eigenvalue (or pair) has the largest real part.
     lead = s[s.real >= s.real.max() - 1e-9 * scale]
     omega = float(lead.imag.max())
