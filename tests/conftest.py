@@ -140,6 +140,15 @@ SLOW = (
     # shapes no other test compiles a window for (a few seconds each, into an empty cache)
     "tests/test_kernels.py::test_the_shaped_window_is_the_generic_window_bit_for_bit[five_state]",
     "tests/test_kernels.py::test_the_shaped_window_is_the_generic_window_bit_for_bit[two_laws]",
+    "tests/test_kernels.py::test_the_shaped_window_is_the_generic_window_bit_for_bit[cubic]",
+    "tests/test_time_domain.py::test_model_without_oscillation_decays_to_rest",
+    "tests/test_time_domain.py::test_near_v0_the_oscillator_cycle_against_its_closed_form",
+    "tests/test_input_catalogue.py::test_input[cd-5e-324-model-sweep-strict-no-ok-inf-rows]",
+    # it compiles its window twice by design (in memory where nothing is writable)
+    "tests/test_kernels.py::test_a_shaped_window_is_written_once_and_compiles_in_memory",
+    # model sizes no other fast test compiles the few-point flow for (2 and 5 states: 8 s each)
+    "tests/test_five_state.py",
+    "tests/test_shooting.py::test_a_nearly_neutral_orbit_is_accepted_only_with_its_right_amplitude",
 )
 
 
