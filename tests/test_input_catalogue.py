@@ -1572,6 +1572,15 @@ ELEMENT_CASES = [
     config_case("element-freeplay-gap-1e-200", _nose_with(_FREEPLAY_E1 + "\ngap = 1e-200"), code=0),
     # its scale underflowed to 0 in the first order's amplitude scan: ZeroDivisionError
     config_case("element-freeplay-gap-5e-324", _nose_with(_FREEPLAY_E1 + "\ngap = 5e-324"), code=0),
+    # the first order's scan spanned both gaps: log10(hi / lo) overflowed, an OverflowError
+    config_case(
+        "element-freeplay-gaps-1e-200-and-1e300",
+        _nose_with(
+            f'{_FREEPLAY_E1}\ngap = 1e-200\n\n[[model.elements]]\nname = "e2"\n{_FREEPLAY_E1}'
+            "\ngap = 1e300"
+        ),
+        code=0,
+    ),
     config_case(
         "element-power-regularization-1e308",
         _nose_with(_POWER_E1 + "\nexponent = 1.5\nregularization = 1e308"),

@@ -116,3 +116,36 @@ def test_error_shrinks_linearly_as_v_approaches_v0(paper_model, crossings, index
     np.testing.assert_allclose(amp_err[1:] / amp_err[:-1], 4.0, rtol=0.25)
     # the frequency error is second order: each 4x step cuts it by about 16
     assert np.all(freq_err[1:] / freq_err[:-1] > 10)
+
+
+@pytest.mark.parametrize(
+    ("law", "parameters"),
+    [
+        ("freeplay", {"stiffness": 1e5, "gap": 1e3}),
+        ("freeplay", {"stiffness": 1e5, "gap": 1e6}),
+        ("freeplay", {"stiffness": 1e5, "gap": 1e100}),
+        ("coulomb", {"force": 1.0, "regularization": 1e10}),
+    ],
+)
+def test_an_element_that_never_engages_leaves_the_dampers_cycle(
+    paper_model, crossings, law, parameters
+):
+    """A freeplay gap (or a friction law's linear zone) far past the cycle adds nothing to
+    Gamma(a) there, so the first-order cycles are the paper's Eq. (27). The scan had been
+    built around the gap alone: from a gap of 1e6 it began above the cycle and found none."""
+    import dataclasses
+
+    from shimmy_cli.models.elements import Element
+    from shimmy_cli.solvers.perturbation import perturbation_cycles
+
+    theta = np.eye(paper_model.n_states)[paper_model.states.index("theta")]
+    moment = np.eye(paper_model.n_states)[0]
+    extra = Element("extra", law, parameters, theta, moment)
+    model = dataclasses.replace(paper_model, elements=(*paper_model.elements, extra))
+    ms = multiple_scales(model, crossings[0])
+    v = np.array([300.0, 600.0, 1500.0])
+    cycles = perturbation_cycles(ms, v)
+    np.testing.assert_array_equal(cycles.velocity_index, [0, 1, 2])
+    expected = limit_cycle_amplitude(multiple_scales(paper_model, crossings[0]), v)
+    np.testing.assert_allclose(cycles.amplitude, expected, rtol=1e-9)
+    assert cycles.stable.all()

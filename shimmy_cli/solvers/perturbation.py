@@ -329,22 +329,56 @@ class PerturbationCycles:
 _SCAN_PER_DECADE = 24
 
 
-def _amplitude_grid(result: MultipleScalesResult) -> np.ndarray:
-    """The scanned values of a: 18 decades around the elements' own scales (in a units)."""
+def _amplitude_grid(result: MultipleScalesResult, velocity: np.ndarray | None = None) -> np.ndarray:
+    """The scanned values of a: 18 decades around the elements' own scales (in a units), and
+    around the cycles each homogeneous element would bound alone at ``velocity`` if given: a
+    damper's cycle of 0.002 had lain below the scan of a freeplay gap of 1e6 beside it,
+    which never engages there. Where the scan covers those cycles already it stays as it
+    was, and so do its roots to the last bit."""
     scales = []
     for e in result.elements:
         cu = abs(complex(e.input @ result.u))
         scale = e.scale / (2.0 * cu) if e.scale and cu > 0 else 0.0
         if 0.0 < scale < math.inf:  # a gap of 5e-324 underflows here: a law without a scale
             scales.append(scale)
+    grid = _scan(scales)
+    outside = [a for a in _homogeneous_cycles(result, velocity) if not grid[0] <= a <= grid[-1]]
+    if outside:  # a second window: one spanning both can pass the doubles' range (gap 1e308)
+        grid = np.sort(np.concatenate([grid, _scan(outside)]))
+    return grid
+
+
+def _scan(scales: list) -> np.ndarray:
+    """The geometric scan around amplitudes ``scales`` (a units), of at least 12 decades."""
     centre = float(np.exp(np.mean(np.log(scales)))) if scales else 1.0
     # laws without a scale of their own compete at any amplitude: scan wider around them
     reach = 1e6 if scales else 1e12
     # within the doubles' range: a freeplay gap of 1e308 (or 1e-200) took the scan past it
     hi = min(max([*scales, centre]) * reach, 1e300)
     lo = min(max(min([*scales, centre]) / reach, 1e-300), hi / reach**2)
-    count = int(np.ceil(np.log10(hi / lo) * _SCAN_PER_DECADE)) + 1
+    count = int(np.ceil((math.log10(hi) - math.log10(lo)) * _SCAN_PER_DECADE)) + 1
     return np.geomspace(lo, hi, count)
+
+
+def _homogeneous_cycles(result: MultipleScalesResult, velocity: np.ndarray | None) -> list:
+    """The smallest and largest a* of each homogeneous element of degree p != 1 taken alone,
+    a* = (|b_R (V - V0)| / |Re Gamma_j(1)|)^(1/(p - 1)), over ``velocity`` (none if None)."""
+    if velocity is None:
+        return []
+    offsets = np.abs(np.asarray(velocity, dtype=float) - result.V0)
+    offsets = offsets[np.isfinite(offsets) & (offsets > 0)]
+    parts = result.element_coefficients(np.array(1.0)).real
+    out = []
+    for e, g1 in zip(result.elements, parts, strict=True):
+        p = e.degree
+        if e.scale or p is None or p == 1.0 or g1 == 0.0 or not offsets.size:
+            continue
+        with np.errstate(all="ignore"):
+            a = (abs(result.beta_per_velocity.real) * offsets / abs(g1)) ** (1.0 / (p - 1.0))
+        a = a[np.isfinite(a) & (a > 0)]
+        if a.size:
+            out += [float(a.min()), float(a.max())]
+    return out
 
 
 def perturbation_cycles(
@@ -386,7 +420,7 @@ def perturbation_cycles(
             np.full(idx.size, g1.real * (p - 1.0) > 0), np.ones(idx.size, dtype=bool),
             result.damper_coefficient,
         )  # fmt: skip
-    grid = _amplitude_grid(result)
+    grid = _amplitude_grid(result, vel)
     g = result.nonlinear_coefficient(grid).real
     h = g[None, :] + b.real * (vel[:, None] - result.V0)  # (nV, na): H(a) = 0 at a cycle
     sign = np.signbit(h)
