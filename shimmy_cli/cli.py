@@ -332,8 +332,13 @@ def sweep(
         _guarded(debug, open_checkpoints) if "time_domain" in plan.methods else (None, None)
     )
     reused = len(list(partial.rglob("batch_*.npz"))) if partial is not None and resume else 0
-    if reused and not quiet:
-        echo(f"resuming: {reused} finished batches in {partial}", err=True)
+    if resume and not quiet:
+        if reused:
+            echo(f"resuming: {reused} finished batches in {partial}", err=True)
+        elif partial is None:  # only the time domain keeps batches
+            echo("--resume: nothing to resume (only the time domain keeps batches)", err=True)
+        else:
+            echo(f"--resume: no finished batches in {partial}; starting from the first", err=True)
     start = time.perf_counter()
     with _signals_stop_the_run():  # until the table is written, SIGTERM is Ctrl-C
         try:

@@ -129,3 +129,22 @@ def test_critical_speed_branches_of_a_huge_damper_scale_as_one_over_c_d(tmp_path
         # amplitude, not a piece of it (the truncated one spanned 9 % of V0)
         lo, hi = sorted(bb["velocity"])
         assert 0.85 * big["V0"] < hi - lo <= big["V0"] * (1 + 1e-9)
+
+
+@pytest.mark.parametrize(
+    ("methods", "said"),
+    [
+        ("time_domain", "no finished batches in"),
+        ("perturbation", "nothing to resume (only the time domain keeps batches)"),
+    ],
+)
+def test_resume_with_nothing_to_resume_says_so(tmp_path, methods, said):
+    """--resume where no run was interrupted starts from the first batch, and says so."""
+    config = tmp_path / "g.toml"
+    base = (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]
+    config.write_text(base + f"[sweep]\nvelocity = [300.0, 600.0]\nmethods = ['{methods}']\n")
+    out = tmp_path / "t.csv"
+    result = runner.invoke(app, ["sweep", str(config), "-o", str(out), "--resume"])
+    assert result.exit_code == 0, result.stderr
+    assert said in result.stderr
+    assert out.exists()
