@@ -62,6 +62,19 @@ def test_files_get_the_usual_mode(tmp_path):
     assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o644
 
 
+@pytest.mark.parametrize("mode", [0o444, 0o600, 0o755])
+def test_an_overwrite_keeps_the_files_permissions(tmp_path, mode):
+    """As an editor's save: the content is replaced, the permissions stay (init --force on a
+    read-only config had left it 0644)."""
+    target = tmp_path / "a.txt"
+    target.write_text("old")
+    target.chmod(mode)
+    with atomic_path(target) as tmp:
+        tmp.write_text("new")
+    assert target.read_text() == "new"
+    assert stat.S_IMODE(target.stat().st_mode) == mode
+
+
 def _special_outputs(tmp_path):
     """A FIFO and a link to /dev/null: files no output may replace."""
     fifo = tmp_path / "pipe.csv"

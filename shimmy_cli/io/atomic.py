@@ -65,7 +65,8 @@ def atomic_path(path: str | Path, what: str = "file", mode: int | None = None) -
     what : str
         What the file is, for the error message (``"table"``, ``"figure"``).
     mode : int, optional
-        File mode; default: 0o666 less the umask, as ``open`` would give.
+        File mode; default: the replaced file's, or for a new file 0o666 less the umask, as
+        ``open`` would give.
 
     Raises
     ------
@@ -100,6 +101,8 @@ def atomic_path(path: str | Path, what: str = "file", mode: int | None = None) -
         os.close(fd)
         tmp = Path(name)
         try:
+            if mode is None and path.is_file():  # an overwrite keeps the file's permissions
+                mode = stat.S_IMODE(path.stat().st_mode)
             if mode is None:
                 umask = os.umask(0)
                 os.umask(umask)
