@@ -974,7 +974,12 @@ def validate(
     def work() -> tuple[Any, ...]:
         from shimmy_cli.models.build import load_model
         from shimmy_cli.studies.parameters import models_for, parameter_sets
-        from shimmy_cli.studies.sweep import default_workers, estimate_study_time, plan_sweep
+        from shimmy_cli.studies.sweep import (
+            default_workers,
+            estimate_study_time,
+            plan_study,
+            plan_sweep,
+        )
 
         cfg, model = load_model(config)
         source = shown_path(config)  # the messages' name for it
@@ -986,7 +991,7 @@ def validate(
         n_workers = workers or default_workers()
         estimate = None
         if plan is not None:  # a study's combinations share the time domain's batches
-            plans = [plan_sweep(cfg, m, source=source) for m in models]
+            plans = plan_study(cfg, models, source=source)
             estimate = estimate_study_time(models, plans, n_workers)
         return cfg, model, plan, n_workers, estimate, sets
 

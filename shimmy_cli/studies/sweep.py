@@ -86,6 +86,7 @@ __all__ = [
     "estimate_run_time",
     "estimate_study_time",
     "initial_states",
+    "plan_study",
     "plan_sweep",
     "pool_size",
     "resolve_initial_state",
@@ -324,6 +325,30 @@ def plan_sweep(
             else int(neutral_modes)
         ),
     )
+
+
+def plan_study(
+    config: ShimmyConfig,
+    models: list[ShimmyModel],
+    methods: list[str] | None = None,
+    source: str = "<config>",
+    scheduler: str | None = None,
+) -> list[SweepPlan]:
+    """:func:`plan_sweep` of each combination of a study: the neutral modes of all the models
+    in one batched solve and the memory at hand read once, not once a combination each.
+
+    Raises
+    ------
+    ConfigError
+        As :func:`plan_sweep`, for the first combination it refuses.
+    """
+    limit = _available_memory() // 2
+    first = plan_sweep(config, models[0], methods, source, limit, scheduler)
+    counts = neutral_mode_counts(models, np.linspace(*first.search_range, 64))
+    return [first] + [
+        plan_sweep(config, m, methods, source, limit, scheduler, neutral_modes=c)
+        for m, c in zip(models[1:], counts[1:], strict=True)
+    ]
 
 
 def pool_size(
@@ -1418,13 +1443,7 @@ def run_study(
     the models); the other methods run combination by combination, each vectorized over
     its grid.
     """
-    first = plan_sweep(config, models[0], methods, source, scheduler=scheduler)
-    # one batched solve for every combination, not one each
-    counts = neutral_mode_counts(models, np.linspace(*first.search_range, 64))
-    plans = [first] + [
-        plan_sweep(config, m, methods, source, scheduler=scheduler, neutral_modes=c)
-        for m, c in zip(models[1:], counts[1:], strict=True)
-    ]
+    plans = plan_study(config, models, methods, source, scheduler)
     results, processes = _run_models(models, plans, workers, progress, checkpoint)
     parts, folds = [], []
     for i, (row, (columns, found)) in enumerate(zip(values, results, strict=True)):
