@@ -299,3 +299,56 @@ def test_one_point_plan_equals_the_batched_plan(config):
                 None if amplitude is None else amplitude[None, :],
             )  # fmt: skip
         assert plan.half_period_steps(v, t, amplitude) == int(batched[0]), (v, t, amplitude)
+
+
+_SWIVEL_FRICTION = """
+[model]
+kind = "state-space"
+states = ["theta_dot", "theta", "y"]
+mass = [[189.0, 2268.0, 0.0], [0.0, 0.0, 10.24], [0.0, 1.0, 0.0]]
+stiffness = [[0.0, 2104195.4934375, -99436.6953125], [0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]
+stiffness_velocity = [[0.0, 0.0, 0.0], [0.0, 13.96, 1.0], [0.0, 0.0, 0.0]]
+damper_state = "theta_dot"
+damper_vector = [1.0, 0.0, 0.0]
+damper_coefficient = 2268.0
+output_state = "theta"
+[[model.elements]]
+name = "fr"
+input = "theta_dot"
+output = [1.0, 0.0, 0.0]
+{law}
+[critical_speed]
+velocity_range = [1.0, 10000.0]
+[sweep]
+velocity = [400.0]
+methods = ["shooting"]
+"""
+
+
+def test_a_steep_laws_multipliers_are_resolved_whatever_its_form(tmp_path):
+    """Friction on the paper's gear at 400 in/s: rest is stable and so is the large cycle,
+    so the small cycle between them is unstable. Written as an expression, or with a
+    regularization of 1e-5 (cycles within ~1e-9), the default steps had missed the slope's
+    spike: multipliers 0.65-0.75 (the trivial one 0.16 off 1), the unstable cycle called
+    stable. Now the steps double until the trivial multiplier is within 1e-2 of 1, and the
+    forms agree with the built-in law's multipliers (held to DOP853's in
+    test_element_methods)."""
+    import shimmy_cli as shimmy
+
+    laws = [
+        'law = "coulomb"\nforce = 200.0\nregularization = 0.001',
+        'law = "expression"\nexpression = "200.0*tanh(s/0.001)"',  # the same law
+        'law = "coulomb"\nforce = 200.0\nregularization = 1e-5',
+    ]
+    tables = []
+    for i, law in enumerate(laws):
+        config = tmp_path / f"friction{i}.toml"
+        config.write_text(_SWIVEL_FRICTION.format(law=law))
+        table = shimmy.sweep(config).sort_values("amp_theta")
+        assert list(table.status) == ["ok", "ok"], law
+        assert list(table.stability) == ["unstable", "stable"], law
+        assert (table.floquet_trivial_error <= 1e-2).all(), law
+        tables.append(table)
+    for table in tables[1:]:
+        np.testing.assert_allclose(table.amp_theta, tables[0].amp_theta, rtol=1e-4)
+        np.testing.assert_allclose(table.floquet_max, tables[0].floquet_max, atol=2e-3)

@@ -368,11 +368,55 @@ def shoot(
             settings, orbits.velocity_index[redo], need[redo],
         )  # fmt: skip
         orbits = _replaced(orbits, redo, again)
-    return orbits
+    # a true orbit's trivial multiplier is 1: one far off it says the steps missed part of
+    # the flow (a steep law's spike), and the other multipliers may be as far off
+    for _ in range(_TRIVIAL_PASSES):
+        redo = np.flatnonzero(_unresolved(orbits) & (group < 2**MAX_GROUP))
+        if redo.size == 0:
+            break
+        again, group[redo] = _shoot(
+            model, orbits.velocity[redo], orbits.initial_state[redo], orbits.period[redo],
+            settings, orbits.velocity_index[redo], np.minimum(2 * group[redo], 2**MAX_GROUP),
+        )  # fmt: skip
+        orbits = _replaced(orbits, redo, again)
+    return _doubtful_not_converged(orbits, group, settings)
 
 
 #: Times an orbit is solved again with finer steps (each pass at least doubles them).
 _RESOLUTION_PASSES = 3
+#: The trivial multiplier's largest error |mu - 1| taken as resolved: past it (or past half
+#: the nontrivial multipliers' distance from the unit circle) the steps double, up to
+#: _TRIVIAL_PASSES times; a friction gear at 512 steps had been 0.16 off, its stability inverted.
+TRIVIAL_TOLERANCE, _TRIVIAL_PASSES = 1e-2, 4
+
+
+def _unresolved(orbits: PeriodicOrbits) -> np.ndarray:
+    """Converged orbits whose trivial multiplier is off 1 by more than TRIVIAL_TOLERANCE, or
+    by half the distance of the largest multiplier from the unit circle."""
+    with np.errstate(invalid="ignore"):
+        bound = np.minimum(TRIVIAL_TOLERANCE, 0.5 * np.abs(orbits.floquet_max - 1.0))
+        return orbits.converged & (orbits.trivial_error > bound)
+
+
+def _doubtful_not_converged(
+    orbits: PeriodicOrbits, group: np.ndarray, settings: ShootingSettings
+) -> PeriodicOrbits:
+    """``orbits`` with those still :func:`_unresolved` not converged, saying why."""
+    doubt = np.flatnonzero(_unresolved(orbits))
+    if doubt.size == 0:
+        return orbits
+    fields = {k: v.copy() for k, v in orbits.__dict__.items() if isinstance(v, np.ndarray)}
+    fields["converged"][doubt] = False
+    fields["stable"][doubt] = False
+    for key in ("initial_state", "period", "omega", "amplitude", "floquet_max", "trivial_error"):
+        fields[key][doubt] = np.nan
+    for i in doubt:
+        fields["reason"][i] = (
+            f"its Floquet multipliers are not resolved: the trivial one is off 1 by "
+            f"{orbits.trivial_error[i]:.2g} at {settings.steps_per_period * int(group[i])} RK4 "
+            "steps a period (a steep law); raise [shooting] steps_per_period"
+        )
+    return PeriodicOrbits(**fields, damper_coefficient=orbits.damper_coefficient)
 
 
 def _orbit_groups(
