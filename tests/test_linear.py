@@ -291,3 +291,27 @@ def test_a_model_in_slower_units_has_the_same_crossings(paper_model, factor):
     rest = [shimmy.rest_stability(m, (1.0, 1e4)) for m in (paper_model, slow)]
     assert [r["stability"] for r in rest[1]] == [r["stability"] for r in rest[0]]
     assert [r["stability"] for r in rest[0]] == ["stable", "unstable", "stable"]
+
+
+@pytest.mark.parametrize("factor", [1e-8, 1e8])
+def test_an_equation_multiplied_through_is_the_same_gear(paper_model, factor):
+    """Row j of M, K0, K1 and of every element's output times c is the same equation: the
+    model builds (its M had been refused as singular by a condition number that the row's
+    scale set: 2.7e12 at c = 1e8) and its crossings are the gear's."""
+    from shimmy_cli.models.elements import Element
+
+    row = np.ones(paper_model.n_states)
+    row[0] = factor
+    scaled = dataclasses.replace(
+        paper_model,
+        mass=row[:, None] * paper_model.mass,
+        stiffness=row[:, None] * paper_model.stiffness,
+        stiffness_velocity=row[:, None] * paper_model.stiffness_velocity,
+        elements=tuple(
+            Element(e.name, e.law, e.parameters, e.input, row * e.output, e.constants)
+            for e in paper_model.elements
+        ),
+    )
+    plain, other = (critical_speeds(m, (1.0, 1e4)) for m in (paper_model, scaled))
+    np.testing.assert_allclose([c.V0 for c in other], [c.V0 for c in plain], rtol=1e-9)
+    np.testing.assert_allclose([c.omega0 for c in other], [c.omega0 for c in plain], rtol=1e-9)

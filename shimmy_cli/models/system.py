@@ -92,7 +92,10 @@ class ShimmyModel:
             raise ModelError(f"index {self.output_state} is not a state", key="output_state")
         if self.swept_damper is not None and not 0 <= self.swept_damper < len(self.elements):
             raise ModelError(f"no element {self.swept_damper}", key="swept_damper")
-        cond = np.linalg.cond(self.mass)
+        # each equation scaled to its largest mass entry: multiplying an equation through
+        # by a constant changes nothing, and had made an invertible M 'singular'
+        rows = np.abs(self.mass).max(axis=1, keepdims=True)
+        cond = np.linalg.cond(self.mass / np.where(rows > 0, rows, 1.0)) if rows.all() else np.inf
         if not np.isfinite(cond) or cond > _MAX_CONDITION:
             raise ModelError(
                 f"the mass matrix M is singular (condition number {cond:.3g}); "
