@@ -352,3 +352,19 @@ def test_a_steep_laws_multipliers_are_resolved_whatever_its_form(tmp_path):
     for table in tables[1:]:
         np.testing.assert_allclose(table.amp_theta, tables[0].amp_theta, rtol=1e-4)
         np.testing.assert_allclose(table.floquet_max, tables[0].floquet_max, atol=2e-3)
+
+
+def test_a_time_domain_point_short_of_max_periods_says_how_many_it_had(tmp_path):
+    """A friction regularized at 1e-5 refines the time domain's step past 8x, so the point
+    gets proportionally fewer periods than max_periods; its reason had blamed V0's nearness
+    (this V is twice V0) and quoted the 4000 periods it never had."""
+    import shimmy_cli as shimmy
+
+    config = tmp_path / "friction.toml"
+    law = 'law = "coulomb"\nforce = 200.0\nregularization = 1e-5'
+    config.write_text(_SWIVEL_FRICTION.format(law=law).replace('"shooting"', '"time_domain"'))
+    (row,) = shimmy.sweep(config).itertuples()
+    if row.status == "not_converged":  # a finer default step would let it settle: fine too
+        assert row.periods < 4000
+        assert f"within the {row.periods:.0f} periods its step allows" in row.reason
+        assert "V0" not in row.reason

@@ -1365,12 +1365,18 @@ def _time_domain_table(
             np.tile(x, n_c) for x in (omega, sim_time, periods, status)
         )
     stability = np.where(status == "ok", "stable", None).astype(object)
+    most = plan.time_domain.max_periods
     reasons = {
         "diverged": "the state grew past the divergence limit or overflowed",
-        "not_converged": f"did not settle within max_periods = {plan.time_domain.max_periods:g} "
-        "(proportionally fewer where the step refines past 8x, within ~0.1 % of V0)",
+        "not_converged": f"did not settle within max_periods = {most:g}",
     }
     reason = np.array([reasons.get(x) for x in status], dtype=object)
+    # a step refined past 8x (near V0, or a steep law) gets proportionally fewer periods
+    for i in np.flatnonzero((status == "not_converged") & (periods < 0.99 * most)):
+        reason[i] = (
+            f"did not settle within the {periods[i]:.0f} periods its step allows (max_periods "
+            f"= {most:g}, proportionally fewer where the step refines past 8x)"
+        )
     unintegrated = (status == "not_converged") & (sim_time == 0)
     reason[unintegrated] = (
         "not integrated: its fastest mode needs a step over 4096 times finer than its shimmy "
