@@ -364,7 +364,7 @@ def test_a_time_domain_point_short_of_max_periods_says_how_many_it_had(tmp_path)
     law = 'law = "coulomb"\nforce = 200.0\nregularization = 1e-5'
     config.write_text(_SWIVEL_FRICTION.format(law=law).replace('"shooting"', '"time_domain"'))
     (row,) = shimmy.sweep(config).itertuples()
-    if row.status == "not_converged":  # a finer default step would let it settle: fine too
-        assert row.periods < 4000
-        assert f"within the {row.periods:.0f} periods its step allows" in row.reason
-        assert "V0" not in row.reason
+    assert row.status == "not_converged"
+    assert row.periods < 4000
+    assert f"within the {row.periods:.0f} periods its step allows" in row.reason
+    assert "V0" not in row.reason
