@@ -555,3 +555,39 @@ def test_a_batch_of_models_finds_each_models_own_cycles(config, batch_rows, monk
         for key in ("omega", "equivalent_damping", "amplitude", "mode_shape"):
             np.testing.assert_allclose(getattr(hb, key), getattr(alone, key), rtol=1e-12, atol=0)
     assert sum(hb.velocity.size for hb in batched) > 0  # cycles were found and compared
+
+
+@pytest.mark.parametrize(
+    ("config", "units", "velocities"),
+    [
+        ("nose_gear_state_space.toml", [1e-4, 1.0, 1e4], [200.0, 600.0]),
+        ("subcritical.toml", [1e-4, 1.0, 1.0, 1e4], [1.5, 1.9, 2.2]),
+    ],
+)
+def test_cycles_are_the_same_in_other_state_units(config, units, velocities):
+    """x = S z with S diagonal is a change of units: M S, K0 S, K1 S and inputs S c give the
+    same cycles, each state's amplitude divided by its s_i. With units 1e8 apart the
+    one-element polynomials had lost every cycle (diverged, no_cycle)."""
+    import dataclasses
+
+    from shimmy_cli.models.build import load_model
+
+    model = load_model(CONFIGS / config)[1]
+    s = np.array(units)
+    scaled = dataclasses.replace(
+        model,
+        mass=model.mass * s,
+        stiffness=model.stiffness * s,
+        stiffness_velocity=model.stiffness_velocity * s,
+        elements=tuple(
+            Element(e.name, e.law, e.parameters, s * e.input, e.output, e.constants)
+            for e in model.elements
+        ),
+    )
+    v = np.array(velocities)
+    plain, other = harmonic_balance(model, v), harmonic_balance(scaled, v)
+    assert plain.velocity_index.size >= len(velocities)
+    np.testing.assert_array_equal(other.velocity_index, plain.velocity_index)
+    np.testing.assert_array_equal(other.stable, plain.stable)
+    np.testing.assert_allclose(other.omega, plain.omega, rtol=1e-8)
+    np.testing.assert_allclose(other.amplitude * s, plain.amplitude, rtol=1e-6)

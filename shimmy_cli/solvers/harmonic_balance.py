@@ -410,17 +410,13 @@ def _element_cycles(
     n = a.shape[-1]
     c = element.input
     bc = np.outer(b, c) if b.ndim == 1 else b[:, :, None] * c
-    # Q = (charpoly(A - c_s b c^T) - P) / c_s is exact for any c_s; c_s ~ |A| against cancellation
-    c_s = np.linalg.norm(a, axis=(-2, -1)) / (b_norm * np.linalg.norm(c))
-    # The polynomials are built in s / rho (rho the spectral radius of A; N unchanged): in s
-    # itself the coefficient of Omega^(2k) scales as rho^(-2k) against the constant, and at
-    # rho ~ 100 rad/s and five states the leading one fell below the degree test's 1e-13 and
-    # was dropped (a wrong polynomial: no cycle found at all)
-    rho = np.abs(np.linalg.eigvals(a)).max(axis=-1)
-    rho = np.where(np.isfinite(rho) & (rho > 0), rho, 1.0)
-    a_hat, bc_hat = a / rho[:, None, None], bc / rho[:, None, None]
-    p = _charpoly(a_hat)
-    q = (_charpoly(a_hat - c_s[:, None, None] * bc_hat) - p) / c_s[:, None]
+    # every spectral quantity below is invariant under a diagonal change of units D: each is
+    # computed from D^-1 A D where A's rows and columns are far apart in size (states in
+    # units 1e8 apart had lost every cycle); D = I otherwise, the numbers as before
+    d = _balancing(a)
+    p, q, rho = _transfer_polynomials(
+        _similar(a, d), _similar(bc, d), b_norm * np.linalg.norm(c), d
+    )
     # h(Omega) = Im(P conj Q) at s = i Omega, ascending in Omega: odd, so h = Omega r(Omega^2)
     powers = 1j ** np.arange(n + 1)
     pc = p[:, ::-1] * powers
@@ -440,7 +436,7 @@ def _element_cycles(
         terms = _polyval_abs(p[rows], omega_hat) / np.abs(q_at)
     grid = None if element.degree is not None else _inversion_grid(element)
     # Omega ~ 0 is a root of every odd h(Omega): a static deflection, not a cycle
-    scale = np.linalg.norm(a, axis=(-2, -1))[rows]
+    scale = np.linalg.norm(_similar(a, d), axis=(-2, -1))[rows]
     keep = (
         np.isfinite(ratio)
         & _admissible(element, ratio.real, grid)
@@ -451,15 +447,15 @@ def _element_cycles(
     if rows.size == 0:
         return _Cycles.empty(n)
 
-    a = a[rows]
+    a, d = a[rows], d[rows]
     if b.ndim == 2:
         b, bc = b[rows], bc[rows]
     target = 1j * omega
     for _ in range(_NEWTON_STEPS):
-        _, _, lam, _, dsdn = _cycle_eigenpair(a, gain, target, b, c, bc)
+        _, _, lam, _, dsdn = _cycle_eigenpair(a, gain, target, b, c, bc, d)
         gain = gain - lam.real / np.where(dsdn.real != 0, dsdn.real, np.inf)
         target = 1j * lam.imag
-    s, j, lam, u, dsdn = _cycle_eigenpair(a, gain, target, b, c, bc)
+    s, j, lam, u, dsdn = _cycle_eigenpair(a, gain, target, b, c, bc, d)
     scale = np.abs(s).max(axis=-1)
     balanced = np.abs(lam.real) <= 1e-9 * scale
     # every other mode must decay; a neutral mode (eigenvalue ~0, a free coordinate) is ignored
@@ -513,6 +509,59 @@ def _admissible(
     lo, hi = on_grid.min(), on_grid.max()
     pad = 1e-9 * max(abs(lo), abs(hi))
     return (gain >= lo - pad) & (gain <= hi + pad)
+
+
+def _transfer_polynomials(
+    a: np.ndarray, bc: np.ndarray, bc_norm: float | np.ndarray, d: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """P = det(s I - A) and Q = c^T adj(s I - A) b of every row (R, n, n), in s / rho (rho
+    A's spectral radius, also returned), from ``bc`` = b c^T and |b| |c|, all in the units
+    of the balancing ``d`` (:func:`_similar`): |D^-1 b c^T D| where d is not 1."""
+    bc_norm = np.where((d != 1.0).any(axis=-1), np.linalg.norm(bc, axis=(-2, -1)), bc_norm)
+    # Q = (charpoly(A - c_s b c^T) - P) / c_s is exact for any c_s; c_s ~ |A| against cancellation
+    c_s = np.linalg.norm(a, axis=(-2, -1)) / bc_norm
+    # The polynomials are built in s / rho (rho the spectral radius of A; N unchanged): in s
+    # itself the coefficient of Omega^(2k) scales as rho^(-2k) against the constant, and at
+    # rho ~ 100 rad/s and five states the leading one fell below the degree test's 1e-13 and
+    # was dropped (a wrong polynomial: no cycle found at all)
+    rho = np.abs(np.linalg.eigvals(a)).max(axis=-1)
+    rho = np.where(np.isfinite(rho) & (rho > 0), rho, 1.0)
+    a_hat, bc_hat = a / rho[:, None, None], bc / rho[:, None, None]
+    p = _charpoly(a_hat)
+    q = (_charpoly(a_hat - c_s[:, None, None] * bc_hat) - p) / c_s[:, None]
+    return p, q, rho
+
+
+#: Balancing factors whose spread is within this are left at 1 (the polynomials as built
+#: before: bit for bit the same numbers for every model whose units are not far apart).
+_BALANCE_SPREAD = 2.0**14
+
+
+def _similar(a: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """D^-1 A D of every row (R, n, n), D = diag(d) (exact: d are powers of 2)."""
+    return a / d[:, :, None] * d[:, None, :]
+
+
+def _balancing(a: np.ndarray, sweeps: int = 8) -> np.ndarray:
+    """Per matrix (R, n, n), powers of 2 d with D^-1 A D's rows and columns of like size
+    (Parlett and Reinsch's balancing, as LAPACK's gebal without permutations); all 1 where
+    their spread is below _BALANCE_SPREAD."""
+    r, n = a.shape[0], a.shape[-1]
+    d = np.ones((r, n))
+    work = np.abs(np.where(np.isfinite(a), a, 0.0))
+    off = ~np.eye(n, dtype=bool)
+    for _ in range(sweeps):
+        for i in range(n):
+            col = (work[:, :, i] * off[:, i]).sum(axis=-1)
+            row = (work[:, i, :] * off[i]).sum(axis=-1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                f = np.exp2(np.round(0.5 * np.log2(row / col)))
+            f = np.where(np.isfinite(f) & (f > 0), f, 1.0)
+            d[:, i] *= f
+            work[:, :, i] *= f[:, None]
+            work[:, i, :] /= f[:, None]
+    spread = d.max(axis=-1) / d.min(axis=-1)
+    return np.where((spread > _BALANCE_SPREAD)[:, None], d, 1.0)
 
 
 def _charpoly(matrices: np.ndarray) -> np.ndarray:
@@ -577,14 +626,19 @@ def _cycle_eigenpair(
     b: np.ndarray,
     c: np.ndarray,
     bc: np.ndarray,
+    d: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Eigen-solve of A - N b c^T: all eigenvalues, the index and value of the one nearest
-    ``target``, its right eigenvector u and ds/dN = -(w_l . b)(c . u) / (w_l . u)."""
-    s, right = np.linalg.eig(a - gain[:, None, None] * bc)
+    ``target``, its right eigenvector u and ds/dN = -(w_l . b)(c . u) / (w_l . u); solved as
+    D^-1 (A - N b c^T) D with ``d`` (:func:`_balancing`), the vectors then in A's units."""
+    matrices = a - gain[:, None, None] * bc
+    s, right = np.linalg.eig(matrices if d is None else _similar(matrices, d))
     j = np.argmin(np.abs(s - target[:, None]), axis=-1)
     k = np.arange(a.shape[0])
     u = right[k, :, j]
     left = np.linalg.inv(right)[k, j, :]
+    if d is not None:  # right vectors D u, left ones w D^-1
+        u, left = u * d, left / d
     left_b = left @ b if b.ndim == 1 else np.einsum("ij,ij->i", left, b)  # b: shared or per row
     dsdn = -left_b * (u @ c) / np.einsum("ij,ij->i", left, u)
     return s, j, s[k, j], u, dsdn
