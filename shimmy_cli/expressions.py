@@ -23,7 +23,7 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
-__all__ = ["FUNCTIONS", "ExpressionError", "Formula", "evaluate", "names_in"]
+__all__ = ["FUNCTIONS", "ExpressionError", "Formula", "evaluate", "functions_in", "names_in"]
 
 _BINARY = {
     ast.Add: operator.add, ast.Sub: operator.sub, ast.Mult: operator.mul,
@@ -87,6 +87,15 @@ def names_in(text: str) -> set[str]:
     """Parameter names an expression uses."""
     return {
         n.id for n in ast.walk(_parse(text)) if isinstance(n, ast.Name) and n.id not in _FUNCTIONS
+    }
+
+
+def functions_in(text: str) -> set[str]:
+    """The functions an expression calls (of :data:`FUNCTIONS`)."""
+    return {
+        n.func.id
+        for n in ast.walk(_parse(text))
+        if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
     }
 
 

@@ -530,3 +530,52 @@ def test_study_refuses_a_misspelt_element_parameter(tmp_path):
     assert "sweep.parameters.collar.gapp" in r.stderr
     assert "did you mean 'collar.gap'?" in r.stderr
     assert "Traceback" not in r.stderr and not out.exists()
+
+
+_PIVOT_SPRING = """
+[model]
+kind = "state-space"
+states = ["theta_dot", "theta", "y"]
+mass = [[189.0, 2268.0, 0.0], [0.0, 0.0, 10.24], [0.0, 1.0, 0.0]]
+stiffness = [[0.0, -369904.5065624998, -99436.6953125], [0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]
+stiffness_velocity = [[0.0, 0.0, 0.0], [0.0, 13.96, 1.0], [0.0, 0.0, 0.0]]
+damper_state = "theta_dot"
+damper_vector = [1.0, 0.0, 0.0]
+damper_coefficient = 2268.0
+output_state = "theta"
+[[model.elements]]
+name = "fp"
+input = "theta"
+output = [1.0, 0.0, 0.0]
+{law}
+[critical_speed]
+velocity_range = [1.0, 10000.0]
+[sweep]
+velocity = [50.0, 1000.0]
+methods = ["time_domain", "shooting"]
+[time_domain]
+initial_state = {{ theta = 0.005 }}
+"""
+
+
+def test_freeplay_written_as_an_expression_is_the_built_in_law(tmp_path):
+    """The pivot spring k_t behind a 0.5 mrad gap as k (s - clip(s, -g, g)), written with
+    abs: the same law. The time domain had integrated it as smooth and without the spring's
+    stiffness (it acts only past the gap): theta 12 % low and Omega 17 % high at 50 in/s,
+    with ok, and not_converged at 1000. Now abs marks it kinked and its gain for large
+    amplitudes is found (the spring), so both methods take the built-in law's steps."""
+    import shimmy_cli as shimmy
+
+    tables = []
+    for name, law in (
+        ("builtin", 'law = "freeplay"\nstiffness = 2474100.0\ngap = 0.0005'),
+        ("expression", 'law = "expression"\n'
+         'expression = "2474100.0*(s - (abs(s + 0.0005) - abs(s - 0.0005))/2)"'),
+    ):  # fmt: skip
+        config = tmp_path / f"{name}.toml"
+        config.write_text(_PIVOT_SPRING.format(law=law))
+        tables.append(shimmy.sweep(config))
+    builtin, expression = tables
+    assert (expression.status == "ok").all() and (builtin.status == "ok").all()
+    np.testing.assert_allclose(expression.amp_theta, builtin.amp_theta, rtol=1e-4)
+    np.testing.assert_allclose(expression.omega, builtin.omega, rtol=1e-4)

@@ -17,10 +17,32 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from shimmy_cli.expressions import functions_in
 from shimmy_cli.models.elements import LAWS
 from shimmy_cli.models.system import ShimmyModel
 
 __all__ = ["ElementBatch"]
+
+#: Expression functions through which a slope can jump (or a value).
+_NOT_SMOOTH = frozenset({"abs", "sign"})
+#: Where an expression's slope is sampled for jumps: 24 points a decade over |s| in
+#: [1e-12, 1e12], both signs.
+_JUMP_GRID = np.concatenate(
+    [-np.geomspace(1e12, 1e-12, 577), [0.0], np.geomspace(1e-12, 1e12, 577)]
+)
+
+
+def _slope_jumps(slope) -> bool:
+    """Whether f' changes between neighbours of _JUMP_GRID (10 % apart) by more than half
+    its size there and more than 1e-3 of its largest size: a kink (k (s - clip(s, -g, g))),
+    not a smooth law's growth (s |s|: 10 % a step) or a steep one's tail."""
+    with np.errstate(all="ignore"):
+        d = np.asarray(slope(_JUMP_GRID, {}), dtype=float)
+    d = np.where(np.isfinite(d), d, np.nan)
+    step = np.abs(np.diff(d))
+    local = np.fmax(np.abs(d[1:]), np.abs(d[:-1]))
+    big = np.nanmax(np.abs(d)) if np.isfinite(d).any() else 0.0
+    return bool(np.any((step > 0.5 * local) & (step > 1e-3 * big)))
 
 
 @dataclass
@@ -72,12 +94,17 @@ class ElementBatch:
 
     @property
     def kinked(self) -> bool:
-        """Whether a law's slope jumps somewhere (freeplay with a gap, a regularized power)."""
-        for law, q in zip(self.laws, self.parameters, strict=True):
+        """Whether a law's slope jumps somewhere (freeplay with a gap, a regularized power, an
+        expression with abs or sign: written so, freeplay had been integrated as smooth)."""
+        for law, q, expr in zip(self.laws, self.parameters, self.expressions, strict=True):
             if law == "freeplay" and np.any(q["gap"] > 0):
                 return True
             if law == "power_damper" and "regularization" in q:
                 return True
+            if expr is not None and _NOT_SMOOTH & functions_in(expr[0]):
+                slope = self.unit_laws()[self.expressions.index(expr)][1]
+                if _slope_jumps(slope):
+                    return True
         return False
 
     @classmethod

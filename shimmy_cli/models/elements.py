@@ -403,8 +403,16 @@ class Element:
 
     @property
     def large_amplitude_gain(self) -> float | None:
-        """lim N(S) as S -> infinity, where finite (freeplay: k; Coulomb, saturation: 0)."""
+        """lim N(S) as S -> infinity, where finite (freeplay: k; Coulomb, saturation: 0); for
+        an expression law, N(1e12) where N(1e9) and N(1e12) agree to 1e-9 and are not 0 (a
+        freeplay written as an expression: its spring, which the time domain's step must
+        resolve; without it the cycle had come out 12 % low with ok), else None."""
         limit = self.spec.limit(self._values)
+        if limit is None and self.law == "expression":
+            with np.errstate(all="ignore"):
+                far = self.describing(np.array([1e9, 1e12]))
+            agree = np.all(np.isfinite(far)) and abs(far[1] - far[0]) <= 1e-9 * abs(far[1])
+            return float(far[1]) if agree and far[1] != 0.0 else None
         return None if limit is None else self.gain * limit
 
     @property
