@@ -447,7 +447,7 @@ def _element_cycles(
     if rows.size == 0:
         return _Cycles.empty(n)
 
-    a, d = a[rows], d[rows]
+    a, d = a[rows], None if d is None else d[rows]
     if b.ndim == 2:
         b, bc = b[rows], bc[rows]
     target = 1j * omega
@@ -512,12 +512,13 @@ def _admissible(
 
 
 def _transfer_polynomials(
-    a: np.ndarray, bc: np.ndarray, bc_norm: float | np.ndarray, d: np.ndarray
+    a: np.ndarray, bc: np.ndarray, bc_norm: float | np.ndarray, d: np.ndarray | None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """P = det(s I - A) and Q = c^T adj(s I - A) b of every row (R, n, n), in s / rho (rho
     A's spectral radius, also returned), from ``bc`` = b c^T and |b| |c|, all in the units
     of the balancing ``d`` (:func:`_similar`): |D^-1 b c^T D| where d is not 1."""
-    bc_norm = np.where((d != 1.0).any(axis=-1), np.linalg.norm(bc, axis=(-2, -1)), bc_norm)
+    if d is not None:
+        bc_norm = np.where((d != 1.0).any(axis=-1), np.linalg.norm(bc, axis=(-2, -1)), bc_norm)
     # Q = (charpoly(A - c_s b c^T) - P) / c_s is exact for any c_s; c_s ~ |A| against cancellation
     c_s = np.linalg.norm(a, axis=(-2, -1)) / bc_norm
     # The polynomials are built in s / rho (rho the spectral radius of A; N unchanged): in s
@@ -537,31 +538,45 @@ def _transfer_polynomials(
 _BALANCE_SPREAD = 2.0**14
 
 
-def _similar(a: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """D^-1 A D of every row (R, n, n), D = diag(d) (exact: d are powers of 2)."""
-    return a / d[:, :, None] * d[:, None, :]
+def _similar(a: np.ndarray, d: np.ndarray | None) -> np.ndarray:
+    """D^-1 A D of every row (R, n, n), D = diag(d) (exact: d are powers of 2); A if None."""
+    return a if d is None else a / d[:, :, None] * d[:, None, :]
 
 
-def _balancing(a: np.ndarray, sweeps: int = 8) -> np.ndarray:
+def _balancing(a: np.ndarray, sweeps: int = 8) -> np.ndarray | None:
     """Per matrix (R, n, n), powers of 2 d with D^-1 A D's rows and columns of like size
-    (Parlett and Reinsch's balancing, as LAPACK's gebal without permutations); all 1 where
-    their spread is below _BALANCE_SPREAD."""
+    (Parlett and Reinsch's balancing, as LAPACK's gebal without permutations), all 1 where
+    their spread is within _BALANCE_SPREAD; None where every row's are (the usual case:
+    then only one sweep's test is paid, and every number is as before)."""
     r, n = a.shape[0], a.shape[-1]
-    d = np.ones((r, n))
     work = np.abs(np.where(np.isfinite(a), a, 0.0))
     off = ~np.eye(n, dtype=bool)
+
+    def factors(w: np.ndarray, i: int) -> np.ndarray:
+        col = (w[:, :, i] * off[:, i]).sum(axis=-1)
+        row = (w[:, i, :] * off[i]).sum(axis=-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = np.exp2(np.round(0.5 * np.log2(row / col)))
+        return np.where(np.isfinite(f) & (f > 0), f, 1.0)
+
+    # rows whose first factors are all within 2^10 are taken as balanced already (the
+    # bundled configs' are within 2^7; states in units 1e8 apart give 2^26)
+    first = np.stack([factors(work, i) for i in range(n)], axis=-1)
+    todo = np.flatnonzero((np.abs(np.log2(first)) > 10).any(axis=-1))
+    if todo.size == 0:
+        return None
+    work = work[todo]
+    d = np.ones((todo.size, n))
     for _ in range(sweeps):
         for i in range(n):
-            col = (work[:, :, i] * off[:, i]).sum(axis=-1)
-            row = (work[:, i, :] * off[i]).sum(axis=-1)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                f = np.exp2(np.round(0.5 * np.log2(row / col)))
-            f = np.where(np.isfinite(f) & (f > 0), f, 1.0)
+            f = factors(work, i)
             d[:, i] *= f
             work[:, :, i] *= f[:, None]
             work[:, i, :] /= f[:, None]
     spread = d.max(axis=-1) / d.min(axis=-1)
-    return np.where((spread > _BALANCE_SPREAD)[:, None], d, 1.0)
+    out = np.ones((r, n))
+    out[todo] = np.where((spread > _BALANCE_SPREAD)[:, None], d, 1.0)
+    return out if (out != 1.0).any() else None
 
 
 def _charpoly(matrices: np.ndarray) -> np.ndarray:
