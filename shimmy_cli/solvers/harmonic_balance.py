@@ -560,9 +560,13 @@ def _balancing(a: np.ndarray, sweeps: int = 8) -> np.ndarray | None:
         return np.where(np.isfinite(f) & (f > 0), f, 1.0)
 
     # rows whose first factors are all within 2^10 are taken as balanced already (the
-    # bundled configs' are within 2^7; states in units 1e8 apart give 2^26)
-    first = np.stack([factors(work, i) for i in range(n)], axis=-1)
-    todo = np.flatnonzero((np.abs(np.log2(first)) > 10).any(axis=-1))
+    # bundled configs' are within 2^7; states in units 1e8 apart give 2^26): row and
+    # column sums off the diagonal, all at once
+    diagonal = np.abs(np.diagonal(work, axis1=-2, axis2=-1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = (work.sum(axis=-1) - diagonal) / (work.sum(axis=-2) - diagonal)
+    far = np.abs(np.log2(ratio)) > 20  # 2^10 squared; 0 / 0 and x / 0 are NaN, inf: not far
+    todo = np.flatnonzero((far & np.isfinite(ratio) & (ratio > 0)).any(axis=-1))
     if todo.size == 0:
         return None
     work = work[todo]
