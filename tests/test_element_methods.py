@@ -38,6 +38,7 @@ from shimmy_cli.solvers.time_domain import integrate_to_cycle
 from shimmy_cli.studies.sweep import plan_sweep, run_sweep
 from tests.clirunner import CliRunner
 from tests.conftest import CONFIGS, PAPER
+from tests.test_element_configs import LEGACY_DAMPER, STATE_SPACE_TOML
 
 runner = CliRunner()
 EYE = np.eye(3)
@@ -532,30 +533,15 @@ def test_study_refuses_a_misspelt_element_parameter(tmp_path):
     assert "Traceback" not in r.stderr and not out.exists()
 
 
-_PIVOT_SPRING = """
-[model]
-kind = "state-space"
-states = ["theta_dot", "theta", "y"]
-mass = [[189.0, 2268.0, 0.0], [0.0, 0.0, 10.24], [0.0, 1.0, 0.0]]
-stiffness = [[0.0, -369904.5065624998, -99436.6953125], [0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]
-stiffness_velocity = [[0.0, 0.0, 0.0], [0.0, 13.96, 1.0], [0.0, 0.0, 0.0]]
-damper_state = "theta_dot"
-damper_vector = [1.0, 0.0, 0.0]
-damper_coefficient = 2268.0
-output_state = "theta"
-[[model.elements]]
-name = "fp"
-input = "theta"
-output = [1.0, 0.0, 0.0]
-{law}
-[critical_speed]
-velocity_range = [1.0, 10000.0]
-[sweep]
-velocity = [50.0, 1000.0]
-methods = ["time_domain", "shooting"]
-[time_domain]
-initial_state = {{ theta = 0.005 }}
-"""
+# the paper's gear as matrices, its pivot spring k_t moved out of K0 into a freeplay {law}
+_PIVOT_SPRING = (
+    STATE_SPACE_TOML.replace("2104195.4934375", "-369904.5065624998")
+    + LEGACY_DAMPER
+    + '[[model.elements]]\nname = "fp"\ninput = "theta"\noutput = [1.0, 0.0, 0.0]\n{law}\n'
+    + "[critical_speed]\nvelocity_range = [1.0, 10000.0]\n"
+    + '[sweep]\nvelocity = [50.0, 1000.0]\nmethods = ["time_domain", "shooting"]\n'
+    + "[time_domain]\ninitial_state = {{ theta = 0.005 }}\n"
+)
 
 
 def test_freeplay_written_as_an_expression_is_the_built_in_law(tmp_path):

@@ -14,6 +14,7 @@ from shimmy_cli.solvers.harmonic_balance import harmonic_balance
 from shimmy_cli.solvers.shooting import ShootingSettings, periodic_orbits, shoot
 from shimmy_cli.solvers.time_domain import integrate_to_cycle
 from tests.conftest import CONFIGS, PAPER
+from tests.test_element_configs import LEGACY_DAMPER, STATE_SPACE_TOML
 
 
 @pytest.fixture(scope="module")
@@ -301,28 +302,14 @@ def test_one_point_plan_equals_the_batched_plan(config):
         assert plan.half_period_steps(v, t, amplitude) == int(batched[0]), (v, t, amplitude)
 
 
-_SWIVEL_FRICTION = """
-[model]
-kind = "state-space"
-states = ["theta_dot", "theta", "y"]
-mass = [[189.0, 2268.0, 0.0], [0.0, 0.0, 10.24], [0.0, 1.0, 0.0]]
-stiffness = [[0.0, 2104195.4934375, -99436.6953125], [0.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]
-stiffness_velocity = [[0.0, 0.0, 0.0], [0.0, 13.96, 1.0], [0.0, 0.0, 0.0]]
-damper_state = "theta_dot"
-damper_vector = [1.0, 0.0, 0.0]
-damper_coefficient = 2268.0
-output_state = "theta"
-[[model.elements]]
-name = "fr"
-input = "theta_dot"
-output = [1.0, 0.0, 0.0]
-{law}
-[critical_speed]
-velocity_range = [1.0, 10000.0]
-[sweep]
-velocity = [400.0]
-methods = ["shooting"]
-"""
+# the paper's gear as matrices with a friction element {law} on theta_dot, at 400 in/s
+_SWIVEL_FRICTION = (
+    STATE_SPACE_TOML
+    + LEGACY_DAMPER
+    + '[[model.elements]]\nname = "fr"\ninput = "theta_dot"\noutput = [1.0, 0.0, 0.0]\n{law}\n'
+    + "[critical_speed]\nvelocity_range = [1.0, 10000.0]\n"
+    + '[sweep]\nvelocity = [400.0]\nmethods = ["shooting"]\n'
+)
 
 
 def test_a_steep_laws_multipliers_are_resolved_whatever_its_form(tmp_path):
