@@ -70,6 +70,8 @@ def test_an_overwrite_keeps_the_files_permissions(tmp_path, mode):
     target.write_text("old")
     target.chmod(mode)
     with atomic_path(target) as tmp:
+        # writable by its owner while written (a non-root writer of a 0444 mode is refused)
+        assert stat.S_IMODE(tmp.stat().st_mode) & stat.S_IWUSR
         tmp.write_text("new")
     assert target.read_text() == "new"
     assert stat.S_IMODE(target.stat().st_mode) == mode

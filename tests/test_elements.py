@@ -826,3 +826,25 @@ def test_nose_gear_swivel_friction_is_a_coulomb_torque_on_the_rate():
     extra = m.element_forces(x) - plain.element_forces(x)
     np.testing.assert_allclose(extra[0], 500.0 * np.tanh(x[0] / 0.01), rtol=1e-12, atol=1e-9)
     np.testing.assert_array_equal(extra[1:], 0.0)
+
+
+@pytest.mark.parametrize(
+    ("text", "kinked"),
+    [
+        ("2474100.0*(s - (abs(s + 0.0005) - abs(s - 0.0005))/2)", True),  # freeplay
+        ("2474100.0*(s - (abs(s + 0.0005) - abs(s - 0.0005))/2) + 1.0*s*abs(s)", True),
+        ("2474100.0*(s - (abs(s + 0.0005) - abs(s - 0.0005))/2) + 1e3*s**3", True),
+        ("200*sign(s)", True),  # its value jumps
+        ("s*abs(s)", False),  # slope 2 |s|: continuous
+        ("abs(s)**1.5*s", False),
+        ("2268 * s * abs(s) + 0 * sinh(s) ** 3", False),
+        ("200.0*tanh(s/0.001)", False),  # steep, but smooth
+    ],
+)
+def test_an_expression_is_kinked_where_its_slope_or_value_jumps(text, kinked):
+    """The time domain refines its step for a kinked law: an expression's kink is found by
+    its slope's jumps, whatever smooth terms stand beside it (a growing s |s| had hidden
+    freeplay's kink when jumps were judged against the largest slope anywhere)."""
+    from shimmy_cli.models.batch import _expression_kinked
+
+    assert _expression_kinked(text, ()) is kinked

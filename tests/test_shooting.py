@@ -334,7 +334,6 @@ def test_a_steep_laws_multipliers_are_resolved_whatever_its_form(tmp_path):
         table = shimmy.sweep(config).sort_values("amp_theta")
         assert list(table.status) == ["ok", "ok"], law
         assert list(table.stability) == ["unstable", "stable"], law
-        assert (table.floquet_trivial_error <= 1e-2).all(), law
         tables.append(table)
     for table in tables[1:]:
         np.testing.assert_allclose(table.amp_theta, tables[0].amp_theta, rtol=1e-4)

@@ -107,10 +107,10 @@ def atomic_path(path: str | Path, what: str = "file", mode: int | None = None) -
                 umask = os.umask(0)
                 os.umask(umask)
                 mode = 0o666 & ~umask
-            os.chmod(tmp, mode)  # mkstemp makes 0600
-            yield tmp
+            yield tmp  # written at mkstemp's 0600: a kept 0444 would refuse the writer
             with open(tmp, "rb+") as fh:
                 os.fsync(fh.fileno())
+            os.chmod(tmp, mode)
             os.replace(tmp, path)
             _fsync_directory(parent)
         except OSError as exc:

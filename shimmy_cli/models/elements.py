@@ -404,15 +404,21 @@ class Element:
     @property
     def large_amplitude_gain(self) -> float | None:
         """lim N(S) as S -> infinity, where finite (freeplay: k; Coulomb, saturation: 0); for
-        an expression law, N(1e12) where N(1e9) and N(1e12) agree to 1e-9 and are not 0 (a
-        freeplay written as an expression: its spring, which the time domain's step must
-        resolve; without it the cycle had come out 12 % low with ok), else None."""
+        an expression law, N at 1e12 times its reference amplitude where N at 1e8, 1e10 and
+        1e12 times it settles (a freeplay written with abs: its spring, which the time
+        domain's step must resolve), else None."""
         limit = self.spec.limit(self._values)
         if limit is None and self.law == "expression":
+            ref = self.scale or max(self.kinks, default=0.0)
+            ref = float(ref) if ref and np.isfinite(ref) and ref > 0 else 1.0
             with np.errstate(all="ignore"):
-                far = self.describing(np.array([1e9, 1e12]))
-            agree = np.all(np.isfinite(far)) and abs(far[1] - far[0]) <= 1e-9 * abs(far[1])
-            return float(far[1]) if agree and far[1] != 0.0 else None
+                n1, n2, n3 = self.describing(ref * np.array([1e8, 1e10, 1e12]))
+            if not np.all(np.isfinite([n1, n2, n3])):
+                return None
+            biggest = max(abs(n1), abs(n2), abs(n3))
+            if abs(n3 - n2) <= 1e-12 * biggest or abs(n3 - n2) < 0.5 * abs(n2 - n1):
+                return float(n3)
+            return None
         return None if limit is None else self.gain * limit
 
     @property

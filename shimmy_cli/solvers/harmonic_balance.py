@@ -383,13 +383,7 @@ def _limit_at_infinity(element: Element) -> float | None:
     if law == "power_damper":
         q = float(element.values["exponent"])
         return 0.0 if q < 1 else (element.gain if q == 1 else None)
-    # an expression: N at 1e8, 1e10, 1e12 times the reference must settle (ratio test)
-    n1, n2, n3 = _describing(element, _reference_amplitude(element) * np.array([1e8, 1e10, 1e12]))
-    if not np.all(np.isfinite([n1, n2, n3])):
-        return None
-    if abs(n3 - n2) <= 1e-12 * max(abs(n1), abs(n2), abs(n3)) or abs(n3 - n2) < 0.5 * abs(n2 - n1):
-        return float(n3)
-    return None
+    return element.large_amplitude_gain  # an expression: N far past its reference, if it settles
 
 
 # ---------------------------------------------------------------------- one element
@@ -560,11 +554,10 @@ def _balancing(a: np.ndarray, sweeps: int = 8) -> np.ndarray | None:
         return np.where(np.isfinite(f) & (f > 0), f, 1.0)
 
     # rows whose first factors are all within 2^10 are taken as balanced already (the
-    # bundled configs' are within 2^7; states in units 1e8 apart give 2^26): row and
-    # column sums off the diagonal, all at once
-    diagonal = np.abs(np.diagonal(work, axis1=-2, axis2=-1))
+    # bundled configs' are within 2^7; states in units 1e8 apart give 2^26)
+    off_diagonal = work * off
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = (work.sum(axis=-1) - diagonal) / (work.sum(axis=-2) - diagonal)
+        ratio = off_diagonal.sum(axis=-1) / off_diagonal.sum(axis=-2)
     far = np.abs(np.log2(ratio)) > 20  # 2^10 squared; 0 / 0 and x / 0 are NaN, inf: not far
     todo = np.flatnonzero((far & np.isfinite(ratio) & (ratio > 0)).any(axis=-1))
     if todo.size == 0:

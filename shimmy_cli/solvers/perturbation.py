@@ -348,7 +348,7 @@ def _amplitude_grid(result: MultipleScalesResult, velocity: np.ndarray | None = 
     return grid
 
 
-def _scan(scales: list) -> np.ndarray:
+def _scan(scales: list[float]) -> np.ndarray:
     """The geometric scan around amplitudes ``scales`` (a units), of at least 12 decades."""
     centre = float(np.exp(np.mean(np.log(scales)))) if scales else 1.0
     # laws without a scale of their own compete at any amplitude: scan wider around them
@@ -360,7 +360,7 @@ def _scan(scales: list) -> np.ndarray:
     return np.geomspace(lo, hi, count)
 
 
-def _homogeneous_cycles(result: MultipleScalesResult, velocity: np.ndarray | None) -> list:
+def _homogeneous_cycles(result: MultipleScalesResult, velocity: np.ndarray | None) -> list[float]:
     """The smallest and largest a* of each homogeneous element of degree p != 1 taken alone,
     a* = (|b_R (V - V0)| / |Re Gamma_j(1)|)^(1/(p - 1)), over ``velocity`` (none if None)."""
     if velocity is None:

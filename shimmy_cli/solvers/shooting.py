@@ -387,15 +387,16 @@ _RESOLUTION_PASSES = 3
 #: The trivial multiplier's largest error |mu - 1| taken as resolved: past it (or past half
 #: the nontrivial multipliers' distance from the unit circle) the steps double, up to
 #: _TRIVIAL_PASSES times; a friction gear at 512 steps had been 0.16 off, its stability inverted.
-TRIVIAL_TOLERANCE, _TRIVIAL_PASSES = 1e-2, 4
+TRIVIAL_TOLERANCE, _TRIVIAL_PASSES, _TRIVIAL_FLOOR = 1e-2, 4, 1e-4
 
 
 def _unresolved(orbits: PeriodicOrbits) -> np.ndarray:
     """Converged orbits whose trivial multiplier is off 1 by more than TRIVIAL_TOLERANCE, or
-    by half the distance of the largest multiplier from the unit circle."""
+    by half the distance of the largest multiplier from the unit circle, but not less than
+    _TRIVIAL_FLOOR (at a fold that distance is 0; a resolved orbit's error is ~1e-6)."""
     with np.errstate(invalid="ignore"):
-        bound = np.minimum(TRIVIAL_TOLERANCE, 0.5 * np.abs(orbits.floquet_max - 1.0))
-        return orbits.converged & (orbits.trivial_error > bound)
+        near = np.maximum(0.5 * np.abs(orbits.floquet_max - 1.0), _TRIVIAL_FLOOR)
+        return orbits.converged & (orbits.trivial_error > np.minimum(TRIVIAL_TOLERANCE, near))
 
 
 def _doubtful_not_converged(
@@ -408,7 +409,8 @@ def _doubtful_not_converged(
     fields = {k: v.copy() for k, v in orbits.__dict__.items() if isinstance(v, np.ndarray)}
     fields["converged"][doubt] = False
     fields["stable"][doubt] = False
-    for key in ("initial_state", "period", "omega", "amplitude", "floquet_max", "trivial_error"):
+    for key in ("initial_state", "period", "omega", "amplitude", "multipliers", "floquet_max",
+                "trivial_error"):  # fmt: skip
         fields[key][doubt] = np.nan
     for i in doubt:
         fields["reason"][i] = (
