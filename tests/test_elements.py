@@ -848,3 +848,19 @@ def test_an_expression_is_kinked_where_its_slope_or_value_jumps(text, kinked):
     from shimmy_cli.models.batch import _expression_kinked
 
     assert _expression_kinked(text, ()) is kinked
+
+
+@pytest.mark.parametrize("extra", ["", " + 1.0*s*abs(s)", " + 1e3*s**3"])
+def test_an_expressions_kink_is_located(extra):
+    """Freeplay written with abs has its slope jump at the gap, found to rounding beside
+    smooth terms: the describing function's quadrature splits there, as for the built-in
+    law, whose N(S) it then equals."""
+    from shimmy_cli.models.elements import expression_kinks
+
+    text = "2474100.0*(s - (abs(s + 0.0005) - abs(s - 0.0005))/2)"
+    (kink,) = expression_kinks(text + extra)
+    assert kink == pytest.approx(5e-4, rel=1e-12)
+    written = Element("e", "expression", {"expression": text}, E0, E0)
+    built_in = Element("e", "freeplay", {"stiffness": 2474100.0, "gap": 5e-4}, E0, E0)
+    s = np.array([6e-4, 1e-3, 3e-3, 1e-2])
+    np.testing.assert_allclose(written.describing(s), built_in.describing(s), rtol=1e-9)

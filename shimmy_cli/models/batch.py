@@ -18,43 +18,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shimmy_cli.expressions import Formula, functions_in
-from shimmy_cli.models.elements import LAWS
+from shimmy_cli.expressions import functions_in
+from shimmy_cli.models.elements import LAWS, expression_kinks
 from shimmy_cli.models.system import ShimmyModel
 
 __all__ = ["ElementBatch"]
 
-#: Where an expression's slope is sampled for jumps: 24 points a decade over |s| in
-#: [1e-12, 1e12], both signs; a jump is judged against the slope within a decade of it.
-_JUMP_GRID = np.concatenate(
-    [-np.geomspace(1e12, 1e-12, 577), [0.0], np.geomspace(1e-12, 1e12, 577)]
-)
-_JUMP_WINDOW = 24
-
 
 @functools.lru_cache(maxsize=256)
 def _expression_kinked(text: str, constants: tuple[tuple[str, float], ...]) -> bool:
-    """Whether an expression law's value or slope jumps: it uses sign, or it uses abs and
-    its slope changes between neighbours of _JUMP_GRID (10 % apart) by more than half its
-    size there and more than 1e-3 of its largest size within a decade (k (s - (|s + g| -
-    |s - g|) / 2) does, beside s |s| or not; s |s| alone, 10 % a step, does not)."""
-    used = functions_in(text)
-    if "sign" in used:
-        return True
-    if "abs" not in used:
-        return False
-    with np.errstate(all="ignore"):
-        d = np.abs(Formula(text, "s", dict(constants)).derivative(_JUMP_GRID))
-    d = np.where(np.isfinite(d), d, np.nan)
-    step = np.abs(np.diff(d))
-    local = np.fmax(d[1:], d[:-1])
-    padded = np.pad(np.nan_to_num(d), _JUMP_WINDOW)
-    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * _JUMP_WINDOW + 1)
-    near = windows.max(axis=-1)[:-1]  # the largest slope within a decade of each step
-    jumps = (step > 0.5 * local) & (step > 1e-3 * near)
-    # not the two steps that meet s = 0: an odd law's slope is even, so it cannot jump there
-    jumps[_JUMP_GRID.size // 2 - 1 : _JUMP_GRID.size // 2 + 1] = False
-    return bool(jumps.any())
+    """Whether an expression law's value or slope jumps: it uses sign, or its slope jumps
+    somewhere (:func:`~shimmy_cli.models.elements.expression_kinks`)."""
+    return "sign" in functions_in(text) or bool(expression_kinks(text, constants))
 
 
 @dataclass

@@ -27,6 +27,7 @@ True
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -36,7 +37,7 @@ from math import pi, sqrt
 import numpy as np
 
 from shimmy_cli.errors import ModelError
-from shimmy_cli.expressions import ExpressionError, Formula
+from shimmy_cli.expressions import ExpressionError, Formula, functions_in
 
 __all__ = [
     "LAWS",
@@ -394,6 +395,12 @@ class Element:
 
     @property
     def kinks(self) -> tuple[float, ...]:
+        """|s| where the law's slope jumps (the quadrature splits there); for an expression
+        law, found by :func:`expression_kinks`."""
+        if self.law == "expression":
+            return expression_kinks(
+                str(self._values["expression"]), tuple(sorted(self.constants.items()))
+            )
         return tuple(self.spec.kinks(self._values))
 
     @property
@@ -469,3 +476,43 @@ class Element:
         zero = self.force(np.zeros(1))[0]
         if not zero == 0.0:
             raise ModelError(f"{shown} gives f(0) = {zero:.6g}; an odd law has f(0) = 0", key=key)
+
+
+#: Where an expression's slope is sampled for jumps: 24 points a decade over s in
+#: [1e-12, 1e12]; a jump is judged against the slope within a decade of it.
+_JUMP_GRID = np.geomspace(1e-12, 1e12, 577)
+_JUMP_WINDOW = 24
+
+
+@functools.lru_cache(maxsize=256)
+def expression_kinks(text: str, constants: tuple[tuple[str, float], ...] = ()) -> tuple[float, ...]:
+    """|s| > 0 where an expression law's slope jumps: where, between neighbours of a grid
+    10 % apart, f' changes by more than half its size there and more than 1e-3 of its
+    largest size within a decade, refined by bisection (k (s - (|s + g| - |s - g|) / 2)
+    gives g, beside s |s| or not; s |s| alone, 10 % a step, gives none). An odd law's slope
+    is even, so s = 0 is never one. Only laws that use abs are scanned."""
+    if "abs" not in functions_in(text):
+        return ()
+    slope = Formula(text, "s", dict(constants)).derivative
+    with np.errstate(all="ignore"):
+        d = np.abs(slope(_JUMP_GRID))
+    d = np.where(np.isfinite(d), d, np.nan)
+    step = np.abs(np.diff(d))
+    local = np.fmax(d[1:], d[:-1])
+    padded = np.pad(np.nan_to_num(d), _JUMP_WINDOW)
+    windows = np.lib.stride_tricks.sliding_window_view(padded, 2 * _JUMP_WINDOW + 1)
+    near = windows.max(axis=-1)[:-1]  # the largest slope within a decade of each step
+    kinks = []
+    for i in np.flatnonzero((step > 0.5 * local) & (step > 1e-3 * near)):
+        lo, hi = float(_JUMP_GRID[i]), float(_JUMP_GRID[i + 1])
+        with np.errstate(all="ignore"):
+            d_lo, d_hi = float(slope(np.array([lo]))[0]), float(slope(np.array([hi]))[0])
+            for _ in range(60):  # the jump stays in the half whose ends differ more
+                mid = 0.5 * (lo + hi)
+                d_mid = float(slope(np.array([mid]))[0])
+                if abs(d_mid - d_lo) >= abs(d_hi - d_mid):
+                    hi, d_hi = mid, d_mid
+                else:
+                    lo, d_lo = mid, d_mid
+        kinks.append(0.5 * (lo + hi))
+    return tuple(kinks)
