@@ -409,17 +409,22 @@ class Element:
         return self.spec.degree(self._values)
 
     @property
+    def characteristic_amplitude(self) -> float:
+        """An input amplitude where the law changes character (its scale or kink), else 1."""
+        ref = self.scale or max(self.kinks, default=0.0)
+        return float(ref) if ref and np.isfinite(ref) and ref > 0 else 1.0
+
+    @functools.cached_property  # an expression's takes three quadratures
     def large_amplitude_gain(self) -> float | None:
         """lim N(S) as S -> infinity, where finite (freeplay: k; Coulomb, saturation: 0); for
-        an expression law, N at 1e12 times its reference amplitude where N at 1e8, 1e10 and
-        1e12 times it settles (a freeplay written with abs: its spring, which the time
+        an expression law, N at 1e12 times its characteristic amplitude where N at 1e8, 1e10
+        and 1e12 times it settles (a freeplay written with abs: its spring, which the time
         domain's step must resolve), else None."""
         limit = self.spec.limit(self._values)
         if limit is None and self.law == "expression":
-            ref = self.scale or max(self.kinks, default=0.0)
-            ref = float(ref) if ref and np.isfinite(ref) and ref > 0 else 1.0
             with np.errstate(all="ignore"):
-                n1, n2, n3 = self.describing(ref * np.array([1e8, 1e10, 1e12]))
+                far = self.characteristic_amplitude * np.array([1e8, 1e10, 1e12])
+                n1, n2, n3 = self.describing(far)
             if not np.all(np.isfinite([n1, n2, n3])):
                 return None
             biggest = max(abs(n1), abs(n2), abs(n3))

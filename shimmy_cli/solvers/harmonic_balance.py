@@ -312,12 +312,6 @@ def _hermite(table: tuple[np.ndarray, np.ndarray], amplitude: np.ndarray) -> tup
     return value, d_ln / np.exp(ln_s)
 
 
-def _reference_amplitude(element: Element) -> float:
-    """An input amplitude where the law changes character (its scale or kink), else 1."""
-    ref = element.scale or max(element.kinks, default=0.0)
-    return float(ref) if ref and np.isfinite(ref) and ref > 0 else 1.0
-
-
 def _invert_describing(
     element: Element, values: np.ndarray, grid: tuple[np.ndarray, np.ndarray] | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -366,8 +360,8 @@ def _invert_describing(
 
 
 def _inversion_grid(element: Element) -> tuple[np.ndarray, np.ndarray]:
-    """S on a log grid around the element's reference amplitude, and N(S) there."""
-    s_grid = _reference_amplitude(element) * _INVERSION_GRID
+    """S on a log grid around the element's characteristic amplitude, and N(S) there."""
+    s_grid = element.characteristic_amplitude * _INVERSION_GRID
     return s_grid, _describing(element, s_grid)
 
 
@@ -408,9 +402,8 @@ def _element_cycles(
     # computed from D^-1 A D where A's rows and columns are far apart in size (states in
     # units 1e8 apart had lost every cycle); D = I otherwise, the numbers as before
     d = _balancing(a)
-    p, q, rho = _transfer_polynomials(
-        _similar(a, d), _similar(bc, d), b_norm * np.linalg.norm(c), d
-    )
+    a_balanced = _similar(a, d)
+    p, q, rho = _transfer_polynomials(a_balanced, _similar(bc, d), b_norm * np.linalg.norm(c), d)
     # h(Omega) = Im(P conj Q) at s = i Omega, ascending in Omega: odd, so h = Omega r(Omega^2)
     powers = 1j ** np.arange(n + 1)
     pc = p[:, ::-1] * powers
@@ -430,7 +423,7 @@ def _element_cycles(
         terms = _polyval_abs(p[rows], omega_hat) / np.abs(q_at)
     grid = None if element.degree is not None else _inversion_grid(element)
     # Omega ~ 0 is a root of every odd h(Omega): a static deflection, not a cycle
-    scale = np.linalg.norm(_similar(a, d), axis=(-2, -1))[rows]
+    scale = np.linalg.norm(a_balanced, axis=(-2, -1))[rows]
     keep = (
         np.isfinite(ratio)
         & _admissible(element, ratio.real, grid)
