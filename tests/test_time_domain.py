@@ -102,6 +102,17 @@ def test_divergence_is_detected(paper_model):
     assert r.periods[0] < 50
 
 
+def test_large_kick_is_not_read_as_divergence(paper_model):
+    # theta(0) = 10: the damper's rate C|theta'| along the transient is far past what the
+    # linear system's step takes, and RK4 at that step blew up, below V0 (150) as above it
+    v = np.array([150.0, 300.0, 600.0])
+    r = integrate_to_cycle(paper_model, v, None, np.array([0.0, 10.0, 0.0]))
+    np.testing.assert_array_equal(r.status, ["no_cycle", "ok", "ok"])
+    for i, t_settle in ((1, 14.0), (2, 8.0)):
+        ref, _ = reference_amplitude(*paper_matrices(), v[i], KICK, t_settle)
+        np.testing.assert_allclose(r.amplitude[i], ref, rtol=1e-3)
+
+
 def test_tiny_kick_still_reaches_the_cycle(paper_model):
     big = integrate_to_cycle(paper_model, np.array([600.0]), np.array([CD]), KICK)
     tiny = integrate_to_cycle(paper_model, np.array([600.0]), np.array([CD]), KICK * 1e-7)

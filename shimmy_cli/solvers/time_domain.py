@@ -377,18 +377,52 @@ def integrate_points(
         "simulated_time": np.zeros(p),
     }
     window_steps = settings.steps_per_period * settings.window_periods
-    for g, i in _group_chunks(group, n, window_steps):
-        point = {key: value[..., i] for key, value in lin.items()}
-        point["a"] = np.ascontiguousarray(np.transpose(raw[i], (1, 2, 0)))  # (n, n, P)
-        part = elements.take(i)
-        point["b"] = np.ascontiguousarray(np.transpose(part.directions, (2, 1, 0)))  # (n, E, P)
-        for j, values in enumerate(part.parameters):
-            for key, value in values.items():
-                point[f"law{j}:{key}"] = value
-        point["h"] = dt[i]
-        result = _run_group(point, x0[i].T, part, m, window_steps * 2**g, settings, threads)
-        for key, value in result.items():
-            out[key][i] = value
+
+    def run(members: np.ndarray, groups: np.ndarray, finer: int) -> None:
+        # each group's points at 2^finer times their planned steps (the same window time)
+        for g, k in _group_chunks(groups, n, window_steps):
+            i = members[k]
+            point = {key: value[..., i] for key, value in lin.items()}
+            point["a"] = np.ascontiguousarray(np.transpose(raw[i], (1, 2, 0)))  # (n, n, P)
+            part = elements.take(i)
+            point["b"] = np.ascontiguousarray(np.transpose(part.directions, (2, 1, 0)))
+            for j, values in enumerate(part.parameters):
+                for key, value in values.items():
+                    point[f"law{j}:{key}"] = value
+            point["h"] = dt[i] / 2**finer
+            result = _run_group(point, x0[i].T, part, m, window_steps * 2**g, settings, threads)
+            for key, value in result.items():
+                out[key][i] = value
+
+    run(np.arange(p), group, 0)
+    # The step resolves the linear system; a large transient can make an element stiffer
+    # than that step can take (RK4 blows up). Diverged stands only where finer steps agree.
+    tried = np.zeros(p, dtype=int)
+    before = out["simulated_time"].copy()
+    first_window = window_steps * 2.0**group * dt * (1 + 1e-9)
+    while elements.count:
+        again = (out["status"] == _DIVERGED) & (tried < DIVERGENCE_RETRIES)
+        again &= group + DIVERGENCE_REFINEMENT * (tried + 1) <= MAX_GROUP
+        # past the first window and in the window the coarser steps diverged in: physical
+        now = out["simulated_time"]
+        again &= (tried == 0) | (now <= first_window) | (now > before * (1 + 1e-9))
+        if not again.any():
+            break
+        members = np.flatnonzero(again)
+        before[members] = now[members]
+        tried[members] += 1
+        finer = DIVERGENCE_REFINEMENT * tried[members]
+        kept = {key: value[members] for key, value in out.items()}
+        for f in np.unique(finer):
+            sub = members[finer == f]
+            run(sub, group[sub] + f, int(f))
+        # finer steps that ran out of periods before the divergence time say nothing against it
+        short = (out["status"][members] == _NOT_CONVERGED) & (
+            out["simulated_time"][members] < kept["simulated_time"]
+        )
+        for key, value in kept.items():
+            out[key][members[short]] = value[short]
+        tried[members[short]] = DIVERGENCE_RETRIES
     period = 2 * np.pi / np.where(np.isfinite(out["omega"]), out["omega"], lin["omega"])
     return TimeDomainResult(
         out["amplitude"],
@@ -399,6 +433,9 @@ def integrate_points(
     )
 
 
+#: A diverged point runs again with 2^DIVERGENCE_REFINEMENT times finer steps, up to
+#: DIVERGENCE_RETRIES times, until it diverges past its first window where it did before.
+DIVERGENCE_REFINEMENT, DIVERGENCE_RETRIES = 2, 3
 #: Finest refinement integrated (2^12 times the coarse step); a point that needs more (its
 #: fastest mode far faster than its shimmy mode, V at 1e12) stays not_converged, unintegrated.
 MAX_GROUP = 12
