@@ -654,6 +654,20 @@ def test_expression_with_an_infinite_slope_at_rest_is_refused():
         element("expression", expression="sign(s) * sqrt(abs(s))")
 
 
+@pytest.mark.parametrize("text", ["200.0*sign(s)", "s + 0.5*sign(s)", "sign(s)*(1 + s**2)"])
+def test_expression_that_jumps_at_rest_is_refused(text):
+    # its slope is 0 on both sides of the jump: rest would be read as frictionless, and
+    # harmonic balance and shooting called the bounded gear diverged
+    with pytest.raises(ModelError, match="jumps at s = 0") as info:
+        element("expression", expression=text)
+    assert info.value.key == "elements.e.expression"
+
+
+@pytest.mark.parametrize("text", ["200.0*tanh(s/1e-9)", "sign(s)*s**2", "1e120*s"])
+def test_steep_or_flat_expression_at_rest_is_accepted(text):
+    assert np.isfinite(element("expression", expression=text).slope_at_rest)
+
+
 # --------------------------------------------------------------------------- in a model
 
 RNG = np.random.default_rng(20240601)

@@ -244,6 +244,10 @@ _NODES, _WEIGHTS = _tanh_sinh()
 _DECADES = (1e-1, 1e-2, 1e-3, 1e-4)
 
 
+#: Where an expression law's value is read as its limit at rest (a jump shows there).
+_AT_REST = 1e-200
+
+
 def describing_function_quadrature(
     force: Callable[[Array], Array], amplitude: Array, kinks: tuple[float, ...] = ()
 ) -> Array:
@@ -345,6 +349,17 @@ class Element:
                 + ("; give a regularization" if self.law == "power_damper" else ""),
                 key=f"elements.{self.name}",
             )
+        if self.law == "expression":
+            # a jump at 0 (200*sign(s)) has slope 0 on both sides, and rest no linearization
+            with np.errstate(all="ignore"):
+                step = float(self.force(np.array([_AT_REST]))[0])
+            if not abs(step) <= _AT_REST * 1e100 * max(abs(slope), 1.0):
+                raise ModelError(
+                    f"the law jumps at s = 0 (f(0+) = {step:.6g}), so rest has no "
+                    'linearization; regularize it (F*tanh(s/s_reg), or law = "coulomb" '
+                    "with a regularization)",
+                    key=f"elements.{self.name}.expression",
+                )
 
     # ------------------------------------------------------------------ the law
     @property
