@@ -565,3 +565,27 @@ def test_freeplay_written_as_an_expression_is_the_built_in_law(tmp_path):
     assert (expression.status == "ok").all() and (builtin.status == "ok").all()
     np.testing.assert_allclose(expression.amp_theta, builtin.amp_theta, rtol=1e-4)
     np.testing.assert_allclose(expression.omega, builtin.omega, rtol=1e-4)
+
+
+def test_freeplay_written_as_an_expression_has_the_built_in_laws_harmonic_balance(tmp_path):
+    """Inside the gap the expression's N(S) is its rounding over S (1e-13 / S), which rose
+    past every tolerance at tiny amplitudes: the scan started there, lost the mode, and
+    harmonic balance called the bounded gear diverged at 200 in/s. The scan now starts past
+    that noise, where the built-in law's starts, and finds the same cycles."""
+    import shimmy_cli as shimmy
+
+    tables = []
+    for name, law in (
+        ("builtin", 'law = "freeplay"\nstiffness = 2474100.0\ngap = 0.0005'),
+        ("expression", 'law = "expression"\n'
+         'expression = "2474100.0*(s - (abs(s + 0.0005) - abs(s - 0.0005))/2)"'),
+    ):  # fmt: skip
+        config = tmp_path / f"{name}.toml"
+        text = _PIVOT_SPRING.format(law=law).replace("[50.0, 1000.0]", "[50.0, 200.0, 1000.0]")
+        config.write_text(text.replace('["time_domain", "shooting"]', '["harmonic_balance"]'))
+        tables.append(shimmy.sweep(config))
+    builtin, expression = tables
+    assert len(builtin) == len(expression) == 3
+    assert (expression.status == "ok").all() and (builtin.status == "ok").all()
+    np.testing.assert_allclose(expression.amp_theta, builtin.amp_theta, rtol=1e-6)
+    np.testing.assert_allclose(expression.omega, builtin.omega, rtol=1e-6)

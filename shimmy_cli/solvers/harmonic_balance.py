@@ -939,7 +939,8 @@ def _amplitude_range(
     leave their rest values and where they settle: (a_low, a_high), each (B,).
 
     a_low is the largest a where every N_j is within ``_START_SHIFT scale`` of N_j(0+) (as a
-    shift of the eigenvalues, |dN_j| |M^-1 d_j| |c_j|); a_high the smallest a beyond which
+    shift of the eigenvalues, |dN_j| |M^-1 d_j| |c_j|), from the first a where it is (below
+    it an expression's N can be its rounding over S); a_high the smallest a beyond which
     every N_j with a finite limit stays that close to it, and every other has grown past
     ``_DOMINANT scale``. Elements the shape does not excite (c_j . shape = 0) are left out."""
     low = np.full(shapes.shape[0], np.inf)
@@ -951,8 +952,14 @@ def _amplitude_range(
         with np.errstate(invalid="ignore", over="ignore"):
             n_grid = _describing(e, _S_GRID)
             rest = np.nan_to_num(np.abs(n_grid - e.slope_at_rest) * reach, nan=np.inf)
-        prefix = np.maximum.accumulate(rest)  # the largest shift up to each S
-        s_low = _S_GRID[np.maximum(np.searchsorted(prefix, tol, side="right") - 1, 0)]
+        # the largest shift up to each S, from the first S within tol: below it an
+        # expression's N is its rounding over S (freeplay written with abs: 1e-13 / S)
+        inside = rest[None, :] <= tol[:, None]
+        first = np.where(inside.any(axis=1), inside.argmax(axis=1), 0)
+        late = np.arange(_S_GRID.size)[None, :] >= first[:, None]
+        onward = np.maximum.accumulate(np.where(late, rest[None, :], 0.0), axis=1)
+        s_low = _S_GRID[np.maximum((onward <= tol[:, None]).sum(axis=1) - 1, 0)]
+        prefix = np.maximum.accumulate(rest)
         limit = _limit_at_infinity(e)
         if limit is None:
             end = np.searchsorted(prefix, _DOMINANT * scale, side="left")
