@@ -370,6 +370,28 @@ def test_three_elements_solve_the_one_harmonic_equations():
     assert hb.damper_coefficient == PAPER["damper_coefficient"]
 
 
+def test_steep_friction_cycles_are_found():
+    """F tanh(s / 1e-9) beside the damper: the rest matrix's spectral radius is the friction's
+    1e9 rad/s, and a crossing's imaginary part was judged against 1e-6 of it, so no cycle
+    (Im s ~ 110) counted and every velocity said no_cycle. Each cycle solves the one-harmonic
+    equations with the Coulomb law's closed form 4F / (pi S) (off by (s_reg / S)^2)."""
+    f = 200.0
+    model = nose_gear_model(**PAPER, swivel_friction={"force": f, "regularization": 1e-9})
+    v = np.array([400.0, 1000.0])
+    hb = harmonic_balance(model, v)
+    assert hb.converged.all() and hb.velocity_index.tolist() == [0, 0, 1, 1]
+    assert hb.stable.tolist() == [False, True, False, True]
+    mass, k0, k1, _ = paper_matrices()
+    cd = PAPER["damper_coefficient"]
+    laws = [
+        (np.eye(3)[0], np.eye(3)[0], lambda s: 8.0 / (3.0 * np.pi) * cd * s),
+        (np.eye(3)[0], np.eye(3)[0], lambda s: 4.0 * f / (np.pi * s)),
+    ]
+    for i in range(hb.velocity.size):
+        r = hb_residual(mass, k0, k1, laws, hb.velocity[i], hb.omega[i], hb.mode_shape[i])
+        assert r < 1e-9
+
+
 def test_three_elements_against_solve_ivp():
     model = three_element_gear()
     velocity = 1000.0

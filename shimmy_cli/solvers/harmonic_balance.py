@@ -1173,7 +1173,7 @@ class _Scan:
         s1: np.ndarray,
         ln1: np.ndarray,
     ) -> None:
-        tiny = 1e-6 * self.rho[it]
+        tiny = 1e-6 * np.maximum(np.abs(s0), np.abs(s1))  # not rho: a stiff mode sets it
         pair = (np.abs(s0.imag) > tiny) & (np.abs(s1.imag) > tiny)
         c = np.flatnonzero((np.sign(s0.real) != np.sign(s1.real)) & pair)
         if c.size == 0:
