@@ -457,3 +457,53 @@ def test_a_start_that_collapses_onto_the_rest_state_is_refused():
     branch = continuation.continue_orbits(model, x0, 0.02, 150.0, (1.0, 1000.0), 1.0)
     assert branch.V == [] and branch.status == "not_converged"
     assert branch.reason == continuation.START_FAILED
+
+
+_SCALED_FREEPLAY = """
+[model]
+kind = "state-space"
+states = ["theta_dot", "theta", "y"]
+mass = [[1.89, 2268.0, 0.0], [0.0, 0.0, 1024.0], [0.0, 1.0, 0.0]]
+stiffness = [[0.0, -369904.5065624998, -9943669.53125], [0.0, 0.0, 0.0], [-0.01, 0.0, 0.0]]
+stiffness_velocity = [[0.0, 0.0, 0.0], [0.0, 13.96, 100.0], [0.0, 0.0, 0.0]]
+output_state = "theta"
+[[model.elements]]
+name = "damper"
+law = "quadratic_damper"
+input = [0.01, 0.0, 0.0]
+output = [1.0, 0.0, 0.0]
+coefficient = 2268.0
+[[model.elements]]
+name = "fp"
+law = "freeplay"
+input = [0.0, 1.0, 0.0]
+output = [1.0, 0.0, 0.0]
+stiffness = 2474100.0
+gap = 0.0005
+"""
+
+
+def test_a_fold_is_located_in_states_whose_units_are_far_apart(tmp_path):
+    """configs/pivot_freeplay.toml with theta_dot in units 100 times larger and y in units
+    100 times smaller (x = S x', S = diag(1e-2, 1, 1e2)): the branch crossed its fold, but
+    the planes normal to the tangent the fold was located on missed the sharply turning
+    branch, and no LP was reported. It is now located on planes normal to the chord: at the
+    unscaled model's fold, with the scaled branch nowhere below it."""
+    from shimmy_cli.solvers.continuation import ContinuationSettings
+    from shimmy_cli.studies.diagram import DiagramSettings
+
+    config = tmp_path / "scaled.toml"
+    config.write_text(_SCALED_FREEPLAY)
+    _, model = load_model(config)
+    settings = DiagramSettings(continuation=ContinuationSettings(max_points=150))
+    rows, special = one_parameter_diagram(model, (1.0, 10000.0), settings)
+    (lp,) = [s for s in special if s.get("label") == "LP"]
+    _, plain = load_model(CONFIGS / "pivot_freeplay.toml")
+    _, plain_special = one_parameter_diagram(plain, (1.0, 10000.0), settings)
+    (plain_lp,) = [s for s in plain_special if s.get("label") == "LP"]
+    assert lp["V"] == pytest.approx(plain_lp["V"], rel=1e-7)
+    # theta is in the same units in both, so the fold's theta amplitude is the same too
+    assert lp["amplitude"][1] == pytest.approx(plain_lp["amplitude"][1], rel=1e-4)
+    frame = pd.DataFrame(rows)
+    cycle = frame[(frame["kind"] == "cycle") & (frame["label"] == "")]
+    assert cycle["V"].min() >= lp["V"] - 1e-9 * lp["V"]

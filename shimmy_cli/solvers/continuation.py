@@ -11,7 +11,8 @@ Newton iterations. A branch passes through its folds, where V turns, with no spe
 Along the branch the eigenvalues kappa of the symmetric half-period map ``-Phi`` give the
 Floquet multipliers mu = kappa^2 (one kappa is the trivial +1). Special points, where a
 nontrivial kappa crosses the unit circle, are detected by a sign change of a test function
-and located by the secant method on the arclength, each evaluation a corrected branch point:
+and located by the secant method along the chord between the two branch points that
+bracket them, each evaluation the branch point on the plane normal to the chord there:
 
 - LP, fold of cycles: the tangent's V component changes sign (kappa through +1);
 - BP, symmetry breaking: a real kappa through -1 (mu through +1 in the antisymmetric
@@ -627,16 +628,23 @@ def _locate(
     start: tuple[float, float] | None = None,
 ) -> tuple[float, float, np.ndarray, np.ndarray, float] | None:  # fmt: skip
     """The zero of the label's test function between u0 and u1, by the secant method on the
-    arclength s from u0 (each evaluation a corrected point on the branch), from the
-    arclengths ``start`` (default: u0 and u1). Returns V, T, the amplitudes, kappa and s."""
-    s1 = float(np.linalg.norm((u1 - u0) / scale))
+    distance s from u0 along the chord to u1 (each evaluation the branch point on the plane
+    normal to the chord there), from the distances ``start`` (default: u0 and u1). Returns
+    V, T, the amplitudes, kappa and s. Along the chord, not u0's tangent: where a fold turns
+    the branch sharply in the scaled variables, planes normal to the tangent past the turn
+    miss the branch, and the fold went unlocated (state units 1e4 apart)."""
+    chord = (u1 - u0) / scale
+    s1 = float(np.linalg.norm(chord))
+    chord = chord / s1 if s1 > 0 else t0
 
     def at(s: float) -> tuple[float, np.ndarray, tuple]:
-        pred = u0 + s * scale * t0
-        u, ok, out, _ = _correct_arclength(orb, pred, t0, scale, dv, settings)
+        pred = u0 + s * scale * chord
+        u, ok, out, _ = _correct_arclength(orb, pred, chord, scale, dv, settings)
         if not ok:
             raise SolverError("corrector failed while locating a special point")
-        value = _tangent(out[1], scale, t0)[-1] if label == "LP" else _test(spectra(out[2]), label)
+        value = (
+            _tangent(out[1], scale, chord)[-1] if label == "LP" else _test(spectra(out[2]), label)
+        )
         if not np.isfinite(value):
             raise SolverError("the crossing multiplier is not there")
         return value, u, out
