@@ -973,7 +973,11 @@ def validate(
 
     def work() -> tuple[Any, ...]:
         from shimmy_cli.models.build import load_model
-        from shimmy_cli.studies.parameters import models_for, parameter_sets
+        from shimmy_cli.studies.parameters import (
+            VALIDATE_COMBINATIONS,
+            models_for,
+            parameter_sets,
+        )
         from shimmy_cli.studies.sweep import (
             default_workers,
             estimate_study_time,
@@ -985,17 +989,21 @@ def validate(
         source = shown_path(config)  # the messages' name for it
         sets = parameter_sets(cfg, source)
         models = [model]
-        if sets is not None:  # every combination must give a valid model
-            models = models_for(cfg, sets, source)
+        checked = 0
+        if sets is not None:  # a spread of the combinations must give valid models
+            numbers = sets.spread(VALIDATE_COMBINATIONS)
+            models = models_for(cfg, sets.take(numbers), source, numbers)
+            checked = numbers.size
         plan = plan_sweep(cfg, model, source=source) if cfg.sweep is not None else None
         n_workers = workers or default_workers()
         estimate = None
         if plan is not None:  # a study's combinations share the time domain's batches
             plans = plan_study(cfg, models, source=source)
-            estimate = estimate_study_time(models, plans, n_workers)
-        return cfg, model, plan, n_workers, estimate, sets
+            whole = len(sets) if sets is not None else None
+            estimate = estimate_study_time(models, plans, n_workers, whole)
+        return cfg, model, plan, n_workers, estimate, sets, checked
 
-    cfg, model, plan, n_workers, estimate, sets = _guarded(debug, work)
+    cfg, model, plan, n_workers, estimate, sets, checked = _guarded(debug, work)
     import numpy as np
 
     with np.printoptions(precision=6, suppress=False, linewidth=100):
@@ -1032,6 +1040,12 @@ def validate(
             f"{plan.damper_coefficients.size} C_d{study} = {plan.n_points * (len(sets) if sets else 1)} points; methods "
             f"{', '.join(plan.methods)}; estimated {estimate:.2g} s with {n_workers} worker"
             f"{'s' if n_workers > 1 else ''} (a rough guide)"
+        )
+    if sets is not None and checked < len(sets):
+        kind = "samples" if sets.sampled else "combinations"
+        lines.append(
+            f"checked {checked:,} of the {len(sets):,} {kind} (evenly spread, with every "
+            f"parameter's ends and the grid's corners); `shimmy sweep` checks every one"
         )
     echo("\n".join(lines))
 

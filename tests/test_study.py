@@ -415,3 +415,63 @@ def test_a_study_of_a_parameter_no_entry_uses_is_refused(tmp_path):
     used = text.replace("kk = [1.0, 2.0]", "k = [1.0, 2.0]")
     config.write_text(used)
     assert runner.invoke(app, ["sweep", str(config), "-o", str(tmp_path / "t.csv")]).exit_code == 0
+
+
+def test_parameter_sets_spread_keeps_the_ends_and_corners():
+    from shimmy_cli.studies.parameters import ParameterSets
+
+    a, b, c = np.linspace(0, 1, 50), np.linspace(2, 3, 40), np.linspace(-1, 1, 30)
+    grid = np.array(np.meshgrid(a, b, c, indexing="ij")).reshape(3, -1).T  # product order
+    sets = ParameterSets(("a", "b", "c"), grid)
+    picked = sets.spread(100)
+    assert picked[0] == 0 and picked[-1] == len(sets) - 1
+    assert np.all(np.diff(picked) > 0) and picked.size <= 100 + 6 + 8
+    part = sets.take(picked).values
+    ends = [(col[0], col[-1]) for col in (a, b, c)]
+    corners = {tuple(r) for r in part if all(v in e for v, e in zip(r, ends, strict=True))}
+    assert len(corners) == 8  # every parameter at one of its ends
+    for j, col in enumerate((a, b, c)):
+        assert part[:, j].min() == col[0] and part[:, j].max() == col[-1]
+    np.testing.assert_array_equal(sets.spread(len(sets)), np.arange(len(sets)))
+
+
+def test_validate_checks_a_spread_of_a_large_study(tmp_path, monkeypatch):
+    """A 1,000 x 1,000 grid (the cap) had validate build every model: ten minutes. It builds
+    a spread of them, still finds a bad combination at a parameter's end (and names its
+    number in the whole study), and says how many it checked."""
+    import shimmy_cli.studies.parameters as parameters
+
+    built = []
+    real = parameters.build_model
+    monkeypatch.setattr(parameters, "build_model", lambda p: built.append(1) or real(p))
+    grid = (
+        "[sweep.parameters]\nmechanical_trail = { start = 1.0, stop = 6.0, num = 1000 }\n"
+        "pivot_stiffness = { start = 2.0e6, stop = 2.5e6, num = 1000 }\n"
+    )
+    r = runner.invoke(app, ["validate", write(tmp_path, grid)])
+    assert r.exit_code == 0, r.output
+    assert "checked 2,0" in r.stdout and "of the 1,000,000 combinations" in r.stdout
+    assert len(built) <= parameters.VALIDATE_COMBINATIONS + 8
+    bad = grid.replace("start = 2.0e6", "start = -1.0")  # the first pivot stiffness is < 0
+    r = runner.invoke(app, ["validate", write(tmp_path, bad)])
+    assert r.exit_code == 2 and "combination 0 of the study" in r.output, r.output
+    last = grid.replace("stop = 2.5e6", "stop = -1.0")  # only the last stiffness is < 0
+    r = runner.invoke(app, ["validate", write(tmp_path, last)])
+    assert r.exit_code == 2 and "combination 999 of the study" in r.output, r.output
+
+
+def test_a_studys_estimate_from_a_spread_of_it_is_the_whole_ones():
+    from shimmy_cli.models.build import load_model
+    from shimmy_cli.studies.parameters import models_for, parameter_sets
+    from shimmy_cli.studies.sweep import estimate_study_time, plan_study
+
+    cfg, _ = load_model(CONFIGS / "bautin.toml")
+    sets = parameter_sets(cfg)
+    models = models_for(cfg, sets)
+    plans = plan_study(cfg, models)
+    whole = estimate_study_time(models, plans, 2)
+    part = sets.spread(12)
+    guess = estimate_study_time(
+        [models[i] for i in part], [plans[i] for i in part], 2, combinations=len(sets)
+    )
+    assert guess == pytest.approx(whole, rel=0.02)

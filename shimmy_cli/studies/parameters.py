@@ -30,6 +30,11 @@ __all__ = ["ParameterSets", "models_for", "parameter_sets", "varying_parameters"
 MAX_COMBINATIONS = 1_000_000
 
 
+#: Combinations ``shimmy validate`` builds and checks at most (a spread of them,
+#: :meth:`ParameterSets.spread`): 1e6 had taken ten minutes; a run checks every one.
+VALIDATE_COMBINATIONS = 2048
+
+
 @dataclass(frozen=True)
 class ParameterSets:
     """The parameter combinations of a study: ``values[i, j]`` is parameter ``names[j]`` of
@@ -41,6 +46,24 @@ class ParameterSets:
 
     def __len__(self) -> int:
         return self.values.shape[0]
+
+    def spread(self, count: int) -> np.ndarray:
+        """Indices of at most about ``count`` combinations spread over the study, sorted:
+        evenly strided (the first and last among them), every parameter's smallest and
+        largest value, and a grid's corners (every parameter at an end)."""
+        total = len(self)
+        if total <= count:
+            return np.arange(total)
+        low, high = self.values.min(axis=0), self.values.max(axis=0)
+        at_end = (self.values == low) | (self.values == high)
+        corners = np.flatnonzero(at_end.all(axis=1))[:count]
+        extremes = np.concatenate([self.values.argmin(axis=0), self.values.argmax(axis=0)])
+        strided = np.linspace(0, total - 1, count).round().astype(int)
+        return np.unique(np.concatenate([strided, extremes, corners]))
+
+    def take(self, indices: np.ndarray) -> ParameterSets:
+        """The combinations at ``indices``."""
+        return ParameterSets(self.names, self.values[indices], self.sampled)
 
 
 def _names_used(value: object) -> set[str]:
@@ -171,9 +194,13 @@ def parameter_sets(
 
 
 def models_for(
-    config: ShimmyConfig, sets: ParameterSets, source: str = "<config>"
+    config: ShimmyConfig,
+    sets: ParameterSets,
+    source: str = "<config>",
+    numbers: np.ndarray | None = None,
 ) -> list[ShimmyModel]:
-    """One validated model per combination.
+    """One validated model per combination; ``numbers``: each combination's number in the
+    whole study, where ``sets`` is a part of it (:meth:`ParameterSets.take`).
 
     Raises
     ------
@@ -204,8 +231,9 @@ def models_for(
             )
             shown = ", ".join(f"{k} = {v:g}" for k, v in values.items())
             kind = "sample" if sets.sampled else "combination"
+            number = i if numbers is None else int(numbers[i])
             raise ConfigError(
-                f"{source}: {kind} {i} of the study ({shown}) gives an invalid model: {detail}"
+                f"{source}: {kind} {number} of the study ({shown}) gives an invalid model: {detail}"
             ) from None
     return models
 

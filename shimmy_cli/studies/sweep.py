@@ -399,12 +399,16 @@ def _time_domain_seconds(
     return float(work.sum()) / KERNEL_PERIOD_RATE
 
 
-def _numpy_time_domain_seconds(work: np.ndarray, processes: int, slow_laws: int = 0) -> float:
-    """numpy's steps for time-domain ``work`` (base-step periods per point): its bulk over
-    the processes, and the slowest point's sequential steps (~0.4 ms a period); each of
-    ``slow_laws`` laws off the paper damper's closed path adds SLOW_LAW_WORK times that (as
+def _numpy_time_domain_seconds(
+    work: np.ndarray, processes: int, slow_laws: int = 0, weight: float = 1.0
+) -> float:
+    """numpy's steps for time-domain ``work`` (base-step periods per point, each point
+    standing for ``weight``): its bulk over the processes, and the slowest point's
+    sequential steps (~0.4 ms a period); each of ``slow_laws`` laws off the paper damper's
+    closed path adds SLOW_LAW_WORK times that (as
     :func:`~shimmy_cli.solvers.time_domain.numpy_seconds`)."""
-    bulk = float(work.sum()) / NUMPY_PERIOD_RATE / processes + float(work.max()) * 4e-4
+    bulk = float(work.sum()) * weight / NUMPY_PERIOD_RATE / processes
+    bulk += float(work.max()) * 4e-4
     return bulk * (1 + SLOW_LAW_WORK * slow_laws)
 
 
@@ -460,12 +464,17 @@ def _time_domain_work(
 
 
 def estimate_study_time(
-    models: list[ShimmyModel], plans: list[SweepPlan], workers: int = 1
+    models: list[ShimmyModel],
+    plans: list[SweepPlan],
+    workers: int = 1,
+    combinations: int | None = None,
 ) -> float:
     """A rough wall-time estimate, in seconds, of the sweeps of ``models`` run as one study
     (their time-domain points share batches and the pool, their crossings are found
     together, their one-element models' harmonic balance is one batch), from the benchmark
-    rates.
+    rates. With ``combinations`` past len(models), the models are a spread part of a study
+    of that many (:meth:`~shimmy_cli.studies.parameters.ParameterSets.spread`), each one
+    standing for combinations / len(models) of them.
 
     The time domain costs the cheaper of numpy's steps and the compiled kernels with their
     load, as :func:`~shimmy_cli.solvers.time_domain.compiled_kernels` chooses: its bulk at
@@ -474,7 +483,10 @@ def estimate_study_time(
     own forecast). The kernels' load is counted once, whether the time domain or shooting
     (a steep law's, or more than KERNEL_BREAK_EVEN seconds of it) takes them first.
     """
-    total = SWEEP_FIXED_SECONDS + COMBINATION_SECONDS * (len(models) - 1)
+    count = max(combinations or len(models), len(models))
+    weight = count / len(models)  # combinations each model stands for
+    fixed = SWEEP_FIXED_SECONDS + COMBINATION_SECONDS * (count - 1)
+    total = 0.0  # the models' own costs, each once
     works = []
     slow = 0
     rough = 1.0  # numpy's forecast of a kinked or steep law runs under, as the time domain's
@@ -487,7 +499,7 @@ def estimate_study_time(
         for method in plan.methods:
             if method == "perturbation":
                 total += plan.n_points / RATES[method]
-                if len(models) > 1:  # a study's crossings; one model's are in the fixed cost
+                if count > 1:  # a study's crossings; one model's are in the fixed cost
                     grid = CROSSING_GRID_SECONDS.get(model.n_states, CROSSING_EIGEN_SECONDS)
                     total += CROSSING_SECONDS + grid * plan.grid_points
                     total += PERTURBATION_MODEL_SECONDS
@@ -504,16 +516,16 @@ def estimate_study_time(
             else:  # harmonic balance; several elements take its continuation (~0.2 s)
                 total += plan.velocities.size / RATES[method]
                 total += 0.0 if model.only_swept_damper else 0.2
-                total += HARMONIC_BALANCE_MODEL_SECONDS if len(models) > 1 else 0.0
+                total += HARMONIC_BALANCE_MODEL_SECONDS if count > 1 else 0.0
     # shooting's flows take the kernels once their numpy work passes the break-even
-    shooting_loads |= shooting > KERNEL_BREAK_EVEN
-    total += shooting
+    shooting_loads |= shooting * weight > KERNEL_BREAK_EVEN
+    total = fixed + (total + shooting) * weight
     kernels_loaded = False
     if works:
         work = np.concatenate(works)
-        procs = pool_size(models[0], plans[0], workers) if len(models) == 1 else max(workers, 1)
-        numpy_seconds = _numpy_time_domain_seconds(work, procs, slow) * rough
-        kernel_seconds = work.sum() / KERNEL_PERIOD_RATE / procs
+        procs = pool_size(models[0], plans[0], workers) if count == 1 else max(workers, 1)
+        numpy_seconds = _numpy_time_domain_seconds(work, procs, slow, weight) * rough
+        kernel_seconds = work.sum() * weight / KERNEL_PERIOD_RATE / procs
         kernels_loaded = kernel_seconds + KERNEL_LOAD_SECONDS < numpy_seconds
         total += kernel_seconds if kernels_loaded else numpy_seconds
     # loaded once, for whichever method takes the kernels first
