@@ -41,6 +41,13 @@ def assert_same_table(today: pd.DataFrame, before: pd.DataFrame) -> None:
                 assert np.all(b[~same] <= a[~same]), col
             else:
                 np.testing.assert_allclose(b[~same], a[~same], rtol=1e-3, err_msg=col)
+        elif col == "reason":  # diverged rows now say why (0.2.0 left them empty)
+            said = old.isna() & new.notna()
+            assert (today["status"][said] == "diverged").all()
+            assert (
+                old[~said].astype(object).fillna("").tolist()
+                == new[~said].astype(object).fillna("").tolist()
+            ), col
         else:
             assert old.fillna("").astype(str).tolist() == new.fillna("").astype(str).tolist(), col
 

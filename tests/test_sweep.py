@@ -237,3 +237,49 @@ def test_a_kinked_law_takes_the_pool_however_little_work_is_estimated():
     plan = plan_sweep(cfg, model, source="t.toml")
     assert sweep_module._time_domain_seconds(model, plan) < sweep_module.POOL_BREAK_EVEN
     assert sweep_module.pool_size(model, plan, 2) == 2
+
+
+_ONE_STATE = """
+[model]
+kind = "state-space"
+states = ["x"]
+mass = [[1.0]]
+stiffness = [[-1.0]]
+stiffness_velocity = [[0.5]]
+damper_state = "x"
+damper_vector = [1.0]
+damper_coefficient = 1.0
+output_state = "x"
+[critical_speed]
+velocity_range = [0.1, 5.0]
+[sweep]
+velocity = [1.0, 3.0]
+methods = ["perturbation", "harmonic_balance", "shooting"]
+"""
+
+
+def test_a_static_divergence_says_why_no_cycle_was_found():
+    """x' = (1 - V / 2) x - x |x|: below V = 2 rest's one eigenvalue 1 - V / 2 is real and
+    positive, and the damper holds x at 1 - V / 2, a deflected equilibrium, not a cycle. The
+    cycle methods' diverged rows had no reason; they now say it is a static divergence."""
+    cfg = parse_config(_ONE_STATE, source="one")
+    model = build_model(cfg.model)
+    frame = run_sweep(model, plan_sweep(cfg, model), workers=1)
+    below, above = frame[frame.V == 1.0], frame[frame.V == 3.0]
+    assert (below.status == "diverged").all() and len(below) == 3
+    assert below.reason.str.contains("real eigenvalue only").all()
+    assert (above.status == "no_cycle").all() and above.reason.isna().all()
+
+
+def test_an_oscillatory_divergence_says_no_cycle_bounds_it():
+    # the paper's gear with the damper force reversed feeds the shimmy mode (a complex pair)
+    text = (CONFIGS / "nose_gear.toml").read_text().split("[sweep]")[0]
+    text += '[sweep]\nvelocity = [600.0]\nmethods = ["harmonic_balance"]\n'
+    cfg = parse_config(text, source="gear")
+    model = build_model(cfg.model)
+    from tests.test_time_domain import reversed_damper
+
+    flipped = reversed_damper(model)
+    frame = run_sweep(flipped, plan_sweep(cfg, flipped), workers=1)
+    assert frame.status.tolist() == ["diverged"]
+    assert "no cycle that bounds the growth" in frame.reason.iloc[0]

@@ -759,15 +759,31 @@ _BOUNDARY = 1e-13
 
 def _without_cycle(
     model: ShimmyModel, v: np.ndarray, neutral: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Status and amplitude where a method finds no cycle: ``no_cycle`` (amplitude 0) if the
-    gear is linearly stable, else ``diverged`` (nothing bounds the growth; amplitude NaN).
-    At V0 to rounding the cycle has shrunk to amplitude 0: ``no_cycle`` too."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Status, amplitude and reason where a method finds no cycle: ``no_cycle`` (amplitude
+    0) if the gear is linearly stable, else ``diverged`` (no cycle bounds the growth;
+    amplitude NaN), with why. At V0 to rounding the cycle has shrunk to amplitude 0:
+    ``no_cycle`` too."""
     spectra = np.linalg.eigvals(model.state_matrix(v))
-    stable = margin_of(spectra, neutral) <= _BOUNDARY * np.abs(spectra).max(axis=-1)
+    size = np.abs(spectra).max(axis=-1, initial=0.0)
+    stable = margin_of(spectra, neutral) <= _BOUNDARY * size
     status = np.where(stable, "no_cycle", "diverged").astype(object)
     amplitude = np.where(stable[:, None], 0.0, np.full((v.size, model.n_states), np.nan))
-    return status, amplitude
+    # a real eigenvalue alone past the axis is a static divergence: nothing oscillates
+    growing = spectra.real > _BOUNDARY * size[:, None]
+    swinging = np.abs(spectra.imag) > 1e-9 * np.maximum(np.abs(spectra), 1e-300)
+    static = ~stable & ~(growing & swinging).any(axis=-1)
+    reason = np.where(
+        static, _STATIC_DIVERGENCE, np.where(stable, None, _NO_BOUNDING_CYCLE)
+    ).astype(object)
+    return status, amplitude, reason
+
+
+_NO_BOUNDING_CYCLE = "rest is unstable and the method found no cycle that bounds the growth"
+_STATIC_DIVERGENCE = (
+    "rest is unstable through a real eigenvalue only (a static divergence): no cycle grows "
+    "from it, and a deflected equilibrium the elements may hold the gear at is not looked for"
+)
 
 
 def _perturbation_rows(
@@ -778,7 +794,7 @@ def _perturbation_rows(
     if not model.only_swept_damper:
         return _per_damper_coefficient(model, plan, "perturbation", crossings)
     v, cd = _grid(plan)
-    status, amplitude = _without_cycle(model, v, plan.neutral_modes)
+    status, amplitude, reason = _without_cycle(model, v, plan.neutral_modes)
     omega = np.full(v.size, np.nan)
     stability = np.full(v.size, None, dtype=object)
     if crossings is None:
@@ -801,7 +817,11 @@ def _perturbation_rows(
             omega[idx] = limit_cycle_frequency(r, v[idx])
             stability[idx] = "stable" if r.criticality == "supercritical" else "unstable"
             status[idx] = "ok"
-    return _rows(model, "perturbation", v, cd, amplitude, omega, stability, status)
+    reason[status != "diverged"] = None  # a cycle found, or a degenerate Hopf point
+    return _rows(
+        model, "perturbation", v, cd, amplitude, omega, stability, status,
+        extra={"reason": reason},
+    )  # fmt: skip
 
 
 def _per_damper_coefficient(
@@ -882,7 +902,7 @@ def _cycle_rows(
     listed[cycles.velocity_index] = True
     empty_v = plan.velocities[~listed]
     n_e = empty_v.size
-    empty_status, empty_amplitude = _without_cycle(model, empty_v, plan.neutral_modes)
+    empty_status, empty_amplitude, empty_reason = _without_cycle(model, empty_v, plan.neutral_modes)
     first = np.searchsorted(cycles.velocity_index, cycles.velocity_index, side="left")
     block = {
         "omega": np.concatenate([np.where(ok, cycles.omega, np.nan), np.full(n_e, np.nan)]),
@@ -893,9 +913,9 @@ def _cycle_rows(
         "status": np.concatenate([np.where(ok, "ok", "not_converged").astype(object), empty_status]),
         "branch": np.concatenate([np.where(ok, np.arange(ok.size) - first, 0), np.zeros(n_e, dtype=int)]),
     }  # fmt: skip
-    fill = {"reason": None}
-    for key, values in (extra or {}).items():
-        pad = np.full(n_e, fill.get(key, np.nan), dtype=values.dtype)
+    extra = {"reason": np.full(ok.size, None, dtype=object), **(extra or {})}
+    for key, values in extra.items():
+        pad = empty_reason if key == "reason" else np.full(n_e, np.nan, dtype=values.dtype)
         block[key] = np.concatenate([values, pad])
     v = np.concatenate([cycles.velocity, empty_v])
     amplitude = np.concatenate([np.where(ok[:, None], cycles.amplitude, np.nan), empty_amplitude])
