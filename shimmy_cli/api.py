@@ -80,7 +80,7 @@ def load_config(path: str | Path) -> ShimmyConfig:
     """
     from shimmy_cli.io.config import load_config as _load
 
-    return _load(path)
+    return _load(_path(path, "path", "a config file path"))
 
 
 def build_model(config: str | Path | ShimmyConfig) -> ShimmyModel:
@@ -125,10 +125,12 @@ def units(config: str | Path | ShimmyConfig) -> ModelUnits:
     shimmy_cli.io.units.ModelUnits
         ``velocity`` (e.g. ``"in/s"``), ``states`` (state -> unit), ``damper_coefficient``.
     """
+    from shimmy_cli.io.config import ShimmyConfig
     from shimmy_cli.io.units import model_units
 
-    cfg = config if not isinstance(config, str | Path) else load_config(config)
-    return model_units(cfg)
+    if isinstance(config, ShimmyConfig):
+        return model_units(config)
+    return model_units(load_config(_path(config, "config", _CONFIG_EXPECTED)))
 
 
 def critical_speeds(
@@ -318,16 +320,20 @@ def sweep(
     ShimmyError
         A worker process failed.
     """
+    from shimmy_cli.errors import ConfigError
     from shimmy_cli.io.config import check_methods
     from shimmy_cli.studies.parameters import models_for, parameter_sets
     from shimmy_cli.studies.sweep import plan_sweep, run_study
     from shimmy_cli.studies.sweep import run_sweep as _run
 
     if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
-        from shimmy_cli.errors import ConfigError
-
         raise ConfigError(f"workers: expected a whole number >= 1, got {workers!r}")
     cfg, model, source = _resolve(config)
+    if isinstance(methods, str) or not isinstance(methods, list | tuple | None):
+        raise ConfigError(
+            f"methods: expected a list of method names, e.g. [{methods!r}], got "
+            f"{type(methods).__name__}"
+        )
     chosen = check_methods(methods, "methods") if methods is not None else None
     sets = parameter_sets(cfg, source)
     models = models_for(cfg, sets, source) if sets is not None else [model]
@@ -472,10 +478,15 @@ def write_table(
     ShimmyError
         The table could not be written.
     """
+    import pandas as pd
+
+    from shimmy_cli.errors import ConfigError
     from shimmy_cli.io.table import resolve_output
     from shimmy_cli.io.table import write_table as _write
 
-    target, fmt = resolve_output(path)
+    if not isinstance(frame, pd.DataFrame):
+        raise ConfigError(f"frame: expected a pandas DataFrame, got {type(frame).__name__}")
+    target, fmt = resolve_output(_path(path, "path", "a .parquet or .csv path"))
     meta = metadata if metadata is not None else frame.attrs.get(METADATA_ATTR, {})
     return _write(frame, target, fmt, meta)
 
@@ -495,7 +506,7 @@ def read_table(path: str | Path) -> pd.DataFrame:
     from shimmy_cli.io.messages import shown_path
     from shimmy_cli.io.table import read_metadata
 
-    path = Path(path)
+    path = Path(_path(path, "path", "the path of a table shimmy wrote"))
     if not path.is_file():
         raise ConfigError(f"{shown_path(path)}: table not found")
     suffix = path.suffix.lower()
@@ -565,7 +576,10 @@ def plot(
     from shimmy_cli.errors import ConfigError
 
     plotting.require_matplotlib("plot")
-    frame = table if isinstance(table, pd.DataFrame) else read_table(table)
+    path = _path(path, "path", "a .png, .svg or .pdf path")
+    if not isinstance(table, pd.DataFrame):
+        table = read_table(_path(table, "table", "a DataFrame or the path of a table shimmy wrote"))
+    frame = table
     metadata = frame.attrs.get(METADATA_ATTR) or None
     if not isinstance(metadata, dict | None):
         raise ConfigError("table.attrs['shimmy']: expected the table's metadata (a dict)")
@@ -603,11 +617,24 @@ def _resolve(config: str | Path | ShimmyConfig) -> tuple[ShimmyConfig, ShimmyMod
     elif isinstance(config, ShimmyConfig):
         cfg, source = config, "<config>"
     else:
-        raise ConfigError(
-            f"config: expected a config file path or a ShimmyConfig (load_config), got "
-            f"{type(config).__name__}"
-        )
+        raise ConfigError(f"config: expected {_CONFIG_EXPECTED}, got {type(config).__name__}")
     return cfg, check_builds(cfg, source), source
+
+
+_CONFIG_EXPECTED = "a config file path or a ShimmyConfig (load_config)"
+
+
+def _path(value: Any, key: str, expected: str) -> str | Path:
+    """``value`` if it is a path (str or os.PathLike of str), else a ConfigError naming ``key``."""
+    import os
+
+    from shimmy_cli.errors import ConfigError
+
+    if isinstance(value, str | Path) or (
+        isinstance(value, os.PathLike) and isinstance(os.fspath(value), str)
+    ):
+        return value
+    raise ConfigError(f"{key}: expected {expected}, got {type(value).__name__}")
 
 
 def _validated(cls: type, key: str, **values: Any) -> Any:

@@ -915,6 +915,37 @@ def test_rest_stability_refuses_a_range_it_cannot_read(velocity_range):
 
 
 @pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda s, frame: s.load_config(None), "path: expected a config file path, got NoneType"),
+        (lambda s, frame: s.load_config(b"x.toml"), "path: expected a config file path, got bytes"),
+        (lambda s, frame: s.load_config({}), "path: expected a config file path, got dict"),
+        (lambda s, frame: s.units(None), "config: expected a config file path or a ShimmyConfig"),
+        (lambda s, frame: s.write_table(None, "t.csv"), "frame: expected a pandas DataFrame"),
+        (lambda s, frame: s.write_table(frame, None), "path: expected a .parquet or .csv path"),
+        (lambda s, frame: s.read_table(None), "path: expected the path of a table"),
+        (lambda s, frame: s.plot(None, "a.png"), "table: expected a DataFrame or the path"),
+        (lambda s, frame: s.plot(frame, 3), "path: expected a .png, .svg or .pdf path, got int"),
+        (
+            lambda s, frame: s.sweep(CONFIGS / "nose_gear.toml", methods="perturbation"),
+            "methods: expected a list of method names, e.g. \\['perturbation'\\], got str",
+        ),
+    ],
+)
+def test_the_api_names_an_argument_of_the_wrong_type(call, message):
+    # each had raised a bare TypeError or AttributeError from deep inside (round-2 F12), or
+    # read a string of methods letter by letter ("unknown method 'p'")
+    import pandas as pd
+
+    import shimmy_cli as shimmy
+    from shimmy_cli.errors import ConfigError
+
+    pytest.importorskip("matplotlib")
+    with pytest.raises(ConfigError, match=message):
+        call(shimmy, pd.DataFrame({"V": [1.0]}))
+
+
+@pytest.mark.parametrize(
     ("name", "value"),
     [("SHIMMY_KERNELS", "foo"), ("SHIMMY_KERNELS", "numbа"), ("SHIMMY_SHAPED_WINDOWS", "false")],
 )
