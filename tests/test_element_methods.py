@@ -544,12 +544,9 @@ _PIVOT_SPRING = (
 )
 
 
-def test_freeplay_written_as_an_expression_is_the_built_in_law(tmp_path):
-    """The pivot spring k_t behind a 0.5 mrad gap as k (s - clip(s, -g, g)), written with
-    abs: the same law. The time domain had integrated it as smooth and without the spring's
-    stiffness (it acts only past the gap): theta 12 % low and Omega 17 % high at 50 in/s,
-    with ok, and not_converged at 1000. Now abs marks it kinked and its gain for large
-    amplitudes is found (the spring), so both methods take the built-in law's steps."""
+def _builtin_and_expression_freeplay(tmp_path, edit=lambda text: text):
+    """The sweep tables of _PIVOT_SPRING (its text through ``edit``) with the built-in
+    freeplay law and with the same law written as an expression with abs."""
     import shimmy_cli as shimmy
 
     tables = []
@@ -559,9 +556,18 @@ def test_freeplay_written_as_an_expression_is_the_built_in_law(tmp_path):
          'expression = "2474100.0*(s - (abs(s + 0.0005) - abs(s - 0.0005))/2)"'),
     ):  # fmt: skip
         config = tmp_path / f"{name}.toml"
-        config.write_text(_PIVOT_SPRING.format(law=law))
+        config.write_text(edit(_PIVOT_SPRING.format(law=law)))
         tables.append(shimmy.sweep(config))
-    builtin, expression = tables
+    return tables
+
+
+def test_freeplay_written_as_an_expression_is_the_built_in_law(tmp_path):
+    """The pivot spring k_t behind a 0.5 mrad gap as k (s - clip(s, -g, g)), written with
+    abs: the same law. The time domain had integrated it as smooth and without the spring's
+    stiffness (it acts only past the gap): theta 12 % low and Omega 17 % high at 50 in/s,
+    with ok, and not_converged at 1000. Now abs marks it kinked and its gain for large
+    amplitudes is found (the spring), so both methods take the built-in law's steps."""
+    builtin, expression = _builtin_and_expression_freeplay(tmp_path)
     assert (expression.status == "ok").all() and (builtin.status == "ok").all()
     np.testing.assert_allclose(expression.amp_theta, builtin.amp_theta, rtol=1e-4)
     np.testing.assert_allclose(expression.omega, builtin.omega, rtol=1e-4)
@@ -572,19 +578,12 @@ def test_freeplay_written_as_an_expression_has_the_built_in_laws_harmonic_balanc
     past every tolerance at tiny amplitudes: the scan started there, lost the mode, and
     harmonic balance called the bounded gear diverged at 200 in/s. The scan now starts past
     that noise, where the built-in law's starts, and finds the same cycles."""
-    import shimmy_cli as shimmy
-
-    tables = []
-    for name, law in (
-        ("builtin", 'law = "freeplay"\nstiffness = 2474100.0\ngap = 0.0005'),
-        ("expression", 'law = "expression"\n'
-         'expression = "2474100.0*(s - (abs(s + 0.0005) - abs(s - 0.0005))/2)"'),
-    ):  # fmt: skip
-        config = tmp_path / f"{name}.toml"
-        text = _PIVOT_SPRING.format(law=law).replace("[50.0, 1000.0]", "[50.0, 200.0, 1000.0]")
-        config.write_text(text.replace('["time_domain", "shooting"]', '["harmonic_balance"]'))
-        tables.append(shimmy.sweep(config))
-    builtin, expression = tables
+    builtin, expression = _builtin_and_expression_freeplay(
+        tmp_path,
+        lambda text: text.replace("[50.0, 1000.0]", "[50.0, 200.0, 1000.0]").replace(
+            '["time_domain", "shooting"]', '["harmonic_balance"]'
+        ),
+    )
     assert len(builtin) == len(expression) == 3
     assert (expression.status == "ok").all() and (builtin.status == "ok").all()
     np.testing.assert_allclose(expression.amp_theta, builtin.amp_theta, rtol=1e-6)
