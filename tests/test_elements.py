@@ -654,16 +654,39 @@ def test_expression_with_an_infinite_slope_at_rest_is_refused():
         element("expression", expression="sign(s) * sqrt(abs(s))")
 
 
-@pytest.mark.parametrize("text", ["200.0*sign(s)", "s + 0.5*sign(s)", "sign(s)*(1 + s**2)"])
-def test_expression_that_jumps_at_rest_is_refused(text):
+@pytest.mark.parametrize(
+    ("text", "jump"),
+    [
+        ("200.0*sign(s)", 200.0),
+        ("s + 0.5*sign(s)", 0.5),
+        ("sign(s)*(1 + s**2)", 1.0),
+        # 0 only where s**3 underflows, or exp(s) - 1 rounds to 0: read at every scale
+        ("200*sign(s**3)", 200.0),
+        ("200*sign(exp(s) - 1)", 200.0),
+        ("200*sign(atan(s)**3)", 200.0),
+        ("1e-30*sign(s)", 1e-30),
+    ],
+)
+def test_expression_that_jumps_at_rest_is_refused(text, jump):
     # its slope is 0 on both sides of the jump: rest would be read as frictionless, and
     # harmonic balance and shooting called the bounded gear diverged
     with pytest.raises(ModelError, match="jumps at s = 0") as info:
         element("expression", expression=text)
     assert info.value.key == "elements.e.expression"
+    assert f"f(0+) = {jump:.6g})" in str(info.value)
 
 
-@pytest.mark.parametrize("text", ["200.0*tanh(s/1e-9)", "sign(s)*s**2", "1e120*s"])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "200.0*tanh(s/1e-9)",
+        "200.0*tanh(s/1e-20)",  # steep, but its slope at rest, 2e22, explains it
+        "sign(s)*s**2",
+        "1e120*s",
+        "s + 1e-150*sign(s)",  # a jump of 1e-150: rounding beside s
+        "2474100.0*(s - (abs(s + 0.0005) - abs(s - 0.0005))/2)",  # rounding in the gap
+    ],
+)
 def test_steep_or_flat_expression_at_rest_is_accepted(text):
     assert np.isfinite(element("expression", expression=text).slope_at_rest)
 

@@ -244,8 +244,25 @@ _NODES, _WEIGHTS = _tanh_sinh()
 _DECADES = (1e-1, 1e-2, 1e-3, 1e-4)
 
 
-#: Where an expression law's value is read as its limit at rest (a jump shows there).
-_AT_REST = 1e-200
+#: Where an expression law is read toward s = 0 for a jump: 1e-2, 1e-4, ..., 1e-300.
+_TOWARD_REST = 10.0 ** -np.arange(2.0, 301.0, 2.0)
+
+
+def _jump_at_rest(force: Callable[[Array], Array], slope: float) -> float | None:
+    """f(0+) of a law that jumps at s = 0, else None: |f(s)| stops shrinking as s -> 0 (on
+    _TOWARD_REST) at a value neither rounding (1e-6 of the law's largest there) nor its
+    slope at rest explains. Read at every scale, as 200*sign(s**3) is 0 only once s**3
+    underflows, and sign(exp(s) - 1) once exp(s) - 1 rounds to 0."""
+    with np.errstate(all="ignore"):
+        f = np.abs(np.asarray(force(_TOWARD_REST), dtype=float))
+    finite = f[np.isfinite(f)]
+    if finite.size == 0:
+        return None
+    floor = 1e-6 * finite.max()
+    held = (f[1:] >= 0.5 * f[:-1]) & (f[1:] >= floor) & (f[1:] > 0) & np.isfinite(f[1:])
+    held &= f[1:] > 1e3 * _TOWARD_REST[1:] * abs(slope)
+    at = np.flatnonzero(held)
+    return None if at.size == 0 else float(force(_TOWARD_REST[at[-1] + 1 : at[-1] + 2])[0])
 
 
 def describing_function_quadrature(
@@ -351,9 +368,8 @@ class Element:
             )
         if self.law == "expression":
             # a jump at 0 (200*sign(s)) has slope 0 on both sides, and rest no linearization
-            with np.errstate(all="ignore"):
-                step = float(self.force(np.array([_AT_REST]))[0])
-            if not abs(step) <= _AT_REST * 1e100 * max(abs(slope), 1.0):
+            step = _jump_at_rest(self.force, slope)
+            if step is not None:
                 raise ModelError(
                     f"the law jumps at s = 0 (f(0+) = {step:.6g}), so rest has no "
                     'linearization; regularize it (F*tanh(s/s_reg), or law = "coulomb" '
