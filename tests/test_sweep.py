@@ -267,7 +267,7 @@ def test_a_static_divergence_says_why_no_cycle_was_found():
     frame = run_sweep(model, plan_sweep(cfg, model), workers=1)
     below, above = frame[frame.V == 1.0], frame[frame.V == 3.0]
     assert (below.status == "diverged").all() and len(below) == 3
-    assert below.reason.str.contains("real eigenvalue only").all()
+    assert all("real eigenvalue only" in str(r) for r in below.reason)
     assert (above.status == "no_cycle").all() and above.reason.isna().all()
 
 
