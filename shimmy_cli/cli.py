@@ -1008,7 +1008,12 @@ def validate(
 
     with np.printoptions(precision=6, suppress=False, linewidth=100):
         lines = [
-            f"{config}: valid ({cfg.model.kind} model, states {', '.join(model.states)})",
+            f"{config}: valid ({cfg.model.kind} model, states {', '.join(model.states)})"
+            + (
+                f"; {checked:,} of its {len(sets):,} {'samples' if sets.sampled else 'combinations'} checked"
+                if sets is not None and checked < len(sets)
+                else ""
+            ),
             f"M =\n{model.mass}",
             f"K0 =\n{model.stiffness}",
             f"K1 =\n{model.stiffness_velocity}",
@@ -1043,9 +1048,14 @@ def validate(
         )
     if sets is not None and checked < len(sets):
         kind = "samples" if sets.sampled else "combinations"
+        spread = (
+            "each parameter's smallest and largest value"
+            if sets.sampled
+            else "every value of each parameter and the grid's corners"
+        )
         lines.append(
-            f"checked {checked:,} of the {len(sets):,} {kind} (evenly spread, with every "
-            f"parameter's ends and the grid's corners); `shimmy sweep` checks every one"
+            f"checked {checked:,} of the {len(sets):,} {kind} (evenly spread, with {spread}); "
+            "`shimmy sweep` checks every one"
         )
     echo("\n".join(lines))
 

@@ -425,14 +425,24 @@ def test_parameter_sets_spread_keeps_the_ends_and_corners():
     sets = ParameterSets(("a", "b", "c"), grid)
     picked = sets.spread(100)
     assert picked[0] == 0 and picked[-1] == len(sets) - 1
-    assert np.all(np.diff(picked) > 0) and picked.size <= 100 + 6 + 8
+    assert np.all(np.diff(picked) > 0) and picked.size <= 100 + (50 + 40 + 30) + 8
     part = sets.take(picked).values
     ends = [(col[0], col[-1]) for col in (a, b, c)]
     corners = {tuple(r) for r in part if all(v in e for v, e in zip(r, ends, strict=True))}
     assert len(corners) == 8  # every parameter at one of its ends
-    for j, col in enumerate((a, b, c)):
-        assert part[:, j].min() == col[0] and part[:, j].max() == col[-1]
+    for j, col in enumerate((a, b, c)):  # every value of every axis, none aliased away
+        np.testing.assert_array_equal(np.unique(part[:, j]), col)
     np.testing.assert_array_equal(sets.spread(len(sets)), np.arange(len(sets)))
+
+
+def test_a_spread_meets_a_grid_value_its_stride_aliases_away():
+    # 2,047 x 4 combinations, strided by just under 4: only m's first and last values had
+    # been met, and a study invalid at m = 1.5 (a quarter of it) was called valid
+    from shimmy_cli.studies.parameters import ParameterSets
+
+    grid = np.array(np.meshgrid(np.arange(2047.0), [2.0, 1.5, 1.0, 2.5], indexing="ij"))
+    sets = ParameterSets(("a", "m"), grid.reshape(2, -1).T)
+    assert set(sets.take(sets.spread(2048)).values[:, 1]) == {2.0, 1.5, 1.0, 2.5}
 
 
 def test_validate_checks_a_spread_of_a_large_study(tmp_path, monkeypatch):
@@ -450,8 +460,11 @@ def test_validate_checks_a_spread_of_a_large_study(tmp_path, monkeypatch):
     )
     r = runner.invoke(app, ["validate", write(tmp_path, grid)])
     assert r.exit_code == 0, r.output
-    assert "checked 2,0" in r.stdout and "of the 1,000,000 combinations" in r.stdout
-    assert len(built) <= parameters.VALIDATE_COMBINATIONS + 8
+    first = r.stdout.splitlines()[0]
+    assert first.endswith(f"valid (nose-gear model, states theta_dot, theta, y); {len(built):,} "
+                          "of its 1,000,000 combinations checked")  # fmt: skip
+    assert f"checked {len(built):,} of the 1,000,000 combinations" in r.stdout
+    assert len(built) <= parameters.VALIDATE_COMBINATIONS + 2 * 1000 + 4
     bad = grid.replace("start = 2.0e6", "start = -1.0")  # the first pivot stiffness is < 0
     r = runner.invoke(app, ["validate", write(tmp_path, bad)])
     assert r.exit_code == 2 and "combination 0 of the study" in r.output, r.output

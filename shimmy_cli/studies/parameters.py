@@ -30,9 +30,11 @@ __all__ = ["ParameterSets", "models_for", "parameter_sets", "varying_parameters"
 MAX_COMBINATIONS = 1_000_000
 
 
-#: Combinations ``shimmy validate`` builds and checks at most (a spread of them,
+#: Combinations ``shimmy validate`` builds and checks, about (a spread of them,
 #: :meth:`ParameterSets.spread`): 1e6 had taken ten minutes; a run checks every one.
 VALIDATE_COMBINATIONS = 2048
+#: A grid's corners a spread takes at most (2^8: every corner of eight parameters).
+_CORNERS = 256
 
 
 @dataclass(frozen=True)
@@ -48,18 +50,24 @@ class ParameterSets:
         return self.values.shape[0]
 
     def spread(self, count: int) -> np.ndarray:
-        """Indices of at most about ``count`` combinations spread over the study, sorted:
-        evenly strided (the first and last among them), every parameter's smallest and
-        largest value, and a grid's corners (every parameter at an end)."""
+        """Indices of about ``count`` combinations spread over the study, sorted: evenly
+        strided (the first and last among them), and for each parameter one combination at
+        each of its values (a grid's; a sample's smallest and largest), and a grid's
+        corners (every parameter at an end, at most 256): at most ``count`` + the sum of the
+        grid's axis lengths + 256. All of them where the study has no more than ``count``."""
         total = len(self)
         if total <= count:
             return np.arange(total)
+        picks = [np.linspace(0, total - 1, count).round().astype(int)]
+        for column in self.values.T:
+            if self.sampled:  # a sample's values are all distinct: its ends
+                picks.append(np.array([column.argmin(), column.argmax()]))
+            else:  # every value of a grid axis, where the strides could alias past it
+                picks.append(np.unique(column, return_index=True)[1])
         low, high = self.values.min(axis=0), self.values.max(axis=0)
         at_end = (self.values == low) | (self.values == high)
-        corners = np.flatnonzero(at_end.all(axis=1))[:count]
-        extremes = np.concatenate([self.values.argmin(axis=0), self.values.argmax(axis=0)])
-        strided = np.linspace(0, total - 1, count).round().astype(int)
-        return np.unique(np.concatenate([strided, extremes, corners]))
+        picks.append(np.flatnonzero(at_end.all(axis=1))[:_CORNERS])
+        return np.unique(np.concatenate(picks))
 
     def take(self, indices: np.ndarray) -> ParameterSets:
         """The combinations at ``indices``."""
