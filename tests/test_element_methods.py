@@ -544,16 +544,16 @@ _PIVOT_SPRING = (
 )
 
 
-def _builtin_and_expression_freeplay(tmp_path, edit=lambda text: text):
+def _builtin_and_expression_freeplay(tmp_path, edit=lambda text: text, k=2474100.0):
     """The sweep tables of _PIVOT_SPRING (its text through ``edit``) with the built-in
-    freeplay law and with the same law written as an expression with abs."""
+    freeplay law of stiffness ``k`` and with the same law written as an expression with abs."""
     import shimmy_cli as shimmy
 
     tables = []
     for name, law in (
-        ("builtin", 'law = "freeplay"\nstiffness = 2474100.0\ngap = 0.0005'),
+        ("builtin", f'law = "freeplay"\nstiffness = {k!r}\ngap = 0.0005'),
         ("expression", 'law = "expression"\n'
-         'expression = "2474100.0*(s - (abs(s + 0.0005) - abs(s - 0.0005))/2)"'),
+         f'expression = "{k!r}*(s - (abs(s + 0.0005) - abs(s - 0.0005))/2)"'),
     ):  # fmt: skip
         config = tmp_path / f"{name}.toml"
         config.write_text(edit(_PIVOT_SPRING.format(law=law)))
@@ -573,16 +573,19 @@ def test_freeplay_written_as_an_expression_is_the_built_in_law(tmp_path):
     np.testing.assert_allclose(expression.omega, builtin.omega, rtol=1e-4)
 
 
-def test_freeplay_written_as_an_expression_has_the_built_in_laws_harmonic_balance(tmp_path):
+@pytest.mark.parametrize("k", [247410.0, 2474100.0, 24741000.0])
+def test_freeplay_written_as_an_expression_has_the_built_in_laws_harmonic_balance(tmp_path, k):
     """Inside the gap the expression's N(S) is its rounding over S (1e-13 / S), which rose
     past every tolerance at tiny amplitudes: the scan started there, lost the mode, and
     harmonic balance called the bounded gear diverged at 200 in/s. The scan now starts past
-    that noise, where the built-in law's starts, and finds the same cycles."""
+    that noise, and reads N itself, not its table (cubic in ln S, which misread N's corner
+    at the gap: with k 10x stiffer the cycle, at 1.1 times the gap, was lost at 50 in/s)."""
     builtin, expression = _builtin_and_expression_freeplay(
         tmp_path,
         lambda text: text.replace("[50.0, 1000.0]", "[50.0, 200.0, 1000.0]").replace(
             '["time_domain", "shooting"]', '["harmonic_balance"]'
         ),
+        k,
     )
     assert len(builtin) == len(expression) == 3
     assert (expression.status == "ok").all() and (builtin.status == "ok").all()

@@ -709,11 +709,13 @@ class _Equations:
         return z, gain, slope
 
     def _table(self, j: int) -> tuple[np.ndarray, np.ndarray] | None:
-        """N and dN / d ln S of element j on ``_TABLE_LN_S``; None for a closed form."""
+        """N and dN / d ln S of element j on ``_TABLE_LN_S``; None for a closed form or a
+        law with kinks (N itself is read then)."""
         if j not in self._tables:
             e = self.elements[j]
             closed = e.spec.unit_describing
-            if closed is not None and closed(np.ones(1), e.values) is not None:
+            has_closed = closed is not None and closed(np.ones(1), e.values) is not None
+            if has_closed or e.kinks:  # a kink: cubic pieces in ln S misread N's corner there
                 self._tables[j] = None
             else:
                 # node slopes dN / d ln S by fourth-order differences of the table itself
