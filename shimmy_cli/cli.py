@@ -730,8 +730,12 @@ def continue_branches(
         lines = [f"{len(frame)} points on {frame['branch'].nunique()} branches in {wall:.2f} s"]
         for s in special:
             at = f"{used['second']} = {s[used['second']]:.8g}, " if used.get("second") else ""
-            lines.append(f"  {s['label']:<3} branch {s['branch']}: {at}V = {s['V']:.8g}{unit}")
-        failed = frame[frame["status"] != "ok"]
+            why = f" ({s['reason']})" if s.get("reason") else ""
+            lines.append(f"  {s['label']:<3} branch {s['branch']}: {at}V = {s['V']:.8g}{unit}{why}")
+        # a special point's own row is told above: a fold bracketed but not located
+        failed = frame[
+            (frame["status"] != "ok") & ~(frame["label"].isin(["LP"]) & (frame["kind"] == "cycle"))
+        ]
         for _, r in failed.iterrows():
             if math.isnan(r["V"]) and used.get("second"):  # a Hopf or fold point not found
                 at = f"{r['kind']} at {used['second']} = {r[used['second']]:.6g}"

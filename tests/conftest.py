@@ -121,6 +121,7 @@ SLOW = (
     "tests/test_continuation.py::test_the_gh_point_is_where_re_gamma_crosses_zero",
     "tests/test_continuation.py::test_the_subcritical_fold_is_located",
     "tests/test_continuation.py::test_a_fold_is_located_in_states_whose_units_are_far_apart",
+    "tests/test_continuation.py::test_a_fold_the_corrector_cannot_locate_is_still_reported",
     "tests/test_element_methods.py::test_shooting_against_a_dop853_transient",
     "tests/test_element_methods.py::test_time_domain_against_a_dop853_transient",
     "tests/test_element_methods.py::test_study_over_element_parameters_equals_plain_sweeps",

@@ -507,3 +507,50 @@ def test_a_fold_is_located_in_states_whose_units_are_far_apart(tmp_path):
     frame = pd.DataFrame(rows)
     cycle = frame[(frame["kind"] == "cycle") & (frame["label"] == "")]
     assert cycle["V"].min() >= lp["V"] - 1e-9 * lp["V"]
+
+
+_SCALED_FREEPLAY_4 = """
+[model]
+kind = "state-space"
+states = ["theta_dot", "theta", "y"]
+mass = [[0.0189, 226800.0, 0.0], [0.0, 0.0, 102400.0], [0.0, 100.0, 0.0]]
+stiffness = [[0.0, -36990450.65624998, -994366953.125], [0.0, 0.0, 0.0], [-0.0001, 0.0, 0.0]]
+stiffness_velocity = [[0.0, 0.0, 0.0], [0.0, 1396.0, 10000.0], [0.0, 0.0, 0.0]]
+output_state = "theta"
+[[model.elements]]
+name = "damper"
+law = "quadratic_damper"
+input = [0.0001, 0.0, 0.0]
+output = [1.0, 0.0, 0.0]
+coefficient = 2268.0
+[[model.elements]]
+name = "fp"
+law = "freeplay"
+input = [0.0, 100.0, 0.0]
+output = [1.0, 0.0, 0.0]
+stiffness = 2.4741e6
+gap = 0.0005
+[critical_speed]
+velocity_range = [1.0, 10000.0]
+"""
+
+
+def test_a_fold_the_corrector_cannot_locate_is_still_reported(tmp_path):
+    """configs/pivot_freeplay.toml in states x = S z, S = diag(1e-4, 1e2, 1e4): the branch
+    turns between two points (V falls, then rises) but the corrector fails between them, and
+    the fold had been dropped without a word. It is a row of its own, not_converged, its V
+    interpolated inside the bracket, and the summary gives it with the reason."""
+    config = tmp_path / "scaled4.toml"
+    config.write_text(_SCALED_FREEPLAY_4)
+    r = runner.invoke(app, ["continue", str(config), "-o", str(tmp_path / "d.csv")])
+    assert r.exit_code == 0, r.stderr
+    frame = pd.read_csv(tmp_path / "d.csv")
+    (fold,) = frame[frame.label == "LP"].itertuples()
+    cycle = frame[(frame.kind == "cycle") & frame.label.isna()]
+    assert fold.status == "not_converged" and "not located" in fold.reason
+    # inside the bracket of the two points where V turns, and at the DOP853 reference's
+    # fold of the unscaled gear (tests/test_special_points.py: 16.99607 in/s)
+    low = cycle.V.min()
+    assert low <= fold.V <= low * (1 + 1e-5)
+    assert fold.V == pytest.approx(16.99607, rel=1e-6)
+    assert f"LP  branch 1: V = {fold.V:.8g}" in r.stderr and "not located" in r.stderr

@@ -85,13 +85,17 @@ class ContinuationSettings:
 
 @dataclass(frozen=True)
 class SpecialPoint:
-    """A located special point: its label (LP, BP, PD, NS), where, and the orbit there."""
+    """A located special point: its label (LP, BP, PD, NS), where, and the orbit there;
+    ``located`` False for a fold bracketed by two branch points but not located (its V,
+    period and amplitudes then interpolated between them), with ``reason``."""
 
     label: str
     V: float
     period: float
     amplitude: np.ndarray
     index: int  # the branch point after which it lies
+    located: bool = True
+    reason: str | None = None
 
 
 @dataclass
@@ -605,11 +609,17 @@ def _detect(
     for label in labels:
         point = _locate(orb, label, u0, t0, u1, scale, dv, settings)
         orb.plan = held
+        why = None
         if point is not None:  # again on finer steps, from where the coarse one lies
             s = point[-1]
             fine = _locate(orb.finer(), label, u0, t0, u1, scale, dv, settings,
                            (s, s + 1e-3 * float(np.linalg.norm((u1 - u0) / scale))))  # fmt: skip
-            point = point if fine is None else fine  # the branch's own steps' point, else
+            if fine is None:  # the branch's own steps' point: RK4's damping may move it
+                why = f"located on the branch's own steps only: on {LOCATE_REFINEMENT}x finer ones the corrector failed"
+            point = point if fine is None else fine
+        elif label == "LP":  # V turned between the two points: say so, though not located
+            branch.special.append(_bracketed_fold(branch, t0[-1], t1[-1]))
+            continue
         if point is not None:
             v, period, amplitude, kappa, _ = point
             name = label
@@ -619,7 +629,24 @@ def _detect(
                 near = k[np.argmin(np.abs(np.abs(k) - 1.0))] if k.size else 0j
                 if abs(abs(np.angle(near)) - np.pi / 2) < 1e-3:
                     name = "PD"
-            branch.special.append(SpecialPoint(name, v, period, amplitude, len(branch.V) - 2))
+            branch.special.append(
+                SpecialPoint(name, v, period, amplitude, len(branch.V) - 2, reason=why)
+            )
+
+
+def _bracketed_fold(branch: Branch, turn0: float, turn1: float) -> SpecialPoint:
+    """A fold between the branch's last two points that locating missed: where the
+    tangent's V component (``turn0``, ``turn1`` there) crosses 0 if it were linear."""
+    f = turn0 / (turn0 - turn1)
+    v0, v1 = branch.V[-2], branch.V[-1]
+    mid = lambda a, b: a + f * (b - a)  # noqa: E731
+    return SpecialPoint(
+        "LP", mid(v0, v1), mid(branch.period[-2], branch.period[-1]),
+        mid(np.asarray(branch.amplitude[-2]), np.asarray(branch.amplitude[-1])),
+        len(branch.V) - 2, located=False,
+        reason=f"a fold between V = {min(v0, v1):.8g} and {max(v0, v1):.8g} (V turns there), "
+        "not located: the corrector failed between them; V and amplitudes interpolated",
+    )  # fmt: skip
 
 
 def _locate(

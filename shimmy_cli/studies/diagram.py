@@ -159,6 +159,8 @@ def _special_records(branch: Branch | None, branch_id: int) -> list[dict[str, An
     out = []
     for s in branch.special if branch is not None else []:
         record = {"label": s.label, "branch": branch_id, "V": s.V, "period": s.period}
+        if s.reason is not None:
+            record["reason"] = s.reason
         out.append({**record, "amplitude": s.amplitude.tolist()})
     return out
 
@@ -220,9 +222,9 @@ def _join(back: Branch, ahead: Branch) -> Branch:
     for name in ("V", "period", "x0", "amplitude", "kappa"):
         setattr(joined, name, getattr(back, name)[::-1] + getattr(ahead, name)[1:])
     for s in back.special:  # indices count from the joined start
-        joined.special.append(type(s)(s.label, s.V, s.period, s.amplitude, n_back - 2 - s.index))
+        joined.special.append(replace(s, index=n_back - 2 - s.index))
     for s in ahead.special:
-        joined.special.append(type(s)(s.label, s.V, s.period, s.amplitude, n_back - 1 + s.index))
+        joined.special.append(replace(s, index=n_back - 1 + s.index))
     failed = [b for b in (back, ahead) if b.status == "not_converged"]
     short = [b for b in (back, ahead) if b.status == "max_points"]
     joined.status = failed[0].status if failed else "max_points" if short else ahead.status
@@ -348,7 +350,8 @@ def _cycle_rows(
             _row(
                 model, branch=branch_id, kind="cycle", point=s.index + 1, V=s.V,
                 amplitude=s.amplitude, period=s.period, frequency_hz=1.0 / s.period,
-                label=s.label,
+                label=s.label, reason=s.reason,
+                **({} if s.located else {"status": "not_converged"}),
             )
         )  # fmt: skip
     rows.sort(key=lambda r: (r["point"], r["label"] != ""))
