@@ -375,11 +375,15 @@ def integrate_points(
         "omega": np.full(p, np.nan),
         "status": np.full(p, _NOT_CONVERGED),
         "simulated_time": np.zeros(p),
+        "restart_x": np.full((p, n), np.nan),  # where a diverged point's last window began
+        "restart_t": np.zeros(p),
+        "size0": np.zeros(p),  # the first run's start sizes, which the divergence limit keeps
     }
     window_steps = settings.steps_per_period * settings.window_periods
 
-    def run(members: np.ndarray, groups: np.ndarray, finer: int) -> None:
-        # each group's points at 2^finer times their planned steps (the same window time)
+    def run(members: np.ndarray, groups: np.ndarray, finer: int, restart: bool = False) -> None:
+        # each group's points at 2^finer times their planned steps (the same window time),
+        # from x0, or from where a diverged point's last window began
         for g, k in _group_chunks(groups, n, window_steps):
             i = members[k]
             point = {key: value[..., i] for key, value in lin.items()}
@@ -390,7 +394,12 @@ def integrate_points(
                 for key, value in values.items():
                     point[f"law{j}:{key}"] = value
             point["h"] = dt[i] / 2**finer
-            result = _run_group(point, x0[i].T, part, m, window_steps * 2**g, settings, threads)
+            start = (
+                (out["restart_x"][i].T, out["restart_t"][i], out["size0"][i]) if restart else None
+            )
+            result = _run_group(
+                point, x0[i].T, part, m, window_steps * 2**g, settings, threads, start
+            )
             for key, value in result.items():
                 out[key][i] = value
 
@@ -415,7 +424,7 @@ def integrate_points(
         kept = {key: value[members] for key, value in out.items()}
         for f in np.unique(finer):
             sub = members[finer == f]
-            run(sub, group[sub] + f, int(f))
+            run(sub, group[sub] + f, int(f), restart=True)
         # finer steps that ran out of periods before the divergence time say nothing against it
         short = (out["status"][members] == _NOT_CONVERGED) & (
             out["simulated_time"][members] < kept["simulated_time"]
@@ -433,9 +442,9 @@ def integrate_points(
     )
 
 
-#: A diverged point runs again with 2^DIVERGENCE_REFINEMENT times finer steps, up to
-#: DIVERGENCE_RETRIES times, until it diverges past its first window where it did before.
-DIVERGENCE_REFINEMENT, DIVERGENCE_RETRIES = 2, 3
+#: A diverged point's last window runs again with 2^DIVERGENCE_REFINEMENT times finer steps,
+#: up to DIVERGENCE_RETRIES times, until it diverges past its first window where it did before.
+DIVERGENCE_REFINEMENT, DIVERGENCE_RETRIES = 2, 2
 #: Finest refinement integrated (2^12 times the coarse step); a point that needs more (its
 #: fastest mode far faster than its shimmy mode, V at 1e12) stays not_converged, unintegrated.
 MAX_GROUP = 12
@@ -619,23 +628,29 @@ def _run_group(
     steps: int,
     settings: TimeDomainSettings,
     threads: int = 1,
+    start: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """Integrate one group of points sharing the number of steps per window.
 
     ``point`` holds per-point arrays, points on the last axis; finished points are dropped
-    from all of them at once.
+    from all of them at once. ``start``: the state (n, P) and time (P,) to start from, and
+    the sizes of the points' x0 (P,), where they resume a run (a diverged point's last
+    window, on finer steps): x0 still sets the divergence limit and the windows count on.
+    Returns also ``size0`` and, for a diverged point, where its last window began.
     """
     n, p = x0.shape
     amplitude = np.full((p, n), np.nan)
     omega = np.full(p, np.nan)
     status = np.full(p, _NOT_CONVERGED)
     sim_time = np.zeros(p)
+    restart_x, restart_t = np.full((p, n), np.nan), np.zeros(p)
 
     shape = point["shape"]
     # amplitude scale at which the elements' forces (|b| x_m^2 for the paper's damper) match
     # the linear forces |A| x
     a_ref = elements.reference_amplitude(np.linalg.norm(point["a"], axis=(0, 1)))
-    size0 = np.nanmax(np.abs(x0) / shape, axis=0)
+    size0 = np.nanmax(np.abs(x0) / shape, axis=0) if start is None else start[2]
+    x_first, t_first = (x0, np.zeros(p)) if start is None else start[:2]
     window_time = steps * point["h"]
     period_est = 2 * np.pi / point["omega"]
     # within ~0.1 % of V0 the step refines up to 64x and the approach to the cycle turns
@@ -647,8 +662,9 @@ def _run_group(
     state = {
         **point,
         "id": np.arange(p),
-        "x": np.ascontiguousarray(x0),
-        "t0": np.zeros(p),
+        "x": np.ascontiguousarray(x_first),
+        "t0": np.asarray(t_first, dtype=float).copy(),
+        "done": np.round(t_first / window_time),  # windows run before this start
         "size0": size0,
         "window_time": window_time,
         "limit": settings.divergence_factor * np.maximum(size0, a_ref),
@@ -706,11 +722,12 @@ def _run_group(
         else:
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                 verdict, cycle_amp, decaying = _judge(cycles, period, envelope, state, settings)
-        verdict[(window < state["min_windows"]) & (verdict != _DIVERGED)] = _RUNNING
+        run_windows = window + state["done"]  # each point's, a resumed one's counting on
+        verdict[(run_windows < state["min_windows"]) & (verdict != _DIVERGED)] = _RUNNING
         t_end = state["t0"] + steps * h
         # a slow approach (near V0): Newton's method on the orbit the transient nears
-        due = (verdict == _RUNNING) & (window >= state["polish_at"]) & np.isfinite(period)
-        due &= window >= state["min_windows"]
+        due = (verdict == _RUNNING) & (run_windows >= state["polish_at"]) & np.isfinite(period)
+        due &= run_windows >= state["min_windows"]
         due &= state["polish_at"] <= state["polish_last"]
         if due.any() and elements.count:
             sel = np.flatnonzero(due)
@@ -724,7 +741,7 @@ def _run_group(
             verdict[sel[found]] = np.where(at_rest[found], _NO_CYCLE, _OK)
             cycle_amp[:, sel[found]] = amp[:, found]
             period[sel[found]] = orbit_period[found]
-        verdict[(window >= state["max_windows"]) & (verdict == _RUNNING)] = _NOT_CONVERGED
+        verdict[(run_windows >= state["max_windows"]) & (verdict == _RUNNING)] = _NOT_CONVERGED
 
         done = verdict != _RUNNING
         ids = state["id"][done]
@@ -734,6 +751,9 @@ def _run_group(
         amplitude[ids[ok]] = cycle_amp[:, done].T[ok]
         amplitude[ids[verdict[done] == _NO_CYCLE]] = 0.0
         omega[ids[ok]] = 2 * np.pi / period[done][ok]
+        blown = done & (verdict == _DIVERGED)  # where its last window began, to resume there
+        restart_x[state["id"][blown]] = state["x"][:, blown].T
+        restart_t[state["id"][blown]] = state["t0"][blown]
 
         state.update(
             x=x, t0=t_end, envelope=envelope, decaying=decaying,
@@ -749,7 +769,10 @@ def _run_group(
             if ran > charged:
                 kernels = compiled_kernels(ran - charged, spend=True)
                 charged = ran
-    return {"amplitude": amplitude, "omega": omega, "status": status, "simulated_time": sim_time}
+    return {
+        "amplitude": amplitude, "omega": omega, "status": status, "simulated_time": sim_time,
+        "restart_x": restart_x, "restart_t": restart_t, "size0": size0,
+    }  # fmt: skip
 
 
 #: Periods after which a point still approaching its cycle is solved for it by Newton's
