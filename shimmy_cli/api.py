@@ -172,8 +172,16 @@ def critical_speeds(
     ConfigError
         An invalid config or range.
     """
+    from shimmy_cli.errors import ConfigError
+
     cfg, model, _ = _resolve(config)
     settings = cfg.critical_speed
+    if velocity_range is not None and (
+        isinstance(velocity_range, str | bytes) or not hasattr(velocity_range, "__len__")
+    ):
+        raise ConfigError(
+            f"velocity_range: expected (low, high), got {type(velocity_range).__name__}"
+        )
     vrange = tuple(velocity_range if velocity_range is not None else settings.velocity_range)
     points = grid_points if grid_points is not None else settings.grid_points
     if velocity_range is not None or grid_points is not None:
@@ -329,12 +337,11 @@ def sweep(
     if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
         raise ConfigError(f"workers: expected a whole number >= 1, got {workers!r}")
     cfg, model, source = _resolve(config)
-    if isinstance(methods, str) or not isinstance(methods, list | tuple | None):
-        raise ConfigError(
-            f"methods: expected a list of method names, e.g. [{methods!r}], got "
-            f"{type(methods).__name__}"
-        )
-    chosen = check_methods(methods, "methods") if methods is not None else None
+    if isinstance(methods, str):  # a string would be read letter by letter
+        raise ConfigError(f"methods: expected a list of method names, e.g. [{methods!r}], got str")
+    if methods is not None and not hasattr(methods, "__iter__"):
+        raise ConfigError(f"methods: expected a list of method names, got {type(methods).__name__}")
+    chosen = check_methods(list(methods), "methods") if methods is not None else None
     sets = parameter_sets(cfg, source)
     models = models_for(cfg, sets, source) if sets is not None else [model]
     plan = plan_sweep(cfg, models[0], chosen, source=source)
@@ -486,6 +493,8 @@ def write_table(
 
     if not isinstance(frame, pd.DataFrame):
         raise ConfigError(f"frame: expected a pandas DataFrame, got {type(frame).__name__}")
+    if metadata is not None and not isinstance(metadata, dict):
+        raise ConfigError(f"metadata: expected a dict (or None), got {type(metadata).__name__}")
     target, fmt = resolve_output(_path(path, "path", "a .parquet or .csv path"))
     meta = metadata if metadata is not None else frame.attrs.get(METADATA_ATTR, {})
     return _write(frame, target, fmt, meta)

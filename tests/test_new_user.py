@@ -926,6 +926,12 @@ def test_rest_stability_refuses_a_range_it_cannot_read(velocity_range):
         (lambda s, frame: s.read_table(None), "path: expected the path of a table"),
         (lambda s, frame: s.plot(None, "a.png"), "table: expected a DataFrame or the path"),
         (lambda s, frame: s.plot(frame, 3), "path: expected a .png, .svg or .pdf path, got int"),
+        (lambda s, frame: s.write_table(frame, "t.csv", metadata=5), "metadata: expected a dict"),
+        (
+            lambda s, frame: s.critical_speeds(CONFIGS / "nose_gear.toml", velocity_range=5),
+            "velocity_range: expected \\(low, high\\), got int",
+        ),
+        (lambda s, frame: s.sweep(CONFIGS / "nose_gear.toml", methods=5), "got int"),
         (
             lambda s, frame: s.sweep(CONFIGS / "nose_gear.toml", methods="perturbation"),
             "methods: expected a list of method names, e.g. \\['perturbation'\\], got str",

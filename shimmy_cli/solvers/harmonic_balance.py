@@ -1175,7 +1175,9 @@ class _Scan:
         s1: np.ndarray,
         ln1: np.ndarray,
     ) -> None:
-        tiny = 1e-6 * np.maximum(np.abs(s0), np.abs(s1))  # not rho: a stiff mode sets it
+        # of the pair itself (a stiff mode sets rho), above a near-defective real pair's
+        # split, ~sqrt(eps) rho
+        tiny = np.maximum(1e-6 * np.maximum(np.abs(s0), np.abs(s1)), 3e-8 * self.rho[it])
         pair = (np.abs(s0.imag) > tiny) & (np.abs(s1.imag) > tiny)
         c = np.flatnonzero((np.sign(s0.real) != np.sign(s1.real)) & pair)
         if c.size == 0:
