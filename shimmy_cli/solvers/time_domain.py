@@ -664,7 +664,6 @@ def _run_group(
         "id": np.arange(p),
         "x": np.ascontiguousarray(x_first),
         "t0": np.asarray(t_first, dtype=float).copy(),
-        "done": np.round(t_first / window_time),  # windows run before this start
         "size0": size0,
         "window_time": window_time,
         "limit": settings.divergence_factor * np.maximum(size0, a_ref),
@@ -677,6 +676,8 @@ def _run_group(
         "polish_last": np.maximum(np.ceil(POLISH_PERIODS * period_est / window_time), 1.0)
         * 2 ** (POLISH_TRIES - 1),
     }
+    if start is not None:  # windows run before this start: a resumed point counts on
+        state["done"] = np.round(t_first / window_time)
     state.update(_rk4_coefficients(state["a"], state["b"], state["h"], elements.inputs))
     # windows each point should take: the linear rate's e-folds to rtol (near V0, where it
     # vanishes, up to max_periods): what the numpy steps would cost against the kernels
@@ -722,7 +723,7 @@ def _run_group(
         else:
             with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
                 verdict, cycle_amp, decaying = _judge(cycles, period, envelope, state, settings)
-        run_windows = window + state["done"]  # each point's, a resumed one's counting on
+        run_windows = window if start is None else window + state["done"]
         verdict[(run_windows < state["min_windows"]) & (verdict != _DIVERGED)] = _RUNNING
         t_end = state["t0"] + steps * h
         # a slow approach (near V0): Newton's method on the orbit the transient nears
@@ -752,8 +753,9 @@ def _run_group(
         amplitude[ids[verdict[done] == _NO_CYCLE]] = 0.0
         omega[ids[ok]] = 2 * np.pi / period[done][ok]
         blown = done & (verdict == _DIVERGED)  # where its last window began, to resume there
-        restart_x[state["id"][blown]] = state["x"][:, blown].T
-        restart_t[state["id"][blown]] = state["t0"][blown]
+        if blown.any():
+            restart_x[state["id"][blown]] = state["x"][:, blown].T
+            restart_t[state["id"][blown]] = state["t0"][blown]
 
         state.update(
             x=x, t0=t_end, envelope=envelope, decaying=decaying,
