@@ -193,6 +193,7 @@ def critical_speeds(
             grid_points=points,
             key="critical_speed",
         )
+    _flag(verify, "verify")
     return critical_speed_report(cfg, model, _name(config), vrange, points, verify)
 
 
@@ -586,6 +587,7 @@ def plot(
 
     plotting.require_matplotlib("plot")
     path = _path(path, "path", "a .png, .svg or .pdf path")
+    _flag(degrees, "degrees")
     if not isinstance(table, pd.DataFrame):
         table = read_table(_path(table, "table", "a DataFrame or the path of a table shimmy wrote"))
     frame = table
@@ -631,6 +633,14 @@ def _resolve(config: str | Path | ShimmyConfig) -> tuple[ShimmyConfig, ShimmyMod
 
 
 _CONFIG_EXPECTED = "a config file path or a ShimmyConfig (load_config)"
+
+
+def _flag(value: Any, key: str) -> None:
+    """A ConfigError naming ``key`` unless ``value`` is True or False ('no' would be true)."""
+    from shimmy_cli.errors import ConfigError
+
+    if not isinstance(value, bool):
+        raise ConfigError(f"{key}: expected True or False, got {value!r}")
 
 
 def _path(value: Any, key: str, expected: str) -> str | Path:

@@ -933,6 +933,11 @@ def test_rest_stability_refuses_a_range_it_cannot_read(velocity_range):
         ),
         (lambda s, frame: s.sweep(CONFIGS / "nose_gear.toml", methods=5), "got int"),
         (
+            lambda s, frame: s.critical_speeds(CONFIGS / "nose_gear.toml", verify="no"),
+            "verify: expected True or False, got 'no'",
+        ),
+        (lambda s, frame: s.plot(frame, "a.png", degrees="yes"), "degrees: expected True or"),
+        (
             lambda s, frame: s.sweep(CONFIGS / "nose_gear.toml", methods="perturbation"),
             "methods: expected a list of method names, e.g. \\['perturbation'\\], got str",
         ),
