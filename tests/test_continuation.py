@@ -535,11 +535,20 @@ velocity_range = [1.0, 10000.0]
 """
 
 
-def test_a_fold_the_corrector_cannot_locate_is_still_reported(tmp_path):
+def test_a_fold_the_corrector_cannot_locate_is_still_reported(tmp_path, monkeypatch):
     """configs/pivot_freeplay.toml in states x = S z, S = diag(1e-4, 1e2, 1e4): the branch
-    turns between two points (V falls, then rises) but the corrector fails between them, and
-    the fold had been dropped without a word. It is a row of its own, not_converged, its V
-    interpolated inside the bracket, and the summary gives it with the reason."""
+    turns between two points (V falls, then rises) but the corrector failed between them, and
+    the fold had been dropped without a word. Whether it fails there turns on the last bit
+    of a matrix entry (an ulp of K0 off, the fold is located), so the failure is made certain
+    here: the fold is a row of its own, not_converged, its V interpolated inside the
+    bracket, and the summary gives it with the reason."""
+    from shimmy_cli.solvers import continuation
+
+    located = continuation._locate
+    monkeypatch.setattr(
+        continuation, "_locate",
+        lambda orb, label, *a, **k: None if label == "LP" else located(orb, label, *a, **k),
+    )  # fmt: skip
     config = tmp_path / "scaled4.toml"
     config.write_text(_SCALED_FREEPLAY_4)
     r = runner.invoke(app, ["continue", str(config), "-o", str(tmp_path / "d.csv")])
