@@ -1010,14 +1010,13 @@ def validate(
     cfg, model, plan, n_workers, estimate, sets, checked = _guarded(debug, work)
     import numpy as np
 
+    partial = sets is not None and checked < len(sets)  # a spread of the study was built
+    kind = "" if sets is None else "samples" if sets.sampled else "combinations"
+
     with np.printoptions(precision=6, suppress=False, linewidth=100):
         lines = [
             f"{config}: valid ({cfg.model.kind} model, states {', '.join(model.states)})"
-            + (
-                f"; {checked:,} of its {len(sets):,} {'samples' if sets.sampled else 'combinations'} checked"
-                if sets is not None and checked < len(sets)
-                else ""
-            ),
+            + (f"; {checked:,} of its {len(sets):,} {kind} checked" if partial else ""),
             f"M =\n{model.mass}",
             f"K0 =\n{model.stiffness}",
             f"K1 =\n{model.stiffness_velocity}",
@@ -1042,7 +1041,6 @@ def validate(
             span += f" ([{given.min():g}, {given.max():g}] {plan.velocity_unit})"
         study = ""
         if sets is not None:
-            kind = "samples" if sets.sampled else "combinations"
             study = f" x {len(sets)} {kind} of {', '.join(sets.names)}"
         lines.append(
             f"sweep: {v.size} velocities in {span} x "
@@ -1050,8 +1048,7 @@ def validate(
             f"{', '.join(plan.methods)}; estimated {estimate:.2g} s with {n_workers} worker"
             f"{'s' if n_workers > 1 else ''} (a rough guide)"
         )
-    if sets is not None and checked < len(sets):
-        kind = "samples" if sets.sampled else "combinations"
+    if partial:
         spread = (
             "each parameter's smallest and largest value"
             if sets.sampled

@@ -254,7 +254,8 @@ def _jump_at_rest(force: Callable[[Array], Array], slope: float) -> float | None
     slope at rest explains. Read at every scale, as 200*sign(s**3) is 0 only once s**3
     underflows, and sign(exp(s) - 1) once exp(s) - 1 rounds to 0."""
     with np.errstate(all="ignore"):
-        f = np.abs(np.asarray(force(_TOWARD_REST), dtype=float))
+        values = np.asarray(force(_TOWARD_REST), dtype=float)
+    f = np.abs(values)
     finite = f[np.isfinite(f)]
     if finite.size == 0:
         return None
@@ -262,7 +263,7 @@ def _jump_at_rest(force: Callable[[Array], Array], slope: float) -> float | None
     held = (f[1:] >= 0.5 * f[:-1]) & (f[1:] >= floor) & (f[1:] > 0) & np.isfinite(f[1:])
     held &= f[1:] > 1e3 * _TOWARD_REST[1:] * abs(slope)
     at = np.flatnonzero(held)
-    return None if at.size == 0 else float(force(_TOWARD_REST[at[-1] + 1 : at[-1] + 2])[0])
+    return None if at.size == 0 else float(values[at[-1] + 1])
 
 
 def describing_function_quadrature(

@@ -363,23 +363,29 @@ def shoot(
         redo = np.flatnonzero(orbits.converged & (need > group))
         if redo.size == 0:
             break
-        again, group[redo] = _shoot(
-            model, orbits.velocity[redo], orbits.initial_state[redo], orbits.period[redo],
-            settings, orbits.velocity_index[redo], need[redo],
-        )  # fmt: skip
-        orbits = _replaced(orbits, redo, again)
+        orbits = _solved_again(model, orbits, group, redo, need[redo], settings)
     # a true orbit's trivial multiplier is 1: one far off it says the steps missed part of
     # the flow (a steep law's spike), and the other multipliers may be as far off
     for _ in range(_TRIVIAL_PASSES):
         redo = np.flatnonzero(_unresolved(orbits) & (group < 2**MAX_GROUP))
         if redo.size == 0:
             break
-        again, group[redo] = _shoot(
-            model, orbits.velocity[redo], orbits.initial_state[redo], orbits.period[redo],
-            settings, orbits.velocity_index[redo], np.minimum(2 * group[redo], 2**MAX_GROUP),
-        )  # fmt: skip
-        orbits = _replaced(orbits, redo, again)
+        finer = np.minimum(2 * group[redo], 2**MAX_GROUP)
+        orbits = _solved_again(model, orbits, group, redo, finer, settings)
     return _doubtful_not_converged(orbits, group, settings)
+
+
+def _solved_again(
+    model: ShimmyModel, orbits: PeriodicOrbits, group: np.ndarray, redo: np.ndarray,
+    steps: np.ndarray, settings: ShootingSettings,
+) -> PeriodicOrbits:  # fmt: skip
+    """``orbits`` with those at ``redo`` solved again from themselves at step groups
+    ``steps``; ``group`` takes the groups they were solved at."""
+    again, group[redo] = _shoot(
+        model, orbits.velocity[redo], orbits.initial_state[redo], orbits.period[redo],
+        settings, orbits.velocity_index[redo], steps,
+    )  # fmt: skip
+    return _replaced(orbits, redo, again)
 
 
 #: Times an orbit is solved again with finer steps (each pass at least doubles them).
