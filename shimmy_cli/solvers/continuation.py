@@ -615,8 +615,12 @@ def _detect(
             fine = _locate(orb.finer(), label, u0, t0, u1, scale, dv, settings,
                            (s, s + 1e-3 * float(np.linalg.norm((u1 - u0) / scale))))  # fmt: skip
             if fine is None:  # the branch's own steps' point: RK4's damping may move it
-                why = f"located on the branch's own steps only: on {LOCATE_REFINEMENT}x finer ones the corrector failed"
-            point = point if fine is None else fine
+                why = (
+                    f"located on the branch's own steps only: on {LOCATE_REFINEMENT}x finer "
+                    "ones the corrector failed"
+                )
+            else:
+                point = fine
         elif label == "LP":  # V turned between the two points: say so, though not located
             branch.special.append(_bracketed_fold(branch, t0[-1], t1[-1]))
             continue
