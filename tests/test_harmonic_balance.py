@@ -464,6 +464,67 @@ def test_several_elements_found_whichever_velocities_are_asked():
         np.testing.assert_allclose(alone.amplitude, together.amplitude[[i]], rtol=1e-9)
 
 
+STIFF_PIVOT = {**PAPER, "pivot_stiffness": 5e7}  # lb in / rad: 20x the paper's k_t
+STIFF_GAP = 5e-4  # rad, configs/pivot_freeplay.toml's
+
+
+def stiff_pivot_gear() -> ShimmyModel:
+    return nose_gear_model(**STIFF_PIVOT, pivot_freeplay=STIFF_GAP)
+
+
+def test_stiff_pivot_freeplay_cycles_found_by_the_scan():
+    # Regression: the scan measured its amplitude on theta' (the phase state), so freeplay's
+    # input theta = a / |s| moved with the mode; past the gap the stiff spring flipped the
+    # mode at every step, no Re s sign change was bracketed, and every speed was "diverged"
+    model = stiff_pivot_gear()
+    v = np.array([50.0, 200.0, 500.0])
+    hb = harmonic_balance(model, v)
+    assert hb.velocity_index.tolist() == [0, 1, 2]
+    assert hb.converged.all() and hb.stable.all()
+    torque = np.eye(3)[0]
+    cd, kt = STIFF_PIVOT["damper_coefficient"], STIFF_PIVOT["pivot_stiffness"]
+    laws = [
+        (np.eye(3)[0], torque, lambda s: 8.0 / (3.0 * np.pi) * cd * s),
+        (np.eye(3)[1], torque, lambda s: dead_zone_n(kt, STIFF_GAP, s)),
+    ]
+    for i in range(3):
+        r = hb_residual(model.mass, model.stiffness, model.stiffness_velocity, laws,
+                        hb.velocity[i], hb.omega[i], hb.mode_shape[i])  # fmt: skip
+        assert r < 1e-10
+        assert STIFF_GAP < hb.amplitude[i, 1] < 1.5 * STIFF_GAP  # just past the gap
+
+
+@pytest.mark.slow
+def test_stiff_pivot_freeplay_cycle_against_dop853():
+    from scipy.integrate import solve_ivp
+
+    model, v = stiff_pivot_gear(), 200.0
+    hb = harmonic_balance(model, v)
+    (i,) = np.flatnonzero(hb.stable)
+    a, b = model.raw_state_matrix(v), model.mass_inverse @ np.eye(3)[0]
+    cd, kt = STIFF_PIVOT["damper_coefficient"], STIFF_PIVOT["pivot_stiffness"]
+
+    def rhs(_t, x):
+        w, th, _ = x
+        spring = kt * (th - STIFF_GAP * np.sign(th)) if abs(th) > STIFF_GAP else 0.0
+        return a @ x - b * (cd * w * abs(w) + spring)
+
+    period = 2 * np.pi / hb.omega[i]
+    sol = solve_ivp(rhs, (0.0, 60 * period), 1.2 * hb.mode_shape[i].real, method="DOP853",
+                    rtol=1e-10, atol=1e-13, dense_output=True)  # fmt: skip
+
+    def half_range(t1):
+        x = sol.sol(np.linspace(t1 - 5 * period, t1, 40001))
+        return (x.max(axis=1) - x.min(axis=1)) / 2
+
+    ref = half_range(60 * period)
+    np.testing.assert_allclose(half_range(45 * period), ref, rtol=1e-6)  # settled
+    # one harmonic of a cycle just past the gap, whose spring impacts fill theta' with
+    # harmonics: measured theta 3.1 % off (5.672e-4 / 5.856e-4), y 10 %, Omega 7 %
+    assert hb.amplitude[i, 1] == pytest.approx(ref[1], rel=0.05)
+    assert hb.amplitude[i, 2] == pytest.approx(ref[2], rel=0.15)
+
+
 def test_damper_coefficient_with_other_elements():
     model = three_element_gear()
     v = np.array([300.0, 1000.0])

@@ -1102,10 +1102,13 @@ _SCAN_JUMP, _SCAN_TURN = 0.25, 0.9
 
 class _Scan:
     """The eigenpairs of one scan: item i is an eigenpair at velocity ``v[i]``, its
-    amplitude measured on state ``k[i]`` (its shape has shape[k] = 1)."""
+    amplitude measured by ``ref[i]`` (its shape has ref . shape = 1), its guesses phased
+    with state ``k[i]`` real."""
 
-    def __init__(self, eq: _Equations, v: np.ndarray, k: np.ndarray, rho: np.ndarray) -> None:
-        self.eq, self.v, self.k, self.rho = eq, v, k, rho
+    def __init__(
+        self, eq: _Equations, v: np.ndarray, k: np.ndarray, rho: np.ndarray, ref: np.ndarray
+    ) -> None:
+        self.eq, self.v, self.k, self.rho, self.ref = eq, v, k, rho, ref
         self.minv = eq.model.mass_inverse
         self.guesses: list[tuple[np.ndarray, ...]] = []
 
@@ -1113,7 +1116,8 @@ class _Scan:
         self, it: np.ndarray, shape: np.ndarray, ln_a: np.ndarray
     ) -> tuple[np.ndarray, ...]:
         """At amplitudes exp(ln_a), the eigenpair of the equivalent system whose eigenvector
-        is nearest ``shape`` (largest |u* u'|): new shape, eigenvalue, that alignment."""
+        is nearest ``shape`` (largest |u* u'|): new shape, eigenvalue, that alignment; the
+        shape scaled to r . u = 1 (:func:`_scan_reference`)."""
         x = np.exp(ln_a)[:, None] * shape
         _, gain, _ = self.eq.gains(x, tabled=True)
         a_eq = -self.minv @ self.eq.equivalent_stiffness(gain, self.v[it])
@@ -1126,7 +1130,7 @@ class _Scan:
         j = np.argmax(mac, axis=1)
         rows = np.arange(it.size)
         u = u_all[rows, :, j]
-        lead = u[rows, self.k[it]]
+        lead = np.einsum("bi,bi->b", u, self.ref[it])
         usable = np.abs(lead) > 1e-10 * np.abs(u).max(axis=1)
         new = np.where(usable[:, None], u / np.where(usable, lead, 1.0)[:, None], shape)
         return new, s_all[rows, j], mac[rows, j]
@@ -1188,6 +1192,8 @@ class _Scan:
         s = np.where(near[:, 0], s0[c], s1[c])
         # an eigenvalue with Im s < 0 is the conjugate cycle: X = conj(u), Omega = |Im s|
         u = np.where(s.imag[:, None] < 0, u.conj(), u)
+        lead = u[np.arange(c.size), self.k[it[c]]]
+        u = u * np.where(lead != 0, np.abs(lead) / np.where(lead != 0, lead, 1.0), 1.0)[:, None]
         a = np.exp(ln0[c] + frac * (ln1[c] - ln0[c]))
         self.guesses.append((it[c], a[:, None] * u, np.abs(s.imag)))
 
@@ -1214,12 +1220,14 @@ def _scan(
     k = np.where(np.abs(shape[:, m]) > 1e-8 * np.abs(shape).max(axis=1), m, -1)
     k = np.where(k < 0, np.argmax(np.abs(shape), axis=1), k)
     shape = shape / shape[np.arange(row.size), k][:, None]
+    ref = _scan_reference(model, shape, k)
+    shape = shape / np.einsum("bi,bi->b", shape, ref)[:, None]
     low, high = _amplitude_range(model, shape, rho[row])
     ok = np.isfinite(low) & np.isfinite(high) & (high > low)
     row, k, shape, s, low, high = row[ok], k[ok], shape[ok], s[ok], low[ok], high[ok]
     if row.size == 0:
         return []
-    scan = _Scan(eq, vel[row], k, rho[row])
+    scan = _Scan(eq, vel[row], k, rho[row], ref[ok])
     ln, end = np.log(low), np.log(high)
     shape, s, _ = scan.eigenpair(np.arange(row.size), shape, ln)
     step = np.full(row.size, _SCAN_STEP)
@@ -1246,6 +1254,21 @@ def _scan(
         speed = np.maximum(np.abs(vel[rows]), 1.0)
         out.append(_polish(eq, int(kk), rows, x[pick], omega[pick], vel, speed, False))
     return out
+
+
+def _scan_reference(model: ShimmyModel, shape: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Per scanned mode (B, n), the functional r its amplitude a is measured by (r . u = 1):
+    the input c_j of the first element without a homogeneous law that the mode excites, else
+    the state k. With a on such an element's input its N depends on a alone: measured on
+    another state it also moved with the shape, one step late, and near freeplay's corner
+    that feedback flipped the shape between two modes at every step (no bracket found)."""
+    ref = np.eye(shape.shape[1])[k]
+    for e in model.elements:
+        if e.degree is not None:
+            continue
+        excited = np.abs(shape @ e.input) > 1e-8 * np.abs(shape).max(axis=1) * np.abs(e.input).max()
+        return np.where(excited[:, None], e.input[None, :], ref)
+    return ref
 
 
 def _unexplained(
