@@ -9,6 +9,7 @@ from scipy.integrate import solve_ivp
 import shimmy_cli.solvers.shooting as shooting_module
 from shimmy_cli.io.config import load_config
 from shimmy_cli.models.build import build_model
+from shimmy_cli.models.nose_gear import nose_gear_model
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.harmonic_balance import harmonic_balance
 from shimmy_cli.solvers.shooting import ShootingSettings, periodic_orbits, shoot
@@ -354,3 +355,34 @@ def test_a_time_domain_point_short_of_max_periods_says_how_many_it_had(tmp_path)
     assert row.periods < 4000
     assert f"within the {row.periods:.0f} periods its step allows" in row.reason
     assert "V0" not in row.reason
+
+
+def test_stiff_pivot_freeplay_orbit_found_from_a_relaxed_seed():
+    # A pivot spring 20x the paper's behind a 5e-4 rad freeplay: one harmonic of its cycle is
+    # 7 % off in Omega and 40 % in theta' (the spring's impacts), out of Newton's reach.
+    # Its flow runs toward the stable cycle, and Newton solves the orbit from there.
+    gap, kt, cd = 5e-4, 5e7, PAPER["damper_coefficient"]
+    model = nose_gear_model(**{**PAPER, "pivot_stiffness": kt}, pivot_freeplay=gap)
+    orbits, _ = periodic_orbits(model, np.array([50.0, 200.0]))
+    (k,) = np.flatnonzero(orbits.converged)
+    assert orbits.velocity[k] == 200.0 and orbits.stable[k]
+    a, b = model.raw_state_matrix(200.0), model.mass_inverse @ np.eye(3)[0]
+
+    def rhs(_t, x):
+        w, th, _ = x
+        spring = kt * (th - gap * np.sign(th)) if abs(th) > gap else 0.0
+        return a @ x - b * (cd * w * abs(w) + spring)
+
+    x0, period = orbits.initial_state[k], orbits.period[k]
+    sol = solve_ivp(rhs, (0.0, period), x0, method="DOP853", rtol=1e-12, atol=1e-15,
+                    dense_output=True)  # fmt: skip
+    # periodic in an independent integrator (measured 1.8e-5, 3e-8, 4e-6 of each state's
+    # amplitude: RK4's error), its extremes the orbit's amplitude (measured 3.5e-5 off; theta
+    # 5.8556e-4, as a 60-period DOP853 transient settles to)
+    assert np.all(np.abs(sol.y[:, -1] - x0) < 1e-4 * orbits.amplitude[k])
+    x = sol.sol(np.linspace(0.0, period, 20001))
+    np.testing.assert_allclose(np.abs(x).max(axis=1), orbits.amplitude[k], rtol=1e-4)
+    # at 50 in/s the motion does not settle (DOP853: periods 0.11-0.19 s over 100 periods):
+    # no orbit, and its reason does not blame V0, where the residual is far from small
+    (j,) = np.flatnonzero(~orbits.converged)
+    assert orbits.velocity[j] == 50.0 and "V0" not in orbits.reason[j]

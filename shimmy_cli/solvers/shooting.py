@@ -643,8 +643,12 @@ def _shoot(
     for i in np.flatnonzero(left):
         reason[i] = (
             f"no convergence in {settings.max_iterations} Newton iterations "
-            f"(residual {residual[i]:.2g}, next step {step_size[i]:.2g} of the state; near V0 "
-            "the orbit is nearly neutral and its amplitude is set by rounding)"
+            f"(residual {residual[i]:.2g}, next step {step_size[i]:.2g} of the state"
+            + (
+                "; near V0 the orbit is nearly neutral and its amplitude is set by rounding)"
+                if residual[i] <= settings.tol
+                else ")"
+            )
         )
     orbits = _orbits(
         vel, x0.T, t, amplitude, multipliers, done, iterations, reason, cd, velocity_index, neutral
@@ -908,9 +912,21 @@ def periodic_orbits(
     guess_x = np.concatenate([hb.mode_shape.imag, guess_x])  # x_m = 0 and rising at t = 0
     guess_t = np.concatenate([2 * np.pi / hb.omega, guess_t])
     found = shoot(model, vel[index], guess_x, guess_t, None, settings, index)
+    from_hb = np.arange(found.velocity.size) < hb.velocity.size
+    # one harmonic of a stable cycle can lie outside Newton's reach (freeplay's impacts: 7 %
+    # in Omega, 40 % in theta'); its flow runs toward the cycle, and Newton starts again there
+    retry = np.flatnonzero(
+        ~found.converged & from_hb & np.pad(hb.stable, (0, index.size - hb.velocity.size))
+    )
+    if retry.size:
+        x_r, t_r = _relaxed_seeds(
+            model, vel[index[retry]], guess_x[retry], guess_t[retry], settings
+        )
+        again = shoot(model, vel[index[retry]], x_r, t_r, None, settings, index[retry])
+        solved = np.flatnonzero(again.converged)
+        found = _replaced(found, retry[solved], again.take(solved))
     kept = found.take(np.flatnonzero(found.converged))
     # a first-order guess that fails proves nothing where harmonic balance saw no cycle
-    from_hb = np.arange(found.velocity.size) < hb.velocity.size
     failed = [found.take(np.flatnonzero(~found.converged & from_hb))]
     tried: set[tuple[int, int]] = set()  # (target velocity, source orbit's velocity and rank)
     for _ in range(settings.continuation_passes):
@@ -953,6 +969,49 @@ def periodic_orbits(
     orbits = _concat([kept, failures])
     order = np.lexsort((~orbits.converged, orbits.velocity_index))  # by velocity, found first
     return orbits.take(order), [(lo, hi) for lo, hi, _ in folds]
+
+
+#: Periods a stable cycle's seed is flowed before Newton starts again (:func:`_relaxed_seeds`).
+RELAX_PERIODS = 20
+
+
+def _relaxed_seeds(
+    model: ShimmyModel, vel: np.ndarray, x0: np.ndarray, period: np.ndarray,
+    settings: ShootingSettings,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Seeds (P, n) and periods (P,) from flowing seeds x0 (P, n) of stable cycles of period
+    about T over RELAX_PERIODS T: the state where x_m last rises through 0, and the time
+    since the rise before it (the guess, where the flow did not cross twice in its last two
+    periods)."""
+    m = model.phase_state
+    elements = ElementBatch.from_model(model, 1)
+    a0, a1 = -model.mass_inverse @ model.stiffness, -model.mass_inverse @ model.stiffness_velocity
+    group, _ = _groups(model, vel, period, settings, elements)
+    x, t_out = x0.T.copy(), period.copy()
+    for g in np.unique(group):
+        sel = np.flatnonzero(group == g)
+        steps = settings.steps_per_period * int(g)
+        h = period[sel] / steps
+        y, samples = x[:, sel], []
+        for k in range(RELAX_PERIODS):
+            with np.errstate(over="ignore", invalid="ignore"):
+                y, _, _, xs, _ = _flow(a0, a1, vel[sel], elements, y, h, steps)
+            if k >= RELAX_PERIODS - 2:
+                samples.append(xs if not samples else xs[1:])
+        xs = np.concatenate(samples)  # the last two periods, (2 steps + 1, n, P)
+        xm = xs[:, m]
+        rising = (xm[:-1] < 0) & (xm[1:] >= 0)
+        for j, i in enumerate(sel):
+            up = np.flatnonzero(rising[:, j])
+            if up.size == 0 or not np.all(np.isfinite(xs[:, :, j])):
+                continue
+            frac = xm[up, j] / (xm[up, j] - xm[up + 1, j])
+            at = (up + frac) * h[j]
+            last = up[-1]
+            x[:, i] = xs[last, :, j] + frac[-1] * (xs[last + 1, :, j] - xs[last, :, j])
+            if up.size >= 2:
+                t_out[i] = at[-1] - at[-2]
+    return x.T, t_out
 
 
 def _multiple_scales_seeds(
