@@ -104,16 +104,25 @@ class TimeDomainResult:
     periods: np.ndarray  # (P,) simulated time / cycle (or estimated) period
 
 
+def spectrum_of(a: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """What :func:`step_plan` takes as ``spectrum``: A's eigenvalues, and its eigenvectors
+    where the lead mode's vector is not a cross product (n != 3)."""
+    return (np.linalg.eigvals(a), None) if a.shape[-1] == 3 else np.linalg.eig(a)
+
+
 def _linear_scales(
     a: np.ndarray,
     m: int,
     neutral: int = 0,
-    spectrum: tuple[np.ndarray, np.ndarray] | None = None,
+    spectrum: tuple[np.ndarray, np.ndarray | None] | None = None,
+    shaped: bool = True,
 ) -> dict[str, np.ndarray]:
     """Per point: frequency of the least-damped oscillatory mode (or the spectral radius where
-    there is none), spectral radius, growth rate, and the mode's shape |u_k / u_m| (n, P).
-    ``spectrum``: ``np.linalg.eig(a)``, where the caller has it."""
-    s, vecs = np.linalg.eig(a) if spectrum is None else spectrum
+    there is none), spectral radius, growth rate, and (if ``shaped``) the mode's shape
+    |u_k / u_m| (n, P). ``spectrum``: :func:`spectrum_of` ``a``, where the caller has it."""
+    if spectrum is None:
+        spectrum = spectrum_of(a) if shaped else (np.linalg.eigvals(a), None)
+    s, vecs = spectrum
     k = np.arange(s.shape[0])
     osc = np.abs(s.imag) > 1e-9 * np.abs(s).max(axis=-1, keepdims=True)
     lead = np.where(
@@ -121,13 +130,37 @@ def _linear_scales(
     )
     radius = np.abs(s).max(axis=-1)
     omega = np.where(osc.any(axis=-1), np.abs(s[k, lead].imag), np.maximum(radius, 1e-12))
-    shape = np.abs(vecs[k, :, lead])  # (P, n)
+    growth = margin_of(s, neutral)  # of the equilibrium, modes neutral over the batch left out
+    if not shaped:
+        return {"omega": omega, "radius": radius, "growth": growth}
+    shape = np.abs(vecs[k, :, lead] if vecs is not None else _null_vector_3(a, s[k, lead]))
     ref = np.where(shape[:, m] > _PARTICIPATION * shape.max(axis=1), shape[:, m], shape.max(axis=1))
     shape = shape / ref[:, None]
     shape[shape < _PARTICIPATION * shape.max(axis=1, keepdims=True)] = np.nan  # not in the mode
-    # growth rate of the equilibrium, modes neutral over the batch (free coordinates) left out
-    growth = margin_of(s, neutral)
     return {"omega": omega, "radius": radius, "growth": growth, "shape": shape.T}
+
+
+def _null_vector_3(a: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """An eigenvector of each 3 x 3 A (P, 3, 3) for its eigenvalue s (P,): the largest cross
+    product of two rows of A - s I, which are orthogonal to it; LAPACK's where all three
+    vanish (a repeated eigenvalue)."""
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = (
+        [a[:, i, j] - s if i == j else a[:, i, j] for j in range(3)] for i in range(3)
+    )
+    crosses = np.array([
+        [b01 * b12 - b02 * b11, b02 * b10 - b00 * b12, b00 * b11 - b01 * b10],  # r0 x r1
+        [b01 * b22 - b02 * b21, b02 * b20 - b00 * b22, b00 * b21 - b01 * b20],  # r0 x r2
+        [b11 * b22 - b12 * b21, b12 * b20 - b10 * b22, b10 * b21 - b11 * b20],  # r1 x r2
+    ])  # fmt: skip
+    size = np.abs(crosses).max(axis=1)  # (3, P)
+    best = size.argmax(axis=0)
+    k = np.arange(a.shape[0])
+    u = crosses[best, :, k]
+    flat = size[best, k] <= 1e-8 * np.abs(a).max(axis=(1, 2)) ** 2
+    if flat.any():
+        vals, vecs = np.linalg.eig(a[flat])
+        u[flat] = vecs[np.arange(vals.shape[0]), :, np.abs(vals - s[flat, None]).argmin(axis=1)]
+    return u
 
 
 from shimmy_cli.models.elements import LAWS  # noqa: E402
@@ -190,7 +223,7 @@ def step_plan(
     raw: np.ndarray | None = None,
     large: np.ndarray | None = None,
     kinked: bool | np.ndarray = False,
-    spectrum: tuple[np.ndarray, np.ndarray] | None = None,
+    spectrum: tuple[np.ndarray, np.ndarray | None] | None = None,
 ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
     """The linear scales, the RK4 step and the window group of every point of A (P, n, n),
     the linearization at rest; ``raw``, the matrices without the elements, if they differ
@@ -214,8 +247,8 @@ def step_plan(
     raw, large : (P, n, n) arrays, optional
         As :func:`integrate_points`' ``raw_matrices`` and ``large_matrices``.
     kinked : bool or (P,) bool array
-    spectrum : (eigenvalues, eigenvectors) of A, optional
-        ``np.linalg.eig(a)``, where the caller solved it already.
+    spectrum : (eigenvalues, eigenvectors or None) of A, optional
+        :func:`spectrum_of` ``a``, where the caller solved it already.
 
     Returns
     -------
@@ -234,7 +267,7 @@ def step_plan(
             radius = np.abs(np.linalg.eigvals(other)).max(axis=-1)
             lin["radius"] = np.maximum(lin["radius"], radius)
     if large is not None:
-        omega = _linear_scales(large, m, neutral)["omega"]
+        omega = _linear_scales(large, m, neutral, shaped=False)["omega"]
         lin["omega_step"] = np.maximum(lin["omega"], omega)
         lin["omega"] = np.minimum(lin["omega"], omega)
     # the bias may use the settling tolerance: together they stay well inside 0.1 %; a law
@@ -510,7 +543,7 @@ def time_history(
     radius = max(lin["radius"][0], float(np.abs(np.linalg.eigvals(raw[0])).max()))
     omega = lin["omega"]
     if large is not None:
-        omega = np.maximum(omega, _linear_scales(large, m)["omega"])
+        omega = np.maximum(omega, _linear_scales(large, m, shaped=False)["omega"])
         radius = max(radius, float(np.abs(np.linalg.eigvals(large[0])).max()))
     elements = ElementBatch.from_model(model, 1, None if cd is None else np.array([cd]))
     minimum = steps_per_period * (KINK_REFINEMENT if elements.kinked else 1)

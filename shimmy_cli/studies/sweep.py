@@ -72,6 +72,7 @@ from shimmy_cli.solvers.time_domain import (
     integrate_points,
     prepare_kernels,
     slow_law_count,
+    spectrum_of,
     step_groups,
     step_plan,
     steps_for_accuracy,
@@ -1252,7 +1253,7 @@ def _time_domain_study(
     # one sweep's eigenvalues: its neutral modes, the step plan and the pool's estimate share them
     spectrum = spectra = None
     if len(models) == 1:
-        spectrum = np.linalg.eig(a)
+        spectrum = spectrum_of(a)
         spectra = spectrum[0]
         counts = [int(neutral_counts(spectra))]
     elif all(np.array_equal(vv, parts[0][0]) for vv, _ in parts):  # one batched solve
