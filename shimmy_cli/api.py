@@ -544,7 +544,7 @@ def plot(
     degrees: bool = False,
     x: str | None = None,
     y: str | None = None,
-    crossings: str | list[int] = "first",
+    crossings: str | list[int] | None = None,
 ) -> Path:
     """Draw a table as ``shimmy plot`` does and write the figure (needs the ``plot`` extra).
 
@@ -566,7 +566,9 @@ def plot(
         and whether to show angles in degrees.
     x, y, crossings
         Stability charts: the parameter(s) on the axes, and which crossings to draw
-        against one parameter (``"first"``, ``"all"`` or indices).
+        against one parameter (``"first"``, the default, ``"all"`` or indices).
+
+    An option the table's picture does not take (``x`` for a sweep table) is refused.
 
     Returns
     -------
@@ -594,13 +596,20 @@ def plot(
     metadata = frame.attrs.get(METADATA_ATTR) or None
     if not isinstance(metadata, dict | None):
         raise ConfigError("table.attrs['shimmy']: expected the table's metadata (a dict)")
-    if metadata and metadata.get("parameters") and "crossing" in frame.columns:
+    picture = plotting.picture_of(frame, metadata)
+    given = {"state": state, "methods": methods, "degrees": degrees or None, "x": x, "y": y,
+             "crossings": crossings}  # fmt: skip
+    unused = plotting.unused_options(picture, given)
+    if unused:
+        raise ConfigError(f"plot: {unused}")
+    if picture == "a stability chart":
         velocity = (metadata.get("units") or {}).get("velocity")
         return plotting.plot_chart(
             frame, path, parameters=list(metadata["parameters"]), x=x, y=y,
-            sampled=bool(metadata.get("sampled")), crossings=crossings, velocity_unit=velocity,
+            sampled=bool(metadata.get("sampled")), velocity_unit=velocity,
+            crossings="first" if crossings is None else crossings,
         )  # fmt: skip
-    if (metadata or {}).get("table") == "continuation" or "kind" in frame.columns:
+    if picture == "a bifurcation diagram":
         return plotting.plot_diagram(frame, path, metadata=metadata, state=state)
     return plotting.plot_amplitudes(
         frame, path, metadata=metadata, state=state, methods=methods, degrees=degrees

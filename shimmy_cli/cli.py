@@ -1149,7 +1149,7 @@ def _plot_frame(
     """The picture a table asks for: a stability chart, a diagram, or amplitude curves; an
     option the picture has no use for is refused, not ignored."""
     from shimmy_cli.errors import ConfigError
-    from shimmy_cli.plotting import plot_amplitudes
+    from shimmy_cli.plotting import picture_of, plot_amplitudes, unused_options
 
     parameters, units = metadata.get("parameters"), metadata.get("units")
     if parameters is not None and not (
@@ -1158,20 +1158,12 @@ def _plot_frame(
         raise ConfigError("the table: metadata 'parameters' is not a list of parameter names")
     if units is not None and not isinstance(units, dict):
         raise ConfigError("the table: metadata 'units' is not a mapping of quantity to unit")
-    given = {"--state": state, "--methods": methods, "--degrees": degrees or None, "--x": x,
-             "--y": y, "--crossings": crossings}  # fmt: skip
-    if parameters and "crossing" in frame.columns:
-        kind, takes = "a stability chart", ("--x", "--y", "--crossings")
-    elif metadata.get("table") == "continuation" or "kind" in frame.columns:
-        kind, takes = "a bifurcation diagram", ("--state",)
-    else:
-        kind, takes = "a sweep table", ("--state", "--methods", "--degrees")
-    unused = [flag for flag, value in given.items() if value is not None and flag not in takes]
+    given = {"state": state, "methods": methods, "degrees": degrees or None, "x": x, "y": y,
+             "crossings": crossings}  # fmt: skip
+    kind = picture_of(frame, metadata)
+    unused = unused_options(kind, given, "--")
     if unused:
-        raise ConfigError(
-            f"the table: {' and '.join(unused)} {'does' if len(unused) == 1 else 'do'} not "
-            f"apply to {kind}, which takes {', '.join(takes)}"
-        )
+        raise ConfigError(f"the table: {unused}")
     if kind == "a stability chart":
         from shimmy_cli.plotting import plot_chart
 
@@ -1180,7 +1172,6 @@ def _plot_frame(
             sampled=bool(metadata.get("sampled")), velocity_unit=(units or {}).get("velocity"),
             crossings=_crossings_option("first" if crossings is None else crossings),
         )  # fmt: skip
-    # a diagram of shimmy continue (a chart has a kind column too: it is told apart above)
     if kind == "a bifurcation diagram":
         from shimmy_cli.plotting import plot_diagram
 

@@ -96,6 +96,39 @@ _METHOD_LABEL = {
 }
 
 
+#: The pictures a table can ask for, and the options each takes (``shimmy plot``'s flags and
+#: :func:`shimmy_cli.api.plot`'s arguments): an option the picture has no use for is refused.
+PICTURE_OPTIONS = {
+    "a stability chart": ("x", "y", "crossings"),
+    "a bifurcation diagram": ("state",),
+    "a sweep table": ("state", "methods", "degrees"),
+}
+
+
+def picture_of(frame: pd.DataFrame, metadata: dict[str, Any] | None) -> str:
+    """Which of PICTURE_OPTIONS a table draws: a stability chart (its metadata names the
+    parameters and it has crossings), a diagram of ``shimmy continue``, or amplitude curves."""
+    metadata = metadata or {}
+    if metadata.get("parameters") and "crossing" in frame.columns:
+        return "a stability chart"
+    if metadata.get("table") == "continuation" or "kind" in frame.columns:
+        return "a bifurcation diagram"  # a chart has a kind column too: told apart above
+    return "a sweep table"
+
+
+def unused_options(picture: str, given: dict[str, Any], prefix: str = "") -> str | None:
+    """The message refusing the options in ``given`` (name -> value, None where not given)
+    that ``picture`` does not take, named with ``prefix`` ('--' for flags); None if none."""
+    takes = PICTURE_OPTIONS[picture]
+    unused = [prefix + k for k, v in given.items() if v is not None and k not in takes]
+    if not unused:
+        return None
+    return (
+        f"{' and '.join(unused)} {'does' if len(unused) == 1 else 'do'} not apply to "
+        f"{picture}, which takes {', '.join(prefix + k for k in takes)}"
+    )
+
+
 def require_matplotlib(what: str = "a figure") -> None:
     """Check that matplotlib can be imported.
 

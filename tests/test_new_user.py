@@ -1064,3 +1064,24 @@ def test_json_keeps_a_config_name_with_a_newline_as_it_is(tmp_path, monkeypatch)
     r = runner.invoke(app, ["critical-speed", "a\nb.toml", "--json"])
     assert r.exit_code == 0, r.stderr
     assert json.loads(r.stdout)["config"] == "a\nb.toml"
+
+
+def test_the_api_plot_refuses_an_option_its_picture_does_not_take(tmp_path):
+    # as shimmy plot does: a chart's x and crossings had been taken, unread, for a sweep table
+    # (round 4 F8), and a sweep's degrees for a chart
+    import shimmy_cli as shimmy
+    from shimmy_cli.errors import ConfigError
+    from tests.test_plot_chart import make_chart
+
+    pytest.importorskip("matplotlib")
+    table = shimmy.sweep(CONFIGS / "nose_gear.toml", methods=["perturbation"])
+    for options, named in (({"x": "V"}, "x"), ({"crossings": "all"}, "crossings")):
+        with pytest.raises(ConfigError, match=f"plot: {named} does not apply to a sweep table"):
+            shimmy.plot(table, tmp_path / "sweep.png", **options)
+    chart, names = make_chart("mechanical_trail = { start = 1.0, stop = 6.0, num = 3 }\n")
+    chart.attrs["shimmy"] = {"parameters": names}
+    with pytest.raises(ConfigError, match="degrees does not apply to a stability chart"):
+        shimmy.plot(chart, tmp_path / "chart.png", degrees=True)
+    assert not list(tmp_path.iterdir())
+    assert shimmy.plot(chart, tmp_path / "chart.png") == tmp_path / "chart.png"
+    assert shimmy.plot(table, tmp_path / "sweep.png", degrees=True).is_file()
