@@ -12,7 +12,13 @@ from hypothesis import strategies as st
 from scipy.linalg import eigvals
 
 from shimmy_cli.models.system import ShimmyModel
-from shimmy_cli.solvers.linear import critical_speeds, eigenvalues, spectra, stability_margin
+from shimmy_cli.solvers.linear import (
+    critical_speeds,
+    eigenvalues,
+    eigenvectors_3,
+    spectra,
+    stability_margin,
+)
 from tests.conftest import paper_matrices
 
 
@@ -315,3 +321,19 @@ def test_an_equation_multiplied_through_is_the_same_gear(paper_model, factor):
     plain, other = (critical_speeds(m, (1.0, 1e4)) for m in (paper_model, scaled))
     np.testing.assert_allclose([c.V0 for c in other], [c.V0 for c in plain], rtol=1e-9)
     np.testing.assert_allclose([c.omega0 for c in other], [c.omega0 for c in plain], rtol=1e-9)
+
+
+def test_eigenvectors_3_solve_a_u_equals_s_u():
+    # the step plan's lead vector and harmonic balance's right and left vectors: the cross
+    # product of two rows of A - s I, against the defining identity A u = s u
+    rng = np.random.default_rng(7)
+    a = rng.normal(size=(200, 3, 3)) * 10.0 ** rng.uniform(-3, 3, size=(200, 1, 1))
+    a[0] = np.diag([2.0, 2.0, 1.0])  # the lead s = 2 twice: every cross product of A - 2I is 0
+    a[1] = [[0.0, 1.0, 0.0], [-1e4, -2.0, 5.0], [0.0, 0.0, -3.0]]  # an oscillator and a lag
+    s = np.linalg.eigvals(a)
+    lead = s[np.arange(200), s.real.argmax(axis=1)]
+    u = eigenvectors_3(a, lead)
+    residual = np.abs(np.einsum("pij,pj->pi", a, u) - lead[:, None] * u).max(axis=1)
+    size = np.abs(a).max(axis=(1, 2)) * np.abs(u).max(axis=1)
+    assert np.all(np.abs(u).max(axis=1) > 0)
+    assert np.all(residual <= 1e-12 * size), residual / size

@@ -338,20 +338,3 @@ def test_a_step_plan_of_many_points_is_the_plans_of_its_parts():
         np.testing.assert_array_equal(alone[2], whole[2][part])
         for key, value in whole[0].items():
             np.testing.assert_array_equal(alone[0][key], value[..., part], err_msg=key)
-
-
-def test_the_step_plans_lead_vector_is_an_eigenvector():
-    # the cross product of two rows of A - s I, against the defining identity A u = s u
-    from shimmy_cli.solvers.time_domain import _null_vector_3
-
-    rng = np.random.default_rng(7)
-    a = rng.normal(size=(200, 3, 3)) * 10.0 ** rng.uniform(-3, 3, size=(200, 1, 1))
-    a[0] = np.diag([2.0, 2.0, 1.0])  # the lead s = 2 twice: every cross product of A - 2I is 0
-    a[1] = [[0.0, 1.0, 0.0], [-1e4, -2.0, 5.0], [0.0, 0.0, -3.0]]  # an oscillator and a lag
-    s = np.linalg.eigvals(a)
-    lead = s[np.arange(200), s.real.argmax(axis=1)]
-    u = _null_vector_3(a, lead)
-    residual = np.abs(np.einsum("pij,pj->pi", a, u) - lead[:, None] * u).max(axis=1)
-    size = np.abs(a).max(axis=(1, 2)) * np.abs(u).max(axis=1)
-    assert np.all(np.abs(u).max(axis=1) > 0)
-    assert np.all(residual <= 1e-12 * size), residual / size

@@ -49,7 +49,7 @@ import numpy as np
 from shimmy_cli.errors import ModelError
 from shimmy_cli.models.elements import Element
 from shimmy_cli.models.system import ShimmyModel
-from shimmy_cli.solvers.linear import NEUTRAL_TOLERANCE, critical_speeds
+from shimmy_cli.solvers.linear import NEUTRAL_TOLERANCE, critical_speeds, eigenvectors_3
 
 __all__ = [
     "EQUIVALENT_DAMPING_FACTOR",
@@ -570,7 +570,17 @@ def _balancing(a: np.ndarray, sweeps: int = 8) -> np.ndarray | None:
 
 
 def _charpoly(matrices: np.ndarray) -> np.ndarray:
-    """Characteristic polynomial coefficients, descending, shape (..., n + 1), from eigenvalues."""
+    """Characteristic polynomial coefficients, descending, shape (..., n + 1): of 3 x 3
+    matrices from the trace, the principal minors and the determinant, else from the
+    eigenvalues."""
+    if matrices.shape[-1] == 3:
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = (
+            [matrices[..., i, j] for j in range(3)] for i in range(3)
+        )
+        minors = (a00 * a11 - a01 * a10) + (a00 * a22 - a02 * a20) + (a11 * a22 - a12 * a21)
+        det = (a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20)
+               + a02 * (a10 * a21 - a11 * a20))  # fmt: skip
+        return np.stack([np.ones_like(a00), -(a00 + a11 + a22), minors, -det], axis=-1)
     lam = np.linalg.eigvals(matrices)
     n = lam.shape[-1]
     coef = np.zeros((*lam.shape[:-1], n + 1), dtype=complex)
@@ -637,11 +647,18 @@ def _cycle_eigenpair(
     ``target``, its right eigenvector u and ds/dN = -(w_l . b)(c . u) / (w_l . u); solved as
     D^-1 (A - N b c^T) D with ``d`` (:func:`_balancing`), the vectors then in A's units."""
     matrices = a - gain[:, None, None] * bc
-    s, right = np.linalg.eig(matrices if d is None else _similar(matrices, d))
-    j = np.argmin(np.abs(s - target[:, None]), axis=-1)
+    matrices = matrices if d is None else _similar(matrices, d)
     k = np.arange(a.shape[0])
-    u = right[k, :, j]
-    left = np.linalg.inv(right)[k, j, :]
+    if a.shape[-1] == 3:  # eigvals is eig's eigenvalues bit for bit; the two vectors only
+        s = np.linalg.eigvals(matrices)
+        j = np.argmin(np.abs(s - target[:, None]), axis=-1)
+        u = eigenvectors_3(matrices, s[k, j])
+        left = eigenvectors_3(np.swapaxes(matrices, 1, 2), s[k, j])  # w^T A = s w^T
+    else:
+        s, right = np.linalg.eig(matrices)
+        j = np.argmin(np.abs(s - target[:, None]), axis=-1)
+        u = right[k, :, j]
+        left = np.linalg.inv(right)[k, j, :]
     if d is not None:  # right vectors D u, left ones w D^-1
         u, left = u * d, left / d
     left_b = left @ b if b.ndim == 1 else np.einsum("ij,ij->i", left, b)  # b: shared or per row

@@ -475,3 +475,26 @@ def critical_speeds_batch(
     for k, i in enumerate(model_of):
         out[i].append(_crossing(s[k], int(neutral[i]), v0[k], bool(rising[k])))
     return out
+
+
+def eigenvectors_3(a: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """An eigenvector of each 3 x 3 A (P, 3, 3) for its eigenvalue s (P,): the largest cross
+    product of two rows of A - s I, which are orthogonal to it; LAPACK's where all three
+    vanish (a repeated eigenvalue)."""
+    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = (
+        [a[:, i, j] - s if i == j else a[:, i, j] for j in range(3)] for i in range(3)
+    )
+    crosses = np.array([
+        [b01 * b12 - b02 * b11, b02 * b10 - b00 * b12, b00 * b11 - b01 * b10],  # r0 x r1
+        [b01 * b22 - b02 * b21, b02 * b20 - b00 * b22, b00 * b21 - b01 * b20],  # r0 x r2
+        [b11 * b22 - b12 * b21, b12 * b20 - b10 * b22, b10 * b21 - b11 * b20],  # r1 x r2
+    ])  # fmt: skip
+    size = np.abs(crosses).max(axis=1)  # (3, P)
+    best = size.argmax(axis=0)
+    k = np.arange(a.shape[0])
+    u = crosses[best, :, k]
+    flat = size[best, k] <= 1e-8 * np.abs(a).max(axis=(1, 2)) ** 2
+    if flat.any():
+        vals, vecs = np.linalg.eig(a[flat])
+        u[flat] = vecs[np.arange(vals.shape[0]), :, np.abs(vals - s[flat, None]).argmin(axis=1)]
+    return u

@@ -33,7 +33,7 @@ from shimmy_cli.errors import ConfigError, ModelError
 from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.environment import setting
-from shimmy_cli.solvers.linear import margin_of, neutral_mode_count
+from shimmy_cli.solvers.linear import eigenvectors_3, margin_of, neutral_mode_count
 
 __all__ = [
     "STATUSES",
@@ -133,34 +133,11 @@ def _linear_scales(
     growth = margin_of(s, neutral)  # of the equilibrium, modes neutral over the batch left out
     if not shaped:
         return {"omega": omega, "radius": radius, "growth": growth}
-    shape = np.abs(vecs[k, :, lead] if vecs is not None else _null_vector_3(a, s[k, lead]))
+    shape = np.abs(vecs[k, :, lead] if vecs is not None else eigenvectors_3(a, s[k, lead]))
     ref = np.where(shape[:, m] > _PARTICIPATION * shape.max(axis=1), shape[:, m], shape.max(axis=1))
     shape = shape / ref[:, None]
     shape[shape < _PARTICIPATION * shape.max(axis=1, keepdims=True)] = np.nan  # not in the mode
     return {"omega": omega, "radius": radius, "growth": growth, "shape": shape.T}
-
-
-def _null_vector_3(a: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """An eigenvector of each 3 x 3 A (P, 3, 3) for its eigenvalue s (P,): the largest cross
-    product of two rows of A - s I, which are orthogonal to it; LAPACK's where all three
-    vanish (a repeated eigenvalue)."""
-    (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = (
-        [a[:, i, j] - s if i == j else a[:, i, j] for j in range(3)] for i in range(3)
-    )
-    crosses = np.array([
-        [b01 * b12 - b02 * b11, b02 * b10 - b00 * b12, b00 * b11 - b01 * b10],  # r0 x r1
-        [b01 * b22 - b02 * b21, b02 * b20 - b00 * b22, b00 * b21 - b01 * b20],  # r0 x r2
-        [b11 * b22 - b12 * b21, b12 * b20 - b10 * b22, b10 * b21 - b11 * b20],  # r1 x r2
-    ])  # fmt: skip
-    size = np.abs(crosses).max(axis=1)  # (3, P)
-    best = size.argmax(axis=0)
-    k = np.arange(a.shape[0])
-    u = crosses[best, :, k]
-    flat = size[best, k] <= 1e-8 * np.abs(a).max(axis=(1, 2)) ** 2
-    if flat.any():
-        vals, vecs = np.linalg.eig(a[flat])
-        u[flat] = vecs[np.arange(vals.shape[0]), :, np.abs(vals - s[flat, None]).argmin(axis=1)]
-    return u
 
 
 from shimmy_cli.models.elements import LAWS  # noqa: E402
