@@ -214,6 +214,8 @@ def _check(text: str, fmt: str) -> None:
 @example({**BASE, "model": {**BASE["model"], "kind": "state-space"}})
 @example({**BASE, "name": "2001-13-45", "model": {**BASE["model"], "ü": [{"∂": None}]}})
 @example({**BASE, "\x85": None})  # a key YAML reads back as " "
+@example({**BASE, "literal[": None})  # a key named like a union member's tag: no key named
+@example({**BASE, "model": {**BASE["model"], "dict[str,float]": 3}})
 def test_mutated_config_raises_only_config_error(data):
     text = yaml.safe_dump(data, allow_unicode=True)
     try:

@@ -752,7 +752,9 @@ def parse_config(text: str, fmt: str = "TOML", source: str = "<config>") -> Shim
     try:
         config = ShimmyConfig.model_validate(data)
     except ValidationError as exc:
-        lines = [_describe(err, data) for err in exc.errors() if not _other_union_member(err)]
+        errors = exc.errors()
+        meant = [err for err in errors if not _other_union_member(err, data)]
+        lines = [_describe(err, data) for err in meant or errors]  # never an empty message
         raise ConfigError(f"{source}: invalid configuration:\n" + "\n".join(lines)) from None
     return config
 
@@ -818,12 +820,27 @@ def _is_member_tag(part: Any) -> bool:
     )
 
 
-def _other_union_member(err: dict[str, Any]) -> bool:
+def _member_tags(loc: tuple, data: Any) -> list[bool]:
+    """Per part of an error's location, whether it is a union member's tag (:func:`_is_member_tag`)
+    rather than a key of the file: a file's own key 'literal[' is a key (it had hidden every
+    error, so that the message named none)."""
+    tags, node = [], data
+    for p in loc:
+        keyed = isinstance(node, dict) and p in node
+        if keyed or (isinstance(node, list) and isinstance(p, int) and 0 <= p < len(node)):
+            tags.append(False)
+            node = node[p]
+        else:  # a member's tag, or a union's discriminator ('nose-gear'): no data of its own
+            tags.append(_is_member_tag(p))
+    return tags
+
+
+def _other_union_member(err: dict[str, Any], data: Any) -> bool:
     """The error of a union member the input plainly was not meant for (a table vs a string)."""
     loc = err.get("loc", ())
-    return any(isinstance(p, str) and p.startswith("literal[") for p in loc) and not isinstance(
-        err.get("input"), str
-    )
+    tags = _member_tags(loc, data)
+    literal = any(t and str(p).startswith("literal[") for p, t in zip(loc, tags, strict=True))
+    return literal and not isinstance(err.get("input"), str)
 
 
 def check_methods(names: typing.Iterable[str], where: str) -> list[str]:
@@ -906,7 +923,8 @@ def _as_in_file(shown: list[str], raw: Any) -> list[str]:
 
 
 def _describe(err: dict[str, Any], raw: Any = None) -> str:
-    loc = tuple(p for p in err.get("loc", ()) if not _is_member_tag(p))
+    loc = err.get("loc", ())
+    loc = tuple(p for p, t in zip(loc, _member_tags(loc, raw), strict=True) if not t)
     kind = err.get("type", "")
     if kind == "extra_forbidden":
         parent, shown = _resolve(loc[:-1])
