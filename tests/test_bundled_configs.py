@@ -28,6 +28,12 @@ def assert_same_table(today: pd.DataFrame, before: pd.DataFrame) -> None:
     # since (0.2.0 ran them to 1,235 periods): those rows hold to the method's 1e-3, the
     # periods simulated only drop, and every other row and column is unchanged to 1e-12
     polished = (before["method"] == "time_domain") & (before["periods"] > POLISH_PERIODS)
+    # and since round 5 a time-domain point settles only once its drift's ratio is measured,
+    # with steps that resolve its cycle's own slopes: where the table has a stable shooting
+    # orbit at that (V, C_d) the row is held to it, to the method's 1e-3 (0.2.0's were up to
+    # 3.9e-3 off: subcritical.toml's large cycles at 32 steps a period)
+    orbit = _stable_shooting_rows(before)
+    checked = (before["method"] == "time_domain").to_numpy() & (orbit >= 0)
     for col in before.columns:
         old, new = before[col], today[col]
         if pd.api.types.is_numeric_dtype(old) and pd.api.types.is_numeric_dtype(new):
@@ -35,12 +41,16 @@ def assert_same_table(today: pd.DataFrame, before: pd.DataFrame) -> None:
             np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=col)
             # |mu_trivial - 1| is a difference of numbers near 1: rounding, held absolutely
             atol = 1e-12 if col == "floquet_trivial_error" else 0.0
-            same = ~polished.to_numpy()
+            same = ~polished.to_numpy() & ~checked
             np.testing.assert_allclose(b[same], a[same], rtol=1e-12, atol=atol, err_msg=col)
+            loose = ~same & ~checked
             if col in ("simulated_time", "periods"):
-                assert np.all(b[~same] <= a[~same]), col
+                assert np.all(b[loose] <= a[loose]), col
             else:
-                np.testing.assert_allclose(b[~same], a[~same], rtol=1e-3, err_msg=col)
+                np.testing.assert_allclose(b[loose], a[loose], rtol=1e-3, err_msg=col)
+                if col.startswith("amp_") or col == "omega":
+                    ref = a[orbit[checked]]
+                    np.testing.assert_allclose(b[checked], ref, rtol=1e-3, err_msg=col)
         elif col == "reason":  # diverged rows now say why (0.2.0 left them empty)
             said = old.isna() & new.notna()
             assert (today["status"][said] == "diverged").all()
@@ -50,6 +60,17 @@ def assert_same_table(today: pd.DataFrame, before: pd.DataFrame) -> None:
             ), col
         else:
             assert old.fillna("").astype(str).tolist() == new.fillna("").astype(str).tolist(), col
+
+
+def _stable_shooting_rows(table: pd.DataFrame) -> np.ndarray:
+    """Per row, the row of the table's one stable shooting orbit at its (V, C_d), else -1."""
+    out = np.full(len(table), -1)
+    stable = table[(table["method"] == "shooting") & (table["stability"] == "stable")]
+    for i, (v, cd) in enumerate(zip(table["V"], table["Cd"], strict=True)):
+        at = np.flatnonzero((stable["V"] == v).to_numpy() & (stable["Cd"] == cd).to_numpy())
+        if at.size == 1:
+            out[i] = table.index.get_loc(stable.index[at[0]])
+    return out
 
 
 @pytest.mark.parametrize(

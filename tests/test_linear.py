@@ -337,3 +337,18 @@ def test_eigenvectors_3_solve_a_u_equals_s_u():
     size = np.abs(a).max(axis=(1, 2)) * np.abs(u).max(axis=1)
     assert np.all(np.abs(u).max(axis=1) > 0)
     assert np.all(residual <= 1e-12 * size), residual / size
+
+
+def test_spectral_radius_bound_bounds_the_radius():
+    # Fujiwara's bound of the characteristic polynomial: rho <= B <= 2 n rho
+    from shimmy_cli.solvers.linear import spectral_radius_bound
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(500, 3, 3)) * 10.0 ** rng.uniform(-4, 4, size=(500, 1, 1))
+    rho = np.abs(np.linalg.eigvals(a)).max(axis=-1)
+    bound = spectral_radius_bound(a)
+    assert np.all(bound >= rho * (1 - 1e-12)) and np.all(bound <= 6 * rho * (1 + 1e-12))
+    four = rng.normal(size=(20, 4, 4))
+    np.testing.assert_array_equal(
+        spectral_radius_bound(four), np.abs(np.linalg.eigvals(four)).max(axis=-1)
+    )

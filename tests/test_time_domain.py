@@ -338,3 +338,58 @@ def test_a_step_plan_of_many_points_is_the_plans_of_its_parts():
         np.testing.assert_array_equal(alone[2], whole[2][part])
         for key, value in whole[0].items():
             np.testing.assert_array_equal(alone[0][key], value[..., part], err_msg=key)
+
+
+def _freeplay_gear(stiffness: float, gap: float):
+    from shimmy_cli.models.nose_gear import nose_gear_model
+
+    return nose_gear_model(**{**PAPER, "pivot_stiffness": stiffness}, pivot_freeplay=gap)
+
+
+def test_a_drift_without_its_ratio_does_not_settle():
+    # Regression (round 5 R2): where a window's drift stood clear of the noise but its ratio
+    # to the window before was not measured, the contraction was taken from the rest state's
+    # growth rate (21 /s here, where the cycle contracts by 0.07 a window) and the point
+    # settled at its second window, 2.2e-3 off. The reference: shooting's stable orbit.
+    from shimmy_cli.solvers.shooting import periodic_orbits
+
+    model, v = _freeplay_gear(2.5e6, 1e-4), 250.0
+    orbits, _ = periodic_orbits(model, np.array([v]))
+    (k,) = np.flatnonzero(orbits.converged & orbits.stable)
+    td = integrate_to_cycle(model, np.array([v]), None, np.array([0.0, 5e-3, 0.0]))
+    assert td.status.tolist() == ["ok"]
+    np.testing.assert_allclose(td.amplitude[0], orbits.amplitude[k], rtol=1e-3)
+
+
+def test_passing_an_unstable_cycle_is_not_settling():
+    # Regression (round 5 R1): the transient lingers about 10 s near this gear's only cycle,
+    # which is unstable (shooting's multiplier 1.05; an independent monodromy gives 1.0524),
+    # then wanders without settling; the time domain had called the saddle "ok", stable
+    from shimmy_cli.solvers.shooting import periodic_orbits
+
+    model, v = _freeplay_gear(2.5e7, 2e-3), 50.0
+    orbits, _ = periodic_orbits(model, np.array([v]))
+    assert orbits.converged.any() and not orbits.stable[orbits.converged].any()
+    td = integrate_to_cycle(model, np.array([v]), None, np.array([0.0, 5e-3, 0.0]))
+    assert td.status.tolist() == ["not_converged"]
+
+
+def test_a_large_cycle_takes_the_steps_its_own_slopes_need():
+    # Regression: subcritical.toml's damper slope 2 C |q1'| along its large cycles makes the
+    # flow stiffer than the linearization at rest that planned 32 steps a period; the RK4 bias
+    # was 3.9e-3 at V = 2.4 (1.2e-3 from 2.05). Settled points whose step does not resolve
+    # their cycle's Jacobian now run on with finer steps. The reference: shooting's orbit.
+    from shimmy_cli.io.config import load_config
+    from shimmy_cli.models.build import build_model
+    from shimmy_cli.solvers.shooting import periodic_orbits
+    from tests.conftest import CONFIGS
+
+    model = build_model(load_config(CONFIGS / "subcritical.toml").model)
+    v = np.array([2.05, 2.4])
+    orbits, _ = periodic_orbits(model, v)
+    td = integrate_to_cycle(model, v, None, np.array([0.0, 0.0, 1.0, 0.0]))
+    assert td.status.tolist() == ["ok", "ok"]
+    for i in range(2):
+        (k,) = np.flatnonzero(orbits.converged & orbits.stable & (orbits.velocity_index == i))
+        # measured 4.7e-5 and 1.3e-5 (3.9e-3 before)
+        np.testing.assert_allclose(td.amplitude[i], orbits.amplitude[k], rtol=2e-4)

@@ -49,7 +49,12 @@ import numpy as np
 from shimmy_cli.errors import ModelError
 from shimmy_cli.models.elements import Element
 from shimmy_cli.models.system import ShimmyModel
-from shimmy_cli.solvers.linear import NEUTRAL_TOLERANCE, critical_speeds, eigenvectors_3
+from shimmy_cli.solvers.linear import (
+    NEUTRAL_TOLERANCE,
+    characteristic_polynomial_3,
+    critical_speeds,
+    eigenvectors_3,
+)
 
 __all__ = [
     "EQUIVALENT_DAMPING_FACTOR",
@@ -574,13 +579,7 @@ def _charpoly(matrices: np.ndarray) -> np.ndarray:
     matrices from the trace, the principal minors and the determinant, else from the
     eigenvalues."""
     if matrices.shape[-1] == 3:
-        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = (
-            [matrices[..., i, j] for j in range(3)] for i in range(3)
-        )
-        minors = (a00 * a11 - a01 * a10) + (a00 * a22 - a02 * a20) + (a11 * a22 - a12 * a21)
-        det = (a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20)
-               + a02 * (a10 * a21 - a11 * a20))  # fmt: skip
-        return np.stack([np.ones_like(a00), -(a00 + a11 + a22), minors, -det], axis=-1)
+        return characteristic_polynomial_3(matrices)
     lam = np.linalg.eigvals(matrices)
     n = lam.shape[-1]
     coef = np.zeros((*lam.shape[:-1], n + 1), dtype=complex)

@@ -967,9 +967,12 @@ def _judge_points(
             drift = abs(a2 - previous) / sq if moves else 0.0
             drift_before = abs(previous - older) / sq if moves else 0.0
             ratio = (a2 - previous) / (previous - older)
-            measured = drift > 10 * noise and drift_before > 10 * noise and ratio > 0 and ratio < 1
+            clear = drift > 10 * noise
+            measured = clear and drift_before > 10 * noise and ratio > 0 and ratio < 1
             contraction = ratio if measured else predicted
             remaining = (drift + 3 * noise) * contraction / (1 - contraction) + noise
+            if clear and not measured:  # not settled: as time_domain._judge
+                remaining = np.inf
             checked = remaining if moves else 0.0
             within = within and checked <= rtol * size
             finite = finite and np.isfinite(checked)

@@ -498,3 +498,28 @@ def eigenvectors_3(a: np.ndarray, s: np.ndarray) -> np.ndarray:
         vals, vecs = np.linalg.eig(a[flat])
         u[flat] = vecs[np.arange(vals.shape[0]), :, np.abs(vals - s[flat, None]).argmin(axis=1)]
     return u
+
+
+def characteristic_polynomial_3(a: np.ndarray) -> np.ndarray:
+    """det(s I - A) of 3 x 3 matrices (..., 3, 3): descending coefficients (..., 4), from the
+    trace, the principal 2 x 2 minors and the determinant."""
+    (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = (
+        [a[..., i, j] for j in range(3)] for i in range(3)
+    )
+    minors = (a00 * a11 - a01 * a10) + (a00 * a22 - a02 * a20) + (a11 * a22 - a12 * a21)
+    det = (a00 * (a11 * a22 - a12 * a21) - a01 * (a10 * a22 - a12 * a20)
+           + a02 * (a10 * a21 - a11 * a20))  # fmt: skip
+    return np.stack([np.ones_like(a00), -(a00 + a11 + a22), minors, -det], axis=-1)
+
+
+def spectral_radius_bound(a: np.ndarray) -> np.ndarray:
+    """An upper bound on the spectral radius of each matrix (..., n, n), at most 2n times it:
+    Fujiwara's, 2 max(|c_1|, |c_2|^(1/2), ..., |c_n / 2|^(1/n)) of the monic characteristic
+    polynomial s^n + c_1 s^(n-1) + ... + c_n (closed form for n = 3; else the radius itself,
+    from eigvals)."""
+    n = a.shape[-1]
+    if n != 3:
+        return np.abs(np.linalg.eigvals(a)).max(axis=-1)
+    c = np.abs(characteristic_polynomial_3(a)[..., 1:])
+    c[..., -1] /= 2.0
+    return 2.0 * (c ** (1.0 / np.arange(1, n + 1))).max(axis=-1)

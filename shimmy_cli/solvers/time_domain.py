@@ -33,7 +33,12 @@ from shimmy_cli.errors import ConfigError, ModelError
 from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.environment import setting
-from shimmy_cli.solvers.linear import eigenvectors_3, margin_of, neutral_mode_count
+from shimmy_cli.solvers.linear import (
+    eigenvectors_3,
+    margin_of,
+    neutral_mode_count,
+    spectral_radius_bound,
+)
 
 __all__ = [
     "STATUSES",
@@ -442,6 +447,29 @@ def integrate_points(
         for key, value in kept.items():
             out[key][members[short]] = value[short]
         tried[members[short]] = DIVERGENCE_RETRIES
+    # Along a cycle an element's slope (a damper's 2 C |s| at its amplitude) can make the flow
+    # far stiffer than the plan's linear system: where the step does not resolve the
+    # Jacobian there (h |lambda| <= 1, as shooting's), the point runs on with finer steps
+    refined = np.zeros(p, dtype=int)
+    for _ in range(RESOLUTION_PASSES):
+        ok = np.flatnonzero((out["status"] == _OK) & (tried == 0))
+        if ok.size == 0 or not elements.count:
+            break
+        with np.errstate(all="ignore"):
+            h = dt[ok] / 2.0 ** refined[ok]
+            jac = _cycle_jacobian(raw[ok], elements.take(ok), out["amplitude"][ok])
+            stiff = spectral_radius_bound(jac) * h  # a bound: exact where it could matter
+            near = stiff > 1.0
+            stiff[near] = np.abs(np.linalg.eigvals(jac[near])).max(axis=-1) * h[near]
+            finer = np.ceil(np.log2(np.where(stiff > 1.0, stiff, 1.0))).astype(int)
+        pick = (finer >= 1) & (group[ok] + refined[ok] + finer <= MAX_GROUP)
+        if not pick.any():
+            break
+        members = ok[pick]
+        refined[members] += finer[pick]
+        for f in np.unique(refined[members]):
+            sub = members[refined[members] == f]
+            run(sub, group[sub] + f, int(f), restart=True)
     period = 2 * np.pi / np.where(np.isfinite(out["omega"]), out["omega"], lin["omega"])
     return TimeDomainResult(
         out["amplitude"],
@@ -450,6 +478,29 @@ def integrate_points(
         out["simulated_time"],
         out["simulated_time"] / period,
     )
+
+
+#: Times a settled point runs on with finer steps that resolve its cycle's Jacobian.
+RESOLUTION_PASSES = 2
+#: Where each law's slope is sampled over [0, the cycle's amplitude of its input].
+_SLOPE_FRACTIONS = np.linspace(0.0, 1.0, 9)
+
+
+def _cycle_jacobian(raw: np.ndarray, elements: ElementBatch, amplitude: np.ndarray) -> np.ndarray:
+    """Per point (P, n, n), A_raw + sum_j f_j'(s_j) B_j c_j^T with each law at its steepest
+    slope over |s_j| up to its cycle amplitude |c_j| . amplitude (P, n)."""
+    jac = raw.copy()
+    laws = elements.unit_laws()
+    for j, (_, slope_of) in enumerate(laws):
+        c = elements.inputs[j]
+        reach = amplitude @ np.abs(c)
+        params = elements.parameters[j]
+        slopes = np.stack([np.broadcast_to(slope_of(f * reach, params), reach.shape)
+                           for f in _SLOPE_FRACTIONS])  # fmt: skip
+        slopes = np.where(np.isfinite(slopes), slopes, 0.0)
+        steepest = np.take_along_axis(slopes, np.abs(slopes).argmax(axis=0)[None], 0)[0]
+        jac += steepest[:, None, None] * elements.directions[:, j, :, None] * c[None, None, :]
+    return jac
 
 
 #: A diverged point's last window runs again with 2^DIVERGENCE_REFINEMENT times finer steps,
@@ -766,6 +817,10 @@ def _run_group(
         if blown.any():
             restart_x[state["id"][blown]] = state["x"][:, blown].T
             restart_t[state["id"][blown]] = state["t0"][blown]
+        settled = done & (verdict == _OK)  # on its cycle: where finer steps may resume it
+        if settled.any():
+            restart_x[state["id"][settled]] = x[:, settled].T
+            restart_t[state["id"][settled]] = t_end[settled]
 
         state.update(
             x=x, t0=t_end, envelope=envelope, decaying=decaying,
@@ -1217,9 +1272,10 @@ def _judge(
     towards the cycle) are measured where D stands clear of the measurement noise (estimated
     from the second difference of the window's three cycles); elsewhere R is bounded by the
     contraction the amplitude equation predicts near V0, exp(-|growth| t) (Eq. 19 linearized
-    about the cycle). Settled when the remaining change (|D| + noise) R / (1 - R), the Aitken
-    extrapolation of the approach, is below ``rtol``; the amplitude is reported extrapolated
-    where R was measured. Decaying to rest: the linear system is stable and two windows in a
+    about the cycle), and only where D is within the noise: a drift clear of it must have its
+    ratio measured (a window before, 0 < R < 1). Settled when the remaining change
+    (|D| + noise) R / (1 - R), the Aitken extrapolation of the approach, is below ``rtol``;
+    the amplitude is reported extrapolated where R was measured. Decaying to rest: the linear system is stable and two windows in a
     row shrink the cycle amplitude (or, without oscillation, the envelope) at the linear rate.
     """
     shape, growth = state["shape"], state["growth"]
@@ -1235,10 +1291,14 @@ def _judge(
     noise = np.maximum(norm(a2 - 2.0 * a1 + a0), 1e-12 * size)
     drift, drift_before = norm(a2 - previous), norm(previous - older)
     ratio = (a2 - previous) / (previous - older)
-    measured = (drift > 10 * noise) & (drift_before > 10 * noise) & (ratio > 0) & (ratio < 1)
+    clear = drift > 10 * noise
+    measured = clear & (drift_before > 10 * noise) & (ratio > 0) & (ratio < 1)
     predicted = np.exp(-np.abs(growth) * w_time)[None, :]
     contraction = np.where(measured, ratio, predicted)
     remaining = (drift + 3 * noise) * contraction / (1 - contraction) + noise
+    # a drift clear of the noise whose ratio is not measured (no window before it, or it
+    # grows or turns) is not settled: the rest state's rate says nothing of the cycle's
+    remaining = np.where(clear & ~measured, np.inf, remaining)
     checked = np.where(moves, remaining, 0.0)
     settled = np.all(checked <= settings.rtol * size, axis=0) & np.all(np.isfinite(checked), axis=0)
     settled &= np.isfinite(period) & (size > 1e-9 * state["size0"])
