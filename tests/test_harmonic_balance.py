@@ -674,3 +674,35 @@ def test_cycles_are_the_same_in_other_state_units(config, units, velocities):
     np.testing.assert_array_equal(other.stable, plain.stable)
     np.testing.assert_allclose(other.omega, plain.omega, rtol=1e-8)
     np.testing.assert_allclose(other.amplitude * s, plain.amplitude, rtol=1e-6)
+
+
+SATURATION_FREEPLAY = Path(__file__).resolve().parent / "data" / "saturation_freeplay.toml"
+
+
+def test_scan_finds_the_cycle_whichever_element_comes_first():
+    # Regression (round 5 R3): the scan measured a mode's amplitude on the first element
+    # without a homogeneous law, the tire's saturation (y): past the stiff freeplay's corner
+    # the shape flipped at every step and no cycle was found, where DOP853 settles on one
+    # (theta 2.5775e-3 at 60 in/s). Now on the input whose N moves the eigenvalues most.
+    model = build_model(load_config(SATURATION_FREEPLAY).model)
+    swapped = ShimmyModel(
+        model.mass, model.stiffness, model.stiffness_velocity, model.elements[::-1],
+        model.states, model.output_state,
+    )  # fmt: skip
+    v = np.array([60.0, 150.0])
+    hb, other = harmonic_balance(model, v), harmonic_balance(swapped, v)
+    assert hb.velocity_index.tolist() == [0, 1] and hb.converged.all() and hb.stable.all()
+    np.testing.assert_allclose(other.amplitude, hb.amplitude, rtol=1e-9)
+    damper, sat, fp = model.elements  # the swept damper, then the file's two
+    k_y, f_max = sat.values["stiffness"], sat.values["force"]
+    k_t, gap = fp.values["stiffness"], fp.values["gap"]
+    laws = [
+        (damper.input, damper.output,
+         lambda s: EQUIVALENT_DAMPING_FACTOR * model.damper_coefficient * s),
+        (sat.input, sat.output, lambda s: quad_n(lambda u: f_max * np.tanh(k_y * u / f_max), s)),
+        (fp.input, fp.output, lambda s: dead_zone_n(k_t, gap, s)),
+    ]  # fmt: skip
+    for i in range(2):
+        r = hb_residual(model.mass, model.stiffness, model.stiffness_velocity, laws,
+                        hb.velocity[i], hb.omega[i], hb.mode_shape[i])  # fmt: skip
+        assert r < 1e-10

@@ -1274,16 +1274,26 @@ def _scan(
 
 def _scan_reference(model: ShimmyModel, shape: np.ndarray, k: np.ndarray) -> np.ndarray:
     """Per scanned mode (B, n), the functional r its amplitude a is measured by (r . u = 1):
-    the input c_j of the first element without a homogeneous law that the mode excites, else
-    the state k. With a on such an element's input its N depends on a alone: measured on
-    another state it also moved with the shape, one step late, and near freeplay's corner
-    that feedback flipped the shape between two modes at every step (no bracket found)."""
+    the input c_j of the element without a homogeneous law whose N moves the eigenvalues
+    most sharply (the largest step of |N| |M^-1 d_j| |c_j| on the S grid) that the mode
+    excites, else the state k. With a on that element's input its N depends on a alone:
+    measured on another state it moved with the shape too, one step late, and past a stiff
+    freeplay's corner that flipped the shape between two modes at every step (no bracket)."""
     ref = np.eye(shape.shape[1])[k]
+    ranked = []
     for e in model.elements:
         if e.degree is not None:
             continue
-        excited = np.abs(shape @ e.input) > 1e-8 * np.abs(shape).max(axis=1) * np.abs(e.input).max()
-        return np.where(excited[:, None], e.input[None, :], ref)
+        reach = np.linalg.norm(model.mass_inverse @ e.output) * np.linalg.norm(e.input)
+        with np.errstate(invalid="ignore", over="ignore"):
+            steps = np.abs(np.diff(_describing(e, _S_GRID))) * reach
+        ranked.append((float(np.nanmax(steps, initial=0.0)), e.input))
+    chosen = np.zeros(shape.shape[0], dtype=bool)
+    for _, c in sorted(ranked, key=lambda item: -item[0]):
+        excited = np.abs(shape @ c) > 1e-8 * np.abs(shape).max(axis=1) * np.abs(c).max()
+        take = excited & ~chosen
+        ref = np.where(take[:, None], c[None, :], ref)
+        chosen |= take
     return ref
 
 
