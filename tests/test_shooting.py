@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
 import shimmy_cli.solvers.shooting as shooting_module
-from shimmy_cli.io.config import load_config
+from shimmy_cli.io.config import load_config, parse_config
 from shimmy_cli.models.build import build_model
 from shimmy_cli.models.nose_gear import nose_gear_model
 from shimmy_cli.models.system import ShimmyModel
@@ -386,3 +388,28 @@ def test_stiff_pivot_freeplay_orbit_found_from_a_relaxed_seed():
     # no orbit, and its reason does not blame V0, where the residual is far from small
     (j,) = np.flatnonzero(~orbits.converged)
     assert orbits.velocity[j] == 50.0 and "V0" not in orbits.reason[j]
+
+
+@pytest.mark.parametrize(
+    ("friction", "velocity"), [(None, 60.0), (150.0, 150.0)], ids=["freeplay", "with-friction"]
+)
+def test_a_stable_cycle_far_from_its_harmonic_balance_is_found(friction, velocity):
+    # Regression (round 5 R6): one harmonic of these cycles is 10-11 % off in frequency. The
+    # relaxed seed's period had been measured over its last two guessed periods, which held
+    # one rise of x_m only: Newton started 11 % off in T and failed, silently where another
+    # (unstable) orbit was found. The reference: the time domain, a second method (DOP853
+    # transients, measured: theta 2.5775e-3 at 8.078 Hz; 2.5654e-3 at 8.413 Hz).
+    text = (Path(__file__).parent / "data" / "saturation_freeplay.toml").read_text()
+    if friction is not None:
+        text = text.replace("force = 1000.0", "force = 40.0") + (
+            '\n[[model.elements]]\nname = "swivel_friction"\nlaw = "coulomb"\n'
+            f'input = "theta_dot"\noutput = [1.0, 0.0, 0.0]\nforce = {friction}\n'
+            "regularization = 0.001\n"
+        )
+    model = build_model(parse_config(text).model)
+    orbits, _ = periodic_orbits(model, np.array([velocity]))
+    (k,) = np.flatnonzero(orbits.converged & orbits.stable)
+    td = integrate_to_cycle(model, np.array([velocity]), None, np.array([0.0, 5e-3, 0.0]))
+    assert td.status.tolist() == ["ok"]
+    np.testing.assert_allclose(orbits.amplitude[k], td.amplitude[0], rtol=1e-3)
+    assert orbits.omega[k] == pytest.approx(td.omega[0], rel=1e-4)
