@@ -413,3 +413,19 @@ def test_a_stable_cycle_far_from_its_harmonic_balance_is_found(friction, velocit
     assert td.status.tolist() == ["ok"]
     np.testing.assert_allclose(orbits.amplitude[k], td.amplitude[0], rtol=1e-3)
     assert orbits.omega[k] == pytest.approx(td.omega[0], rel=1e-4)
+
+
+def test_an_orbit_run_several_times_is_not_a_second_cycle():
+    # Regression (round 5 R4): from harmonic balance's small unstable cycle Newton closed the
+    # stable 9.5 Hz orbit after five turns (T = 5 x 0.1052064 to 1e-7, its multiplier the
+    # one-turn's to the fifth, 0.441^5), and it was listed as a second stable cycle at
+    # 1.9 Hz. The reference for the one stable cycle: the time domain.
+    model = nose_gear_model(
+        **PAPER, pivot_freeplay=0.001, swivel_friction={"force": 100.0, "regularization": 0.001}
+    )
+    orbits, _ = periodic_orbits(model, np.array([100.0]))
+    stable = np.flatnonzero(orbits.converged & orbits.stable)
+    assert stable.size == 1
+    td = integrate_to_cycle(model, np.array([100.0]), None, np.array([0.0, 5e-3, 0.0]))
+    assert orbits.omega[stable[0]] == pytest.approx(td.omega[0], rel=1e-4)
+    np.testing.assert_allclose(orbits.amplitude[stable[0]], td.amplitude[0], rtol=1e-3)

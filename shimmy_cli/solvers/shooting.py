@@ -1090,19 +1090,37 @@ def _matches(kept: PeriodicOrbits, trial: PeriodicOrbits) -> np.ndarray:
 
 
 def _dedupe(kept: PeriodicOrbits) -> PeriodicOrbits:
-    """Drop repeats of an orbit (same velocity, amplitudes equal to _SAME_ORBIT)."""
+    """Drop repeats of an orbit (same velocity, amplitudes equal to _SAME_ORBIT) and orbits
+    that run another several times (a period k >= 2 times its, to _MULTIPLE, the same
+    amplitudes to _MULTIPLE_AMPLITUDE: Newton can close an orbit after k turns, its steps k
+    times coarser, and it had been listed as a second stable cycle)."""
     index = kept.velocity_index
     if np.unique(index).size == index.size:  # one orbit a velocity (most sweeps): no repeats
         return kept
-    seen: dict[int, list[np.ndarray]] = {}
+    seen: dict[int, list[tuple[np.ndarray, float]]] = {}
     keep = []
-    for k, (i, amp) in enumerate(zip(index.tolist(), kept.amplitude, strict=True)):
-        if not any(
-            np.allclose(other, amp, rtol=_SAME_ORBIT, atol=0.0) for other in seen.get(i, [])
-        ):
-            seen.setdefault(i, []).append(amp)
+    for k in np.lexsort((kept.period, index)):  # by velocity, the shortest period first
+        i, amp, period = int(index[k]), kept.amplitude[k], float(kept.period[k])
+        repeat = False
+        for other, other_period in seen.get(i, []):
+            turns = round(period / other_period)
+            if np.allclose(other, amp, rtol=_SAME_ORBIT, atol=0.0) or (
+                turns >= 2
+                and abs(period / other_period - turns) <= _MULTIPLE * turns
+                and np.allclose(other, amp, rtol=_MULTIPLE_AMPLITUDE, atol=0.0)
+            ):
+                repeat = True
+                break
+        if not repeat:
+            seen.setdefault(i, []).append((amp, period))
             keep.append(k)
-    return kept.take(np.array(keep, dtype=int))
+    return kept.take(np.sort(np.array(keep, dtype=int)))
+
+
+#: An orbit whose period is k >= 2 times another's at its velocity to this (relative), with
+#: amplitudes equal to _MULTIPLE_AMPLITUDE, is that orbit run k times (seen: 5 and 7 turns,
+#: periods equal to 1e-7, amplitudes to 5e-5).
+_MULTIPLE, _MULTIPLE_AMPLITUDE = 1e-4, 1e-3
 
 
 def _folds(
