@@ -780,7 +780,11 @@ def _without_cycle(
     return status, amplitude, reason
 
 
-_NO_BOUNDING_CYCLE = "rest is unstable and the method found no cycle that bounds the growth"
+_NO_BOUNDING_CYCLE = (
+    "rest is unstable and the method found no cycle that bounds the growth; it finds "
+    "symmetric periodic cycles only, so a bounded motion that is not one (asymmetric, "
+    "irregular, or a deflected rest) is not ruled out: the time domain would show it"
+)
 _STATIC_DIVERGENCE = (
     "rest is unstable through a real eigenvalue only (a static divergence): no cycle grows "
     "from it, and a deflected equilibrium the elements may hold the gear at is not looked for"
