@@ -393,3 +393,22 @@ def test_a_large_cycle_takes_the_steps_its_own_slopes_need():
         (k,) = np.flatnonzero(orbits.converged & orbits.stable & (orbits.velocity_index == i))
         # measured 4.7e-5 and 1.3e-5 (3.9e-3 before)
         np.testing.assert_allclose(td.amplitude[i], orbits.amplitude[k], rtol=2e-4)
+
+
+def test_finer_steps_that_do_not_settle_again_keep_the_coarse_cycle(monkeypatch):
+    # a point refined for its cycle's slopes with too few periods left to settle again keeps
+    # what the coarse steps settled on, as if it had not been refined (not not_converged)
+    import shimmy_cli.solvers.time_domain as td
+    from shimmy_cli.io.config import load_config
+    from shimmy_cli.models.build import build_model
+    from tests.conftest import CONFIGS
+
+    model = build_model(load_config(CONFIGS / "subcritical.toml").model)
+    v, x0 = np.array([2.4]), np.array([0.0, 0.0, 1.0, 0.0])
+    tight = TimeDomainSettings(max_periods=75.0)  # coarse settles in them, refined not
+    refined = integrate_to_cycle(model, v, None, x0, tight)
+    monkeypatch.setattr(td, "RESOLUTION_PASSES", 0)
+    coarse = integrate_to_cycle(model, v, None, x0, tight)
+    assert coarse.status.tolist() == refined.status.tolist() == ["ok"]
+    np.testing.assert_array_equal(refined.amplitude, coarse.amplitude)
+    np.testing.assert_array_equal(refined.simulated_time, coarse.simulated_time)

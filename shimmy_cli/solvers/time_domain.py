@@ -450,9 +450,9 @@ def integrate_points(
     # Along a cycle an element's slope (a damper's 2 C |s| at its amplitude) can make the flow
     # far stiffer than the plan's linear system: where the step does not resolve the
     # Jacobian there (h |lambda| <= 1, as shooting's), the point runs on with finer steps
-    refined = np.zeros(p, dtype=int)
+    refined, frozen = np.zeros(p, dtype=int), tried > 0
     for _ in range(RESOLUTION_PASSES):
-        ok = np.flatnonzero((out["status"] == _OK) & (tried == 0))
+        ok = np.flatnonzero((out["status"] == _OK) & ~frozen)
         if ok.size == 0 or not elements.count:
             break
         with np.errstate(all="ignore"):
@@ -465,11 +465,18 @@ def integrate_points(
         pick = (finer >= 1) & (group[ok] + refined[ok] + finer <= MAX_GROUP)
         if not pick.any():
             break
-        members = ok[pick]
-        refined[members] += finer[pick]
+        members, finer = ok[pick], finer[pick]
+        refined[members] += finer
+        kept = {key: value[members] for key, value in out.items()}
         for f in np.unique(refined[members]):
             sub = members[refined[members] == f]
             run(sub, group[sub] + f, int(f), restart=True)
+        # finer steps that do not settle again (out of periods) leave the coarser cycle
+        lost = out["status"][members] != _OK
+        for key, value in kept.items():
+            out[key][members[lost]] = value[lost]
+        refined[members[lost]] -= finer[lost]
+        frozen[members[lost]] = True
     period = 2 * np.pi / np.where(np.isfinite(out["omega"]), out["omega"], lin["omega"])
     return TimeDomainResult(
         out["amplitude"],
