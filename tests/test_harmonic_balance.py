@@ -706,3 +706,24 @@ def test_scan_finds_the_cycle_whichever_element_comes_first():
         r = hb_residual(model.mass, model.stiffness, model.stiffness_velocity, laws,
                         hb.velocity[i], hb.omega[i], hb.mode_shape[i])  # fmt: skip
         assert r < 1e-10
+
+
+def test_cycle_eigenpair_at_a_repeated_eigenvalue_pairs_its_vectors():
+    # review: at a repeated eigenvalue the cross products all vanish and the right and left
+    # vectors were each LAPACK's, unrelated (w . u ~ 0, and ds/dN divides by it); they are
+    # now eig's vector and its inverse's row, as ds/dN = -(w . b)(c . u) / (w . u) written
+    # out here from np.linalg.eig
+    from shimmy_cli.solvers.harmonic_balance import _cycle_eigenpair
+
+    rng = np.random.default_rng(5)
+    p = rng.normal(size=(3, 3))
+    a = (p @ np.diag([2.0, 2.0, 1.0]) @ np.linalg.inv(p))[None]  # s = 2 twice, not normal
+    b, c = np.array([1.0, 0.3, -0.2]), np.array([0.5, 1.0, 0.0])
+    *_, lam, _, dsdn = _cycle_eigenpair(a, np.zeros(1), np.array([2.0 + 0j]), b, c,
+                                        np.outer(b, c)[None])  # fmt: skip
+    vals, right = np.linalg.eig(a[0])
+    i = int(np.argmin(np.abs(vals - lam[0])))  # of the two, the one it chose
+    w = np.linalg.inv(right)[i]
+    expected = -(w @ b) * (c @ right[:, i]) / (w @ right[:, i])
+    assert lam[0] == pytest.approx(2.0) and np.isfinite(dsdn[0])
+    assert dsdn[0] == pytest.approx(expected, rel=1e-9)

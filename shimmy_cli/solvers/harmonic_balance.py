@@ -651,8 +651,17 @@ def _cycle_eigenpair(
     if a.shape[-1] == 3:  # eigvals is eig's eigenvalues bit for bit; the two vectors only
         s = np.linalg.eigvals(matrices)
         j = np.argmin(np.abs(s - target[:, None]), axis=-1)
-        u = eigenvectors_3(matrices, s[k, j])
-        left = eigenvectors_3(np.swapaxes(matrices, 1, 2), s[k, j])  # w^T A = s w^T
+        u = eigenvectors_3(matrices, s[k, j], fallback=False)
+        left = eigenvectors_3(np.swapaxes(matrices, 1, 2), s[k, j], fallback=False)
+        # at a repeated eigenvalue (no cross product) both come from one eig, the left one
+        # its inverse's row, so that they pair (w . u = 1); as also where they barely pair
+        paired = np.abs(np.einsum("ij,ij->i", left, u))
+        loose = ~(paired > 1e-6 * np.linalg.norm(left, axis=1) * np.linalg.norm(u, axis=1))
+        if loose.any():
+            s_l, right = np.linalg.eig(matrices[loose])
+            j_l = np.argmin(np.abs(s_l - s[loose, j[loose], None]), axis=-1)
+            rows = np.arange(j_l.size)
+            u[loose], left[loose] = right[rows, :, j_l], np.linalg.inv(right)[rows, j_l, :]
     else:
         s, right = np.linalg.eig(matrices)
         j = np.argmin(np.abs(s - target[:, None]), axis=-1)

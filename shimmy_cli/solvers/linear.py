@@ -477,10 +477,11 @@ def critical_speeds_batch(
     return out
 
 
-def eigenvectors_3(a: np.ndarray, s: np.ndarray) -> np.ndarray:
+def eigenvectors_3(a: np.ndarray, s: np.ndarray, fallback: bool = True) -> np.ndarray:
     """An eigenvector of each 3 x 3 A (P, 3, 3) for its eigenvalue s (P,): the largest cross
     product of two rows of A - s I, which are orthogonal to it; LAPACK's where all three
-    vanish (a repeated eigenvalue)."""
+    vanish (a repeated eigenvalue), or NaN there without ``fallback``."""
+    s = np.asarray(s, dtype=complex)  # a real eigenvalue's vector is then complex too
     (b00, b01, b02), (b10, b11, b12), (b20, b21, b22) = (
         [a[:, i, j] - s if i == j else a[:, i, j] for j in range(3)] for i in range(3)
     )
@@ -494,7 +495,9 @@ def eigenvectors_3(a: np.ndarray, s: np.ndarray) -> np.ndarray:
     k = np.arange(a.shape[0])
     u = crosses[best, :, k]
     flat = size[best, k] <= 1e-8 * np.abs(a).max(axis=(1, 2)) ** 2
-    if flat.any():
+    if flat.any() and not fallback:
+        u[flat] = np.nan
+    elif flat.any():
         vals, vecs = np.linalg.eig(a[flat])
         u[flat] = vecs[np.arange(vals.shape[0]), :, np.abs(vals - s[flat, None]).argmin(axis=1)]
     return u

@@ -1092,27 +1092,30 @@ def _matches(kept: PeriodicOrbits, trial: PeriodicOrbits) -> np.ndarray:
 def _dedupe(kept: PeriodicOrbits) -> PeriodicOrbits:
     """Drop repeats of an orbit (same velocity, amplitudes equal to _SAME_ORBIT) and orbits
     that run another several times (a period k >= 2 times its, to _MULTIPLE, the same
-    amplitudes to _MULTIPLE_AMPLITUDE: Newton can close an orbit after k turns, its steps k
-    times coarser, and it had been listed as a second stable cycle)."""
+    amplitudes to _MULTIPLE_AMPLITUDE and largest multiplier its to the k-th power to
+    _MULTIPLE_MULTIPLIER: Newton can close an orbit after k turns, its steps k times coarser,
+    and it had been listed as a second stable cycle; a subharmonic born of it has its own)."""
     index = kept.velocity_index
     if np.unique(index).size == index.size:  # one orbit a velocity (most sweeps): no repeats
         return kept
-    seen: dict[int, list[tuple[np.ndarray, float]]] = {}
+    seen: dict[int, list[tuple[np.ndarray, float, float]]] = {}
     keep = []
     for k in np.lexsort((kept.period, index)):  # by velocity, the shortest period first
         i, amp, period = int(index[k]), kept.amplitude[k], float(kept.period[k])
         repeat = False
-        for other, other_period in seen.get(i, []):
+        for other, other_period, other_mu in seen.get(i, []):
             turns = round(period / other_period)
             if np.allclose(other, amp, rtol=_SAME_ORBIT, atol=0.0) or (
                 turns >= 2
                 and abs(period / other_period - turns) <= _MULTIPLE * turns
                 and np.allclose(other, amp, rtol=_MULTIPLE_AMPLITUDE, atol=0.0)
+                and abs(float(kept.floquet_max[k]) - other_mu**turns)
+                <= _MULTIPLE_MULTIPLIER * max(other_mu**turns, 1e-3)
             ):
                 repeat = True
                 break
         if not repeat:
-            seen.setdefault(i, []).append((amp, period))
+            seen.setdefault(i, []).append((amp, period, float(kept.floquet_max[k])))
             keep.append(k)
     return kept.take(np.sort(np.array(keep, dtype=int)))
 
@@ -1120,7 +1123,7 @@ def _dedupe(kept: PeriodicOrbits) -> PeriodicOrbits:
 #: An orbit whose period is k >= 2 times another's at its velocity to this (relative), with
 #: amplitudes equal to _MULTIPLE_AMPLITUDE, is that orbit run k times (seen: 5 and 7 turns,
 #: periods equal to 1e-7, amplitudes to 5e-5).
-_MULTIPLE, _MULTIPLE_AMPLITUDE = 1e-4, 1e-3
+_MULTIPLE, _MULTIPLE_AMPLITUDE, _MULTIPLE_MULTIPLIER = 1e-4, 1e-3, 0.1
 
 
 def _folds(

@@ -471,8 +471,9 @@ def integrate_points(
         for f in np.unique(refined[members]):
             sub = members[refined[members] == f]
             run(sub, group[sub] + f, int(f), restart=True)
-        # finer steps that do not settle again (out of periods) leave the coarser cycle
-        lost = out["status"][members] != _OK
+        # finer steps that ran out of periods before settling again say nothing against the
+        # coarser cycle: it stays (a finer decay to rest or divergence stands)
+        lost = out["status"][members] == _NOT_CONVERGED
         for key, value in kept.items():
             out[key][members[lost]] = value[lost]
         refined[members[lost]] -= finer[lost]
