@@ -1066,6 +1066,7 @@ def test_json_keeps_a_config_name_with_a_newline_as_it_is(tmp_path, monkeypatch)
     assert json.loads(r.stdout)["config"] == "a\nb.toml"
 
 
+@pytest.mark.slow
 def test_the_api_plot_refuses_an_option_its_picture_does_not_take(tmp_path):
     # as shimmy plot does: a chart's x and crossings had been taken, unread, for a sweep table
     # (round 4 F8), and a sweep's degrees for a chart

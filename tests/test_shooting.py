@@ -359,6 +359,7 @@ def test_a_time_domain_point_short_of_max_periods_says_how_many_it_had(tmp_path)
     assert "V0" not in row.reason
 
 
+@pytest.mark.slow
 def test_stiff_pivot_freeplay_orbit_found_from_a_relaxed_seed():
     # A pivot spring 20x the paper's behind a 5e-4 rad freeplay: one harmonic of its cycle is
     # 7 % off in Omega and 40 % in theta' (the spring's impacts), out of Newton's reach.
@@ -391,7 +392,9 @@ def test_stiff_pivot_freeplay_orbit_found_from_a_relaxed_seed():
 
 
 @pytest.mark.parametrize(
-    ("friction", "velocity"), [(None, 60.0), (150.0, 150.0)], ids=["freeplay", "with-friction"]
+    ("friction", "velocity"),
+    [(None, 60.0), pytest.param(150.0, 150.0, marks=pytest.mark.slow)],  # 8 s: slow tier
+    ids=["freeplay", "with-friction"],
 )
 def test_a_stable_cycle_far_from_its_harmonic_balance_is_found(friction, velocity):
     # Regression (round 5 R6): one harmonic of these cycles is 10-11 % off in frequency. The

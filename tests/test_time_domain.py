@@ -361,6 +361,7 @@ def test_a_drift_without_its_ratio_does_not_settle():
     np.testing.assert_allclose(td.amplitude[0], orbits.amplitude[k], rtol=1e-3)
 
 
+@pytest.mark.slow
 def test_passing_an_unstable_cycle_is_not_settling():
     # Regression (round 5 R1): the transient lingers about 10 s near this gear's only cycle,
     # which is unstable (shooting's multiplier 1.05; an independent monodromy gives 1.0524),
