@@ -445,6 +445,7 @@ def test_a_spread_meets_a_grid_value_its_stride_aliases_away():
     assert set(sets.take(sets.spread(2048)).values[:, 1]) == {2.0, 1.5, 1.0, 2.5}
 
 
+@pytest.mark.slow  # 6.4 s
 def test_validate_checks_a_spread_of_a_large_study(tmp_path, monkeypatch):
     """A 1,000 x 1,000 grid (the cap) had validate build every model: ten minutes. It builds
     a spread of them, still finds a bad combination at a parameter's end (and names its

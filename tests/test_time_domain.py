@@ -102,6 +102,7 @@ def test_divergence_is_detected(paper_model):
     assert r.periods[0] < 50
 
 
+@pytest.mark.slow  # 7.6 s
 def test_large_kick_is_not_read_as_divergence(paper_model):
     # theta(0) = 10: the damper's rate C|theta'| along the transient is far past what the
     # linear system's step takes, and RK4 at that step blew up, below V0 (150) as above it
