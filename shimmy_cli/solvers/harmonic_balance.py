@@ -658,20 +658,23 @@ def _cycle_eigenpair(
         paired = np.abs(np.einsum("ij,ij->i", left, u))
         loose = ~(paired > 1e-6 * np.linalg.norm(left, axis=1) * np.linalg.norm(u, axis=1))
         if loose.any():
-            s_l, right = np.linalg.eig(matrices[loose])
-            j_l = np.argmin(np.abs(s_l - s[loose, j[loose], None]), axis=-1)
-            rows = np.arange(j_l.size)
-            u[loose], left[loose] = right[rows, :, j_l], np.linalg.inv(right)[rows, j_l, :]
+            _, _, u[loose], left[loose] = _eig_pair(matrices[loose], s[loose, j[loose]])
     else:
-        s, right = np.linalg.eig(matrices)
-        j = np.argmin(np.abs(s - target[:, None]), axis=-1)
-        u = right[k, :, j]
-        left = np.linalg.inv(right)[k, j, :]
+        s, j, u, left = _eig_pair(matrices, target)
     if d is not None:  # right vectors D u, left ones w D^-1
         u, left = u * d, left / d
     left_b = left @ b if b.ndim == 1 else np.einsum("ij,ij->i", left, b)  # b: shared or per row
     dsdn = -left_b * (u @ c) / np.einsum("ij,ij->i", left, u)
     return s, j, s[k, j], u, dsdn
+
+
+def _eig_pair(matrices: np.ndarray, target: np.ndarray) -> tuple[np.ndarray, ...]:
+    """eig of every matrix (R, n, n): its eigenvalues, the index of the one nearest ``target``
+    (R,), its right vector and the left one that pairs with it (the inverse's row)."""
+    s, right = np.linalg.eig(matrices)
+    j = np.argmin(np.abs(s - target[:, None]), axis=-1)
+    k = np.arange(matrices.shape[0])
+    return s, j, right[k, :, j], np.linalg.inv(right)[k, j, :]
 
 
 # ---------------------------------------------------------------------- several elements

@@ -36,6 +36,7 @@ from shimmy_cli.solvers.linear import margin_of, neutral_counts, spectra
 from shimmy_cli.solvers.time_domain import (
     KINK_REFINEMENT,
     MAX_GROUP,
+    SLOPE_FRACTIONS,
     compiled_kernels,
     hermite_extrema,
     numpy_seconds,
@@ -459,10 +460,6 @@ def resolving_group(
         return _group_of(np.ceil(radius * period), settings)
 
 
-#: Where each law's slope is sampled over [0, the orbit's amplitude].
-_FRACTIONS = np.linspace(0.0, 1.0, 9)
-
-
 def _orbit_jacobian(
     model: ShimmyModel, velocity: np.ndarray, amplitude: np.ndarray, raw: np.ndarray | None = None
 ) -> np.ndarray:
@@ -472,7 +469,7 @@ def _orbit_jacobian(
     for e in model.elements:
         s = amplitude @ np.abs(e.input)  # |c_j . x| <= this on the orbit
         with np.errstate(all="ignore"):
-            slope = _finite(e.slope(np.outer(s, _FRACTIONS).ravel()).reshape(s.size, -1))
+            slope = _finite(e.slope(np.outer(s, SLOPE_FRACTIONS).ravel()).reshape(s.size, -1))
         steepest = np.take_along_axis(slope, np.argmax(np.abs(slope), axis=1)[:, None], 1)
         jac = jac - steepest[:, :, None] * np.outer(model.mass_inverse @ e.output, e.input)
     return jac
@@ -782,7 +779,7 @@ class OnePointPlan:
             jac = raw
             with np.errstate(all="ignore"):  # a blown-up orbit's inf and NaN: _finite below
                 for e, weights, outer in self.terms:
-                    jac = jac - _steepest(e.slope((amplitude @ weights) * _FRACTIONS)) * outer
+                    jac = jac - _steepest(e.slope((amplitude @ weights) * SLOPE_FRACTIONS)) * outer
             matrices[count] = jac if np.isfinite(jac).all() else _finite(jac)
             count += 1
         s = spectra(matrices[:count])  # of finite matrices (spectra raises else): no NaN

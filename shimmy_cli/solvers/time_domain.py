@@ -490,8 +490,9 @@ def integrate_points(
 
 #: Times a settled point runs on with finer steps that resolve its cycle's Jacobian.
 RESOLUTION_PASSES = 2
-#: Where each law's slope is sampled over [0, the cycle's amplitude of its input].
-_SLOPE_FRACTIONS = np.linspace(0.0, 1.0, 9)
+#: Where each law's slope is sampled over [0, a cycle's amplitude of its input] (the time
+#: domain's resolution pass and shooting's step groups).
+SLOPE_FRACTIONS = np.linspace(0.0, 1.0, 9)
 
 
 def _cycle_jacobian(raw: np.ndarray, elements: ElementBatch, amplitude: np.ndarray) -> np.ndarray:
@@ -504,7 +505,7 @@ def _cycle_jacobian(raw: np.ndarray, elements: ElementBatch, amplitude: np.ndarr
         reach = amplitude @ np.abs(c)
         params = elements.parameters[j]
         slopes = np.stack([np.broadcast_to(slope_of(f * reach, params), reach.shape)
-                           for f in _SLOPE_FRACTIONS])  # fmt: skip
+                           for f in SLOPE_FRACTIONS])  # fmt: skip
         slopes = np.where(np.isfinite(slopes), slopes, 0.0)
         steepest = np.take_along_axis(slopes, np.abs(slopes).argmax(axis=0)[None], 0)[0]
         jac += steepest[:, None, None] * elements.directions[:, j, :, None] * c[None, None, :]
