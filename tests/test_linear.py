@@ -352,3 +352,87 @@ def test_spectral_radius_bound_bounds_the_radius():
     np.testing.assert_array_equal(
         spectral_radius_bound(four), np.abs(np.linalg.eigvals(four)).max(axis=-1)
     )
+
+
+def _exact_eigenvalues(a: np.ndarray) -> np.ndarray:
+    """Eigenvalues of one real matrix in 50-digit arithmetic (mpmath), the reference."""
+    import mpmath
+
+    with mpmath.workdps(50):
+        values, _ = mpmath.eig(mpmath.matrix(a.tolist()))
+        return np.array([complex(v) for v in values])
+
+
+def _matched_error(got: np.ndarray, want: np.ndarray) -> np.ndarray:
+    """Per value of ``want``, its distance to the nearest of ``got`` (each matched once)."""
+    left = list(got)
+    errors = []
+    for w in sorted(want, key=lambda z: -abs(z)):
+        k = int(np.argmin([abs(g - w) for g in left]))
+        errors.append(abs(left.pop(k) - w))
+    return np.array(errors)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.sampled_from(["general", "oscillator", "units", "close", "real"]),
+)
+def test_eigenvalues_3_are_never_worse_than_lapack_by_more_than_certified(seed, kind):
+    # against 50-digit eigenvalues: every root is within the certified bound of the exact
+    # one, or no further from it than LAPACK's (a matrix that failed the bound takes LAPACK)
+    from shimmy_cli.solvers.linear import CERTIFIED_ERROR, eigenvalues_3
+
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(8, 3, 3)) * 10.0 ** rng.uniform(-6, 6, size=(8, 1, 1))
+    if kind == "oscillator":  # a gear's shape: a lightly damped pair and a fast lag
+        w = 10.0 ** rng.uniform(0, 3, size=8)
+        a[:, 0] = 0.0
+        a[:, 0, 1] = 1.0
+        a[:, 1, 0] = -(w**2)
+        a[:, 2, 2] = -(10.0 ** rng.uniform(1, 5, size=8))
+    elif kind == "units":  # states in units far apart: D^-1 A D
+        d = 10.0 ** rng.uniform(-8, 8, size=(8, 3))
+        a = a / d[:, :, None] * d[:, None, :]
+    elif kind == "close":  # two eigenvalues 1e-7 apart
+        q = np.linalg.qr(rng.normal(size=(8, 3, 3)))[0]
+        lam = np.stack([np.ones(8), 1 + 1e-7 * np.ones(8), rng.normal(size=8)], axis=1)
+        a = q @ (lam[:, :, None] * np.swapaxes(q, 1, 2))
+    elif kind == "real":  # three real eigenvalues
+        v = rng.normal(size=(8, 3, 3))
+        a = v @ (rng.normal(size=(8, 3))[:, :, None] * np.linalg.inv(v))
+    got, lapack = eigenvalues_3(a), np.linalg.eigvals(a)
+    for k in range(8):
+        exact = _exact_eigenvalues(a[k])
+        ours, theirs = _matched_error(got[k], exact), _matched_error(lapack[k], exact)
+        allowed = 1.5 * CERTIFIED_ERROR * np.abs(exact).max()
+        assert np.all((ours <= allowed) | (ours <= theirs * (1 + 1e-9))), (k, ours, theirs)
+
+
+def test_eigenvalues_3_come_as_numpys():
+    # conjugate pairs exactly, +imag first after the real root; real where every one is;
+    # numpy's errors for what it refuses; empty in, empty out
+    from shimmy_cli.solvers.linear import eigenvalues_3
+
+    a = np.array([[[0.0, 1.0, 0.0], [-4.0, -0.2, 1.0], [0.0, 0.0, -3.0]], np.diag([1.0, 2, 3])])
+    s = eigenvalues_3(a)
+    assert s.dtype == complex and s.shape == (2, 3)
+    assert s[0, 0].imag == 0 and s[0, 1].imag > 0 and s[0, 2] == s[0, 1].conj()
+    np.testing.assert_allclose(s[0, 1], -0.1 + 1j * np.sqrt(4 - 0.01), rtol=1e-15)
+    np.testing.assert_allclose(sorted(s[1].real), [1.0, 2.0, 3.0], rtol=1e-15)
+    real = eigenvalues_3(a[1:])
+    assert real.dtype == float and eigenvalues_3(a[1]).shape == (3,)
+    assert eigenvalues_3(np.zeros((0, 3, 3))).shape == (0, 3)
+    with pytest.raises(np.linalg.LinAlgError):
+        eigenvalues_3(np.full((1, 3, 3), np.nan))
+
+
+def test_eigenvalues_3_of_the_paper_gear_are_lapacks(paper_model):
+    # the state matrices the step plans and harmonic balance take, over the whole range
+    from shimmy_cli.solvers.linear import eigenvalues_3
+
+    a = paper_model.state_matrix(np.linspace(1.0, 5000.0, 2001))
+    got, want = eigenvalues_3(a), np.linalg.eigvals(a)
+    size = np.abs(want).max(axis=1)
+    for k in range(0, 2001, 50):
+        assert np.all(_matched_error(got[k], want[k]) <= 1e-14 * size[k])

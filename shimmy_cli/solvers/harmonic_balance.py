@@ -51,6 +51,7 @@ from shimmy_cli.models.elements import Element
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.linear import (
     NEUTRAL_TOLERANCE,
+    batch_eigenvalues,
     characteristic_polynomial_3,
     critical_speeds,
     eigenvectors_3,
@@ -517,7 +518,7 @@ def _transfer_polynomials(
     # itself the coefficient of Omega^(2k) scales as rho^(-2k) against the constant, and at
     # rho ~ 100 rad/s and five states the leading one fell below the degree test's 1e-13 and
     # was dropped (a wrong polynomial: no cycle found at all)
-    rho = np.abs(np.linalg.eigvals(a)).max(axis=-1)
+    rho = np.abs(batch_eigenvalues(a)).max(axis=-1)
     rho = np.where(np.isfinite(rho) & (rho > 0), rho, 1.0)
     a_hat, bc_hat = a / rho[:, None, None], bc / rho[:, None, None]
     p = _charpoly(a_hat)
@@ -648,8 +649,8 @@ def _cycle_eigenpair(
     matrices = a - gain[:, None, None] * bc
     matrices = matrices if d is None else _similar(matrices, d)
     k = np.arange(a.shape[0])
-    if a.shape[-1] == 3:  # eigvals is eig's eigenvalues bit for bit; the two vectors only
-        s = np.linalg.eigvals(matrices)
+    if a.shape[-1] == 3:  # the eigenvalues, then the chosen one's two vectors only
+        s = batch_eigenvalues(matrices)
         j = np.argmin(np.abs(s - target[:, None]), axis=-1)
         u = eigenvectors_3(matrices, s[k, j], fallback=False)
         left = eigenvectors_3(np.swapaxes(matrices, 1, 2), s[k, j], fallback=False)

@@ -32,7 +32,7 @@ from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.elements import LAWS
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.harmonic_balance import harmonic_balance
-from shimmy_cli.solvers.linear import margin_of, neutral_counts, spectra
+from shimmy_cli.solvers.linear import batch_eigenvalues, margin_of, neutral_counts, spectra
 from shimmy_cli.solvers.time_domain import (
     KINK_REFINEMENT,
     MAX_GROUP,
@@ -456,7 +456,7 @@ def resolving_group(
     Jacobian along it (:func:`_orbit_groups`)."""
     jac = _orbit_jacobian(model, velocity, amplitude)
     with np.errstate(invalid="ignore", over="ignore"):
-        radius = np.abs(np.linalg.eigvals(np.nan_to_num(jac))).max(axis=-1)
+        radius = np.abs(batch_eigenvalues(np.nan_to_num(jac))).max(axis=-1)
         return _group_of(np.ceil(radius * period), settings)
 
 
@@ -597,7 +597,7 @@ def _shoot(
         if ok.any():
             # the Newton step itself is rounding where the orbit is neutral to rounding (at
             # V0): a nontrivial multiplier within eps / step_tol of 1 leaves x0 undetermined
-            half = np.linalg.eigvals(np.moveaxis(phi[:, :, ok], -1, 0))  # of Phi(T/2)
+            half = batch_eigenvalues(np.moveaxis(phi[:, :, ok], -1, 0))  # of Phi(T/2)
             mu = np.sort(np.abs(half**2 - 1))
             neutral_orbit = mu[:, min(1 + neutral, n - 1)] < _NEUTRAL_ORBIT / settings.step_tol
             step_size[active[np.flatnonzero(ok)[neutral_orbit]]] = np.inf

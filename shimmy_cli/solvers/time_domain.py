@@ -34,6 +34,8 @@ from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.environment import setting
 from shimmy_cli.solvers.linear import (
+    batch_eigenvalues,
+    eigenvalues_3,
     eigenvectors_3,
     margin_of,
     neutral_mode_count,
@@ -112,7 +114,7 @@ class TimeDomainResult:
 def spectrum_of(a: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
     """What :func:`step_plan` takes as ``spectrum``: A's eigenvalues, and its eigenvectors
     where the lead mode's vector is not a cross product (n != 3)."""
-    return (np.linalg.eigvals(a), None) if a.shape[-1] == 3 else np.linalg.eig(a)
+    return (eigenvalues_3(a), None) if a.shape[-1] == 3 else np.linalg.eig(a)
 
 
 def _linear_scales(
@@ -126,7 +128,7 @@ def _linear_scales(
     there is none), spectral radius, growth rate, and (if ``shaped``) the mode's shape
     |u_k / u_m| (n, P). ``spectrum``: :func:`spectrum_of` ``a``, where the caller has it."""
     if spectrum is None:
-        spectrum = spectrum_of(a) if shaped else (np.linalg.eigvals(a), None)
+        spectrum = spectrum_of(a) if shaped else (batch_eigenvalues(a), None)
     s, vecs = spectrum
     k = np.arange(s.shape[0])
     osc = np.abs(s.imag) > 1e-9 * np.abs(s).max(axis=-1, keepdims=True)
@@ -246,7 +248,7 @@ def step_plan(
     lin["omega_step"] = lin["omega"]
     for other in (raw, large):
         if other is not None:
-            radius = np.abs(np.linalg.eigvals(other)).max(axis=-1)
+            radius = np.abs(batch_eigenvalues(other)).max(axis=-1)
             lin["radius"] = np.maximum(lin["radius"], radius)
     if large is not None:
         omega = _linear_scales(large, m, neutral, shaped=False)["omega"]
@@ -460,7 +462,7 @@ def integrate_points(
             jac = _cycle_jacobian(raw[ok], elements.take(ok), out["amplitude"][ok])
             stiff = spectral_radius_bound(jac) * h  # a bound: exact where it could matter
             near = stiff > 1.0
-            stiff[near] = np.abs(np.linalg.eigvals(jac[near])).max(axis=-1) * h[near]
+            stiff[near] = np.abs(batch_eigenvalues(jac[near])).max(axis=-1) * h[near]
             finer = np.ceil(np.log2(np.where(stiff > 1.0, stiff, 1.0))).astype(int)
         pick = (finer >= 1) & (group[ok] + refined[ok] + finer <= MAX_GROUP)
         if not pick.any():
@@ -970,7 +972,7 @@ def _polish(
             damping[i] = np.where(better, np.minimum(1.0, 2.0 * damping[i]), 0.5 * damping[i])
         converged = done()  # the last step's point too
         phi = np.where(np.isfinite(cur["phi"]), cur["phi"], 0.0)
-        mu = np.linalg.eigvals(phi.transpose(2, 0, 1))
+        mu = batch_eigenvalues(phi.transpose(2, 0, 1))
         mu[every, np.argmin(np.abs(mu - 1.0), axis=1)] = 0.0  # the trivial multiplier
         attracts = np.abs(mu).max(axis=1) < 1.0
         top, bottom = hermite_extrema(cur["xs"], cur["fs"], cur["h"])
