@@ -377,11 +377,14 @@ def _matched_error(got: np.ndarray, want: np.ndarray) -> np.ndarray:
 @given(
     st.integers(0, 2**32 - 1),
     st.sampled_from(["general", "oscillator", "units", "close", "real"]),
+    st.sampled_from(["certified", "multiplier"]),
 )
-def test_eigenvalues_3_are_never_worse_than_lapack_by_more_than_certified(seed, kind):
+def test_eigenvalues_3_are_never_worse_than_lapack_by_more_than_certified(seed, kind, bound):
     # against 50-digit eigenvalues: every root is within the certified bound of the exact
     # one, or no further from it than LAPACK's (a matrix that failed the bound takes LAPACK)
-    from shimmy_cli.solvers.linear import CERTIFIED_ERROR, eigenvalues_3
+    from shimmy_cli.solvers.linear import CERTIFIED_ERROR, MULTIPLIER_ERROR, eigenvalues_3
+
+    tolerance = CERTIFIED_ERROR if bound == "certified" else MULTIPLIER_ERROR
 
     rng = np.random.default_rng(seed)
     a = rng.normal(size=(8, 3, 3)) * 10.0 ** rng.uniform(-6, 6, size=(8, 1, 1))
@@ -401,11 +404,11 @@ def test_eigenvalues_3_are_never_worse_than_lapack_by_more_than_certified(seed, 
     elif kind == "real":  # three real eigenvalues
         v = rng.normal(size=(8, 3, 3))
         a = v @ (rng.normal(size=(8, 3))[:, :, None] * np.linalg.inv(v))
-    got, lapack = eigenvalues_3(a), np.linalg.eigvals(a)
+    got, lapack = eigenvalues_3(a, tolerance), np.linalg.eigvals(a)
     for k in range(8):
         exact = _exact_eigenvalues(a[k])
         ours, theirs = _matched_error(got[k], exact), _matched_error(lapack[k], exact)
-        allowed = 1.5 * CERTIFIED_ERROR * np.abs(exact).max()
+        allowed = 1.5 * tolerance * np.abs(exact).max()
         assert np.all((ours <= allowed) | (ours <= theirs * (1 + 1e-9))), (k, ours, theirs)
 
 

@@ -20,6 +20,7 @@ from shimmy_cli.solvers.roots import brent_root
 
 __all__ = [
     "CERTIFIED_ERROR",
+    "MULTIPLIER_ERROR",
     "NEUTRAL_TOLERANCE",
     "Crossing",
     "batch_eigenvalues",
@@ -525,18 +526,21 @@ _POLYNOMIAL_ROUNDING = 4 * np.finfo(float).eps
 #: times its largest root (~45 u; LAPACK's error is a few u times ||A|| where the eigenvalue
 #: is well conditioned); the other matrices take LAPACK.
 CERTIFIED_ERROR = 1e-14
+#: The bound taken for Floquet multipliers: their monodromy matrix comes from RK4 to ~1e-6,
+#: and shooting's neutral-orbit test reads |mu - 1| to eps / step_tol (~2e-8).
+MULTIPLIER_ERROR = 1e-12
 
 
-def eigenvalues_3(a: np.ndarray) -> np.ndarray:
+def eigenvalues_3(a: np.ndarray, tolerance: float = CERTIFIED_ERROR) -> np.ndarray:
     """Eigenvalues of real 3 x 3 matrices (..., 3, 3), as np.linalg.eigvals gives them (complex
-    where any is, else real), to within CERTIFIED_ERROR of each matrix's largest.
+    where any is, else real), to within ``tolerance`` of each matrix's largest.
 
     They are the roots of det(s I - A) = s^3 - t s^2 + m s - d (trace, principal minors,
     determinant): a real root in closed form, the other two from the quadratic it leaves,
     each polished by two Newton steps. Each root's error is bounded to first order by its
     residual and the coefficients' rounding, |p(s)| + 8 u (|s|^3 + T |s|^2 + M |s| + D),
     over |p'(s)|, where T, M and D sum the sizes of the coefficients' terms (so a diagonal
-    change of units leaves the bound as it is); a matrix whose bound passes CERTIFIED_ERROR
+    change of units leaves the bound as it is); a matrix whose bound passes ``tolerance``
     (close roots, terms that cancel) takes LAPACK. About 4x faster than eigvals on 1,000
     matrices. Order: a real root first, then a pair (+imag first) or two real roots.
 
@@ -580,7 +584,7 @@ def eigenvalues_3(a: np.ndarray) -> np.ndarray:
         error_2, size_2 = _cubic_error(x2, y2, t, m, d, terms)
         error_3, size_3 = _cubic_error(x3, None, t, m, d, terms)
         error_3 = np.where(pair, error_2, error_3)  # the conjugate's bound is the same
-        bound = CERTIFIED_ERROR * np.maximum(np.maximum(size_1, size_2), size_3)
+        bound = tolerance * np.maximum(np.maximum(size_1, size_2), size_3)
         ok = (error_1 <= bound) & (error_2 <= bound) & (error_3 <= bound)
     s = np.empty((t.size, 3), dtype=complex)
     s[:, 0] = real
@@ -593,10 +597,12 @@ def eigenvalues_3(a: np.ndarray) -> np.ndarray:
     return s if s.imag.any() else s.real
 
 
-def batch_eigenvalues(a: np.ndarray) -> np.ndarray:
-    """Eigenvalues of real matrices (..., n, n): :func:`eigenvalues_3` for 3 x 3 ones, else
-    np.linalg.eigvals."""
-    return eigenvalues_3(a) if a.shape[-1] == 3 and a.ndim > 2 else np.linalg.eigvals(a)
+def batch_eigenvalues(a: np.ndarray, tolerance: float = CERTIFIED_ERROR) -> np.ndarray:
+    """Eigenvalues of real matrices (..., n, n): :func:`eigenvalues_3` for 3 x 3 ones (to
+    ``tolerance``), else np.linalg.eigvals."""
+    if a.shape[-1] == 3 and a.ndim > 2:
+        return eigenvalues_3(a, tolerance)
+    return np.linalg.eigvals(a)
 
 
 def _real_cubic_root(t: np.ndarray, m: np.ndarray, d: np.ndarray) -> np.ndarray:

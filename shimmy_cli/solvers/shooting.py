@@ -32,7 +32,13 @@ from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.elements import LAWS
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.harmonic_balance import harmonic_balance
-from shimmy_cli.solvers.linear import batch_eigenvalues, margin_of, neutral_counts, spectra
+from shimmy_cli.solvers.linear import (
+    MULTIPLIER_ERROR,
+    batch_eigenvalues,
+    margin_of,
+    neutral_counts,
+    spectra,
+)
 from shimmy_cli.solvers.time_domain import (
     KINK_REFINEMENT,
     MAX_GROUP,
@@ -597,7 +603,7 @@ def _shoot(
         if ok.any():
             # the Newton step itself is rounding where the orbit is neutral to rounding (at
             # V0): a nontrivial multiplier within eps / step_tol of 1 leaves x0 undetermined
-            half = batch_eigenvalues(np.moveaxis(phi[:, :, ok], -1, 0))  # of Phi(T/2)
+            half = batch_eigenvalues(np.moveaxis(phi[:, :, ok], -1, 0), MULTIPLIER_ERROR)
             mu = np.sort(np.abs(half**2 - 1))
             neutral_orbit = mu[:, min(1 + neutral, n - 1)] < _NEUTRAL_ORBIT / settings.step_tol
             step_size[active[np.flatnonzero(ok)[neutral_orbit]]] = np.inf

@@ -34,6 +34,7 @@ from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.environment import setting
 from shimmy_cli.solvers.linear import (
+    MULTIPLIER_ERROR,
     batch_eigenvalues,
     eigenvalues_3,
     eigenvectors_3,
@@ -972,7 +973,7 @@ def _polish(
             damping[i] = np.where(better, np.minimum(1.0, 2.0 * damping[i]), 0.5 * damping[i])
         converged = done()  # the last step's point too
         phi = np.where(np.isfinite(cur["phi"]), cur["phi"], 0.0)
-        mu = batch_eigenvalues(phi.transpose(2, 0, 1))
+        mu = batch_eigenvalues(phi.transpose(2, 0, 1), MULTIPLIER_ERROR)
         mu[every, np.argmin(np.abs(mu - 1.0), axis=1)] = 0.0  # the trivial multiplier
         attracts = np.abs(mu).max(axis=1) < 1.0
         top, bottom = hermite_extrema(cur["xs"], cur["fs"], cur["h"])
