@@ -378,6 +378,27 @@ def test_a_law_that_blows_up_blows_up_alike_in_a_few_points():
     np.testing.assert_array_equal(two[1], batch[1][..., :2])
 
 
+def test_shootings_compiled_amplitudes_are_its_numpy_ones_bit_for_bit():
+    # a batch of half periods, each point its own step and phase, a few columns picked
+    from shimmy_cli.solvers.time_domain import hermite_extrema
+
+    rng = np.random.default_rng(5)
+    p = 40
+    phase, scale = rng.uniform(0, 2 * np.pi, p), 10.0 ** rng.uniform(-6, 3, p)
+    h = rng.uniform(0.01, 0.05, p)
+    t = np.arange(33)[:, None] * h
+    xs = np.stack([scale * np.sin(7 * t + phase), scale * np.cos(3 * t - phase), t * 0], 1)
+    fs = np.stack([7 * scale * np.cos(7 * t + phase), -3 * scale * np.sin(3 * t - phase), t], 1)
+    xs[5, 1, 3] = np.nan  # a blown-up orbit: NaN as numpy's maximum gives
+    hit = rng.random(p) < 0.6
+    hit[3] = True
+    top, bottom = hermite_extrema(xs[:, :, hit], fs[:, :, hit], h[hit])
+    expected = np.abs(np.maximum(top.max(axis=0), -bottom.min(axis=0)))
+    got = kernels.orbit_amplitudes(xs, fs, h, np.flatnonzero(hit))
+    np.testing.assert_array_equal(got, expected)
+    assert np.isnan(got[1, np.flatnonzero(hit).tolist().index(3)])
+
+
 def test_finite_is_nan_to_num():
     from shimmy_cli.solvers.shooting import _finite
 

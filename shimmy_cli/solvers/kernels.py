@@ -50,6 +50,7 @@ __all__ = [
     "judge",
     "law_arrays",
     "orbit_amplitude",
+    "orbit_amplitudes",
     "warm",
     "window",
 ]
@@ -1679,6 +1680,34 @@ def bordered_tangent(jac, scale, previous):
     for c in range(k):
         t[c] = rhs[c] / norm
     return t, True
+
+
+@_jit
+def orbit_amplitudes(xs, fs, h, columns):
+    """:func:`orbit_amplitude` of the orbits ``columns`` of samples ``xs`` and slopes ``fs``
+    (K + 1, n, P), each at its step ``h`` (P,): (n, columns.size), as shooting's numpy form
+    (its hermite_extrema, then the largest |x| over the intervals)."""
+    n = xs.shape[1]
+    out = np.empty((n, columns.size))
+    for q in range(columns.size):
+        p = columns[q]
+        hp = h[p]
+        for i in range(n):
+            top = -np.inf
+            bottom = np.inf
+            finite = True
+            for k in range(xs.shape[0]):
+                finite &= (xs[k, i, p] - xs[k, i, p] == 0.0) & (fs[k, i, p] - fs[k, i, p] == 0.0)
+            if not finite:
+                out[i, q] = np.nan  # as numpy's maximum: a blown-up orbit has no amplitude
+                continue
+            for k in range(xs.shape[0] - 1):
+                hi, lo = _hermite_extrema(xs[k, i, p], xs[k + 1, i, p], fs[k, i, p],
+                                          fs[k + 1, i, p], hp)  # fmt: skip
+                top = max(top, hi)
+                bottom = min(bottom, lo)
+            out[i, q] = abs(max(top, -bottom))
+    return out
 
 
 @_jit

@@ -597,10 +597,15 @@ def eigenvalues_3(a: np.ndarray, tolerance: float = CERTIFIED_ERROR) -> np.ndarr
     return s if s.imag.any() else s.real
 
 
+#: Matrices below which LAPACK is the faster: eigenvalues_3 costs ~0.25 ms a call in numpy's
+#: dispatch and 0.2 us a matrix, eigvals ~2 us a matrix (both 0.2 ms at ~100).
+POLYNOMIAL_BATCH = 128
+
+
 def batch_eigenvalues(a: np.ndarray, tolerance: float = CERTIFIED_ERROR) -> np.ndarray:
-    """Eigenvalues of real matrices (..., n, n): :func:`eigenvalues_3` for 3 x 3 ones (to
-    ``tolerance``), else np.linalg.eigvals."""
-    if a.shape[-1] == 3 and a.ndim > 2:
+    """Eigenvalues of real matrices (..., n, n): :func:`eigenvalues_3` (to ``tolerance``)
+    for POLYNOMIAL_BATCH or more 3 x 3 ones, else np.linalg.eigvals."""
+    if a.shape[-1] == 3 and a.size >= 9 * POLYNOMIAL_BATCH:
         return eigenvalues_3(a, tolerance)
     return np.linalg.eigvals(a)
 

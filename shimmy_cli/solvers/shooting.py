@@ -513,6 +513,19 @@ def _replaced(orbits: PeriodicOrbits, index: np.ndarray, new: PeriodicOrbits) ->
     return PeriodicOrbits(**fields, damper_coefficient=orbits.damper_coefficient)
 
 
+def _half_period_amplitudes(
+    xs: np.ndarray, fs: np.ndarray, h: np.ndarray, hit: np.ndarray
+) -> np.ndarray:
+    """max |x| per state (P_hit, n) over the cubic Hermite interpolant of the half-period
+    samples and slopes (K + 1, n, P) of the orbits ``hit`` (a mask), each at its step h:
+    compiled where the kernels are loaded, the same numbers."""
+    kernels = compiled_kernels(0.0)
+    if kernels is not None:
+        return kernels.orbit_amplitudes(xs, fs, h, np.flatnonzero(hit)).T
+    top, bottom = hermite_extrema(xs[:, :, hit], fs[:, :, hit], h[hit])
+    return np.abs(np.maximum(top.max(axis=0), -bottom.min(axis=0))).T
+
+
 def _shoot(
     model: ShimmyModel,
     velocity: np.ndarray,
@@ -614,10 +627,7 @@ def _shoot(
             for sel, xs, fs, h in samples.values():
                 # over half a period x runs from x0 to -x0: the largest |x| is the amplitude
                 hit = ok[sel]
-                top, bottom = hermite_extrema(xs[:, :, hit], fs[:, :, hit], h[hit])
-                amplitude[active[sel[hit]]] = np.abs(
-                    np.maximum(top.max(axis=0), -bottom.min(axis=0))
-                ).T
+                amplitude[active[sel[hit]]] = _half_period_amplitudes(xs, fs, h, hit)
             multipliers[ids] = half**2
             iterations[ids] = it
             done[ids] = True

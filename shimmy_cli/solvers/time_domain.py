@@ -36,7 +36,6 @@ from shimmy_cli.solvers.environment import setting
 from shimmy_cli.solvers.linear import (
     MULTIPLIER_ERROR,
     batch_eigenvalues,
-    eigenvalues_3,
     eigenvectors_3,
     margin_of,
     neutral_mode_count,
@@ -115,7 +114,7 @@ class TimeDomainResult:
 def spectrum_of(a: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
     """What :func:`step_plan` takes as ``spectrum``: A's eigenvalues, and its eigenvectors
     where the lead mode's vector is not a cross product (n != 3)."""
-    return (eigenvalues_3(a), None) if a.shape[-1] == 3 else np.linalg.eig(a)
+    return (batch_eigenvalues(a), None) if a.shape[-1] == 3 else np.linalg.eig(a)
 
 
 def _linear_scales(
