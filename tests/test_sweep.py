@@ -239,6 +239,33 @@ def test_a_kinked_law_takes_the_pool_however_little_work_is_estimated():
     assert sweep_module.pool_size(model, plan, 2) == 2
 
 
+def test_the_estimate_counts_each_window_groups_steps_in_turn(monkeypatch):
+    # numpy's steps run each window group as its own batches, one after the other: the
+    # estimate's batched steps are each group's slowest summed (subcritical.toml's near-V0
+    # points run windows of 2x; its slowest point alone had been half of the steps run)
+    from dataclasses import replace
+
+    from shimmy_cli.solvers import time_domain
+
+    cfg = parse_config((CONFIGS / "subcritical.toml").read_text(), source="s.toml")
+    model = build_model(cfg.model)
+    plan = plan_sweep(cfg, model, source="s.toml")
+    plan = replace(plan, methods=("time_domain",))
+    steps, run = [], time_domain._rk4_steps
+
+    def counted(coef, buf, slopes, elements):
+        steps.append(buf.shape[0] - 1)
+        return run(coef, buf, slopes, elements)
+
+    monkeypatch.setenv("SHIMMY_KERNELS", "numpy")
+    monkeypatch.setattr(time_domain, "_rk4_steps", counted)
+    run_sweep(model, plan)
+    _, group, windows = sweep_module._time_domain_load(model, plan)
+    longest = [windows[group == g].max() for g in np.unique(group)]
+    estimated = sum(longest) * plan.time_domain.steps_per_period
+    assert len(longest) > 1 and 0.8 < estimated / sum(steps) < 1.25, (estimated, sum(steps))
+
+
 _ONE_STATE = """
 [model]
 kind = "state-space"

@@ -401,15 +401,23 @@ def _time_domain_seconds(
 
 
 def _numpy_time_domain_seconds(
-    work: np.ndarray, processes: int, slow_laws: int = 0, weight: float = 1.0
-) -> float:
+    work: np.ndarray, processes: int, slow_laws: int = 0, weight: float = 1.0,
+    groups: tuple[np.ndarray, np.ndarray] | None = None,
+) -> float:  # fmt: skip
     """numpy's steps for time-domain ``work`` (base-step periods per point, each point
-    standing for ``weight``): its bulk over the processes, and the slowest point's
-    sequential steps (~0.4 ms a period); each of ``slow_laws`` laws off the paper damper's
-    closed path adds SLOW_LAW_WORK times that (as
+    standing for ``weight``): its bulk over the processes, and the batched steps that run
+    in turn (~0.4 ms a base-step period): the slowest point's, or with ``groups`` (each
+    point's window group and its windows' base-step periods, :func:`_time_domain_load`)
+    each group's slowest, the groups one after the other over the processes; each of
+    ``slow_laws`` laws off the paper damper's closed path adds SLOW_LAW_WORK times that (as
     :func:`~shimmy_cli.solvers.time_domain.numpy_seconds`)."""
     bulk = float(work.sum()) * weight / NUMPY_PERIOD_RATE / processes
-    bulk += float(work.max()) * 4e-4
+    if groups is None:
+        bulk += float(work.max()) * 4e-4
+    else:
+        group, windows = groups
+        longest = [float(windows[group == g].max()) for g in np.unique(group)]
+        bulk += max(max(longest), sum(longest) / processes) * 4e-4
     return bulk * (1 + SLOW_LAW_WORK * slow_laws)
 
 
@@ -446,10 +454,20 @@ SHOOTING_MODEL_SECONDS = 0.1
 def _time_domain_work(
     model: ShimmyModel, plan: SweepPlan, spectra: np.ndarray | None = None
 ) -> np.ndarray:
+    """Per velocity, the periods the time domain should take, in base-step periods
+    (:func:`_time_domain_load`)."""
+    return _time_domain_load(model, plan, spectra)[0]
+
+
+def _time_domain_load(
+    model: ShimmyModel, plan: SweepPlan, spectra: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per velocity, the periods the time domain should take, in base-step periods: about
     nine time constants 1 / |growth| (ln 1e4), at least ~24, at most max_periods (or, with
     elements, the last polish's periods: Newton's method solves a slow approach there),
-    times the step's refinement near V0 (``steps_for_accuracy``); ``spectra``: A's
+    times the step's refinement near V0 (``steps_for_accuracy``); its window group g
+    (step_plan's: ceil log2 of the refinement) and its windows' batched steps in base-step
+    periods (its periods times 2^g, as its group's windows take them); ``spectra``: A's
     eigenvalues at the plan's velocities, if known."""
     s = np.linalg.eigvals(model.state_matrix(plan.velocities)) if spectra is None else spectra
     lead = s[np.arange(s.shape[0]), s.real.argmax(axis=1)]
@@ -460,8 +478,10 @@ def _time_domain_work(
         periods = np.minimum(periods, LAST_POLISH_PERIODS)
     refine = steps_for_accuracy(np.abs(lead.imag), lead.real, td.steps_per_period, td.rtol)
     work = periods * refine / td.steps_per_period
+    group = np.maximum(np.ceil(np.log2(refine / td.steps_per_period * (1 - 1e-12))), 0)
     # past MAX_REFINED_WORK times the base step a point gets proportionally fewer periods
-    return np.minimum(work, td.max_periods * MAX_REFINED_WORK)
+    capped = np.minimum(work, td.max_periods * MAX_REFINED_WORK)
+    return capped, group.astype(int), periods * (capped / work) * 2.0**group
 
 
 def estimate_study_time(
@@ -488,7 +508,7 @@ def estimate_study_time(
     weight = count / len(models)  # combinations each model stands for
     fixed = SWEEP_FIXED_SECONDS + COMBINATION_SECONDS * (count - 1)
     total = 0.0  # the models' own costs, each once
-    works = []
+    works, groups, windows_all = [], [], []
     slow = 0
     rough = 1.0  # numpy's forecast of a kinked or steep law runs under, as the time domain's
     shooting = 0.0
@@ -506,7 +526,10 @@ def estimate_study_time(
                     total += PERTURBATION_MODEL_SECONDS
             elif method == "time_domain":
                 repeat = 1 if plan.damper_scaling else plan.damper_coefficients.size
-                works.append(np.repeat(refine * _time_domain_work(model, plan), repeat))
+                work, group, windows = _time_domain_load(model, plan)
+                works.append(np.repeat(refine * work, repeat))
+                groups.append(np.repeat(group, repeat))
+                windows_all.append(np.repeat(refine * windows, repeat))
                 slow = max(slow, slow_law_count(batch))
                 if batch.kinked or batch.steep:
                     rough = ROUGH_LAW_WORK
@@ -525,7 +548,8 @@ def estimate_study_time(
     if works:
         work = np.concatenate(works)
         procs = pool_size(models[0], plans[0], workers) if count == 1 else max(workers, 1)
-        numpy_seconds = _numpy_time_domain_seconds(work, procs, slow, weight) * rough
+        batched = (np.concatenate(groups), np.concatenate(windows_all))
+        numpy_seconds = _numpy_time_domain_seconds(work, procs, slow, weight, batched) * rough
         kernel_seconds = work.sum() * weight / KERNEL_PERIOD_RATE / procs
         kernels_loaded = kernel_seconds + KERNEL_LOAD_SECONDS < numpy_seconds
         total += kernel_seconds if kernels_loaded else numpy_seconds
