@@ -151,6 +151,8 @@ SLOW = (
     # model sizes no other fast test compiles the few-point flow for (2 and 5 states: 8 s each)
     "tests/test_five_state.py",
     "tests/test_shooting.py::test_a_nearly_neutral_orbit_is_accepted_only_with_its_right_amplitude",
+    # a fresh interpreter that loads the kernels
+    "tests/test_kernels.py::test_numpy_polishes_count_toward_loading_the_kernels",
 )
 
 

@@ -870,3 +870,40 @@ def test_the_stored_cycles_are_measured_as_in_step_order(seed):
         assert (x[..., :p0] == 7.0).all() and (x[..., p0 + p :] == 7.0).all()
     assert np.isnan(cycles[1, (m + 1) % n, some])
     assert np.isfinite(cycles).sum() > cycles.size // 4  # most cycles were measured
+
+
+_POLISH_PROBE = """
+import sys
+import numpy as np
+from shimmy_cli.models.build import load_model
+import shimmy_cli.solvers.time_domain as T
+loaded_at_numpy_flows = []
+numpy_flow = T._variational_flow
+def counted(*args):
+    loaded_at_numpy_flows.append("shimmy_cli.solvers.kernels" in sys.modules)
+    return numpy_flow(*args)
+T._variational_flow = counted
+_, model = load_model(sys.argv[1])
+# just past V0 = 196.5 in/s: slow approaches, each polished by Newton's method
+T.integrate_to_cycle(model, np.linspace(197.0, 215.0, 60), None, np.array([0.0, 1e-3, 0.0]))
+print(len(loaded_at_numpy_flows), any(loaded_at_numpy_flows), "shimmy_cli.solvers.kernels" in sys.modules)
+"""
+
+
+def test_numpy_polishes_count_toward_loading_the_kernels(tmp_path):
+    # a fresh process whose windows are too few for the kernels: each polish (~10x a
+    # window's steps in numpy) counts its forecast, the kernels load once it pays, and no
+    # numpy flow runs after (a 78-combination study had spent 3 s in numpy's polish)
+    import os
+    import subprocess
+    import sys
+
+    from tests.conftest import CONFIGS
+
+    env = {**os.environ, "SHIMMY_KERNELS": "auto"}
+    out = subprocess.run(
+        [sys.executable, "-c", _POLISH_PROBE, str(CONFIGS / "nose_gear.toml")],
+        capture_output=True, text=True, check=True, env=env, cwd=tmp_path,
+    ).stdout.split()  # fmt: skip
+    numpy_flows, after_loading, loaded = int(out[0]), out[1] == "True", out[2] == "True"
+    assert numpy_flows > 0 and loaded and not after_loading

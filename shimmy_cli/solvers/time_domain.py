@@ -645,6 +645,20 @@ def numpy_seconds(step_points: float, sequential_steps: float, slow_laws: int = 
     return (15e-6 * sequential_steps + 5e-9 * step_points) * (1 + SLOW_LAW_WORK * slow_laws)
 
 
+#: Flows a polish takes, about (Newton's iterations and their halved steps: 4-8 on the
+#: bundled configs and studies).
+POLISH_FLOWS = 8
+
+
+def polish_seconds(points: int, steps: int, slow_laws: int = 0) -> float:
+    """What numpy's polish of ``points`` points would take: POLISH_FLOWS flows of the orbit
+    and its variational equations over ``steps`` RK4 steps, ~110 us a step and ~2 us a point
+    and step (measured, three states: a step's four right-hand sides on (n, n + 1, P)
+    arrays), the laws as :func:`numpy_seconds`."""
+    flow = steps * (110e-6 + 2e-6 * points)
+    return POLISH_FLOWS * flow * (1 + SLOW_LAW_WORK * slow_laws)
+
+
 def slow_law_count(elements: ElementBatch) -> int:
     """The elements whose law numpy's steps evaluate by a call per stage: all but the paper's
     velocity-squared damper."""
@@ -768,9 +782,7 @@ def _run_group(
     window = 0
     while state["id"].size:
         if kernels is not None and kernel_laws is None:  # from the start, or taken over
-            kernel_laws = kernels.law_arrays(elements, p)
-            # per point: dropped with finished points
-            state["params"] = np.ascontiguousarray(kernel_laws.pop("params")[..., state["id"]])
+            kernel_laws = _kernel_laws(kernels, elements, p, state)
         window += 1
         h = state["h"]
         # inf and NaN of diverging points are expected in what follows
@@ -804,6 +816,11 @@ def _run_group(
         due &= state["polish_at"] <= state["polish_last"]
         if due.any() and elements.count:
             sel = np.flatnonzero(due)
+            if kernels is None:  # numpy's polish costs ~10x a window's steps: counted too
+                polish = polish_seconds(sel.size, steps // settings.window_periods, slow)
+                kernels = compiled_kernels(polish * rough, spend=True)
+                if kernels is not None:
+                    kernel_laws = _kernel_laws(kernels, elements, p, state)
             found, collapsed, amp, orbit_period = _polish(
                 state, sel, x, period[sel], cycles[2][:, sel], elements, kernels,
                 kernel_laws, m, steps // settings.window_periods,
@@ -863,6 +880,14 @@ LAST_POLISH_PERIODS = POLISH_PERIODS * 2 ** (POLISH_TRIES - 1)
 _POLISH_TOL, _POLISH_STEP = 1e-9, 1e-7
 #: Newton's iterations at most, each one period of the orbit and its variational equations.
 _POLISH_ITERATIONS = 16
+
+
+def _kernel_laws(kernels, elements: ElementBatch, points: int, state: dict) -> dict:
+    """The compiled kernels' view of a group's ``elements`` (of ``points`` points), its
+    per-point parameters into ``state`` (those of the points still running)."""
+    laws = kernels.law_arrays(elements, points)
+    state["params"] = np.ascontiguousarray(laws.pop("params")[..., state["id"]])
+    return laws
 
 
 def _polish(
