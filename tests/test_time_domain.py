@@ -319,20 +319,22 @@ def test_just_below_v0_the_kick_decays_to_rest_within_a_few_hundred_periods(pape
 
 def test_a_step_plan_of_many_points_is_the_plans_of_its_parts():
     """What lets a sweep's batches take their plans from the batching's: each point's step,
-    scales and group depend on its own matrices alone, a kink's finer steps on its own flag."""
+    scales and group depend on its own matrices alone, a kink's finer steps on its own flag
+    (the whole and one part past the 128 matrices where eigenvalues_3 beats LAPACK, two
+    parts below it: the plan takes eigenvalues_3 at any size)."""
     from shimmy_cli.models.build import load_model
     from shimmy_cli.solvers.time_domain import step_plan
     from tests.conftest import CONFIGS
 
     _, model = load_model(CONFIGS / "pivot_freeplay.toml")
-    v = np.geomspace(2.0, 2e4, 41)
+    v = np.geomspace(2.0, 2e4, 301)
     a, raw = model.state_matrix(v), model.raw_state_matrix(v)
     large = model.large_amplitude_state_matrix(v)
     kinked = np.arange(v.size) % 3 == 0
     settings = TimeDomainSettings()
     whole = step_plan(a, model.phase_state, settings, 0, raw, large, kinked)
     assert set(whole[2][kinked]) != set(whole[2][~kinked])  # the flags matter here
-    for part in (np.arange(0, 41, 2), np.arange(7, 30), np.array([40])):
+    for part in (np.arange(0, 301, 2), np.arange(7, 60), np.array([300])):
         flag = kinked[part] if part.size > 1 else bool(kinked[part[0]])
         alone = step_plan(a[part], model.phase_state, settings, 0, raw[part], large[part], flag)
         np.testing.assert_array_equal(alone[1], whole[1][part])

@@ -636,13 +636,20 @@ def _real_cubic_newton(x, t, m, d):
     return x - (((x - t) * x + m) * x - d) / np.where(slope != 0, slope, np.inf)
 
 
-def _cubic_newton(x, y, t, m, d):
-    """One Newton step for a root x + i y of s^3 - t s^2 + m s - d, in real arithmetic."""
+def _cubic_values(x, y, t, m, d):
+    """p(s) and p'(s) of p = s^3 - t s^2 + m s - d at s = x + i y, in real arithmetic: their
+    real and imaginary parts."""
     y2 = y * y
     p_re = ((x - t) * x - 3.0 * y2 + m) * x + t * y2 - d
     p_im = ((3.0 * x - 2.0 * t) * x - y2 + m) * y
     g_re = (3.0 * x - 2.0 * t) * x - 3.0 * y2 + m
     g_im = (6.0 * x - 2.0 * t) * y
+    return p_re, p_im, g_re, g_im
+
+
+def _cubic_newton(x, y, t, m, d):
+    """One Newton step for a root x + i y of s^3 - t s^2 + m s - d, in real arithmetic."""
+    p_re, p_im, g_re, g_im = _cubic_values(x, y, t, m, d)
     size = g_re * g_re + g_im * g_im
     size = np.where(size > 0, size, np.inf)  # a flat point: no step
     return x - (p_re * g_re + p_im * g_im) / size, y - (p_im * g_re - p_re * g_im) / size
@@ -656,12 +663,8 @@ def _cubic_error(x, y, t, m, d, terms):
         value = np.abs(((x - t) * x + m) * x - d)
         slope = np.abs((3.0 * x - 2.0 * t) * x + m)
     else:
-        y2 = y * y
-        p_re = ((x - t) * x - 3.0 * y2 + m) * x + t * y2 - d
-        p_im = ((3.0 * x - 2.0 * t) * x - y2 + m) * y
-        g_re = (3.0 * x - 2.0 * t) * x - 3.0 * y2 + m
-        g_im = (6.0 * x - 2.0 * t) * y
-        size = np.sqrt(x * x + y2)
+        p_re, p_im, g_re, g_im = _cubic_values(x, y, t, m, d)
+        size = np.sqrt(x * x + y * y)
         value = np.sqrt(p_re * p_re + p_im * p_im)
         slope = np.sqrt(g_re * g_re + g_im * g_im)
     rounding = _POLYNOMIAL_ROUNDING * (((size + terms[0]) * size + terms[1]) * size + terms[2])

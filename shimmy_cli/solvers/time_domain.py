@@ -36,6 +36,7 @@ from shimmy_cli.solvers.environment import setting
 from shimmy_cli.solvers.linear import (
     MULTIPLIER_ERROR,
     batch_eigenvalues,
+    eigenvalues_3,
     eigenvectors_3,
     margin_of,
     neutral_mode_count,
@@ -113,8 +114,15 @@ class TimeDomainResult:
 
 def spectrum_of(a: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
     """What :func:`step_plan` takes as ``spectrum``: A's eigenvalues, and its eigenvectors
-    where the lead mode's vector is not a cross product (n != 3)."""
-    return (batch_eigenvalues(a), None) if a.shape[-1] == 3 else np.linalg.eig(a)
+    where the lead mode's vector is not a cross product (n != 3). For 3 states
+    :func:`~shimmy_cli.solvers.linear.eigenvalues_3` at any batch size, so that a plan of many
+    points is the plans of its parts bit for bit."""
+    return (_plan_eigenvalues(a), None) if a.shape[-1] == 3 else np.linalg.eig(a)
+
+
+def _plan_eigenvalues(a: np.ndarray) -> np.ndarray:
+    """The step plan's eigenvalues of matrices (P, n, n): as :func:`spectrum_of`'s."""
+    return eigenvalues_3(a) if a.shape[-1] == 3 else np.linalg.eigvals(a)
 
 
 def _linear_scales(
@@ -128,7 +136,7 @@ def _linear_scales(
     there is none), spectral radius, growth rate, and (if ``shaped``) the mode's shape
     |u_k / u_m| (n, P). ``spectrum``: :func:`spectrum_of` ``a``, where the caller has it."""
     if spectrum is None:
-        spectrum = spectrum_of(a) if shaped else (batch_eigenvalues(a), None)
+        spectrum = spectrum_of(a) if shaped else (_plan_eigenvalues(a), None)
     s, vecs = spectrum
     k = np.arange(s.shape[0])
     osc = np.abs(s.imag) > 1e-9 * np.abs(s).max(axis=-1, keepdims=True)
@@ -248,7 +256,7 @@ def step_plan(
     lin["omega_step"] = lin["omega"]
     for other in (raw, large):
         if other is not None:
-            radius = np.abs(batch_eigenvalues(other)).max(axis=-1)
+            radius = np.abs(_plan_eigenvalues(other)).max(axis=-1)
             lin["radius"] = np.maximum(lin["radius"], radius)
     if large is not None:
         omega = _linear_scales(large, m, neutral, shaped=False)["omega"]
