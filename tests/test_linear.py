@@ -376,7 +376,7 @@ def _matched_error(got: np.ndarray, want: np.ndarray) -> np.ndarray:
 @settings(max_examples=60, deadline=None)
 @given(
     st.integers(0, 2**32 - 1),
-    st.sampled_from(["general", "oscillator", "units", "close", "real"]),
+    st.sampled_from(["general", "oscillator", "units", "close", "real", "near_double", "pair"]),
     st.sampled_from(["certified", "multiplier"]),
 )
 def test_eigenvalues_3_are_never_worse_than_lapack_by_more_than_certified(seed, kind, bound):
@@ -404,12 +404,66 @@ def test_eigenvalues_3_are_never_worse_than_lapack_by_more_than_certified(seed, 
     elif kind == "real":  # three real eigenvalues
         v = rng.normal(size=(8, 3, 3))
         a = v @ (rng.normal(size=(8, 3))[:, :, None] * np.linalg.inv(v))
+    elif kind in ("near_double", "pair"):  # two roots 1e-12-1e-3 apart, or a pair near the
+        # real axis, beside a third up to 1e8 times larger, in a skewed basis
+        r = rng.normal(size=8)
+        gap = np.abs(r) * 10.0 ** rng.uniform(-12, -3, size=8)
+        a = np.zeros((8, 3, 3))
+        a[:, 0, 0], a[:, 1, 1] = r, r + (gap if kind == "near_double" else 0.0)
+        if kind == "pair":
+            a[:, 0, 1], a[:, 1, 0] = gap, -gap
+        a[:, 2, 2] = r * 10.0 ** rng.uniform(0, 8, size=8) * rng.choice([-1, 1], size=8)
+        v = np.eye(3) + 10.0 ** rng.uniform(-3, 0, size=(8, 1, 1)) * rng.normal(size=(8, 3, 3))
+        a = v @ a @ np.linalg.inv(v)
     got, lapack = eigenvalues_3(a, tolerance), np.linalg.eigvals(a)
     for k in range(8):
         exact = _exact_eigenvalues(a[k])
         ours, theirs = _matched_error(got[k], exact), _matched_error(lapack[k], exact)
-        allowed = 1.5 * tolerance * np.abs(exact).max()
+        allowed = 1.02 * tolerance * np.abs(exact).max()  # first order, within 1 %
         assert np.all((ours <= allowed) | (ours <= theirs * (1 + 1e-9))), (k, ours, theirs)
+
+
+def test_eigenvalues_3_next_to_a_double_root_are_within_their_bound():
+    # found in review: two roots ~3e-6 apart beside one of 7e5 (and 1e-6 apart beside 3e7)
+    # passed the first-order bound 1.99x and 1.72x past it, a near-real pair as two reals;
+    # a bound must now also be within 1 % of the root's distance to the others
+    from shimmy_cli.solvers.linear import CERTIFIED_ERROR, MULTIPLIER_ERROR, eigenvalues_3
+
+    cases = [
+        (MULTIPLIER_ERROR, [[-1.3295937434350751, 7.1998007550661894e-02, 9.2875250176431521e01],
+                            [1.2665736317886402, -1.2546027971924594, -3.4416594426838151e02],
+                            [2.5908566098500046e03, -5.4575950812606266e02, -7.0401423204805586e05]]),
+        (CERTIFIED_ERROR, [[8.3331228323854534e-01, 1.1711740013996830e-01, -4.1416101975428575e02],
+                           [1.9576725326803661e01, 1.3699723709034165e01, -4.1643301738040282e04],
+                           [1.3121764592414407e04, 8.7545372042635936e03, -2.7912410325299513e07]]),
+    ]  # fmt: skip
+    for tolerance, a in cases:
+        a = np.array(a)
+        exact = _exact_eigenvalues(a)
+        got = eigenvalues_3(a, tolerance)
+        assert _matched_error(got, exact).max() <= tolerance * np.abs(exact).max()
+
+
+def test_eigenvalues_3_take_numpys_conversions_and_errors():
+    # integers (whose products would wrap), float32, complex and a non-square stack go to
+    # np.linalg.eigvals as they are; entries near 1e150 overflow quietly, to LAPACK
+    import warnings
+
+    from shimmy_cli.solvers.linear import batch_eigenvalues, eigenvalues_3
+
+    big = np.array([[3_000_000, 1, 0], [0, 2_000_000, 1], [1, 0, 2_500_000]])
+    np.testing.assert_allclose(sorted(eigenvalues_3(big).real), [2e6, 2.5e6, 3e6], rtol=1e-12)
+    for a in (big.astype(np.float32), big + 1j * np.eye(3), np.tile(big, (200, 1, 1))):
+        got, want = eigenvalues_3(a), np.linalg.eigvals(a)
+        assert got.dtype == want.dtype
+        np.testing.assert_array_equal(got, want)
+    with pytest.raises(np.linalg.LinAlgError):
+        batch_eigenvalues(np.ones((384, 3)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        huge = np.random.default_rng(1).normal(size=(200, 3, 3)) * 1e150
+        got = eigenvalues_3(huge)
+    np.testing.assert_allclose(np.abs(got).max(axis=1), np.abs(np.linalg.eigvals(huge)).max(axis=1))
 
 
 def test_eigenvalues_3_come_as_numpys():

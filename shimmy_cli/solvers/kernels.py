@@ -1686,7 +1686,9 @@ def bordered_tangent(jac, scale, previous):
 def orbit_amplitudes(xs, fs, h, columns):
     """:func:`orbit_amplitude` of the orbits ``columns`` of samples ``xs`` and slopes ``fs``
     (K + 1, n, P), each at its step ``h`` (P,): (n, columns.size), as shooting's numpy form
-    (its hermite_extrema, then the largest |x| over the intervals)."""
+    (its hermite_extrema, then the largest |x| over the intervals) bit for bit where the
+    samples and slopes are finite; NaN where any is not (numpy's gives inf for an inf
+    sample, and may pass over a NaN slope)."""
     n = xs.shape[1]
     out = np.empty((n, columns.size))
     for q in range(columns.size):

@@ -529,6 +529,9 @@ CERTIFIED_ERROR = 1e-14
 #: The bound taken for Floquet multipliers: their monodromy matrix comes from RK4 to ~1e-6,
 #: and shooting's neutral-orbit test reads |mu - 1| to eps / step_tol (~2e-8).
 MULTIPLIER_ERROR = 1e-12
+#: A root's first-order bound must be within this of its distance to the other roots: then
+#: the second-order term (the bound squared over that distance) adds at most 1 % to it.
+SEPARATION = 0.01
 
 
 def eigenvalues_3(a: np.ndarray, tolerance: float = CERTIFIED_ERROR) -> np.ndarray:
@@ -540,9 +543,12 @@ def eigenvalues_3(a: np.ndarray, tolerance: float = CERTIFIED_ERROR) -> np.ndarr
     each polished by two Newton steps. Each root's error is bounded to first order by its
     residual and the coefficients' rounding, |p(s)| + 8 u (|s|^3 + T |s|^2 + M |s| + D),
     over |p'(s)|, where T, M and D sum the sizes of the coefficients' terms (so a diagonal
-    change of units leaves the bound as it is); a matrix whose bound passes ``tolerance``
-    (close roots, terms that cancel) takes LAPACK. About 4x faster than eigvals on 1,000
-    matrices. Order: a real root first, then a pair (+imag first) or two real roots.
+    change of units leaves the bound as it is). The bound is first order, so it must also be
+    within SEPARATION of the root's distance to the others (next to a double root the second
+    order rules). A matrix whose bound fails (close roots, terms that cancel) takes LAPACK,
+    as does any input that is not a stack of float64 3 x 3 matrices (np.linalg.eigvals'
+    conversions and errors). About 4x faster than eigvals on 1,000 matrices. Order: a real
+    root first, then a pair (+imag first) or two real roots; LAPACK's where it took over.
 
     Examples
     --------
@@ -550,19 +556,22 @@ def eigenvalues_3(a: np.ndarray, tolerance: float = CERTIFIED_ERROR) -> np.ndarr
     >>> np.allclose(sorted(s, key=lambda z: z.imag), [-2j, -1, 2j])
     True
     """
+    a = np.asarray(a)
+    if a.dtype != np.float64 or a.shape[-2:] != (3, 3) or a.size == 0:
+        return np.linalg.eigvals(a)  # its conversions, errors and empty results
     flat = a.reshape(-1, 3, 3)
-    if flat.shape[0] == 0 or not np.isfinite(flat).all():
-        return np.linalg.eigvals(a)  # its errors and its empty results
+    if not np.isfinite(flat).all():
+        return np.linalg.eigvals(a)  # its errors
     a00, a01, a02, a10, a11, a12, a20, a21, a22 = np.ascontiguousarray(flat.reshape(-1, 9).T)
-    minors = (a00 * a11, a01 * a10, a00 * a22, a02 * a20, a11 * a22, a12 * a21)
-    triples = (a00 * minors[4], a00 * minors[5], minors[1] * a22, a01 * a12 * a20,
-               a02 * a10 * a21, minors[3] * a11)  # fmt: skip
-    t = a00 + a11 + a22
-    m = (minors[0] - minors[1]) + (minors[2] - minors[3]) + (minors[4] - minors[5])
-    d = (triples[0] - triples[1]) - (triples[2] - triples[3]) + (triples[4] - triples[5])
-    sizes = np.abs(np.stack([a00, a11, a22, *minors, *triples]))
-    terms = (sizes[:3].sum(axis=0), sizes[3:9].sum(axis=0), sizes[9:].sum(axis=0))
-    with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"):  # huge entries overflow: their bounds send them to LAPACK
+        minors = (a00 * a11, a01 * a10, a00 * a22, a02 * a20, a11 * a22, a12 * a21)
+        triples = (a00 * minors[4], a00 * minors[5], minors[1] * a22, a01 * a12 * a20,
+                   a02 * a10 * a21, minors[3] * a11)  # fmt: skip
+        t = a00 + a11 + a22
+        m = (minors[0] - minors[1]) + (minors[2] - minors[3]) + (minors[4] - minors[5])
+        d = (triples[0] - triples[1]) - (triples[2] - triples[3]) + (triples[4] - triples[5])
+        sizes = np.abs(np.stack([a00, a11, a22, *minors, *triples]))
+        terms = (sizes[:3].sum(axis=0), sizes[3:9].sum(axis=0), sizes[9:].sum(axis=0))
         real = _real_cubic_root(t, m, d)
         # the quadratic s^2 + b s + c that the real root leaves; c from whichever of the
         # two products is free of cancellation (the root larger or smaller than the others)
@@ -585,7 +594,13 @@ def eigenvalues_3(a: np.ndarray, tolerance: float = CERTIFIED_ERROR) -> np.ndarr
         error_3, size_3 = _cubic_error(x3, None, t, m, d, terms)
         error_3 = np.where(pair, error_2, error_3)  # the conjugate's bound is the same
         bound = tolerance * np.maximum(np.maximum(size_1, size_2), size_3)
-        ok = (error_1 <= bound) & (error_2 <= bound) & (error_3 <= bound)
+        # each root's distance to the nearest other, where the first order must hold
+        gap_12 = np.hypot(real - x2, y2)
+        gap_13 = np.hypot(real - x3, y3)
+        gap_23 = np.hypot(x2 - x3, y2 - y3)
+        ok = error_1 <= np.minimum(bound, SEPARATION * np.minimum(gap_12, gap_13))
+        ok &= error_2 <= np.minimum(bound, SEPARATION * np.minimum(gap_12, gap_23))
+        ok &= error_3 <= np.minimum(bound, SEPARATION * np.minimum(gap_13, gap_23))
     s = np.empty((t.size, 3), dtype=complex)
     s[:, 0] = real
     s[:, 1].real, s[:, 1].imag = x2, y2
@@ -604,8 +619,10 @@ POLYNOMIAL_BATCH = 128
 
 def batch_eigenvalues(a: np.ndarray, tolerance: float = CERTIFIED_ERROR) -> np.ndarray:
     """Eigenvalues of real matrices (..., n, n): :func:`eigenvalues_3` (to ``tolerance``)
-    for POLYNOMIAL_BATCH or more 3 x 3 ones, else np.linalg.eigvals."""
-    if a.shape[-1] == 3 and a.size >= 9 * POLYNOMIAL_BATCH:
+    for POLYNOMIAL_BATCH or more 3 x 3 ones, else np.linalg.eigvals. A matrix's eigenvalues
+    may so differ in their last bits with the size of the call: a caller whose numbers must
+    be each point's own whatever its batch takes :func:`eigenvalues_3` alone."""
+    if a.shape[-2:] == (3, 3) and a.size >= 9 * POLYNOMIAL_BATCH:
         return eigenvalues_3(a, tolerance)
     return np.linalg.eigvals(a)
 

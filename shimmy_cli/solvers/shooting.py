@@ -518,7 +518,8 @@ def _half_period_amplitudes(
 ) -> np.ndarray:
     """max |x| per state (P_hit, n) over the cubic Hermite interpolant of the half-period
     samples and slopes (K + 1, n, P) of the orbits ``hit`` (a mask), each at its step h:
-    compiled where the kernels are loaded, the same numbers."""
+    compiled where the kernels are loaded, the same numbers (the orbits here are converged,
+    their samples finite)."""
     kernels = compiled_kernels(0.0)
     if kernels is not None:
         return kernels.orbit_amplitudes(xs, fs, h, np.flatnonzero(hit)).T

@@ -34,8 +34,8 @@ from shimmy_cli.models.batch import ElementBatch
 from shimmy_cli.models.system import ShimmyModel
 from shimmy_cli.solvers.environment import setting
 from shimmy_cli.solvers.linear import (
+    CERTIFIED_ERROR,
     MULTIPLIER_ERROR,
-    batch_eigenvalues,
     eigenvalues_3,
     eigenvectors_3,
     margin_of,
@@ -117,12 +117,14 @@ def spectrum_of(a: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
     where the lead mode's vector is not a cross product (n != 3). For 3 states
     :func:`~shimmy_cli.solvers.linear.eigenvalues_3` at any batch size, so that a plan of many
     points is the plans of its parts bit for bit."""
-    return (_plan_eigenvalues(a), None) if a.shape[-1] == 3 else np.linalg.eig(a)
+    return (_own_eigenvalues(a), None) if a.shape[-1] == 3 else np.linalg.eig(a)
 
 
-def _plan_eigenvalues(a: np.ndarray) -> np.ndarray:
-    """The step plan's eigenvalues of matrices (P, n, n): as :func:`spectrum_of`'s."""
-    return eigenvalues_3(a) if a.shape[-1] == 3 else np.linalg.eigvals(a)
+def _own_eigenvalues(a: np.ndarray, tolerance: float = CERTIFIED_ERROR) -> np.ndarray:
+    """Eigenvalues of matrices (P, n, n), each matrix's own whatever the batch (as
+    :func:`spectrum_of`'s): :func:`~shimmy_cli.solvers.linear.eigenvalues_3` to ``tolerance``
+    for 3 states at any size, else eigvals."""
+    return eigenvalues_3(a, tolerance) if a.shape[-1] == 3 else np.linalg.eigvals(a)
 
 
 def _linear_scales(
@@ -136,7 +138,7 @@ def _linear_scales(
     there is none), spectral radius, growth rate, and (if ``shaped``) the mode's shape
     |u_k / u_m| (n, P). ``spectrum``: :func:`spectrum_of` ``a``, where the caller has it."""
     if spectrum is None:
-        spectrum = spectrum_of(a) if shaped else (_plan_eigenvalues(a), None)
+        spectrum = spectrum_of(a) if shaped else (_own_eigenvalues(a), None)
     s, vecs = spectrum
     k = np.arange(s.shape[0])
     osc = np.abs(s.imag) > 1e-9 * np.abs(s).max(axis=-1, keepdims=True)
@@ -256,7 +258,7 @@ def step_plan(
     lin["omega_step"] = lin["omega"]
     for other in (raw, large):
         if other is not None:
-            radius = np.abs(_plan_eigenvalues(other)).max(axis=-1)
+            radius = np.abs(_own_eigenvalues(other)).max(axis=-1)
             lin["radius"] = np.maximum(lin["radius"], radius)
     if large is not None:
         omega = _linear_scales(large, m, neutral, shaped=False)["omega"]
@@ -470,7 +472,7 @@ def integrate_points(
             jac = _cycle_jacobian(raw[ok], elements.take(ok), out["amplitude"][ok])
             stiff = spectral_radius_bound(jac) * h  # a bound: exact where it could matter
             near = stiff > 1.0
-            stiff[near] = np.abs(batch_eigenvalues(jac[near])).max(axis=-1) * h[near]
+            stiff[near] = np.abs(_own_eigenvalues(jac[near])).max(axis=-1) * h[near]
             finer = np.ceil(np.log2(np.where(stiff > 1.0, stiff, 1.0))).astype(int)
         pick = (finer >= 1) & (group[ok] + refined[ok] + finer <= MAX_GROUP)
         if not pick.any():
@@ -587,11 +589,11 @@ def time_history(
     m = model.phase_state
     large = model.large_amplitude_state_matrix(v)
     lin = _linear_scales(a, m, neutral_mode_count(model, v))
-    radius = max(lin["radius"][0], float(np.abs(np.linalg.eigvals(raw[0])).max()))
+    radius = max(lin["radius"][0], float(np.abs(_own_eigenvalues(raw)[0]).max()))
     omega = lin["omega"]
     if large is not None:
         omega = np.maximum(omega, _linear_scales(large, m, shaped=False)["omega"])
-        radius = max(radius, float(np.abs(np.linalg.eigvals(large[0])).max()))
+        radius = max(radius, float(np.abs(_own_eigenvalues(large)[0]).max()))
     elements = ElementBatch.from_model(model, 1, None if cd is None else np.array([cd]))
     minimum = steps_per_period * (KINK_REFINEMENT if elements.kinked else 1)
     steps = steps_for_accuracy(omega, lin["growth"], minimum)
@@ -1005,7 +1007,7 @@ def _polish(
             damping[i] = np.where(better, np.minimum(1.0, 2.0 * damping[i]), 0.5 * damping[i])
         converged = done()  # the last step's point too
         phi = np.where(np.isfinite(cur["phi"]), cur["phi"], 0.0)
-        mu = batch_eigenvalues(phi.transpose(2, 0, 1), MULTIPLIER_ERROR)
+        mu = _own_eigenvalues(phi.transpose(2, 0, 1), MULTIPLIER_ERROR)
         mu[every, np.argmin(np.abs(mu - 1.0), axis=1)] = 0.0  # the trivial multiplier
         attracts = np.abs(mu).max(axis=1) < 1.0
         top, bottom = hermite_extrema(cur["xs"], cur["fs"], cur["h"])

@@ -466,9 +466,10 @@ def _time_domain_load(
     nine time constants 1 / |growth| (ln 1e4), at least ~24, at most max_periods (or, with
     elements, the last polish's periods: Newton's method solves a slow approach there),
     times the step's refinement near V0 (``steps_for_accuracy``); its window group g
-    (step_plan's: ceil log2 of the refinement) and its windows' batched steps in base-step
-    periods (its periods times 2^g, as its group's windows take them); ``spectra``: A's
-    eigenvalues at the plan's velocities, if known."""
+    (ceil log2 of that refinement, as step_plan's but for its radius cap and a kink's finer
+    steps) and its windows' batched steps in base-step periods (its periods times 2^g, as
+    its group's windows take them); ``spectra``: A's eigenvalues at the plan's velocities,
+    if known."""
     s = np.linalg.eigvals(model.state_matrix(plan.velocities)) if spectra is None else spectra
     lead = s[np.arange(s.shape[0]), s.real.argmax(axis=1)]
     cycles = np.abs(lead.imag) / (2 * np.pi) / np.maximum(np.abs(lead.real), 1e-12)
@@ -499,9 +500,10 @@ def estimate_study_time(
 
     The time domain costs the cheaper of numpy's steps and the compiled kernels with their
     load, as :func:`~shimmy_cli.solvers.time_domain.compiled_kernels` chooses: its bulk at
-    the rates above over the processes, and for numpy the slowest point alone (its
-    per-step cost), times ROUGH_LAW_WORK for a kinked or steep law (as the time domain's
-    own forecast). The kernels' load is counted once, whether the time domain or shooting
+    the rates above over the processes, and for numpy the batched steps that run in turn
+    (each window group's slowest point, the groups one after the other: their per-step
+    cost), times ROUGH_LAW_WORK for a kinked or steep law (as the time domain's own
+    forecast). The kernels' load is counted once, whether the time domain or shooting
     (a steep law's, or more than KERNEL_BREAK_EVEN seconds of it) takes them first.
     """
     count = max(combinations or len(models), len(models))
