@@ -153,6 +153,8 @@ SLOW = (
     "tests/test_shooting.py::test_a_nearly_neutral_orbit_is_accepted_only_with_its_right_amplitude",
     # a fresh interpreter that loads the kernels
     "tests/test_kernels.py::test_numpy_polishes_count_toward_loading_the_kernels",
+    # 800 periods to divergence and a 300 s DOP853 reference
+    "tests/test_time_domain.py::test_a_cycle_that_repels_along_a_divergence_is_not_called_stable",
 )
 
 

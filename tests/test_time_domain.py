@@ -416,3 +416,44 @@ def test_finer_steps_that_do_not_settle_again_keep_the_coarse_cycle(monkeypatch)
     assert coarse.status.tolist() == refined.status.tolist() == ["ok"]
     np.testing.assert_array_equal(refined.amplitude, coarse.amplitude)
     np.testing.assert_array_equal(refined.simulated_time, coarse.simulated_time)
+
+
+_REPELLING = """
+[model]
+kind = "state-space"
+states = ["q_dot", "q", "z"]
+mass = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]
+stiffness = [[1.0, 100.0, 0.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.2]]
+stiffness_velocity = [[-0.01, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -0.001]]
+damper_state = "q_dot"
+damper_vector = [1.0, 0.0, 0.0]
+damper_coefficient = 1.0
+"""
+
+
+def test_a_cycle_that_repels_along_a_divergence_is_not_called_stable():
+    # an oscillator with a limit cycle and a lag state z that it drives, whose rest mode
+    # 0.001 V - 0.2 grows without oscillating past V = 200: z's mean drifts off too slowly
+    # for the windows (-4.5e-5 after 23 s), and the cycle had been called ok, stable. Found
+    # by an adversarial round; the references: DOP853 leaves the cycle, shooting's
+    # multipliers put it outside the unit circle
+    from scipy.integrate import solve_ivp
+
+    from shimmy_cli.io.config import parse_config
+    from shimmy_cli.models.build import build_model
+    from shimmy_cli.solvers.shooting import periodic_orbits
+
+    model = build_model(parse_config(_REPELLING, source="r.toml").model)
+    v, x0 = 250.67, np.array([0.0, 0.01, 0.0])
+    result = integrate_to_cycle(model, np.array([v]), None, x0)
+    assert result.status[0] in ("diverged", "not_converged"), result.status[0]
+    orbits, _ = periodic_orbits(model, np.array([v]))
+    assert orbits.converged.any() and np.all(orbits.floquet_max[orbits.converged] > 1.01)
+    a, b = model.state_matrix(np.array([v]))[0], model.mass_inverse @ model.elements[0].output
+
+    def rhs(_t, x):
+        s = model.elements[0].input @ x
+        return a @ x - b * (s * abs(s))
+
+    late = solve_ivp(rhs, (0.0, 300.0), x0, method="DOP853", rtol=1e-10, atol=1e-14)
+    assert abs(late.y[2, -1]) > 10 * np.abs(orbits.amplitude[orbits.converged][:, 2]).max()

@@ -36,6 +36,7 @@ from shimmy_cli.solvers.environment import setting
 from shimmy_cli.solvers.linear import (
     CERTIFIED_ERROR,
     MULTIPLIER_ERROR,
+    NEUTRAL_TOLERANCE,
     eigenvalues_3,
     eigenvectors_3,
     margin_of,
@@ -135,7 +136,8 @@ def _linear_scales(
     shaped: bool = True,
 ) -> dict[str, np.ndarray]:
     """Per point: frequency of the least-damped oscillatory mode (or the spectral radius where
-    there is none), spectral radius, growth rate, and (if ``shaped``) the mode's shape
+    there is none), spectral radius, growth rate, the fastest growth of a mode that does not
+    oscillate (``drift``; -inf where none), and (if ``shaped``) the mode's shape
     |u_k / u_m| (n, P). ``spectrum``: :func:`spectrum_of` ``a``, where the caller has it."""
     if spectrum is None:
         spectrum = spectrum_of(a) if shaped else (_own_eigenvalues(a), None)
@@ -148,13 +150,16 @@ def _linear_scales(
     radius = np.abs(s).max(axis=-1)
     omega = np.where(osc.any(axis=-1), np.abs(s[k, lead].imag), np.maximum(radius, 1e-12))
     growth = margin_of(s, neutral)  # of the equilibrium, modes neutral over the batch left out
+    # the fastest growth of a mode that does not oscillate (a divergence), neutral ones apart
+    still = ~osc & (np.abs(s) > NEUTRAL_TOLERANCE * radius[:, None])
+    drift = np.where(still, s.real, -np.inf).max(axis=-1)
     if not shaped:
-        return {"omega": omega, "radius": radius, "growth": growth}
+        return {"omega": omega, "radius": radius, "growth": growth, "drift": drift}
     shape = np.abs(vecs[k, :, lead] if vecs is not None else eigenvectors_3(a, s[k, lead]))
     ref = np.where(shape[:, m] > _PARTICIPATION * shape.max(axis=1), shape[:, m], shape.max(axis=1))
     shape = shape / ref[:, None]
     shape[shape < _PARTICIPATION * shape.max(axis=1, keepdims=True)] = np.nan  # not in the mode
-    return {"omega": omega, "radius": radius, "growth": growth, "shape": shape.T}
+    return {"omega": omega, "radius": radius, "growth": growth, "drift": drift, "shape": shape.T}
 
 
 from shimmy_cli.models.elements import LAWS  # noqa: E402
@@ -768,6 +773,7 @@ def _run_group(
         "history": np.full((2, n, p), np.nan),  # last-cycle amplitudes of two previous windows
         "envelope": np.full((n, p), np.nan),
         "decaying": np.zeros(p, dtype=bool),
+        "repels": np.zeros(p, dtype=bool),  # its settled cycle's Newton orbit does not attract
         "polish_at": np.maximum(np.ceil(POLISH_PERIODS * period_est / window_time), 1.0),
         "polish_last": np.maximum(np.ceil(POLISH_PERIODS * period_est / window_time), 1.0)
         * 2 ** (POLISH_TRIES - 1),
@@ -824,16 +830,22 @@ def _run_group(
         due = (verdict == _RUNNING) & (run_windows >= state["polish_at"]) & np.isfinite(period)
         due &= run_windows >= state["min_windows"]
         due &= state["polish_at"] <= state["polish_last"]
+        # a mode growing at rest without oscillating moves the cycle's centre too slowly for
+        # the windows to see (a cycle may repel along it): such a settled cycle must attract
+        settling = (verdict == _OK) & (state["drift"] > 0)
+        confirm = settling & ~state["repels"]
+        per_period = steps // settings.window_periods
+        polishing = int((due | confirm).sum()) if elements.count else 0
+        if kernels is None and polishing:  # numpy's polish costs ~10x a window's steps
+            kernels = compiled_kernels(polish_seconds(polishing, per_period, slow) * rough,
+                                       spend=True)  # fmt: skip
+            if kernels is not None:
+                kernel_laws = _kernel_laws(kernels, elements, p, state)
         if due.any() and elements.count:
             sel = np.flatnonzero(due)
-            if kernels is None:  # numpy's polish costs ~10x a window's steps: counted too
-                polish = polish_seconds(sel.size, steps // settings.window_periods, slow)
-                kernels = compiled_kernels(polish * rough, spend=True)
-                if kernels is not None:
-                    kernel_laws = _kernel_laws(kernels, elements, p, state)
             found, collapsed, amp, orbit_period = _polish(
                 state, sel, x, period[sel], cycles[2][:, sel], elements, kernels,
-                kernel_laws, m, steps // settings.window_periods,
+                kernel_laws, m, per_period,
             )  # fmt: skip
             state["polish_at"][sel] *= 2  # the next try, if this one failed
             at_rest = collapsed & (state["growth"][sel] < 0)  # onto a stable equilibrium only
@@ -841,6 +853,17 @@ def _run_group(
             verdict[sel[found]] = np.where(at_rest[found], _NO_CYCLE, _OK)
             cycle_amp[:, sel[found]] = amp[:, found]
             period[sel[found]] = orbit_period[found]
+        if confirm.any() and elements.count:
+            sel = np.flatnonzero(confirm)
+            found, collapsed, amp, orbit_period = _polish(
+                state, sel, x, period[sel], cycles[2][:, sel], elements, kernels,
+                kernel_laws, m, per_period, settled=True,
+            )  # fmt: skip
+            found &= ~collapsed
+            state["repels"][sel[~found]] = True
+            cycle_amp[:, sel[found]] = amp[:, found]
+            period[sel[found]] = orbit_period[found]
+        verdict[settling & state["repels"]] = _RUNNING  # on till it diverges or runs out
         verdict[(run_windows >= state["max_windows"]) & (verdict == _RUNNING)] = _NOT_CONVERGED
 
         done = verdict != _RUNNING
@@ -911,6 +934,7 @@ def _polish(
     kernel_laws: dict | None,
     m: int,
     steps_per_period: int,
+    settled: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Newton's method on the periodic orbit that points ``sel`` of a window approach, from
     their states ``x`` now (n, P) and the period of their last cycles, with the window's
@@ -1022,7 +1046,9 @@ def _polish(
         at_rest = (cur["size"] <= 1e-12 * np.abs(x[:, sel]).max(axis=0)) & nearing
         amplitude[:, at_rest] = 0.0
     t = cur["t"]
-    found = converged & attracts & nearing & (t > 0) & np.all(np.isfinite(amplitude), axis=0)
+    # a ``settled`` point's transient is on its cycle already: it nears it no further
+    found = converged & attracts & (nearing | settled) & (t > 0)
+    found &= np.all(np.isfinite(amplitude), axis=0)
     return found | at_rest, at_rest, amplitude, t
 
 
