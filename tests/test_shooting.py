@@ -432,3 +432,37 @@ def test_an_orbit_run_several_times_is_not_a_second_cycle():
     td = integrate_to_cycle(model, np.array([100.0]), None, np.array([0.0, 5e-3, 0.0]))
     assert orbits.omega[stable[0]] == pytest.approx(td.omega[0], rel=1e-4)
     np.testing.assert_allclose(orbits.amplitude[stable[0]], td.amplitude[0], rtol=1e-3)
+
+
+_MICRO_RAD = """
+[model]
+kind = "state-space"
+states = ["theta_dot", "theta", "y"]
+mass = [[189e-6, 2268.0, 0.0], [0.0, 0.0, 10.24], [0.0, 1.0, 0.0]]
+stiffness = [[0.0, 2104195.4934375, -99436.6953125], [0.0, 0.0, 0.0], [-1e-6, 0.0, 0.0]]
+stiffness_velocity = [[0.0, 0.0, 0.0], [0.0, 13.96, 1.0], [0.0, 0.0, 0.0]]
+damper_state = "theta_dot"
+damper_vector = [1.0, 0.0, 0.0]
+damper_coefficient = 2.268e-9
+output_state = "theta"
+"""
+
+
+def test_a_phase_state_in_units_far_from_the_others_converges_as_in_its_own():
+    # nose_gear_state_space.toml with theta_dot in micro-rad/s (M and K's first column /1e6,
+    # C_d / 1e12): x_m(0) = 0 by the phase condition, and its residual had been held to the
+    # other states' size at t = 0, 1e8 below its own, where rounding alone passes the
+    # tolerance (an adversarial round: a third of a 300-point sweep not_converged). The gear
+    # in its own units is the reference: the same orbits, theta_dot 1e6 times
+    from tests.conftest import CONFIGS
+
+    plain = build_model(load_config(CONFIGS / "nose_gear_state_space.toml").model)
+    scaled = build_model(parse_config(_MICRO_RAD, source="micro.toml").model)
+    v = np.linspace(200.0, 1500.0, 20)
+    want, _ = periodic_orbits(plain, v)
+    got, _ = periodic_orbits(scaled, v)
+    assert want.converged.all() and got.converged.all()
+    order_w, order_g = np.argsort(want.velocity), np.argsort(got.velocity)
+    np.testing.assert_allclose(
+        got.amplitude[order_g] / [1e6, 1.0, 1.0], want.amplitude[order_w], rtol=1e-7
+    )

@@ -513,6 +513,13 @@ def _replaced(orbits: PeriodicOrbits, index: np.ndarray, new: PeriodicOrbits) ->
     return PeriodicOrbits(**fields, damper_coefficient=orbits.damper_coefficient)
 
 
+#: Of the phase state's own extent, the least size its residual is held to: a phase state
+#: in units 1e8 times the others' (theta_dot in micro-rad/s) had met the tolerance with its
+#: rounding alone, where held to the others' size at t = 0; within 1e3 of theirs (every
+#: bundled gear's: ~50) the test is as before.
+_PHASE_EXTENT = 1e-3
+
+
 def _half_period_amplitudes(
     xs: np.ndarray, fs: np.ndarray, h: np.ndarray, hit: np.ndarray
 ) -> np.ndarray:
@@ -590,7 +597,16 @@ def _shoot(
             samples[int(g)] = (sel, xs, fs, 0.5 * t[ids] / steps)
         res_vec = x_end + x0[:, active]  # the symmetric orbit: x(T/2) = -x(0)
         scale = np.abs(x0[:, active]).max(axis=0)
-        res = np.abs(res_vec).max(axis=0) / np.maximum(scale, 1e-300)
+        # x_m(0) = 0 by the phase condition: its residual x_m(T/2) is held to the others'
+        # size, or to _PHASE_EXTENT of its own extent over the orbit where that is larger
+        extent = np.zeros(active.size)
+        for sel, xs, _, _ in samples.values():
+            extent[sel] = np.abs(xs[:, m]).max(axis=0)
+        free_res = np.abs(np.delete(res_vec, m, axis=0)).max(axis=0, initial=0.0)
+        res = np.maximum(
+            free_res / np.maximum(scale, 1e-300),
+            np.abs(res_vec[m]) / np.maximum(np.maximum(_PHASE_EXTENT * extent, scale), 1e-300),
+        )
         residual[active] = res
         finite = np.all(np.isfinite(res_vec), axis=0) & np.all(np.isfinite(phi), axis=(0, 1))
         collapsed = finite & (scale < 1e-8 * size0[active])
