@@ -155,6 +155,7 @@ SLOW = (
     "tests/test_kernels.py::test_numpy_polishes_count_toward_loading_the_kernels",
     # 800 periods to divergence and a 300 s DOP853 reference
     "tests/test_time_domain.py::test_a_cycle_that_repels_along_a_divergence_is_not_called_stable",
+    "tests/test_time_domain.py::test_a_divergence_a_cubic_bounds_settles_on_its_offset_cycle",
 )
 
 

@@ -457,3 +457,41 @@ def test_a_cycle_that_repels_along_a_divergence_is_not_called_stable():
 
     late = solve_ivp(rhs, (0.0, 300.0), x0, method="DOP853", rtol=1e-10, atol=1e-14)
     assert abs(late.y[2, -1]) > 10 * np.abs(orbits.amplitude[orbits.converged][:, 2]).max()
+
+
+def test_a_divergence_a_cubic_bounds_settles_on_its_offset_cycle():
+    # the repelling gear with a cubic on z (0.05 z^3): the centre cycle still repels, but the
+    # cubic bounds the drift and the transient settles on an offset cycle that attracts. The
+    # first check finds the centre cycle repelling; once the windows see the point move
+    # again its next settling is checked anew (a review found it refused for good:
+    # not_converged after 4,000 periods). Reference: DOP853 on that cycle
+    from scipy.integrate import solve_ivp
+
+    from shimmy_cli.io.config import parse_config
+    from shimmy_cli.models.build import build_model
+
+    text = _REPELLING + (
+        '[[model.elements]]\nname = "z_cubic"\nlaw = "cubic"\ninput = "z"\n'
+        "output = [0.0, 0.0, 1.0]\ncoefficient = 0.05\n"
+    )
+    model = build_model(parse_config(text, source="c.toml").model)
+    v, x0 = 230.0, np.array([0.0, 0.01, 0.0])
+    result = integrate_to_cycle(model, np.array([v]), None, x0)
+    assert result.status[0] == "ok"
+    a = model.state_matrix(np.array([v]))[0]
+    damper, cubic = model.elements
+
+    def rhs(_t, x):
+        s, z = damper.input @ x, cubic.input @ x
+        return a @ x - model.mass_inverse @ (
+            damper.output * s * abs(s) + cubic.output * 0.05 * z**3
+        )
+
+    # the transient reaches its cycle (z's mean -0.774) by ~500 s; the time domain's Newton
+    # solves that cycle where the transient is still on its way
+    period = 2 * np.pi / float(result.omega[0])
+    t = np.linspace(600.0 - period, 600.0, 2001)
+    ref = solve_ivp(rhs, (0.0, 600.0), x0, method="DOP853", rtol=1e-9, atol=1e-12, t_eval=t)
+    assert abs(ref.y[2].mean()) > 0.5  # an offset cycle, not the centre one
+    amplitude = 0.5 * (ref.y.max(axis=1) - ref.y.min(axis=1))
+    np.testing.assert_allclose(result.amplitude[0], amplitude, rtol=1e-4)

@@ -252,8 +252,8 @@ def step_plan(
     Returns
     -------
     scales : dict of arrays
-        Per point: ``omega`` (rad/s), ``radius`` and ``growth`` (1/s), the mode ``shape``
-        (n, P).
+        Per point: ``omega`` (rad/s), ``radius``, ``growth`` and ``drift`` (1/s; a mode
+        growing without oscillating, -inf where none), the mode ``shape`` (n, P).
     step : (P,) array
         The RK4 step h, s.
     group : (P,) int array
@@ -832,6 +832,7 @@ def _run_group(
         due &= state["polish_at"] <= state["polish_last"]
         # a mode growing at rest without oscillating moves the cycle's centre too slowly for
         # the windows to see (a cycle may repel along it): such a settled cycle must attract
+        state["repels"] &= verdict == _OK  # moving again: its next settling is checked anew
         settling = (verdict == _OK) & (state["drift"] > 0)
         confirm = settling & ~state["repels"]
         per_period = steps // settings.window_periods
@@ -843,7 +844,7 @@ def _run_group(
                 kernel_laws = _kernel_laws(kernels, elements, p, state)
         if due.any() and elements.count:
             sel = np.flatnonzero(due)
-            found, collapsed, amp, orbit_period = _polish(
+            found, collapsed, amp, orbit_period, _ = _polish(
                 state, sel, x, period[sel], cycles[2][:, sel], elements, kernels,
                 kernel_laws, m, per_period,
             )  # fmt: skip
@@ -855,12 +856,14 @@ def _run_group(
             period[sel[found]] = orbit_period[found]
         if confirm.any() and elements.count:
             sel = np.flatnonzero(confirm)
-            found, collapsed, amp, orbit_period = _polish(
+            found, collapsed, amp, orbit_period, repelling = _polish(
                 state, sel, x, period[sel], cycles[2][:, sel], elements, kernels,
                 kernel_laws, m, per_period, settled=True,
             )  # fmt: skip
             found &= ~collapsed
-            state["repels"][sel[~found]] = True
+            # Newton's orbit repels: on till the point moves; where Newton did not converge
+            # the windows' verdict stands
+            state["repels"][sel[repelling]] = True
             cycle_amp[:, sel[found]] = amp[:, found]
             period[sel[found]] = orbit_period[found]
         verdict[settling & state["repels"]] = _RUNNING  # on till it diverges or runs out
@@ -935,7 +938,7 @@ def _polish(
     m: int,
     steps_per_period: int,
     settled: bool = False,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Newton's method on the periodic orbit that points ``sel`` of a window approach, from
     their states ``x`` now (n, P) and the period of their last cycles, with the window's
     steps per period: x(T) = x(0) with x_m(0) = 0 (shooting's equations, in full periods),
@@ -946,10 +949,11 @@ def _polish(
     An orbit counts only if Newton converged, it attracts (every nontrivial Floquet
     multiplier inside the unit circle) and the transient's ``last_cycle`` amplitudes (n, k)
     lie nearer to its amplitudes than those of the window before (so it is the cycle the
-    transient nears); or if Newton collapsed onto the equilibrium while the transient
-    shrinks (the caller checks the equilibrium is stable). Returns which did, which of them
-    collapsed, their amplitudes (n, k) (half of highest minus lowest on the Hermite
-    interpolant; 0 for the collapsed) and periods.
+    transient nears; not asked of points the windows found ``settled``); or if Newton
+    collapsed onto the equilibrium while the transient shrinks (the caller checks the
+    equilibrium is stable). Returns which did, which of them collapsed, their amplitudes
+    (n, k) (half of highest minus lowest on the Hermite interpolant; 0 for the collapsed),
+    periods, and which converged on an orbit that does not attract.
     """
     n, k = x.shape[0], sel.size
     a = state["a"][:, :, sel]
@@ -1049,7 +1053,7 @@ def _polish(
     # a ``settled`` point's transient is on its cycle already: it nears it no further
     found = converged & attracts & (nearing | settled) & (t > 0)
     found &= np.all(np.isfinite(amplitude), axis=0)
-    return found | at_rest, at_rest, amplitude, t
+    return found | at_rest, at_rest, amplitude, t, converged & ~attracts & ~at_rest
 
 
 def _variational_flow(
