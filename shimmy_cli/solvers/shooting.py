@@ -950,7 +950,7 @@ def periodic_orbits(
     )
     if retry.size:
         x_r, t_r = _relaxed_seeds(
-            model, vel[index[retry]], guess_x[retry], guess_t[retry], settings, RELAX_PERIODS
+            model, vel[index[retry]], guess_x[retry], guess_t[retry], settings
         )
         again = shoot(model, vel[index[retry]], x_r, t_r, None, settings, index[retry])
         solved = np.flatnonzero(again.converged)
@@ -1007,10 +1007,10 @@ RELAX_PERIODS = 20
 
 def _relaxed_seeds(
     model: ShimmyModel, vel: np.ndarray, x0: np.ndarray, period: np.ndarray,
-    settings: ShootingSettings, periods: int,
+    settings: ShootingSettings,
 ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """Seeds (P, n) and periods (P,) from flowing seeds x0 (P, n) of stable cycles of period
-    about T over ``periods`` T: the state where x_m last rises through 0, and the time since
+    about T over RELAX_PERIODS T: the state where x_m last rises through 0, and the time since
     the rise before it (the guess T, where the flow did not rise twice in its last three
     periods: a true period up to 1.5 T is measured)."""
     m = model.phase_state
@@ -1023,10 +1023,10 @@ def _relaxed_seeds(
         steps = settings.steps_per_period * int(g)
         h = period[sel] / steps
         y, samples = x[:, sel], []
-        for k in range(periods):
+        for k in range(RELAX_PERIODS):
             with np.errstate(over="ignore", invalid="ignore"):
                 y, _, _, xs, _ = _flow(a0, a1, vel[sel], elements, y, h, steps)
-            if k >= periods - 3:
+            if k >= RELAX_PERIODS - 3:
                 samples.append(xs if not samples else xs[1:])
         xs = np.concatenate(samples)  # the last three periods, (3 steps + 1, n, P)
         xm = xs[:, m]

@@ -56,6 +56,7 @@ __all__ = [
     "step_plan",
     "steps_for_accuracy",
     "time_history",
+    "window_group",
 ]
 
 STATUSES = ("ok", "no_cycle", "diverged", "not_converged")
@@ -277,8 +278,14 @@ def step_plan(
     dt = np.minimum(dt, 1.5 / np.maximum(lin["radius"], 1e-300))  # RK4 stays accurate and stable
     # Points that need a finer step (near V0, or a fast mode) take more steps per window.
     steps_needed = 2 * np.pi / (lin["omega"] * dt) / settings.steps_per_period
-    group = np.maximum(np.ceil(np.log2(steps_needed * (1 - 1e-12))), 0).astype(int)
+    group = window_group(steps_needed)
     return lin, dt, group
+
+
+def window_group(refinement: np.ndarray) -> np.ndarray:
+    """The window group g of points needing ``refinement`` times the base steps per period:
+    the least g >= 0 with 2^g at least that (to rounding)."""
+    return np.maximum(np.ceil(np.log2(refinement * (1 - 1e-12))), 0).astype(int)
 
 
 def step_groups(
@@ -1351,8 +1358,9 @@ def _judge(
     about the cycle), and only where D is within the noise: a drift clear of it must have its
     ratio measured (a window before, 0 < R < 1). Settled when the remaining change
     (|D| + noise) R / (1 - R), the Aitken extrapolation of the approach, is below ``rtol``;
-    the amplitude is reported extrapolated where R was measured. Decaying to rest: the linear system is stable and two windows in a
-    row shrink the cycle amplitude (or, without oscillation, the envelope) at the linear rate.
+    the amplitude is reported extrapolated where R was measured. Decaying to rest: the
+    linear system is stable and two windows in a row shrink the cycle amplitude (or, without
+    oscillation, the envelope) at the linear rate.
     """
     shape, growth = state["shape"], state["growth"]
     moves = np.isfinite(shape)

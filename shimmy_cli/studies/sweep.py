@@ -76,6 +76,7 @@ from shimmy_cli.solvers.time_domain import (
     step_groups,
     step_plan,
     steps_for_accuracy,
+    window_group,
 )
 
 if TYPE_CHECKING:
@@ -479,10 +480,10 @@ def _time_domain_load(
         periods = np.minimum(periods, LAST_POLISH_PERIODS)
     refine = steps_for_accuracy(np.abs(lead.imag), lead.real, td.steps_per_period, td.rtol)
     work = periods * refine / td.steps_per_period
-    group = np.maximum(np.ceil(np.log2(refine / td.steps_per_period * (1 - 1e-12))), 0)
+    group = window_group(refine / td.steps_per_period)
     # past MAX_REFINED_WORK times the base step a point gets proportionally fewer periods
     capped = np.minimum(work, td.max_periods * MAX_REFINED_WORK)
-    return capped, group.astype(int), periods * (capped / work) * 2.0**group
+    return capped, group, periods * (capped / work) * 2.0**group
 
 
 def estimate_study_time(
